@@ -1,0 +1,30 @@
+# rest2rest: rest-to-rest LP pulse designs for a two-mass oscillator with friction.
+# Run `snakemake --cores 2` (profiles/default is picked up). Logic lives in the rest2rest
+# package; the rules only wire files, config values (through params) and logs.
+
+import sys
+
+from rest2rest.config import validate_config
+from rest2rest.errors import Rest2restError
+
+
+configfile: "config/config.yaml"
+
+
+try:
+    validate_config(config, workflow.source_path("workflow/schemas/config.schema.yaml"))
+except Rest2restError as error:
+    sys.exit(f"rest2rest: {error}")  # one line, no traceback
+
+VARIANTS = sorted(config["design"]["variants"])
+
+
+include: "workflow/rules/plant.smk"
+include: "workflow/rules/design.smk"
+
+
+rule all:
+    input:
+        expand("results/design/{variant}.parquet", variant=VARIANTS),
+        "reports/figures/input_profiles.png",
+    default_target: True

@@ -1,0 +1,20 @@
+# rest2rest workflow configuration. Every key is explained, with units, in config/README.md.
+# SI units throughout: kg m^2, N m, N m/rad, N m s/rad, rad, s.
+
+# Nominal plant: Table 1 of Kased & Singh (2010); beta is not in Table 1 (see README).
+plant:
+  J1: 0.00214   # kg m^2, disk 1 (motor, brake)
+  J2: 0.01129   # kg m^2, disk 2
+  k: 1.585      # N m/rad, spring
+  fc: 0.1190    # N m, Coulomb friction on disk 1
+  fs: 0.25      # N m, static friction on disk 1
+  beta: 0.001   # N m s/rad, viscous damping of the spring (simulation only)
+
+design:
+  variants: [nonrobust, robust]
+  dt: 0.005           # s, sample (hold) period of the rig's real-time loop
+  umax: 0.6           # N m, largest motor torque (derivation in config/README.md)
+  xf: 1.0             # rad, target rotation
+  epsilon: 0.001      # breakaway margin (N m) and no-reversal margin (rad/s)
+  objective: velocity_margin   # or spring_torque
+  max_tf: 5.0         # s, horizon cap of the minimum-time search

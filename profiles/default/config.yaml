@@ -1,0 +1,3 @@
+cores: 2
+printshellcmds: true
+show-failed-logs: true

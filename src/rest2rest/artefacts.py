@@ -1,0 +1,144 @@
+"""Versioned, deterministic parquet artefacts.
+
+Every artefact is one parquet file whose key-value metadata names its kind and schema
+version and carries its provenance (package version, hash of the configuration subset the
+stage used, hashes of its input files) and its scalar metadata.  Nothing time-, host- or
+run-dependent goes in, so identical runs write byte-identical files.  Writes go to a
+temporary file in the target directory and are renamed into place, so a failed stage
+leaves no partial artefact.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import tempfile
+from dataclasses import dataclass
+from importlib.metadata import version
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from .errors import Rest2restError
+
+# Schema version of each artefact kind: bump when its columns or metadata change meaning.
+SCHEMA_VERSIONS = {"plant": 1, "design": 1}
+_PREFIX = "rest2rest."
+
+
+@dataclass(frozen=True)
+class Artefact:
+    """A read artefact: its table, scalar metadata and provenance."""
+
+    kind: str
+    schema_version: int
+    frame: pd.DataFrame
+    meta: dict
+    provenance: dict
+
+
+def file_hash(path: str | Path) -> str:
+    """sha256 of a file's bytes, hex."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def _canonical(value) -> str:
+    return json.dumps(_plain(value), sort_keys=True, separators=(",", ":"))
+
+
+def _plain(value):
+    """numpy scalars to Python ones, recursively, so metadata serialises canonically."""
+    if isinstance(value, dict):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
+
+
+def provenance(config: dict, inputs: dict[str, str | Path]) -> dict:
+    """Provenance of a stage: package version, hash of its config subset, input hashes.
+
+    inputs maps a role (e.g. "plant") to the input file; roles keep the record independent
+    of where the files live.
+    """
+    return {
+        "package_version": version("rest2rest"),
+        "config": _plain(config),
+        "config_hash": hashlib.sha256(_canonical(config).encode()).hexdigest(),
+        "inputs": {role: file_hash(path) for role, path in sorted(inputs.items())},
+    }
+
+
+def write(path: str | Path, kind: str, frame: pd.DataFrame, meta: dict, prov: dict) -> None:
+    """Write frame with kind, schema version, meta and provenance, atomically."""
+    path = Path(path)
+    table = pa.Table.from_pandas(frame, preserve_index=False)
+    table = table.replace_schema_metadata(
+        {
+            _PREFIX + "kind": kind,
+            _PREFIX + "schema_version": str(SCHEMA_VERSIONS[kind]),
+            _PREFIX + "meta": _canonical(meta),
+            _PREFIX + "provenance": _canonical(prov),
+        }
+    )
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    os.close(fd)
+    try:
+        pq.write_table(table, tmp, compression="zstd")
+        os.replace(tmp, path)
+    except BaseException:
+        os.unlink(tmp)
+        raise
+
+
+def read(path: str | Path, kind: str | None = None) -> Artefact:
+    """Read an artefact; refuse a wrong kind or schema version with a one-line error."""
+    try:
+        table = pq.read_table(path)
+    except FileNotFoundError:
+        raise Rest2restError(f"{path}: no such file") from None
+    except (OSError, pa.ArrowException) as exc:
+        raise Rest2restError(f"{path}: not a parquet artefact ({str(exc).splitlines()[0]})") from None
+    raw = {k.decode(): v.decode() for k, v in (table.schema.metadata or {}).items()}
+    found = raw.get(_PREFIX + "kind")
+    if found is None:
+        raise Rest2restError(f"{path}: not a rest2rest artefact (no {_PREFIX}kind metadata)")
+    if kind is not None and found != kind:
+        raise Rest2restError(f"{path}: expected a {kind!r} artefact, found {found!r}")
+    found_version = int(raw[_PREFIX + "schema_version"])
+    expected = SCHEMA_VERSIONS.get(found)
+    if found_version != expected:
+        raise Rest2restError(
+            f"{path}: {found!r} artefact has schema version {found_version}; this rest2rest reads version {expected}"
+        )
+    return Artefact(
+        kind=found,
+        schema_version=found_version,
+        frame=table.to_pandas(),
+        meta=json.loads(raw[_PREFIX + "meta"]),
+        provenance=json.loads(raw[_PREFIX + "provenance"]),
+    )
+
+
+def require_columns(art: Artefact, path: str | Path, columns: tuple[str, ...]) -> None:
+    """Refuse an artefact missing columns or holding non-finite values in them."""
+    missing = [c for c in columns if c not in art.frame.columns]
+    if missing:
+        raise Rest2restError(f"{path}: {art.kind!r} artefact lacks column(s) {', '.join(missing)}")
+    for column in columns:
+        values = art.frame[column].to_numpy(dtype=float)
+        bad = np.flatnonzero(~np.isfinite(values))
+        if bad.size:
+            raise Rest2restError(f"{path}: column {column!r} has a non-finite value in row {bad[0]}")
+

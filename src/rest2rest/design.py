@@ -1,0 +1,508 @@
+"""Minimum-time rest-to-rest pulse designs by linear programming (HiGHS through highspy).
+
+The design model (method.md) is the plant with beta = 0 and disk 1 sliding forward, so
+friction is the constant fc and x(j+1) = Ad x(j) + Bd (u(j) - fc) exactly (ZOH, period dt).
+
+Constraints, with x(1) = 0 and samples numbered from 1 as in method.md:
+  terminal  x(N+1) = [xf, xf, 0, 0] (robust: also s2(N+1) = s2'(N+1) = 0),
+  breakaway u(1) >= fs + eps,   no reversal w1(j) >= eps for j = 2..N,   0 <= u(j) <= Umax.
+
+The LP keeps the states as variables ("sparse" form): its constraint matrix is banded and
+scales to fine dt.  The paper's "condensed" form (states eliminated, dense rows of Markov
+parameters) is kept in `condensed_lp` as the benchmark baseline.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import asdict, dataclass, replace
+from importlib.metadata import version
+
+import highspy
+import numpy as np
+import pandas as pd
+import scipy.sparse as sp
+from scipy.optimize import linprog
+
+from .errors import Rest2restError
+from .plant import Plant, design_matrices, state_names, zoh
+
+VARIANTS = ("nonrobust", "robust")
+# Secondary objectives among the feasible profiles at the minimal N.  Least total impulse
+# is not offered: momentum balance fixes sum(u) dt = N dt fc for every feasible profile.
+OBJECTIVES = ("velocity_margin", "spring_torque")
+# At fine dt the search is guided by the minimum at GUIDE_FACTOR times dt, recursively,
+# down to about _GUIDE_SAMPLES samples.
+GUIDE_FACTOR = 5
+_GUIDE_SAMPLES = 200
+# A dip of w1 below -(REVERSAL_TOL + |w1(tf)|), rad/s, counts as disk 1 reversing; smaller
+# dips are the LP's round-off.
+REVERSAL_TOL = 1e-9
+# Largest total terminal violation (scaled states, rad) of a phase-1 LP counted as feasible.
+FEASIBILITY_TOL = 1e-9
+
+
+@dataclass(frozen=True)
+class DesignSpec:
+    """What to design.
+
+    variant: "nonrobust" or "robust" (zero terminal sensitivity to the stiffness k).
+    dt: sample (hold) period, s.  umax: largest motor torque Umax, N m.  xf: target, rad.
+    epsilon: margin eps of the breakaway (N m) and no-reversal (rad/s) constraints.
+    objective: secondary objective at the minimal N (see OBJECTIVES).
+    max_tf: horizon cap, s; no feasible design with tf <= max_tf is an error.
+    """
+
+    variant: str
+    dt: float
+    umax: float
+    xf: float
+    epsilon: float
+    objective: str = "velocity_margin"
+    max_tf: float = 5.0
+
+    def check(self, plant: Plant) -> None:
+        """Refuse specifications that cannot give a design, naming the field."""
+        if self.variant not in VARIANTS:
+            raise Rest2restError(f"design.variant: must be one of {', '.join(VARIANTS)}, got {self.variant!r}")
+        if self.objective not in OBJECTIVES:
+            raise Rest2restError(
+                f"design.objective: must be one of {', '.join(OBJECTIVES)}, got {self.objective!r}"
+            )
+        for name in ("dt", "xf", "epsilon", "max_tf", "umax"):
+            value = getattr(self, name)
+            if not math.isfinite(value) or value <= 0:
+                raise Rest2restError(f"design.{name}: must be a finite number > 0, got {value}")
+        if self.umax <= plant.fs + self.epsilon:
+            raise Rest2restError(
+                f"design.umax: {self.umax} N m cannot break disk 1 away: it must exceed "
+                f"fs + epsilon = {plant.fs + self.epsilon:g} N m"
+            )
+        if self.max_tf < 2 * self.dt:
+            raise Rest2restError(f"design.max_tf: {self.max_tf} s leaves fewer than two samples of dt = {self.dt} s")
+
+
+@dataclass(frozen=True)
+class Design:
+    """A minimum-time design and its validation figures.
+
+    u: (N,) input samples, N m, u[j] held over [j dt, (j+1) dt).
+    states: (N+1, n) design-model states at t = j dt, recomputed from u by the exact recursion.
+    trail: every N the search solved, with its feasibility, in solve order.
+    """
+
+    spec: DesignSpec
+    plant: Plant
+    u: np.ndarray
+    states: np.ndarray
+    status: str
+    objective_value: float
+    trail: tuple[tuple[int, bool], ...]
+
+    @property
+    def N(self) -> int:
+        return len(self.u)
+
+    @property
+    def tf(self) -> float:
+        return self.N * self.spec.dt
+
+    def validation(self) -> dict[str, float | bool]:
+        """Terminal residuals, velocity margins at and between samples, peak spring torque."""
+        names = state_names(self.spec.variant == "robust")
+        final = dict(zip(names, self.states[-1]))
+        xf = self.spec.xf
+        w1_min, t_min = min_w1_between_samples(self.plant, self.u, self.states, self.spec.dt)
+        figures: dict[str, float | bool] = {
+            "terminal_position_residual": max(abs(final["th1"] - xf), abs(final["th2"] - xf)),
+            "terminal_velocity_residual": max(abs(final["w1"]), abs(final["w2"])),
+            "min_w1_samples": float(self.states[1:-1, names.index("w1")].min()),
+            "min_w1_between": w1_min,
+            "t_min_w1_between": t_min,
+            "reverses_between_samples": bool(w1_min < -(REVERSAL_TOL + abs(final["w1"]))),
+            "max_spring_torque": float(
+                self.plant.k * np.abs(self.states[:, 0] - self.states[:, 1]).max()
+            ),
+        }
+        if self.spec.variant == "robust":
+            figures["terminal_sensitivity_residual"] = max(abs(final["s2"]), abs(final["s2d"]))
+        return figures
+
+
+def rigid_body_min_time(plant: Plant, umax: float, xf: float) -> float:
+    """Lower bound on tf, s: the rigid body (J1 + J2) moved xf rad rest to rest.
+
+    The centre of mass obeys (J1 + J2) thc'' = u - fc while disk 1 slides forward, whatever
+    the spring does; with 0 <= u <= Umax the fastest move accelerates at (Umax - fc)/Jt and
+    coasts to rest at fc/Jt, giving tf^2 = 2 xf (1/a + 1/d).
+    """
+    Jt = plant.J1 + plant.J2
+    a = (umax - plant.fc) / Jt
+    d = plant.fc / Jt
+    return math.sqrt(2.0 * xf * (1.0 / a + 1.0 / d))
+
+
+def sampled_model(plant: Plant, spec: DesignSpec) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(Ad, Bd, target) of the variant's design model at period spec.dt."""
+    robust = spec.variant == "robust"
+    Ad, Bd = zoh(*design_matrices(plant, robust), spec.dt)
+    target = np.zeros(Ad.shape[0])
+    target[:2] = spec.xf
+    return Ad, Bd, target
+
+
+def simulate_design_model(Ad: np.ndarray, Bd: np.ndarray, u: np.ndarray, fc: float) -> np.ndarray:
+    """States (N+1, n) of x(j+1) = Ad x(j) + Bd (u(j) - fc) from x = 0."""
+    x = np.zeros((len(u) + 1, Ad.shape[0]))
+    for j, uj in enumerate(u):
+        x[j + 1] = Ad @ x[j] + Bd * (uj - fc)
+    return x
+
+
+def min_w1_between_samples(plant: Plant, u: np.ndarray, states: np.ndarray, dt: float) -> tuple[float, float]:
+    """Smallest w1 (rad/s) of the design model on (0, tf), and when (s).
+
+    Within a hold interval w1(tau) = a + b tau + alpha cos(omega tau) + beta sin(omega tau):
+    the rigid-body velocity plus the flexible mode.  Its minimum is at an interval end or
+    where w1' = 0, which has a closed form.  The two ends of the move, where w1 = 0 by
+    construction, are excluded; a dip below zero anywhere else is disk 1 reversing.
+    """
+    J1, J2, k = plant.J1, plant.J2, plant.k
+    Jt, omega = J1 + J2, plant.omega
+    th1, th2, w1, w2 = (states[:-1, i] for i in _design_state_indices(states.shape[1]))
+    v = u - plant.fc
+    b = v / Jt
+    a = (J1 * w1 + J2 * w2) / Jt
+    r_ss = v / (J1 * omega**2)
+    alpha = J2 / Jt * (w1 - w2)
+    beta = -J2 / Jt * (th1 - th2 - r_ss) * omega
+
+    def w1_at(tau: np.ndarray) -> np.ndarray:
+        return a + b * tau + alpha * np.cos(omega * tau) + beta * np.sin(omega * tau)
+
+    # w1' = 0  <=>  R sin(omega tau - psi) = b / omega, R = hypot(alpha, beta).
+    R = np.hypot(alpha, beta)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        c = b / (omega * R)
+    has_root = np.abs(c) <= 1.0
+    base = np.arctan2(beta, alpha)
+    s = np.arcsin(np.clip(c, -1.0, 1.0))
+    turns = np.arange(-1, math.ceil(omega * dt / (2 * math.pi)) + 2)
+    phases = np.concatenate([base[:, None] + s[:, None], base[:, None] + math.pi - s[:, None]], axis=1)
+    taus = (phases[:, :, None] + 2 * math.pi * turns[None, None, :]).reshape(len(u), -1) / omega
+    interior = has_root[:, None] & (taus > 0.0) & (taus < dt)
+    taus = np.where(interior, taus, dt)  # interval end stands in for absent roots
+    candidates = np.concatenate([taus, np.full((len(u), 1), dt)], axis=1)
+    values = w1_at(candidates.T).T
+    values[-1][candidates[-1] >= dt] = np.inf  # t = tf: w1 = 0 by the terminal constraint
+    j, i = np.unravel_index(np.argmin(values), values.shape)
+    return float(values[j, i]), float(j * dt + candidates[j, i])
+
+
+def _design_state_indices(n: int) -> tuple[int, int, int, int]:
+    """Columns of th1, th2, w1, w2 in a design-model state of size n (4 or 6)."""
+    return (0, 1, 2, 3) if n == 4 else (0, 1, 3, 4)
+
+
+# --------------------------------------------------------------------------- sparse LP
+
+
+def _w1_index(n: int) -> int:
+    return _design_state_indices(n)[2]
+
+
+def lp_scaling(plant: Plant, spec: DesignSpec) -> np.ndarray:
+    """Diagonal T of the LP's scaled states z = T x: rates times dt, sensitivities times k.
+
+    Rates become increments per sample and s2 becomes d th2 / d ln k, so the coupling
+    blocks of the dynamics rows are O(1) and HiGHS's interior point stays accurate near
+    the minimal N, where unscaled rows stall it.
+    """
+    if spec.variant == "robust":
+        return np.array([1.0, 1.0, plant.k, spec.dt, spec.dt, plant.k * spec.dt])
+    return np.array([1.0, 1.0, spec.dt, spec.dt])
+
+
+def sparse_lp(plant: Plant, spec: DesignSpec, N: int, objective: bool) -> highspy.HighsLp:
+    """The banded LP in v(j) = u(j) - fc and z(j+1) = T x(j+1), columns [v(j), z(j+1)] per sample.
+
+    With objective=False it is the phase-1 problem: the terminal rows are elastic (slack
+    columns s+ - s-) and the cost is the total terminal violation, so the LP is always
+    feasible and its optimum is zero exactly when the design LP is feasible.  HiGHS proves
+    that more reliably than it proves a zero-cost LP infeasible.  With objective=True the
+    terminal state is hard and one more column m carries the secondary objective:
+    velocity_margin maximises m <= w1(j) dt, j = 2..N (m in rad per sample);
+    spring_torque minimises m >= |k (th1 - th2)| at every sample.
+    """
+    Ad, Bd, target = sampled_model(plant, spec)
+    T = lp_scaling(plant, spec)
+    Ad, Bd, target = T[:, None] * Ad / T[None, :], T * Bd, T * target
+    n = Ad.shape[0]
+    w = n + 1
+    eps, inf, fc = spec.epsilon, highspy.kHighsInf, plant.fc
+    ncol = N * w + (1 if objective else 2 * n)
+
+    lower = np.full(ncol, -inf)
+    upper = np.full(ncol, inf)
+    v_cols = np.arange(N) * w
+    lower[v_cols], upper[v_cols] = -fc, spec.umax - fc
+    lower[0] = plant.fs + eps - fc
+    w1_cols = v_cols[:-1] + 1 + _w1_index(n)  # w1 of x(2..N)
+    lower[w1_cols] = eps * spec.dt
+    final = (N - 1) * w + 1 + np.arange(n)
+    lower[final] = upper[final] = target
+
+    # Dynamics rows j: z(j+1) - Ad z(j) - Bd v(j) = 0 (x(1) = 0 drops the Ad term at j = 1).
+    j = np.arange(N)[:, None]
+    r = j * n + np.arange(n)  # (N, n) row of state i in block j
+    z_next = j * w + 1 + np.arange(n)
+    coupling = (slice(1, None), Ellipsis)
+    rows = [r, r, np.repeat(r[coupling], n, axis=1)]
+    cols = [z_next, np.broadcast_to(j * w, (N, n)), np.tile(z_next[:-1], n)]
+    vals = [np.ones((N, n)), np.broadcast_to(-Bd, (N, n)), np.broadcast_to(-Ad.ravel(), (N - 1, n * n))]
+    rows, cols, vals = ([a.ravel() for a in group] for group in (rows, cols, vals))
+    row_lower = [0.0] * (N * n)
+    row_upper = [0.0] * (N * n)
+    cost = np.zeros(ncol)
+    sense = highspy.ObjSense.kMinimize
+
+    if not objective:
+        final_rows = (N - 1) * n + np.arange(n)
+        slacks = N * w + np.arange(2 * n)
+        rows += [final_rows, final_rows]
+        cols += [slacks[:n], slacks[n:]]
+        vals += [np.ones(n), -np.ones(n)]
+        lower[slacks], cost[slacks] = 0.0, 1.0
+    else:
+        m = ncol - 1
+        extra = N * n
+        if spec.objective == "velocity_margin":
+            # w1(j) dt - m >= 0 for j = 2..N
+            k_rows = extra + np.arange(N - 1)
+            rows += [k_rows, k_rows]
+            cols += [w1_cols, np.full(N - 1, m)]
+            vals += [np.ones(N - 1), -np.ones(N - 1)]
+            row_lower += [0.0] * (N - 1)
+            row_upper += [inf] * (N - 1)
+            lower[m], cost[m], sense = eps * spec.dt, 1.0, highspy.ObjSense.kMaximize
+        else:
+            # -m <= k (th1 - th2) <= m at x(2..N+1), as two rows each.
+            th1 = np.arange(N) * w + 1
+            for sign, offset in ((1.0, 0), (-1.0, N)):
+                k_rows = extra + offset + np.arange(N)
+                rows += [k_rows] * 3
+                cols += [th1, th1 + 1, np.full(N, m)]
+                vals += [np.full(N, sign * plant.k), np.full(N, -sign * plant.k), -np.ones(N)]
+            row_lower += [-inf] * (2 * N)
+            row_upper += [0.0] * (2 * N)
+            lower[m], cost[m] = 0.0, 1.0
+    A = sp.csc_matrix(
+        (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+        shape=(len(row_lower), ncol),
+    )
+    lp = highspy.HighsLp()
+    lp.num_col_, lp.num_row_ = ncol, A.shape[0]
+    lp.col_cost_, lp.col_lower_, lp.col_upper_ = cost, lower, upper
+    lp.row_lower_, lp.row_upper_ = np.array(row_lower), np.array(row_upper)
+    lp.sense_ = sense
+    lp.a_matrix_.format_ = highspy.MatrixFormat.kColwise
+    lp.a_matrix_.start_, lp.a_matrix_.index_, lp.a_matrix_.value_ = A.indptr, A.indices, A.data
+    return lp
+
+
+def _solve(lp: highspy.HighsLp) -> tuple[str, highspy.Highs]:
+    h = highspy.Highs()
+    h.setOptionValue("output_flag", False)
+    h.setOptionValue("threads", 1)  # serial HiGHS: identical runs give identical solutions
+    # Interior point without crossover: the banded LP solves in O(N) per iteration, and the
+    # crossover to a vertex is both the slow part and, near the minimal N, the fragile one.
+    h.setOptionValue("solver", "ipm")
+    h.setOptionValue("run_crossover", "off")
+    # Input-to-th2 entries of Bd scale as dt^4; HiGHS's default drops entries below 1e-9,
+    # which at dt = 0.1 ms leaves a 1e-4 rad/s terminal error in the design model.
+    h.setOptionValue("small_matrix_value", 1e-12)
+    h.passModel(lp)
+    h.run()
+    return h.modelStatusToString(h.getModelStatus()), h
+
+
+def sparse_feasible(plant: Plant, spec: DesignSpec, N: int) -> bool:
+    """Is the sparse LP with N samples feasible (phase-1 optimum <= FEASIBILITY_TOL)?"""
+    status, h = _solve(sparse_lp(plant, spec, N, objective=False))
+    if status != "Optimal":
+        raise Rest2restError(f"design: HiGHS returned status {status!r} on the phase-1 LP for N = {N}")
+    return h.getInfo().objective_function_value <= FEASIBILITY_TOL
+
+
+# ------------------------------------------------------------------------ min-time search
+
+
+def bracket_search(
+    feasible: Callable[[int], bool], lo: int, cap: int, guess: int | None = None, workers: int = 2
+) -> tuple[int | None, tuple[tuple[int, bool], ...]]:
+    """Smallest feasible N in (lo, cap], given N = lo infeasible; None if none is.
+
+    Each round tests `workers` values of N at once (HiGHS releases the GIL).  Until the
+    minimum is bracketed the rounds gallop in doubling steps, up from lo or down from a
+    feasible guess; then they split the bracket evenly.  Returns (N, trail); N - 1 is in
+    the trail as infeasible.  Feasibility is taken to be monotone in N above lo.
+    """
+    trail: list[tuple[int, bool]] = []
+    hi: int | None = None
+    step = 1
+    points = [lo + 1, lo + 2] if guess is None else [guess - 1, guess]
+    with ThreadPoolExecutor(workers) as pool:
+        while True:
+            points = sorted({p for p in points if lo < p <= cap and (hi is None or p < hi)})
+            if not points:
+                return hi, tuple(trail)
+            results = list(zip(points, pool.map(feasible, points)))
+            trail += results
+            hi = min([p for p, ok in results if ok] + ([hi] if hi is not None else []), default=None)
+            lo = max([lo] + [p for p, ok in results if not ok and (hi is None or p < hi)])
+            step *= 2
+            if hi is None:
+                points = [lo + step * (i + 1) for i in range(workers)]
+            elif hi - lo > (workers + 1) * step:
+                points = [hi - step * (i + 1) for i in range(workers)]
+            else:
+                points = [lo + (hi - lo) * (i + 1) // (workers + 1) for i in range(workers)]
+
+
+def lower_bound_samples(plant: Plant, spec: DesignSpec) -> int:
+    """Largest N proven infeasible by the rigid-body bound (0 when none is)."""
+    return max(0, math.ceil(rigid_body_min_time(plant, spec.umax, spec.xf) / spec.dt * (1 - 1e-12)) - 1)
+
+
+def _cap(spec: DesignSpec) -> int:
+    return int(math.floor(spec.max_tf / spec.dt + 1e-9))
+
+
+def design(plant: Plant, spec: DesignSpec) -> Design:
+    """The minimum-time design of spec.variant at spec.dt, with the secondary objective."""
+    spec.check(plant)
+    N, trail = min_samples(plant, spec)
+    status, h = _solve(sparse_lp(plant, spec, N, objective=True))
+    if status != "Optimal":
+        raise Rest2restError(f"design: the objective LP at the minimal N = {N} returned {status!r}")
+    Ad, Bd, _ = sampled_model(plant, spec)
+    w = Ad.shape[0] + 1
+    u = np.clip(np.asarray(h.getSolution().col_value)[: N * w : w] + plant.fc, 0.0, spec.umax)
+    states = simulate_design_model(Ad, Bd, u, plant.fc)
+    return Design(spec, plant, u, states, status, float(h.getInfo().objective_function_value), trail)
+
+
+def min_samples(plant: Plant, spec: DesignSpec) -> tuple[int, tuple[tuple[int, bool], ...]]:
+    """Smallest feasible N at spec.dt and the search trail at this dt.
+
+    The search starts just above the rigid-body bound.  At fine dt it starts instead from
+    the minimum at GUIDE_FACTOR times the period (found the same way, recursively): the
+    minimal tf barely moves with dt, so a few LPs near the guess bracket the minimum.
+    """
+    lo, cap = lower_bound_samples(plant, spec), _cap(spec)
+    if lo >= cap:
+        raise _no_design(spec)
+    guess = None
+    if lo > GUIDE_FACTOR * _GUIDE_SAMPLES:
+        coarse = replace(spec, dt=spec.dt * GUIDE_FACTOR)
+        guess = min_samples(plant, coarse)[0] * GUIDE_FACTOR
+    N, trail = bracket_search(lambda n: sparse_feasible(plant, spec, n), lo, cap, guess)
+    if N is None:
+        raise _no_design(spec)
+    return N, trail
+
+
+def _no_design(spec: DesignSpec) -> Rest2restError:
+    return Rest2restError(
+        f"design: no feasible {spec.variant} design with tf <= design.max_tf = {spec.max_tf} s "
+        f"(dt = {spec.dt} s, umax = {spec.umax} N m, xf = {spec.xf} rad, epsilon = {spec.epsilon})"
+    )
+
+
+# ------------------------------------------------------------- condensed baseline (paper)
+
+
+def condensed_lp(plant: Plant, spec: DesignSpec, N: int) -> dict:
+    """The paper's condensed LP in u only, as keyword arguments of scipy's linprog.
+
+    x(j) = sum_{i<j} Ad^(j-1-i) Bd (u(i) - fc): a dense lower-triangular block of Markov
+    parameters for the w1 rows and N dense columns for the terminal rows.
+    """
+    Ad, Bd, target = sampled_model(plant, spec)
+    n = Ad.shape[0]
+    markov = np.empty((N, n))  # markov[i] = Ad^i Bd
+    markov[0] = Bd
+    for i in range(1, N):
+        markov[i] = Ad @ markov[i - 1]
+    lag = np.arange(N)[:, None] - np.arange(N)[None, :]  # row j+1 (state x(j+1)), column i
+    w1 = markov[:, _w1_index(n)]
+    G = np.where(lag >= 0, w1[np.clip(lag, 0, None)], 0.0)  # w1(x(j+1)) = G[j] @ (u - fc)
+    terminal = markov[::-1].T  # x(N+1) = terminal @ (u - fc)
+    ub_rows = G[: N - 1]  # w1 of x(2..N) >= eps  ->  -G u <= -eps - G fc
+    bounds = [(plant.fs + spec.epsilon, spec.umax)] + [(0.0, spec.umax)] * (N - 1)
+    return {
+        "c": np.zeros(N),
+        "A_ub": -ub_rows,
+        "b_ub": -spec.epsilon - ub_rows.sum(axis=1) * plant.fc,
+        "A_eq": terminal,
+        "b_eq": target + terminal.sum(axis=1) * plant.fc,
+        "bounds": bounds,
+        "method": "highs",
+    }
+
+
+def condensed_feasible(plant: Plant, spec: DesignSpec, N: int) -> bool:
+    """Feasibility of the condensed LP through scipy.optimize.linprog (status 0 or 2)."""
+    result = linprog(**condensed_lp(plant, spec, N))
+    if result.status not in (0, 2):
+        raise Rest2restError(f"design: linprog returned status {result.status} ({result.message}) for N = {N}")
+    return result.status == 0
+
+
+def plain_bisection(feasible: Callable[[int], bool], lo: int, hi: int) -> tuple[int, int]:
+    """The paper's search: bisection on N between an infeasible lo and a feasible hi.
+
+    Returns (N, number of LPs solved).
+    """
+    solves = 0
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        solves += 1
+        if feasible(mid):
+            hi = mid
+        else:
+            lo = mid
+    return hi, solves
+
+
+# ------------------------------------------------------------------------------ artefact
+
+
+def design_table(d: Design) -> tuple[pd.DataFrame, dict]:
+    """The design artefact: one row per sample t = j dt, j = 0..N, and scalar metadata.
+
+    Row j holds u(j) (N m, held over [t, t + dt)) and the design model's predicted states
+    at t; row N is the terminal state with the motor off (u = 0).
+    """
+    names = state_names(d.spec.variant == "robust")
+    frame = pd.DataFrame(d.states, columns=list(names))
+    frame.insert(0, "u", np.append(d.u, 0.0))
+    frame.insert(0, "t", np.arange(d.N + 1) * d.spec.dt)
+    frame["spring"] = d.plant.k * (frame["th1"] - frame["th2"])
+    if "s2" in frame:
+        frame["s1"] = -d.plant.J2 / d.plant.J1 * frame["s2"]
+    meta = {
+        **asdict(d.spec),
+        "N": d.N,
+        "tf": d.tf,
+        "solver": f"highspy {version('highspy')}: interior point (ipx), no crossover",
+        "status": d.status,
+        "objective_value": d.objective_value,
+        "rigid_body_tf": rigid_body_min_time(d.plant, d.spec.umax, d.spec.xf),
+        "search_trail": [list(step) for step in d.trail],
+        "plant": d.plant.as_dict(),
+        **d.validation(),
+    }
+    return frame, meta

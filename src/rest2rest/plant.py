@@ -1,0 +1,116 @@
+"""The two-mass torsional oscillator: parameters, linear models and their exact ZOH sampling.
+
+State order for the design model: x = [th1, th2, w1, w2] (rad, rad, rad/s, rad/s).
+The robust (sensitivity-augmented) model uses [th1, th2, s2, w1, w2, s2'] with
+s2 = d th2 / d k (rad per N m/rad) and s1 = -(J2/J1) s2 (method.md).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+from scipy.linalg import expm
+
+from .errors import Rest2restError
+
+PARAMETERS = ("J1", "J2", "k", "fc", "fs", "beta")
+UNITS = {"J1": "kg m^2", "J2": "kg m^2", "k": "N m/rad", "fc": "N m", "fs": "N m", "beta": "N m s/rad"}
+
+
+@dataclass(frozen=True)
+class Plant:
+    """Physical parameters.
+
+    J1, J2: inertias of disk 1 (motor, brake) and disk 2, kg m^2.
+    k: spring stiffness, N m/rad.  fc: Coulomb (sliding) friction, N m.
+    fs: static (breakaway) friction, N m.  beta: viscous damping of the spring, N m s/rad.
+    """
+
+    J1: float
+    J2: float
+    k: float
+    fc: float
+    fs: float
+    beta: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in PARAMETERS:
+            value = getattr(self, name)
+            if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
+                raise Rest2restError(f"plant.{name}: must be a finite number, got {value!r}")
+        for name in ("J1", "J2", "k"):
+            if getattr(self, name) <= 0:
+                raise Rest2restError(f"plant.{name}: must be > 0, got {getattr(self, name)}")
+        for name in ("fc", "beta"):
+            if getattr(self, name) < 0:
+                raise Rest2restError(f"plant.{name}: must be >= 0, got {getattr(self, name)}")
+        if self.fs < self.fc:
+            raise Rest2restError(f"plant.fs: static friction {self.fs} must be >= Coulomb friction fc = {self.fc}")
+
+    @classmethod
+    def from_mapping(cls, values: dict, source: str = "plant") -> "Plant":
+        """Build from a mapping with exactly the keys J1, J2, k, fc, fs, beta."""
+        if not isinstance(values, dict):
+            raise Rest2restError(f"{source}: expected a mapping of {', '.join(PARAMETERS)}")
+        missing = [p for p in PARAMETERS if p not in values]
+        extra = sorted(set(values) - set(PARAMETERS))
+        if missing:
+            raise Rest2restError(f"{source}: missing key(s) {', '.join(missing)}")
+        if extra:
+            raise Rest2restError(f"{source}: unknown key(s) {', '.join(map(str, extra))}")
+        return cls(**{p: values[p] for p in PARAMETERS})
+
+    def as_dict(self) -> dict[str, float]:
+        return {key: float(value) for key, value in asdict(self).items()}
+
+    @property
+    def omega(self) -> float:
+        """Natural frequency of the flexible mode with disk 1 free, rad/s."""
+        return math.sqrt(self.k * (1.0 / self.J1 + 1.0 / self.J2))
+
+
+def design_matrices(plant: Plant, robust: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """Continuous (A, B) of the design model (beta = 0, disk 1 sliding forward).
+
+    x' = A x + B (u - fc); u and fc in N m.  With robust=True the state is augmented with
+    the stiffness sensitivity s2 and its rate: s2'' = (th1 - th2)/J2 - k (1/J1 + 1/J2) s2.
+    """
+    J1, J2, k = plant.J1, plant.J2, plant.k
+    if not robust:
+        A = np.array(
+            [
+                [0.0, 0.0, 1.0, 0.0],
+                [0.0, 0.0, 0.0, 1.0],
+                [-k / J1, k / J1, 0.0, 0.0],
+                [k / J2, -k / J2, 0.0, 0.0],
+            ]
+        )
+        B = np.array([0.0, 0.0, 1.0 / J1, 0.0])
+        return A, B
+    A = np.zeros((6, 6))
+    A[0, 3] = A[1, 4] = A[2, 5] = 1.0
+    A[3, :2] = [-k / J1, k / J1]
+    A[4, :2] = [k / J2, -k / J2]
+    A[5, :3] = [1.0 / J2, -1.0 / J2, -k * (1.0 / J1 + 1.0 / J2)]
+    B = np.zeros(6)
+    B[3] = 1.0 / J1
+    return A, B
+
+
+def zoh(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact zero-order-hold sampling with period dt (s): x(j+1) = Ad x(j) + Bd v(j).
+
+    Both come from one block exponential expm([[A, B], [0, 0]] dt).
+    """
+    n = A.shape[0]
+    M = np.zeros((n + 1, n + 1))
+    M[:n, :n] = A
+    M[:n, n] = B
+    E = expm(M * dt)
+    return E[:n, :n], E[:n, n]
+
+
+def state_names(robust: bool) -> tuple[str, ...]:
+    return ("th1", "th2", "s2", "w1", "w2", "s2d") if robust else ("th1", "th2", "w1", "w2")

@@ -1,0 +1,556 @@
+"""Tests of the minimum-time LP designs (rest2rest.design) and the sampled models (rest2rest.plant)
+against analytic results and independent computations written here: the model matrices are
+re-derived from method.md, sampled with scipy's expm / quad_vec / solve_ivp, states are rebuilt
+with an own recursion, the sensitivity model is checked by finite differences in k, feasibility
+is cross-checked between the banded HiGHS LP and the paper's condensed LP (scipy linprog), and
+the between-sample velocity minimum against a dense grid.
+
+Tests marked "EXPOSES BUG" are expected to fail on the current code; see their docstrings.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from scipy.integrate import quad_vec, solve_ivp
+from scipy.linalg import expm
+
+from rest2rest.design import (
+    OBJECTIVES,
+    DesignSpec,
+    bracket_search,
+    condensed_feasible,
+    design,
+    min_w1_between_samples,
+    plain_bisection,
+    rigid_body_min_time,
+    sparse_feasible,
+)
+from rest2rest.errors import Rest2restError
+from rest2rest.plant import Plant, design_matrices, zoh
+
+TABLE1 = Plant(J1=0.00214, J2=0.01129, k=1.585, fc=0.119, fs=0.25, beta=0.0)
+DT = 0.005
+UMAX = 0.6
+XF = 1.0
+EPS = 1e-3
+
+
+def spec(variant: str = "nonrobust", **kw) -> DesignSpec:
+    base = dict(variant=variant, dt=DT, umax=UMAX, xf=XF, epsilon=EPS)
+    base.update(kw)
+    return DesignSpec(**base)
+
+
+# ------------------------------------------------------------------ independent model (method.md)
+
+
+def own_matrices(plant: Plant, robust: bool) -> tuple[np.ndarray, np.ndarray]:
+    """A, B written out from the equations of motion in method.md, not from plant.py.
+
+    4-state [th1, th2, w1, w2]; 6-state [th1, th2, s2, w1, w2, s2'] with
+    s2'' = (th1 - th2)/J2 - k (1/J1 + 1/J2) s2.
+    """
+    J1, J2, k = plant.J1, plant.J2, plant.k
+    if not robust:
+        th1, th2, w1, w2 = range(4)
+        A = np.zeros((4, 4))
+        B = np.zeros(4)
+    else:
+        th1, th2, s2, w1, w2, s2d = range(6)
+        A = np.zeros((6, 6))
+        B = np.zeros(6)
+        A[s2, s2d] = 1.0
+        A[s2d, th1] += 1.0 / J2
+        A[s2d, th2] -= 1.0 / J2
+        A[s2d, s2] -= k * (1.0 / J1 + 1.0 / J2)
+    A[th1, w1] = 1.0
+    A[th2, w2] = 1.0
+    # J1 w1' = -k (th1 - th2) + (u - fc);  J2 w2' = k (th1 - th2)
+    A[w1, th1], A[w1, th2] = -k / J1, k / J1
+    A[w2, th1], A[w2, th2] = k / J2, -k / J2
+    B[w1] = 1.0 / J1
+    return A, B
+
+
+def own_zoh(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Ad = expm(A dt); Bd = integral_0^dt expm(A s) B ds by adaptive quadrature."""
+    Ad = expm(A * dt)
+    Bd, _ = quad_vec(lambda s: expm(A * s) @ B, 0.0, dt, epsabs=1e-15, epsrel=1e-13)
+    return Ad, Bd
+
+
+def own_states(plant: Plant, u: np.ndarray, dt: float, robust: bool) -> np.ndarray:
+    A, B = own_matrices(plant, robust)
+    Ad, Bd = own_zoh(A, B, dt)
+    x = np.zeros((len(u) + 1, A.shape[0]))
+    for j, uj in enumerate(u):
+        x[j + 1] = Ad @ x[j] + Bd * (uj - plant.fc)
+    return x
+
+
+def idx(robust: bool) -> dict[str, int]:
+    names = ("th1", "th2", "s2", "w1", "w2", "s2d") if robust else ("th1", "th2", "w1", "w2")
+    return {n: i for i, n in enumerate(names)}
+
+
+def dense_w1(plant: Plant, u: np.ndarray, states: np.ndarray, dt: float, per_interval: int = 2000):
+    """w1 of the continuous 4-state design model on a grid of per_interval points in each
+    hold interval (tau in (0, dt]), from expm of the block matrix [[A, B], [0, 0]] tau.
+
+    Returns (times (N, P), w1 (N, P)).
+    """
+    A, B = own_matrices(plant, robust=False)
+    M = np.zeros((5, 5))
+    M[:4, :4], M[:4, 4] = A, B
+    taus = np.linspace(0.0, dt, per_interval + 1)[1:]
+    rows = np.array([expm(M * t)[2] for t in taus])  # w1 row of the flow, (P, 5)
+    ii = idx(states.shape[1] == 6)
+    x4 = states[:-1][:, [ii["th1"], ii["th2"], ii["w1"], ii["w2"]]]
+    w = x4 @ rows[:, :4].T + np.outer(u - plant.fc, rows[:, 4])
+    t = np.arange(len(u))[:, None] * dt + taus[None, :]
+    return t, w
+
+
+# ------------------------------------------------------------------------------- fixtures
+
+
+@pytest.fixture(scope="module")
+def designs():
+    """All four (variant, objective) designs at Table 1, dt = 5 ms."""
+    return {(v, o): design(TABLE1, spec(v, objective=o)) for v in ("nonrobust", "robust") for o in OBJECTIVES}
+
+
+# -------------------------------------------------------------------------- 1. ZOH sampling
+
+
+@pytest.mark.parametrize("robust", [False, True])
+def test_design_matrices_match_method_md(robust):
+    A, B = design_matrices(TABLE1, robust)
+    A0, B0 = own_matrices(TABLE1, robust)
+    np.testing.assert_allclose(A, A0, rtol=1e-15, atol=0)
+    np.testing.assert_allclose(B, B0, rtol=1e-15, atol=0)
+
+
+@pytest.mark.parametrize("robust", [False, True])
+@pytest.mark.parametrize("dt", [DT, 0.05])
+def test_zoh_matches_integration(robust, dt):
+    A, B = own_matrices(TABLE1, robust)
+    Ad, Bd = zoh(A, B, dt)
+    n = A.shape[0]
+    # Ad against expm directly and against integrating x' = A x from each unit vector.
+    np.testing.assert_allclose(Ad, expm(A * dt), rtol=1e-12, atol=1e-13)
+    for i in range(n):
+        sol = solve_ivp(lambda t, x: A @ x, (0.0, dt), np.eye(n)[i], method="DOP853", rtol=1e-13, atol=1e-16)
+        np.testing.assert_allclose(Ad[:, i], sol.y[:, -1], rtol=1e-9, atol=1e-12 * max(1.0, np.abs(Ad[:, i]).max()))
+    # Bd against integrating x' = A x + B from x = 0 (unit held input) over one period.
+    sol = solve_ivp(lambda t, x: A @ x + B, (0.0, dt), np.zeros(n), method="DOP853", rtol=1e-13, atol=1e-18)
+    np.testing.assert_allclose(Bd, sol.y[:, -1], rtol=1e-9, atol=1e-12 * np.abs(Bd).max())
+    # and against the quadrature of expm(A s) B.
+    np.testing.assert_allclose(Bd, own_zoh(A, B, dt)[1], rtol=1e-10, atol=1e-14 * np.abs(Bd).max())
+    # The th/w block of the 6-state model is the 4-state model.
+    if robust:
+        Ad4, Bd4 = zoh(*own_matrices(TABLE1, False), dt)
+        keep = [0, 1, 3, 4]
+        np.testing.assert_allclose(Ad[np.ix_(keep, keep)], Ad4, rtol=1e-12, atol=1e-13)
+        np.testing.assert_allclose(Bd[keep], Bd4, rtol=1e-12, atol=1e-18)
+
+
+# --------------------------------------------------------------------- 2. sensitivity model
+
+
+def test_sensitivity_states_match_finite_differences_in_k(designs):
+    u = designs[("nonrobust", "velocity_margin")].u
+    k, h = TABLE1.k, 1e-4 * TABLE1.k
+    plus = own_states(replace(TABLE1, k=k + h), u, DT, robust=False)
+    minus = own_states(replace(TABLE1, k=k - h), u, DT, robust=False)
+    fd = (plus - minus) / (2 * h)  # d[th1, th2, w1, w2]/dk
+    # The package's own 6-state model (design_matrices + zoh) run forward on the same u.
+    Ad, Bd = zoh(*design_matrices(TABLE1, robust=True), DT)
+    x = np.zeros((len(u) + 1, 6))
+    for j, uj in enumerate(u):
+        x[j + 1] = Ad @ x[j] + Bd * (uj - TABLE1.fc)
+    s2, s2d = x[:, 2], x[:, 5]
+    s1 = -(TABLE1.J2 / TABLE1.J1) * s2
+    assert np.abs(s2).max() > 1e-3  # the test is not comparing zeros
+    for got, ref in ((s2, fd[:, 1]), (s1, fd[:, 0]), (s2d, fd[:, 3])):
+        scale = np.abs(ref).max()
+        assert np.abs(got - ref).max() <= 1e-6 * scale
+    # s1' = -(J2/J1) s2' against d w1/dk as well
+    np.testing.assert_allclose(-(TABLE1.J2 / TABLE1.J1) * s2d, fd[:, 2], rtol=0, atol=1e-6 * np.abs(fd[:, 2]).max())
+    # and the th/w part of the 6-state run is the nominal 4-state response.
+    nominal = own_states(TABLE1, u, DT, robust=False)
+    np.testing.assert_allclose(x[:, [0, 1, 3, 4]], nominal, rtol=0, atol=1e-10)
+
+
+# -------------------------------------------------------- 3. constraints and minimality
+
+
+@pytest.mark.parametrize("variant", ["nonrobust", "robust"])
+@pytest.mark.parametrize("objective", OBJECTIVES)
+def test_design_satisfies_every_constraint(designs, variant, objective):
+    d = designs[(variant, objective)]
+    robust = variant == "robust"
+    u = d.u
+    x = own_states(TABLE1, u, DT, robust)
+    ii = idx(robust)
+    N = len(u)
+    assert d.N == N and d.tf == pytest.approx(N * DT)
+    # the returned states are the exact recursion of the returned u
+    np.testing.assert_allclose(d.states, x, rtol=0, atol=1e-9)
+    # terminal state
+    final = x[-1]
+    assert abs(final[ii["th1"]] - XF) <= 1e-7
+    assert abs(final[ii["th2"]] - XF) <= 1e-7
+    assert abs(final[ii["w1"]]) <= 1e-7
+    assert abs(final[ii["w2"]]) <= 1e-7
+    if robust:
+        assert abs(final[ii["s2"]]) <= 1e-7
+        assert abs(final[ii["s2d"]]) <= 1e-7
+    # breakaway, no reversal at samples 2..N, input bounds
+    assert u[0] >= TABLE1.fs + EPS - 1e-9
+    assert x[1:N, ii["w1"]].min() >= EPS - 1e-9
+    assert u.min() >= 0.0 and u.max() <= UMAX
+    # momentum balance: sum (u - fc) dt = (J1 + J2) * 0 at rest-to-rest
+    assert abs((u - TABLE1.fc).sum()) * DT <= 1e-7
+
+
+@pytest.mark.parametrize("variant", ["nonrobust", "robust"])
+def test_design_is_minimal_time(designs, variant):
+    d = designs[(variant, "velocity_margin")]
+    s = spec(variant)
+    N = d.N
+    # N - 1 infeasible, N feasible, in both formulations
+    assert sparse_feasible(TABLE1, s, N)
+    assert condensed_feasible(TABLE1, s, N)
+    assert not sparse_feasible(TABLE1, s, N - 1)
+    assert not condensed_feasible(TABLE1, s, N - 1)
+    # every N from the rigid-body bound to N - 1 infeasible
+    n_rb = math.ceil(rigid_body_min_time(TABLE1, UMAX, XF) / DT)
+    assert n_rb < N
+    for n in range(n_rb, N):
+        assert not sparse_feasible(TABLE1, s, n), n
+    # the trail records the bracketing pair
+    trail = dict(d.trail)
+    assert trail.get(N) is True and trail.get(N - 1) is False
+    # both objectives find the same N
+    assert designs[(variant, "spring_torque")].N == N
+
+
+def test_minimum_times_observed():
+    """Regression figures at Table 1 / Umax = 0.6 N m: nonrobust tf = 0.575 s (paper: 0.572 s),
+    robust longer."""
+    nr = design(TABLE1, spec("nonrobust"))
+    rb = design(TABLE1, spec("robust"))
+    assert abs(nr.tf - 0.572) <= 0.01
+    assert rb.N > nr.N
+
+
+# ------------------------------------------------ 4. sparse and condensed agree on feasibility
+
+
+@pytest.mark.parametrize("variant", ["nonrobust", "robust"])
+def test_sparse_and_condensed_agree(designs, variant):
+    N = designs[(variant, "velocity_margin")].N
+    s = spec(variant)
+    for n in range(N - 6, N + 7):
+        assert sparse_feasible(TABLE1, s, n) == condensed_feasible(TABLE1, s, n) == (n >= N), n
+
+
+def test_sparse_and_condensed_agree_other_spec():
+    """Different Umax / xf / eps so the agreement is not tuned to the default case."""
+    s = spec("robust", umax=0.9, xf=0.5, epsilon=0.01)
+    results = [(n, sparse_feasible(TABLE1, s, n), condensed_feasible(TABLE1, s, n)) for n in range(60, 100, 3)]
+    assert all(a == b for _, a, b in results), results
+    assert any(a for _, a, _ in results) and not all(a for _, a, _ in results)
+
+
+# -------------------------------------------------------------------- 5. rigid-body bound
+
+
+def test_rigid_body_min_time_hand_case():
+    # J1 + J2 = 2, fc = 1, Umax = 3: accelerate at 1, decelerate at 0.5; xf = 1.
+    # v^2 / 2 (1/1 + 1/0.5) = 1 -> v = sqrt(2/3); tf = v/1 + v/0.5 = 3 sqrt(2/3) = sqrt(6).
+    p = Plant(J1=1.0, J2=1.0, k=1.0, fc=1.0, fs=1.0)
+    assert rigid_body_min_time(p, 3.0, 1.0) == pytest.approx(math.sqrt(6.0), rel=1e-14)
+    # Table 1 by the same kinematics: peak speed from the distance, then the two phase times.
+    Jt = TABLE1.J1 + TABLE1.J2
+    a, dcc = (UMAX - TABLE1.fc) / Jt, TABLE1.fc / Jt
+    v = math.sqrt(2 * XF / (1 / a + 1 / dcc))
+    assert rigid_body_min_time(TABLE1, UMAX, XF) == pytest.approx(v / a + v / dcc, rel=1e-13)
+
+
+@pytest.mark.parametrize("umax,xf", [(0.4, 1.0), (0.6, 0.5), (1.2, 2.0)])
+def test_rigid_body_bound_is_a_lower_bound(umax, xf):
+    s = spec("nonrobust", umax=umax, xf=xf)
+    d = design(TABLE1, s)
+    tb = rigid_body_min_time(TABLE1, umax, xf)
+    assert d.tf >= tb
+    # the largest N strictly below the bound is infeasible in the LP as well
+    assert not sparse_feasible(TABLE1, s, math.ceil(tb / DT) - 1)
+
+
+@pytest.mark.parametrize("k", [1e3, 1e4])
+def test_stiff_spring_approaches_rigid_body_bound(k):
+    p = replace(TABLE1, k=k)
+    d = design(p, spec("nonrobust"))
+    n_rb = math.ceil(rigid_body_min_time(p, UMAX, XF) / DT)
+    assert n_rb <= d.N <= n_rb + 3
+    # at the Table 1 stiffness it is clearly slower
+    assert design(TABLE1, spec("nonrobust")).N >= n_rb + 5
+
+
+# --------------------------------------------------- 6. analytic minimum of w1 between samples
+
+
+@pytest.mark.parametrize("variant", ["nonrobust", "robust"])
+def test_min_w1_between_samples_matches_dense_grid_spring_torque(designs, variant):
+    """The spring_torque designs dip below zero between samples: an interior minimum."""
+    d = designs[(variant, "spring_torque")]
+    w_min, t_min = min_w1_between_samples(TABLE1, d.u, d.states, DT)
+    t, w = dense_w1(TABLE1, d.u, d.states, DT)
+    w = w.ravel()[:-1]  # drop t = tf
+    t = t.ravel()[:-1]
+    i = int(np.argmin(w))
+    assert w_min <= w[i] + 1e-12  # analytic minimum is at or below every grid value
+    assert w_min == pytest.approx(w[i], abs=1e-7)
+    assert t_min == pytest.approx(t[i], abs=2 * DT / 2000)
+    assert w_min < 0 and 0 < t_min < d.tf
+    v = d.validation()
+    assert v["reverses_between_samples"] is True
+    assert v["min_w1_between"] == w_min
+
+
+@pytest.mark.parametrize("variant", ["nonrobust", "robust"])
+def test_min_w1_between_samples_velocity_margin_no_reversal(designs, variant):
+    """EXPOSES BUG (expected to fail): on the velocity_margin designs w1 > 0 on all of (0, tf)
+    (dense grid), yet min_w1_between_samples returns a rounding-level negative value
+    (~ -5e-13) AT t = tf, and validation() flags reverses_between_samples = True.
+
+    Cause: intervals without an interior root get the placeholder tau = dt; in the last
+    interval that placeholder is t = tf, but only the explicit end column values[-1, -1] is
+    set to inf, so w1(tf) ~ 0 (terminal residual) still wins.
+    """
+    d = designs[(variant, "velocity_margin")]
+    t, w = dense_w1(TABLE1, d.u, d.states, DT)
+    interior = w.ravel()[:-1]
+    assert interior.min() > 0  # premise: no reversal anywhere on (0, tf)
+    w_min, t_min = min_w1_between_samples(TABLE1, d.u, d.states, DT)
+    assert t_min < d.tf - 1e-12, f"minimum reported at t = tf ({t_min}), which the function excludes"
+    assert w_min > 0
+    assert d.validation()["reverses_between_samples"] is False
+
+
+def test_min_w1_between_samples_hand_profile_reversal():
+    """Coarse dt = 50 ms, u = [0.6, 0.4, 0.6]: w1 > 0 at every sample but < 0 in between."""
+    dt = 0.05
+    u = np.array([0.6, 0.4, 0.6])
+    x = own_states(TABLE1, u, dt, robust=False)
+    assert x[1:, 2].min() > 0.5  # positive at all samples
+    t, w = dense_w1(TABLE1, u, x, dt)
+    w, t = w.ravel()[:-1], t.ravel()[:-1]
+    i = int(np.argmin(w))
+    assert w[i] < -0.05  # a genuine dip between samples
+    w_min, t_min = min_w1_between_samples(TABLE1, u, x, dt)
+    assert w_min == pytest.approx(w[i], abs=1e-6)
+    assert t_min == pytest.approx(t[i], abs=2 * dt / 2000)
+    assert 2 * dt < t_min < 3 * dt
+    # the reported value is w1 at the reported time (own flow from the sample before)
+    j = int(t_min // dt)
+    A, B = own_matrices(TABLE1, False)
+    M = np.zeros((5, 5))
+    M[:4, :4], M[:4, 4] = A, B
+    E = expm(M * (t_min - j * dt))
+    assert (E[2, :4] @ x[j] + E[2, 4] * (u[j] - TABLE1.fc)) == pytest.approx(w_min, abs=1e-12)
+    # the 6-state layout gives the same answer
+    x6 = own_states(TABLE1, u, dt, robust=True)
+    w6, t6 = min_w1_between_samples(TABLE1, u, x6, dt)
+    assert w6 == pytest.approx(w_min, abs=1e-12) and t6 == pytest.approx(t_min, abs=1e-12)
+
+
+# ------------------------------------------------------------------ 7. secondary objective
+
+
+@pytest.mark.parametrize("variant", ["nonrobust", "robust"])
+def test_secondary_objectives_trade_off(designs, variant):
+    vm, st = designs[(variant, "velocity_margin")], designs[(variant, "spring_torque")]
+    robust = variant == "robust"
+    ii = idx(robust)
+    xs = {name: own_states(TABLE1, d.u, DT, robust) for name, d in (("vm", vm), ("st", st))}
+    margin = {n: x[1:-1, ii["w1"]].min() for n, x in xs.items()}
+    torque = {n: TABLE1.k * np.abs(x[:, ii["th1"]] - x[:, ii["th2"]]).max() for n, x in xs.items()}
+    assert margin["vm"] >= margin["st"] - 1e-9
+    assert torque["st"] <= torque["vm"] + 1e-9
+    # and strictly: the two objectives pick different profiles
+    assert margin["vm"] > margin["st"] + 1e-3
+    assert torque["st"] < torque["vm"] - 1e-3
+    # the spring_torque design sits on the velocity floor; objective values are reported
+    assert margin["st"] == pytest.approx(EPS, abs=1e-6)
+    assert st.objective_value == pytest.approx(torque["st"], rel=1e-6)
+    assert vm.objective_value == pytest.approx(margin["vm"] * DT, rel=1e-6)
+
+
+# ------------------------------------------------------------------------- 8. determinism
+
+
+def test_design_is_deterministic():
+    a = design(TABLE1, spec("robust", objective="spring_torque"))
+    b = design(TABLE1, spec("robust", objective="spring_torque"))
+    assert a.u.tobytes() == b.u.tobytes()
+    assert a.trail == b.trail
+
+
+# -------------------------------------------------------------------------------- 9. errors
+
+
+@pytest.mark.parametrize(
+    "changes,field",
+    [
+        (dict(umax=TABLE1.fs + EPS), "design.umax"),
+        (dict(umax=0.2), "design.umax"),
+        (dict(umax=3.8e-3), "design.umax"),
+        (dict(dt=0.0), "design.dt"),
+        (dict(dt=-0.005), "design.dt"),
+        (dict(dt=float("nan")), "design.dt"),
+        (dict(xf=0.0), "design.xf"),
+        (dict(xf=-1.0), "design.xf"),
+        (dict(epsilon=0.0), "design.epsilon"),
+        (dict(epsilon=-1e-3), "design.epsilon"),
+        (dict(variant="flexible"), "design.variant"),
+        (dict(objective="least_impulse"), "design.objective"),
+        (dict(max_tf=0.0), "design.max_tf"),
+    ],
+)
+def test_design_spec_errors(changes, field):
+    with pytest.raises(Rest2restError, match=field.replace(".", r"\.")):
+        design(TABLE1, spec(**changes))
+
+
+@pytest.mark.parametrize("max_tf", [0.3, 0.5, 0.56])
+def test_max_tf_too_small_is_no_feasible(max_tf):
+    # 0.3, 0.5: below the rigid-body bound 0.531 s; 0.56: above it but below the LP minimum 0.575 s
+    with pytest.raises(Rest2restError, match="no feasible") as info:
+        design(TABLE1, spec("nonrobust", max_tf=max_tf))
+    assert "max_tf" in str(info.value)
+
+
+def test_max_tf_exactly_at_minimum_is_feasible():
+    """EXPOSES BUG (expected to fail): the nonrobust minimum is N = 115 (tf = 0.575 s).  With
+    max_tf = 0.5775 s (cap N = 115) design() raises "no feasible" although N = 115 is feasible.
+
+    Cause: bracket_search's gallop tests 107, 108 -> 110, 112 -> 116, 120; all points of the
+    next round exceed the cap, so they are filtered out and the search returns None without
+    ever testing the cap itself.
+    """
+    assert sparse_feasible(TABLE1, spec("nonrobust"), 115)
+    d = design(TABLE1, spec("nonrobust", max_tf=0.5775))
+    assert d.N == 115
+
+
+@pytest.mark.parametrize(
+    "changes,field",
+    [
+        (dict(J1=0.0), "plant.J1"),
+        (dict(J1=-0.002), "plant.J1"),
+        (dict(J2=0.0), "plant.J2"),
+        (dict(k=0.0), "plant.k"),
+        (dict(k=-1.0), "plant.k"),
+        (dict(fs=0.1), "plant.fs"),  # fs < fc
+        (dict(fc=-0.1), "plant.fc"),
+        (dict(J1=float("nan")), "plant.J1"),
+        (dict(k=float("nan")), "plant.k"),
+        (dict(fs=float("inf")), "plant.fs"),
+        (dict(beta=float("nan")), "plant.beta"),
+        (dict(J2="0.01"), "plant.J2"),
+    ],
+)
+def test_plant_errors(changes, field):
+    values = TABLE1.as_dict()
+    values.update(changes)
+    with pytest.raises(Rest2restError, match=field.replace(".", r"\.")):
+        Plant(**values)
+
+
+# --------------------------------------------------------------- 10. bracket search (no LP)
+
+
+def threshold_predicate(t: int, calls: list[int]):
+    def feasible(n: int) -> bool:
+        calls.append(n)
+        return n >= t
+
+    return feasible
+
+
+def check_trail(trail, lo, cap, t):
+    for n, ok in trail:
+        assert lo < n <= cap
+        assert ok == (n >= t)
+
+
+@pytest.mark.parametrize("lo", [0, 7, 106])
+def test_bracket_search_finds_threshold(lo):
+    """Caps far above the threshold; with and without a guess (guess in (lo, cap])."""
+    cap = lo + 5000
+    for t in range(lo + 1, lo + 80):
+        for guess in [None, lo + 1, lo + 2, t - 3, t - 1, t, t + 1, t + 4, t + 37, 2 * t + 3]:
+            if guess is not None and not (lo < guess <= cap):
+                continue
+            calls: list[int] = []
+            N, trail = bracket_search(threshold_predicate(t, calls), lo, cap, guess)
+            assert N == t, (t, guess)
+            check_trail(trail, lo, cap, t)
+            assert sorted(calls) == sorted(n for n, _ in trail)
+            if t - 1 > lo:
+                assert (t - 1, False) in trail
+            assert (t, True) in trail
+            assert len(trail) <= 4 * math.log2(t - lo + 2) + 4  # logarithmic, not a linear scan
+
+
+def test_bracket_search_none_when_infeasible_up_to_cap():
+    for lo in (0, 10):
+        for cap in range(lo + 1, lo + 60):
+            for t in (cap + 1, cap + 10, 10**9):
+                calls: list[int] = []
+                N, trail = bracket_search(threshold_predicate(t, calls), lo, cap, None)
+                assert N is None
+                assert all(n <= cap for n in calls)
+                assert all(ok is False for _, ok in trail)
+
+
+def test_bracket_search_threshold_near_cap():
+    """EXPOSES BUG (expected to fail): a threshold t <= cap is always found.  Fails e.g. for
+    lo = 0, cap = 5, t = 5: the gallop tests 1, 2 then 4 (6 is over the cap), then 8, 12 are
+    both over the cap, the round is empty and None is returned; 5 is never tested.
+    """
+    failures = []
+    for lo in (0, 7, 106):
+        for t in range(lo + 1, lo + 70):
+            for cap in range(t, t + 12):
+                for guess in (None, t, t + 1):
+                    if guess is not None and guess > cap:
+                        continue
+                    N, trail = bracket_search(threshold_predicate(t, []), lo, cap, guess)
+                    check_trail(trail, lo, cap, t)
+                    if N != t:
+                        failures.append((lo, t, cap, guess, N))
+    assert not failures, f"{len(failures)} cases return a wrong N, e.g. (lo, t, cap, guess, N) = {failures[:5]}"
+
+
+def test_bracket_search_guess_outside_range():
+    """EXPOSES BUG (expected to fail; robustness): a guess above the cap or at/below lo makes
+    the first round empty and bracket_search returns (None, ()) without testing anything,
+    although feasible N exist in (lo, cap].  design() itself only passes guesses within range.
+    """
+    assert bracket_search(lambda n: n >= 5, 0, 10, guess=20)[0] == 5
+    assert bracket_search(lambda n: n >= 5, 3, 10, guess=3)[0] == 5
+
+
+def test_plain_bisection_synthetic():
+    for t in range(1, 200):
+        N, solves = plain_bisection(lambda n: n >= t, 0, 256)
+        assert N == t
+        assert solves <= 8

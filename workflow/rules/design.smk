@@ -1,0 +1,45 @@
+wildcard_constraints:
+    variant="nonrobust|robust",
+
+
+rule design:
+    input:
+        plant="results/plant/nominal.parquet",
+    output:
+        design="results/design/{variant}.parquet",
+    params:
+        dt=config["design"]["dt"],
+        umax=config["design"]["umax"],
+        xf=config["design"]["xf"],
+        epsilon=config["design"]["epsilon"],
+        objective=config["design"]["objective"],
+        max_tf=config["design"]["max_tf"],
+    log:
+        "logs/design/{variant}.log",
+    benchmark:
+        "benchmarks/design/{variant}.tsv"
+    conda:
+        "../envs/rest2rest.yaml"
+    shell:
+        "rest2rest design --plant {input.plant} --variant {wildcards.variant} --dt {params.dt}"
+        " --umax {params.umax} --xf {params.xf} --epsilon {params.epsilon}"
+        " --objective {params.objective} --max-tf {params.max_tf} --out {output.design} > {log} 2>&1"
+
+
+rule input_profiles_figure:
+    input:
+        designs=expand("results/design/{variant}.parquet", variant=VARIANTS),
+    output:
+        figure=report(
+            "reports/figures/input_profiles.png",
+            caption="../report/input_profiles.rst",
+            category="Design",
+        ),
+    log:
+        "logs/figures/input_profiles.log",
+    benchmark:
+        "benchmarks/figures/input_profiles.tsv"
+    conda:
+        "../envs/rest2rest.yaml"
+    shell:
+        "rest2rest plot-profiles --designs {input.designs} --out {output.figure} > {log} 2>&1"
