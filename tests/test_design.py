@@ -262,10 +262,11 @@ def test_sparse_and_condensed_agree(designs, variant):
 
 def test_sparse_and_condensed_agree_other_spec():
     """Different Umax / xf / eps so the agreement is not tuned to the default case."""
-    s = spec("robust", umax=0.9, xf=0.5, epsilon=0.01)
-    results = [(n, sparse_feasible(TABLE1, s, n), condensed_feasible(TABLE1, s, n)) for n in range(60, 100, 3)]
-    assert all(a == b for _, a, b in results), results
-    assert any(a for _, a, _ in results) and not all(a for _, a, _ in results)
+    for variant, n_min in (("nonrobust", 88), ("robust", 101)):  # minima seen at this spec
+        s = spec(variant, umax=0.9, xf=0.5, epsilon=0.01)
+        results = [(n, sparse_feasible(TABLE1, s, n), condensed_feasible(TABLE1, s, n)) for n in range(n_min - 5, n_min + 6)]
+        assert all(a == b for _, a, b in results), results
+        assert [n for n, a, _ in results if a][0] == n_min, results
 
 
 # -------------------------------------------------------------------- 5. rigid-body bound
@@ -326,13 +327,11 @@ def test_min_w1_between_samples_matches_dense_grid_spring_torque(designs, varian
 
 @pytest.mark.parametrize("variant", ["nonrobust", "robust"])
 def test_min_w1_between_samples_velocity_margin_no_reversal(designs, variant):
-    """EXPOSES BUG (expected to fail): on the velocity_margin designs w1 > 0 on all of (0, tf)
-    (dense grid), yet min_w1_between_samples returns a rounding-level negative value
-    (~ -5e-13) AT t = tf, and validation() flags reverses_between_samples = True.
-
-    Cause: intervals without an interior root get the placeholder tau = dt; in the last
-    interval that placeholder is t = tf, but only the explicit end column values[-1, -1] is
-    set to inf, so w1(tf) ~ 0 (terminal residual) still wins.
+    """Regression: on the velocity_margin designs w1 > 0 on all of (0, tf) (dense grid).  An
+    earlier design.py returned a rounding-level negative value (~ -5e-13) AT t = tf and flagged
+    reverses_between_samples = True: intervals without an interior root got the placeholder
+    tau = dt, which in the last interval is t = tf, and only values[-1, -1] was excluded.
+    The minimum must be interior, positive and equal to the dense-grid minimum.
     """
     d = designs[(variant, "velocity_margin")]
     t, w = dense_w1(TABLE1, d.u, d.states, DT)
@@ -341,6 +340,15 @@ def test_min_w1_between_samples_velocity_margin_no_reversal(designs, variant):
     w_min, t_min = min_w1_between_samples(TABLE1, d.u, d.states, DT)
     assert t_min < d.tf - 1e-12, f"minimum reported at t = tf ({t_min}), which the function excludes"
     assert w_min > 0
+    # w1 -> 0 at both ends, so compare with the grid away from the first and last intervals:
+    # the analytic minimum can be no larger, and equals it when it lies in that window.
+    tt = t.ravel()[:-1]
+    middle = (tt > DT) & (tt < d.tf - DT)
+    assert w_min <= interior[middle].min() + 1e-12
+    assert DT < t_min < d.tf - DT  # seen: 0.1725 s (nonrobust), 0.2375 s (robust)
+    i = int(np.argmin(np.where(middle, interior, np.inf)))
+    assert w_min == pytest.approx(interior[i], abs=1e-7)
+    assert t_min == pytest.approx(tt[i], abs=2 * DT / 2000)
     assert d.validation()["reverses_between_samples"] is False
 
 
@@ -507,7 +515,9 @@ def test_bracket_search_finds_threshold(lo):
             if t - 1 > lo:
                 assert (t - 1, False) in trail
             assert (t, True) in trail
-            assert len(trail) <= 4 * math.log2(t - lo + 2) + 4  # logarithmic, not a linear scan
+            # logarithmic in the distance searched, not a linear scan
+            span = (t - lo) if guess is None else abs(guess - t) + 1
+            assert len(trail) <= 4 * math.log2(span + 2) + 4, (t, guess, trail)
 
 
 def test_bracket_search_none_when_infeasible_up_to_cap():

@@ -354,10 +354,10 @@ def bracket_search(
     step = 1
     points = [lo + 1, lo + 2] if guess is None else [guess - 1, guess]
     with ThreadPoolExecutor(workers) as pool:
-        while True:
-            points = sorted({p for p in points if lo < p <= cap and (hi is None or p < hi)})
-            if not points:
-                return hi, tuple(trail)
+        while (lo < cap) if hi is None else (hi - lo > 1):
+            # Clamp into the open bracket: a gallop past the cap tests the cap itself.
+            top = cap if hi is None else hi - 1
+            points = sorted({min(max(p, lo + 1), top) for p in points})
             results = list(zip(points, pool.map(feasible, points)))
             trail += results
             hi = min([p for p, ok in results if ok] + ([hi] if hi is not None else []), default=None)
@@ -369,6 +369,7 @@ def bracket_search(
                 points = [hi - step * (i + 1) for i in range(workers)]
             else:
                 points = [lo + (hi - lo) * (i + 1) // (workers + 1) for i in range(workers)]
+    return hi, tuple(trail)
 
 
 def lower_bound_samples(plant: Plant, spec: DesignSpec) -> int:

@@ -50,17 +50,23 @@ class Plant:
             raise Rest2restError(f"plant.fs: static friction {self.fs} must be >= Coulomb friction fc = {self.fc}")
 
     @classmethod
-    def from_mapping(cls, values: dict, source: str = "plant") -> "Plant":
-        """Build from a mapping with exactly the keys J1, J2, k, fc, fs, beta."""
-        if not isinstance(values, dict):
-            raise Rest2restError(f"{source}: expected a mapping of {', '.join(PARAMETERS)}")
-        missing = [p for p in PARAMETERS if p not in values]
-        extra = sorted(set(values) - set(PARAMETERS))
-        if missing:
-            raise Rest2restError(f"{source}: missing key(s) {', '.join(missing)}")
-        if extra:
-            raise Rest2restError(f"{source}: unknown key(s) {', '.join(map(str, extra))}")
-        return cls(**{p: values[p] for p in PARAMETERS})
+    def from_mapping(cls, values: dict, source: str | None = None) -> "Plant":
+        """Build from a mapping with exactly the keys J1, J2, k, fc, fs, beta.
+
+        Errors are prefixed with source (e.g. the file name) when given.
+        """
+        try:
+            if not isinstance(values, dict):
+                raise Rest2restError(f"expected a mapping of {', '.join(PARAMETERS)}")
+            missing = [p for p in PARAMETERS if p not in values]
+            extra = sorted(map(str, set(values) - set(PARAMETERS)))
+            if missing:
+                raise Rest2restError(f"plant: missing key(s) {', '.join(missing)}")
+            if extra:
+                raise Rest2restError(f"plant: unknown key(s) {', '.join(extra)}")
+            return cls(**{p: values[p] for p in PARAMETERS})
+        except Rest2restError as exc:
+            raise Rest2restError(f"{source}: {exc}" if source else str(exc)) from None
 
     def as_dict(self) -> dict[str, float]:
         return {key: float(value) for key, value in asdict(self).items()}

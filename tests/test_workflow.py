@@ -1,0 +1,98 @@
+"""The Snakemake pipeline end to end on the default config, in a temporary copy."""
+
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+from rest2rest import artefacts
+
+ROOT = Path(__file__).resolve().parents[1]
+ENV = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}
+
+
+def snakemake(workdir: Path, *args: str) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [str(Path(sys.executable).parent / "snakemake"), *args],
+        cwd=workdir,
+        env=ENV,
+        capture_output=True,
+        text=True,
+    )
+
+
+@pytest.fixture(scope="module")
+def workflow_copy(tmp_path_factory) -> Path:
+    """The workflow files only, as a user's fresh clone has them."""
+    root = tmp_path_factory.mktemp("pipeline")
+    for item in ("Snakefile", "workflow", "config", "profiles"):
+        source = ROOT / item
+        (shutil.copytree if source.is_dir() else shutil.copy)(source, root / item)
+    return root
+
+
+@pytest.fixture(scope="module")
+def full_run(workflow_copy) -> Path:
+    proc = snakemake(workflow_copy, "--cores", "2")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return workflow_copy
+
+
+def test_full_run_gives_both_designs_and_the_figure(full_run):
+    config = yaml.safe_load((full_run / "config/config.yaml").read_text())
+    for variant in config["design"]["variants"]:
+        art = artefacts.read(full_run / f"results/design/{variant}.parquet", "design")
+        assert art.meta["variant"] == variant and art.meta["status"] == "Optimal"
+        assert art.meta["umax"] == config["design"]["umax"] and art.meta["dt"] == config["design"]["dt"]
+        assert art.meta["plant"]["k"] == config["plant"]["k"]
+        assert art.meta["terminal_position_residual"] < 1e-7
+        assert [n - 1 for n, ok in art.meta["search_trail"] if not ok].count(art.meta["N"] - 2) == 1
+    assert (full_run / "reports/figures/input_profiles.png").stat().st_size > 10_000
+    for log in ("logs/plant/nominal.log", "logs/design/robust.log", "benchmarks/design/robust.tsv"):
+        assert (full_run / log).exists()
+
+
+def test_second_run_does_nothing(full_run):
+    proc = snakemake(full_run, "--cores", "2")
+    assert proc.returncode == 0
+    assert "Nothing to be done" in proc.stdout + proc.stderr
+
+
+def test_changing_umax_reruns_designs_and_dependents_only(full_run, tmp_path):
+    override = tmp_path / "umax.yaml"
+    override.write_text("design:\n  umax: 0.5\n")
+    dry = snakemake(full_run, "-n", "--configfile", "config/config.yaml", str(override))
+    assert dry.returncode == 0, dry.stderr
+    jobs = {line.split()[0]: int(line.split()[1]) for line in _job_table(dry.stdout + dry.stderr)}
+    assert jobs == {"all": 1, "design": 2, "input_profiles_figure": 1}
+    assert snakemake(full_run, "--cores", "2", "--configfile", "config/config.yaml", str(override)).returncode == 0
+    assert artefacts.read(full_run / "results/design/nonrobust.parquet").meta["umax"] == 0.5
+
+
+def _job_table(text: str) -> list[str]:
+    lines = text.splitlines()
+    start = next(i for i, line in enumerate(lines) if line.startswith("job") and "count" in line)
+    rows = []
+    for line in lines[start + 2 :]:
+        if not line.strip() or line.startswith("total"):
+            break
+        rows.append(line)
+    return rows
+
+
+def test_bad_config_is_one_line_error_and_runs_nothing(workflow_copy, tmp_path):
+    override = tmp_path / "bad.yaml"
+    override.write_text("design:\n  dt: -0.005\n")
+    proc = snakemake(workflow_copy, "-n", "--configfile", "config/config.yaml", str(override))
+    assert proc.returncode != 0
+    assert proc.stderr.strip().splitlines()[-1] == "rest2rest: config: design.dt: -0.005 is less than or equal to the minimum of 0"
+    assert "Traceback" not in proc.stderr
+
+
+def test_lint_is_clean(workflow_copy):
+    proc = snakemake(workflow_copy, "--lint")
+    assert "Congratulations, your workflow is in a good condition!" in proc.stdout + proc.stderr
