@@ -4,8 +4,6 @@ re-derived from method.md, sampled with scipy's expm / quad_vec / solve_ivp, sta
 with an own recursion, the sensitivity model is checked by finite differences in k, feasibility
 is cross-checked between the banded HiGHS LP and the paper's condensed LP (scipy linprog), and
 the between-sample velocity minimum against a dense grid.
-
-Tests marked "EXPOSES BUG" are expected to fail on the current code; see their docstrings.
 """
 
 from __future__ import annotations
@@ -446,13 +444,8 @@ def test_max_tf_too_small_is_no_feasible(max_tf):
 
 
 def test_max_tf_exactly_at_minimum_is_feasible():
-    """EXPOSES BUG (expected to fail): the nonrobust minimum is N = 115 (tf = 0.575 s).  With
-    max_tf = 0.5775 s (cap N = 115) design() raises "no feasible" although N = 115 is feasible.
-
-    Cause: bracket_search's gallop tests 107, 108 -> 110, 112 -> 116, 120; all points of the
-    next round exceed the cap, so they are filtered out and the search returns None without
-    ever testing the cap itself.
-    """
+    """A cap exactly at the minimum (N = 115, tf = 0.575 s) still finds it (regression: the
+    gallop once overshot the cap and returned "no feasible" without testing the cap)."""
     assert sparse_feasible(TABLE1, spec("nonrobust"), 115)
     d = design(TABLE1, spec("nonrobust", max_tf=0.5775))
     assert d.N == 115
@@ -499,16 +492,19 @@ def check_trail(trail, lo, cap, t):
         assert ok == (n >= t)
 
 
+def first_round(guess):
+    """The first probes min_samples uses around a guide's guess (None: no guide)."""
+    return None if guess is None else [guess - 4, guess - 2]
+
+
 @pytest.mark.parametrize("lo", [0, 7, 106])
 def test_bracket_search_finds_threshold(lo):
-    """Caps far above the threshold; with and without a guess (guess in (lo, cap])."""
+    """Caps far above the threshold; with and without first probes around a guess."""
     cap = lo + 5000
     for t in range(lo + 1, lo + 80):
         for guess in [None, lo + 1, lo + 2, t - 3, t - 1, t, t + 1, t + 4, t + 37, 2 * t + 3]:
-            if guess is not None and not (lo < guess <= cap):
-                continue
             calls: list[int] = []
-            N, trail = bracket_search(threshold_predicate(t, calls), lo, cap, guess)
+            N, trail = bracket_search(threshold_predicate(t, calls), lo, cap, first_round(guess))
             assert N == t, (t, guess)
             check_trail(trail, lo, cap, t)
             assert sorted(calls) == sorted(n for n, _ in trail)
@@ -532,31 +528,24 @@ def test_bracket_search_none_when_infeasible_up_to_cap():
 
 
 def test_bracket_search_threshold_near_cap():
-    """EXPOSES BUG (expected to fail): a threshold t <= cap is always found.  Fails e.g. for
-    lo = 0, cap = 5, t = 5: the gallop tests 1, 2 then 4 (6 is over the cap), then 8, 12 are
-    both over the cap, the round is empty and None is returned; 5 is never tested.
-    """
+    """A threshold t <= cap is always found, even when the gallop overshoots the cap
+    (regression: lo = 0, cap = 5, t = 5 once returned None without testing 5)."""
     failures = []
     for lo in (0, 7, 106):
         for t in range(lo + 1, lo + 70):
             for cap in range(t, t + 12):
                 for guess in (None, t, t + 1):
-                    if guess is not None and guess > cap:
-                        continue
-                    N, trail = bracket_search(threshold_predicate(t, []), lo, cap, guess)
+                    N, trail = bracket_search(threshold_predicate(t, []), lo, cap, first_round(guess))
                     check_trail(trail, lo, cap, t)
                     if N != t:
                         failures.append((lo, t, cap, guess, N))
     assert not failures, f"{len(failures)} cases return a wrong N, e.g. (lo, t, cap, guess, N) = {failures[:5]}"
 
 
-def test_bracket_search_guess_outside_range():
-    """EXPOSES BUG (expected to fail; robustness): a guess above the cap or at/below lo makes
-    the first round empty and bracket_search returns (None, ()) without testing anything,
-    although feasible N exist in (lo, cap].  design() itself only passes guesses within range.
-    """
-    assert bracket_search(lambda n: n >= 5, 0, 10, guess=20)[0] == 5
-    assert bracket_search(lambda n: n >= 5, 3, 10, guess=3)[0] == 5
+def test_bracket_search_first_probes_outside_range_are_clamped():
+    """First probes above the cap or at/below lo still find the threshold."""
+    assert bracket_search(lambda n: n >= 5, 0, 10, first=[20, 30])[0] == 5
+    assert bracket_search(lambda n: n >= 5, 3, 10, first=[1, 3])[0] == 5
 
 
 def test_plain_bisection_synthetic():

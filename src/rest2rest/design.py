@@ -15,7 +15,7 @@ parameters) is kept in `condensed_lp` as the benchmark baseline.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass, replace
 from importlib.metadata import version
@@ -24,6 +24,7 @@ import highspy
 import numpy as np
 import pandas as pd
 import scipy.sparse as sp
+from scipy.linalg import block_diag
 from scipy.optimize import linprog
 
 from .errors import Rest2restError
@@ -36,10 +37,12 @@ OBJECTIVES = ("velocity_margin", "spring_torque")
 # At fine dt the search is guided by the minimum at GUIDE_FACTOR times dt, recursively,
 # down to about _GUIDE_SAMPLES samples.
 GUIDE_FACTOR = 5
-_GUIDE_SAMPLES = 200
+_GUIDE_SAMPLES = 60
 # A dip of w1 below -(REVERSAL_TOL + |w1(tf)|), rad/s, counts as disk 1 reversing; smaller
 # dips are the LP's round-off.
 REVERSAL_TOL = 1e-9
+# Relative size below which a transformed LP coefficient is round-off of an exact zero.
+_ROUND_OFF = 1e-13
 # Largest total terminal violation (scaled states, rad) of a phase-1 LP counted as feasible.
 FEASIBILITY_TOL = 1e-9
 
@@ -213,20 +216,24 @@ def _w1_index(n: int) -> int:
     return _design_state_indices(n)[2]
 
 
-def lp_scaling(plant: Plant, spec: DesignSpec) -> np.ndarray:
-    """Diagonal T of the LP's scaled states z = T x: rates times dt, sensitivities times k.
+def lp_coordinates(plant: Plant, spec: DesignSpec) -> np.ndarray:
+    """M of the LP's states z = M x: modal, then scaled.
 
-    Rates become increments per sample and s2 becomes d th2 / d ln k, so the coupling
-    blocks of the dynamics rows are O(1) and HiGHS's interior point stays accurate near
-    the minimal N, where unscaled rows stall it.
+    The centre-of-mass angle thc = (J1 th1 + J2 th2)/Jt and the spring twist r = th1 - th2
+    split the design model into a double integrator and an oscillator (plus, for robust,
+    the sensitivity driven by r), so the sampled transition matrix is block sparse.  Rates
+    are scaled by dt (increments per sample) and s2 by k (d th2 / d ln k): every state is
+    O(1) rad and HiGHS's interior point stays accurate near the minimal N.
     """
+    Jt = plant.J1 + plant.J2
+    modal = np.array([[plant.J1 / Jt, plant.J2 / Jt], [1.0, -1.0]])
     if spec.variant == "robust":
-        return np.array([1.0, 1.0, plant.k, spec.dt, spec.dt, plant.k * spec.dt])
-    return np.array([1.0, 1.0, spec.dt, spec.dt])
+        return block_diag(modal, [[plant.k]], modal * spec.dt, [[plant.k * spec.dt]])
+    return block_diag(modal, modal * spec.dt)
 
 
 def sparse_lp(plant: Plant, spec: DesignSpec, N: int, objective: bool) -> highspy.HighsLp:
-    """The banded LP in v(j) = u(j) - fc and z(j+1) = T x(j+1), columns [v(j), z(j+1)] per sample.
+    """The banded LP in v(j) = u(j) - fc and z(j+1) = M x(j+1), columns [v(j), z(j+1)] per sample.
 
     With objective=False it is the phase-1 problem: the terminal rows are elastic (slack
     columns s+ - s-) and the cost is the total terminal violation, so the LP is always
@@ -237,67 +244,75 @@ def sparse_lp(plant: Plant, spec: DesignSpec, N: int, objective: bool) -> highsp
     spring_torque minimises m >= |k (th1 - th2)| at every sample.
     """
     Ad, Bd, target = sampled_model(plant, spec)
-    T = lp_scaling(plant, spec)
-    Ad, Bd, target = T[:, None] * Ad / T[None, :], T * Bd, T * target
+    M = lp_coordinates(plant, spec)
+    M_inv = np.linalg.inv(M)
+    Az, Bz, target = M @ Ad @ M_inv, M @ Bd, M @ target
+    Az[np.abs(Az) < _ROUND_OFF] = 0.0  # the modal blocks' exact zeros, up to round-off
     n = Ad.shape[0]
     w = n + 1
     eps, inf, fc = spec.epsilon, highspy.kHighsInf, plant.fc
     ncol = N * w + (1 if objective else 2 * n)
+    z_col = np.arange(N)[:, None] * w + 1 + np.arange(n)  # z(j+1) of block j
 
     lower = np.full(ncol, -inf)
     upper = np.full(ncol, inf)
     v_cols = np.arange(N) * w
     lower[v_cols], upper[v_cols] = -fc, spec.umax - fc
     lower[0] = plant.fs + eps - fc
-    w1_cols = v_cols[:-1] + 1 + _w1_index(n)  # w1 of x(2..N)
-    lower[w1_cols] = eps * spec.dt
-    final = (N - 1) * w + 1 + np.arange(n)
-    lower[final] = upper[final] = target
+    lower[z_col[-1]] = upper[z_col[-1]] = target
 
-    # Dynamics rows j: z(j+1) - Ad z(j) - Bd v(j) = 0 (x(1) = 0 drops the Ad term at j = 1).
-    j = np.arange(N)[:, None]
-    r = j * n + np.arange(n)  # (N, n) row of state i in block j
-    z_next = j * w + 1 + np.arange(n)
-    coupling = (slice(1, None), Ellipsis)
-    rows = [r, r, np.repeat(r[coupling], n, axis=1)]
-    cols = [z_next, np.broadcast_to(j * w, (N, n)), np.tile(z_next[:-1], n)]
-    vals = [np.ones((N, n)), np.broadcast_to(-Bd, (N, n)), np.broadcast_to(-Ad.ravel(), (N - 1, n * n))]
+    # Dynamics rows j: z(j+1) - Az z(j) - Bz v(j) = 0 (x(1) = 0 drops the Az term at j = 1).
+    i, l = np.nonzero(Az)
+    block = np.arange(N)[:, None]
+    rows = [block * n + np.arange(n), block * n + np.arange(n), block[1:] * n + i]
+    cols = [z_col, np.broadcast_to(block * w, (N, n)), z_col[:-1][:, l]]
+    vals = [np.ones((N, n)), np.broadcast_to(-Bz, (N, n)), np.broadcast_to(-Az[i, l], (N - 1, len(i)))]
     rows, cols, vals = ([a.ravel() for a in group] for group in (rows, cols, vals))
-    row_lower = [0.0] * (N * n)
-    row_upper = [0.0] * (N * n)
+    row_lower, row_upper = [np.zeros(N * n)], [np.zeros(N * n)]
+
+    def functional_rows(c: np.ndarray, blocks: np.ndarray, extra_col: int | None, lo: float, hi: float):
+        """Rows lo <= (c x(j+1)) [- m] <= hi for the given blocks, c in physical state units."""
+        coef = c @ M_inv
+        (nz,) = np.nonzero(np.abs(coef) > _ROUND_OFF * np.abs(coef).max())
+        first = sum(len(r) for r in row_lower)
+        r = first + np.arange(len(blocks))
+        rows.append(np.repeat(r, len(nz)))
+        cols.append(z_col[blocks][:, nz].ravel())
+        vals.append(np.tile(coef[nz], len(blocks)))
+        if extra_col is not None:
+            rows.append(r)
+            cols.append(np.full(len(blocks), extra_col))
+            vals.append(-np.ones(len(blocks)))
+        row_lower.append(np.full(len(blocks), lo))
+        row_upper.append(np.full(len(blocks), hi))
+
+    w1 = np.zeros(n)
+    w1[_w1_index(n)] = spec.dt  # w1 dt: rad per sample, the scale of the scaled rates
+    twist = np.zeros(n)
+    twist[:2] = plant.k, -plant.k  # spring torque k (th1 - th2), N m
+    inner = np.arange(N - 1)  # x(2..N)
     cost = np.zeros(ncol)
     sense = highspy.ObjSense.kMinimize
-
     if not objective:
+        functional_rows(w1, inner, None, eps * spec.dt, inf)
         final_rows = (N - 1) * n + np.arange(n)
         slacks = N * w + np.arange(2 * n)
         rows += [final_rows, final_rows]
         cols += [slacks[:n], slacks[n:]]
         vals += [np.ones(n), -np.ones(n)]
         lower[slacks], cost[slacks] = 0.0, 1.0
+    elif spec.objective == "velocity_margin":
+        m = ncol - 1
+        functional_rows(w1, inner, m, 0.0, inf)  # w1(j) dt - m >= 0
+        lower[m], cost[m], sense = eps * spec.dt, 1.0, highspy.ObjSense.kMaximize
     else:
         m = ncol - 1
-        extra = N * n
-        if spec.objective == "velocity_margin":
-            # w1(j) dt - m >= 0 for j = 2..N
-            k_rows = extra + np.arange(N - 1)
-            rows += [k_rows, k_rows]
-            cols += [w1_cols, np.full(N - 1, m)]
-            vals += [np.ones(N - 1), -np.ones(N - 1)]
-            row_lower += [0.0] * (N - 1)
-            row_upper += [inf] * (N - 1)
-            lower[m], cost[m], sense = eps * spec.dt, 1.0, highspy.ObjSense.kMaximize
-        else:
-            # -m <= k (th1 - th2) <= m at x(2..N+1), as two rows each.
-            th1 = np.arange(N) * w + 1
-            for sign, offset in ((1.0, 0), (-1.0, N)):
-                k_rows = extra + offset + np.arange(N)
-                rows += [k_rows] * 3
-                cols += [th1, th1 + 1, np.full(N, m)]
-                vals += [np.full(N, sign * plant.k), np.full(N, -sign * plant.k), -np.ones(N)]
-            row_lower += [-inf] * (2 * N)
-            row_upper += [0.0] * (2 * N)
-            lower[m], cost[m] = 0.0, 1.0
+        functional_rows(w1, inner, None, eps * spec.dt, inf)
+        every = np.arange(N)  # x(2..N+1)
+        functional_rows(twist, every, m, -inf, 0.0)  # k (th1 - th2) - m <= 0
+        functional_rows(-twist, every, m, -inf, 0.0)  # -k (th1 - th2) - m <= 0
+        lower[m], cost[m] = 0.0, 1.0
+    row_lower, row_upper = np.concatenate(row_lower), np.concatenate(row_upper)
     A = sp.csc_matrix(
         (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
         shape=(len(row_lower), ncol),
@@ -305,7 +320,7 @@ def sparse_lp(plant: Plant, spec: DesignSpec, N: int, objective: bool) -> highsp
     lp = highspy.HighsLp()
     lp.num_col_, lp.num_row_ = ncol, A.shape[0]
     lp.col_cost_, lp.col_lower_, lp.col_upper_ = cost, lower, upper
-    lp.row_lower_, lp.row_upper_ = np.array(row_lower), np.array(row_upper)
+    lp.row_lower_, lp.row_upper_ = row_lower, row_upper
     lp.sense_ = sense
     lp.a_matrix_.format_ = highspy.MatrixFormat.kColwise
     lp.a_matrix_.start_, lp.a_matrix_.index_, lp.a_matrix_.value_ = A.indptr, A.indices, A.data
@@ -340,19 +355,23 @@ def sparse_feasible(plant: Plant, spec: DesignSpec, N: int) -> bool:
 
 
 def bracket_search(
-    feasible: Callable[[int], bool], lo: int, cap: int, guess: int | None = None, workers: int = 2
+    feasible: Callable[[int], bool], lo: int, cap: int, first: Sequence[int] | None = None, workers: int = 2
 ) -> tuple[int | None, tuple[tuple[int, bool], ...]]:
     """Smallest feasible N in (lo, cap], given N = lo infeasible; None if none is.
 
-    Each round tests `workers` values of N at once (HiGHS releases the GIL).  Until the
-    minimum is bracketed the rounds gallop in doubling steps, up from lo or down from a
-    feasible guess; then they split the bracket evenly.  Returns (N, trail); N - 1 is in
-    the trail as infeasible.  Feasibility is taken to be monotone in N above lo.
+    Each round tests `workers` values of N at once (HiGHS releases the GIL), the first
+    round the values `first` (default: just above lo).  Until the minimum is bracketed the
+    rounds gallop in doubling steps, up from lo or down from the smallest feasible N; then
+    they split the bracket evenly.  Returns (N, trail); N - 1 is in the trail as
+    infeasible.  Feasibility is taken to be monotone in N above lo.
     """
     trail: list[tuple[int, bool]] = []
     hi: int | None = None
-    step = 1
-    points = [lo + 1, lo + 2] if guess is None else [guess - 1, guess]
+    if first is None:
+        step = max(1, lo // 50)  # the minimum lies some per cent above the rigid-body bound
+        points = [lo + step * (i + 1) for i in range(workers)]
+    else:
+        step, points = 1, list(first)
     with ThreadPoolExecutor(workers) as pool:
         while (lo < cap) if hi is None else (hi - lo > 1):
             # Clamp into the open bracket: a gallop past the cap tests the cap itself.
@@ -405,11 +424,14 @@ def min_samples(plant: Plant, spec: DesignSpec) -> tuple[int, tuple[tuple[int, b
     lo, cap = lower_bound_samples(plant, spec), _cap(spec)
     if lo >= cap:
         raise _no_design(spec)
-    guess = None
+    first = None
     if lo > GUIDE_FACTOR * _GUIDE_SAMPLES:
         coarse = replace(spec, dt=spec.dt * GUIDE_FACTOR)
         guess = min_samples(plant, coarse)[0] * GUIDE_FACTOR
-    N, trail = bracket_search(lambda n: sparse_feasible(plant, spec, n), lo, cap, guess)
+        # The minimum is nearly always within one coarse sample below the guess: probe
+        # that span at its thirds, so one more round usually settles it.
+        first = [guess - 2 * GUIDE_FACTOR // 3 - 1, guess - GUIDE_FACTOR // 3 - 1]
+    N, trail = bracket_search(lambda n: sparse_feasible(plant, spec, n), lo, cap, first)
     if N is None:
         raise _no_design(spec)
     return N, trail
