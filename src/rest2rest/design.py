@@ -7,9 +7,11 @@ Constraints, with x(1) = 0 and samples numbered from 1 as in method.md:
   terminal  x(N+1) = [xf, xf, 0, 0] (robust: also s2(N+1) = s2'(N+1) = 0),
   breakaway u(1) >= fs + eps,   no reversal w1(j) >= eps for j = 2..N,   0 <= u(j) <= Umax.
 
-The LP keeps the states as variables ("sparse" form): its constraint matrix is banded and
-scales to fine dt.  The paper's "condensed" form (states eliminated, dense rows of Markov
-parameters) is kept in `condensed_lp` as the benchmark baseline.
+The LP keeps the states as variables ("sparse" form), in modal coordinates: its
+constraint matrix is banded and block sparse and scales to fine dt.  Feasibility of an N
+is decided by a phase-1 LP; the minimal N by a guided search (`min_samples`); the profile
+at that N by a secondary objective.  The paper's "condensed" form (states eliminated,
+dense rows of Markov parameters) is kept in `condensed_lp` as the benchmark baseline.
 """
 
 from __future__ import annotations
@@ -172,9 +174,9 @@ def min_w1_between_samples(plant: Plant, u: np.ndarray, states: np.ndarray, dt: 
     where w1' = 0, which has a closed form.  The two ends of the move, where w1 = 0 by
     construction, are excluded; a dip below zero anywhere else is disk 1 reversing.
     """
-    J1, J2, k = plant.J1, plant.J2, plant.k
+    J1, J2 = plant.J1, plant.J2
     Jt, omega = J1 + J2, plant.omega
-    th1, th2, w1, w2 = (states[:-1, i] for i in _design_state_indices(states.shape[1]))
+    th1, th2, w1, w2 = (states[:-1, _index(states.shape[1], name)] for name in ("th1", "th2", "w1", "w2"))
     v = u - plant.fc
     b = v / Jt
     a = (J1 * w1 + J2 * w2) / Jt
@@ -204,16 +206,12 @@ def min_w1_between_samples(plant: Plant, u: np.ndarray, states: np.ndarray, dt: 
     return float(values[j, i]), float(j * dt + candidates[j, i])
 
 
-def _design_state_indices(n: int) -> tuple[int, int, int, int]:
-    """Columns of th1, th2, w1, w2 in a design-model state of size n (4 or 6)."""
-    return (0, 1, 2, 3) if n == 4 else (0, 1, 3, 4)
+def _index(n: int, name: str) -> int:
+    """Column of a state in a design-model state vector of size n (4, or 6 for robust)."""
+    return state_names(n == 6).index(name)
 
 
 # --------------------------------------------------------------------------- sparse LP
-
-
-def _w1_index(n: int) -> int:
-    return _design_state_indices(n)[2]
 
 
 def lp_coordinates(plant: Plant, spec: DesignSpec) -> np.ndarray:
@@ -287,7 +285,7 @@ def sparse_lp(plant: Plant, spec: DesignSpec, N: int, objective: bool) -> highsp
         row_upper.append(np.full(len(blocks), hi))
 
     w1 = np.zeros(n)
-    w1[_w1_index(n)] = spec.dt  # w1 dt: rad per sample, the scale of the scaled rates
+    w1[_index(n, "w1")] = spec.dt  # w1 dt: rad per sample, the scale of the scaled rates
     twist = np.zeros(n)
     twist[:2] = plant.k, -plant.k  # spring torque k (th1 - th2), N m
     inner = np.arange(N - 1)  # x(2..N)
@@ -382,10 +380,11 @@ def bracket_search(
             hi = min([p for p, ok in results if ok] + ([hi] if hi is not None else []), default=None)
             lo = max([lo] + [p for p, ok in results if not ok and (hi is None or p < hi)])
             step *= 2
+            # Gallops probe the nearest neighbour first: the minimum is often right there.
             if hi is None:
-                points = [lo + step * (i + 1) for i in range(workers)]
+                points = [lo + 1 + step * i for i in range(workers)]
             elif hi - lo > (workers + 1) * step:
-                points = [hi - step * (i + 1) for i in range(workers)]
+                points = [hi - 1 - step * i for i in range(workers)]
             else:
                 points = [lo + (hi - lo) * (i + 1) // (workers + 1) for i in range(workers)]
     return hi, tuple(trail)
@@ -460,7 +459,7 @@ def condensed_lp(plant: Plant, spec: DesignSpec, N: int) -> dict:
     for i in range(1, N):
         markov[i] = Ad @ markov[i - 1]
     lag = np.arange(N)[:, None] - np.arange(N)[None, :]  # row j+1 (state x(j+1)), column i
-    w1 = markov[:, _w1_index(n)]
+    w1 = markov[:, _index(n, "w1")]
     G = np.where(lag >= 0, w1[np.clip(lag, 0, None)], 0.0)  # w1(x(j+1)) = G[j] @ (u - fc)
     terminal = markov[::-1].T  # x(N+1) = terminal @ (u - fc)
     ub_rows = G[: N - 1]  # w1 of x(2..N) >= eps  ->  -G u <= -eps - G fc
