@@ -26,6 +26,8 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	PATH="$(CURDIR)/$(BIN):$$PATH" $(BIN)/rest2rest bench --out reports/benchmarks/design.md
+	PATH="$(CURDIR)/$(BIN):$$PATH" $(BIN)/snakemake --cores 2 results/design/nonrobust.parquet
+	PATH="$(CURDIR)/$(BIN):$$PATH" $(BIN)/rest2rest bench-sim --design results/design/nonrobust.parquet --out reports/benchmarks/simulation.md
 
 lint: $(STAMP)
 	PATH="$(CURDIR)/$(BIN):$$PATH" $(BIN)/snakemake --lint

@@ -6,6 +6,7 @@ import sys
 
 from rest2rest.config import validate_config
 from rest2rest.errors import Rest2restError
+from rest2rest.trials import check_config as check_trials_config
 
 
 configfile: "config/config.yaml"
@@ -13,18 +14,22 @@ configfile: "config/config.yaml"
 
 try:
     validate_config(config, workflow.source_path("workflow/schemas/config.schema.yaml"))
+    check_trials_config(config)
 except Rest2restError as error:
     sys.exit(f"rest2rest: {error}")  # one line, no traceback
 
 VARIANTS = sorted(config["design"]["variants"])
+BACKEND = config["trials"]["backend"]
 
 
 include: "workflow/rules/plant.smk"
 include: "workflow/rules/design.smk"
+include: "workflow/rules/trials.smk"
 
 
 rule all:
     input:
         expand("results/design/{variant}.parquet", variant=VARIANTS),
         "reports/figures/input_profiles.png",
+        expand("results/trials/{backend}/{variant}.parquet", backend=BACKEND, variant=VARIANTS),
     default_target: True

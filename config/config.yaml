@@ -18,3 +18,26 @@ design:
   epsilon: 0.001      # breakaway margin (N m) and no-reversal margin (rad/s)
   objective: velocity_margin   # or spring_torque
   max_tf: 5.0         # s, horizon cap of the minimum-time search
+
+# Trial batch (issue 3): count trials of each design on the simulated rig (config/README.md).
+trials:
+  backend: sim        # sim (the simulator) or rig (not implemented yet)
+  count: 25           # trials per design, as in the paper
+  seed: 2010          # seed of the trial-spread draws
+  settle: 1.0         # s simulated/logged after the profile ends
+  spread:             # magnitudes of the sim backend's trial-to-trial spread
+    model_error:      # relative std of the true value about the model value, per trial
+      J1: 0.01
+      J2: 0.01
+      k: 0.08
+      fc: 0.01
+      fs: 0.05
+      beta: 0.3
+    friction_drift: -0.02   # relative change of fc, fs from the first trial to the last (pad wear)
+    ripple:
+      amplitude: 0.01       # relative once-per-revolution friction ripple (warped disk)
+      sectors: 16           # constant-friction sectors per revolution
+    encoder_counts: 8192    # counts/rev (2048 cycles in quadrature)
+    clock:
+      scale: 1.0e-4         # relative std of the true sample period
+      jitter: 1.0e-4        # s, std of each hold edge's latency

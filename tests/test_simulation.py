@@ -308,6 +308,26 @@ def test_batch_equals_single():
     np.testing.assert_array_equal(out2["th1"], out["th1"])
 
 
+def test_hold_intervals_set_the_true_sample_clock():
+    """Intervals all dt reproduce the nominal clock exactly; a uniformly stretched clock equals the
+    nominal simulation at the stretched period; uneven intervals give t_true as their running sum."""
+    u, ripple = pulse_profile(), np.array([1.0, 1.1, 0.9])
+    n = len(u) + 100
+    ref = simulate_batch([TABLE1], u, DT, 0.5, ripples=ripple)
+    same = simulate_batch([TABLE1], u, DT, 0.5, ripples=ripple, intervals=np.full((1, n), DT))
+    np.testing.assert_array_equal(same["th1"], ref["th1"])
+    slow = simulate_batch([TABLE1], u, DT, 0.5, ripples=ripple, intervals=np.full((1, n), 1.01 * DT))
+    stretched = simulate(TABLE1, u, 1.01 * DT, 0.5 * 1.01, ripple=ripple)
+    assert np.max(np.abs(slow["th1"][0] - stretched["th1"].to_numpy())) < 1e-12
+    uneven = np.random.default_rng(3).uniform(0.9, 1.1, (2, n)) * DT
+    out = simulate_batch([TABLE1, TABLE1], u, DT, 0.5, intervals=uneven, substeps=2)
+    np.testing.assert_allclose(out["t_true"][:, ::2][:, 1:], np.cumsum(uneven, axis=1), rtol=1e-13)
+    with pytest.raises(Rest2restError, match="intervals"):
+        simulate_batch([TABLE1], u, DT, 0.5, intervals=np.full((1, n - 1), DT))
+    with pytest.raises(Rest2restError, match="intervals"):
+        simulate_batch([TABLE1], u, DT, 0.5, intervals=np.zeros((1, n)))
+
+
 def test_substeps_refine_the_same_trajectory():
     ripple = np.array([1.0, 1.1, 0.9])
     coarse = simulate(TABLE1, pulse_profile(), DT, 0.5, ripple=ripple)

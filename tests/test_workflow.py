@@ -52,8 +52,19 @@ def test_full_run_gives_both_designs_and_the_figure(full_run):
         assert art.meta["terminal_position_residual"] < 1e-7
         assert [n - 1 for n, ok in art.meta["search_trail"] if not ok].count(art.meta["N"] - 2) == 1
     assert (full_run / "reports/figures/input_profiles.png").stat().st_size > 10_000
-    for log in ("logs/plant/nominal.log", "logs/design/robust.log", "benchmarks/design/robust.tsv"):
+    for log in ("logs/plant/nominal.log", "logs/design/robust.log", "benchmarks/design/robust.tsv",
+                "logs/trials/sim/robust.log", "benchmarks/trials/sim/robust.tsv"):
         assert (full_run / log).exists()
+
+
+def test_full_run_gives_a_trial_batch_of_each_design(full_run):
+    config = yaml.safe_load((full_run / "config/config.yaml").read_text())
+    for variant in config["design"]["variants"]:
+        art = artefacts.read(full_run / f"results/trials/sim/{variant}.parquet", "trials")
+        assert art.meta["count"] == config["trials"]["count"] and art.meta["seed"] == config["trials"]["seed"]
+        assert art.meta["spread"]["model_error"] == config["trials"]["spread"]["model_error"]
+        assert art.provenance["inputs"]["profile"] == artefacts.file_hash(full_run / f"results/design/{variant}.parquet")
+        assert art.frame["trial"].nunique() == config["trials"]["count"]
 
 
 def test_second_run_does_nothing(full_run):
@@ -62,13 +73,21 @@ def test_second_run_does_nothing(full_run):
     assert "Nothing to be done" in proc.stdout + proc.stderr
 
 
+def test_changing_the_trial_seed_reruns_the_trials_only(full_run, tmp_path):
+    override = tmp_path / "seed.yaml"
+    override.write_text("trials:\n  seed: 7\n")
+    dry = snakemake(full_run, "-n", "--configfile", "config/config.yaml", str(override))
+    assert dry.returncode == 0, dry.stderr
+    assert {line.split()[0]: int(line.split()[1]) for line in _job_table(dry.stdout + dry.stderr)} == {"all": 1, "trials": 2}
+
+
 def test_changing_umax_reruns_designs_and_dependents_only(full_run, tmp_path):
     override = tmp_path / "umax.yaml"
     override.write_text("design:\n  umax: 0.5\n")
     dry = snakemake(full_run, "-n", "--configfile", "config/config.yaml", str(override))
     assert dry.returncode == 0, dry.stderr
     jobs = {line.split()[0]: int(line.split()[1]) for line in _job_table(dry.stdout + dry.stderr)}
-    assert jobs == {"all": 1, "design": 2, "input_profiles_figure": 1}
+    assert jobs == {"all": 1, "design": 2, "input_profiles_figure": 1, "trials": 2}
     assert snakemake(full_run, "--cores", "2", "--configfile", "config/config.yaml", str(override)).returncode == 0
     assert artefacts.read(full_run / "results/design/nonrobust.parquet").meta["umax"] == 0.5
 
@@ -91,6 +110,16 @@ def test_bad_config_is_one_line_error_and_runs_nothing(workflow_copy, tmp_path):
     assert proc.returncode != 0
     assert proc.stderr.strip().splitlines()[-1] == "rest2rest: config: design.dt: -0.005 is less than or equal to the minimum of 0"
     assert "Traceback" not in proc.stderr
+
+
+def test_rig_backend_is_refused_at_config_load(workflow_copy, tmp_path):
+    override = tmp_path / "rig.yaml"
+    override.write_text("trials:\n  backend: rig\n")
+    proc = snakemake(workflow_copy, "-n", "--configfile", "config/config.yaml", str(override))
+    assert proc.returncode != 0 and "Traceback" not in proc.stderr
+    assert proc.stderr.strip().splitlines()[-1] == (
+        "rest2rest: config: trials.backend: the rig backend is not implemented yet (issue 6); use sim"
+    )
 
 
 def test_lint_is_clean(workflow_copy):

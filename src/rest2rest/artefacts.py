@@ -26,7 +26,7 @@ import pyarrow.parquet as pq
 from .errors import Rest2restError
 
 # Schema version of each artefact kind: bump when its columns or metadata change meaning.
-SCHEMA_VERSIONS = {"plant": 1, "design": 1}
+SCHEMA_VERSIONS = {"plant": 1, "design": 1, "simulation": 1, "trials": 1}
 _PREFIX = "rest2rest."
 
 

@@ -53,6 +53,48 @@ def _plot_profiles(args) -> None:
     save(input_profiles([artefacts.read(path, "design") for path in args.designs]), args.out)
 
 
+def _simulate(args) -> None:
+    from .trials import run_simulation
+
+    frame = run_simulation(args.plant, args.profile, args.settle, args.out)
+    print(f"simulated {len(frame)} samples: th1 = {frame['th1'].iloc[-1]:.4f} rad at t = {frame['t'].iloc[-1]:.3f} s")
+
+
+def _model_error(items: list[str]) -> dict[str, float]:
+    from .trials import Spread
+
+    errors = dict(Spread().model_error)
+    for item in items:
+        name, sep, value = item.partition("=")
+        if not sep or name not in errors:
+            raise Rest2restError(f"--model-error: expected NAME=STD with NAME one of {', '.join(errors)}, got {item!r}")
+        try:
+            errors[name] = float(value)
+        except ValueError:
+            raise Rest2restError(f"--model-error: {name}: not a number: {value!r}") from None
+    return errors
+
+
+def _trials(args) -> None:
+    from .trials import Spread, run_trials
+
+    if args.backend == "rig":
+        raise Rest2restError("--backend rig: the rig backend is not implemented yet (issue 6); use sim")
+    spread = Spread(_model_error(args.model_error), args.friction_drift, args.ripple_amplitude, args.ripple_sectors,
+                    args.encoder_counts, args.clock_scale, args.clock_jitter)
+    frame = run_trials(args.plant, args.profile, args.settle, spread, args.count, args.seed, args.out)
+    final = frame.groupby("trial")["th1"].last()
+    print(f"{args.count} trials: final th1 (encoder) {final.min():.4f} .. {final.max():.4f} rad")
+
+
+def _bench_sim(args) -> None:
+    from .bench_sim import simulation_benchmark, write_simulation_benchmark
+
+    table = simulation_benchmark(args.design, n_trials=args.trials, n_baseline=args.baseline_trials)
+    write_simulation_benchmark(table, args.out)
+    print(table.to_string(index=False))
+
+
 def _bench(args) -> None:
     from .bench import design_benchmark, write_design_benchmark
 
@@ -111,6 +153,57 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--fine-dt", type=float, nargs="*", default=[0.0001], help="periods run by ours only, s")
     p.add_argument("--out", default="reports/benchmarks/design.md", help="output markdown file")
     p.set_defaults(run=_bench)
+
+    p = sub.add_parser("simulate", help="one exact stick-slip simulation of a design profile",
+                       description="Simulate a design's input profile on a plant (no noise, from rest) with the "
+                       "exact event-driven simulator, through a settle window, and write a 'simulation' artefact.")
+    p.add_argument("--plant", required=True, help="PLANT.yaml (keys J1, J2, k, fc, fs, beta; SI) or a plant .parquet")
+    p.add_argument("--profile", required=True, help="a design .parquet (its u and dt are used)")
+    p.add_argument("--settle", type=float, required=True, help="seconds simulated after the profile ends (>= 0)")
+    p.add_argument("--out", required=True, help="output .parquet")
+    p.set_defaults(run=_simulate)
+
+    from .trials import Spread
+
+    d = Spread()
+    p = sub.add_parser("trials", help="a batch of trials of one design (sim backend: the trial-spread model)",
+                       description="Run COUNT trials of a design profile and write a 'trials' artefact, one row per "
+                       "(trial, sample). With --backend sim each trial runs on its own drawn 'true' plant, friction "
+                       "ripple and sample clock, and positions are quantised as the encoders report them. "
+                       "Defaults of the spread options are those of config/config.yaml.")
+    p.add_argument("--backend", required=True, choices=("sim", "rig"), help="sim: the simulator; rig: not implemented yet")
+    p.add_argument("--plant", required=True, help="the model plant the design used: PLANT.yaml or a plant .parquet")
+    p.add_argument("--profile", required=True, help="a design .parquet")
+    p.add_argument("--count", type=int, required=True, help="number of trials (>= 1)")
+    p.add_argument("--seed", type=int, required=True, help="seed of the spread draws (>= 0)")
+    p.add_argument("--settle", type=float, default=1.0, help="seconds after the profile ends; default 1")
+    p.add_argument("--model-error", nargs="*", default=[], metavar="NAME=STD",
+                   help="relative std of true J1, J2, k, fc, fs, beta about the model; default "
+                   + " ".join(f"{k}={v:g}" for k, v in d.model_error.items()))
+    p.add_argument("--friction-drift", type=float, default=d.friction_drift,
+                   help=f"relative change of fc, fs from first to last trial; default {d.friction_drift:g}")
+    p.add_argument("--ripple-amplitude", type=float, default=d.ripple_amplitude,
+                   help=f"relative once-per-revolution friction ripple; default {d.ripple_amplitude:g}")
+    p.add_argument("--ripple-sectors", type=int, default=d.ripple_sectors,
+                   help=f"constant-friction sectors per revolution; default {d.ripple_sectors}")
+    p.add_argument("--encoder-counts", type=int, default=d.encoder_counts,
+                   help=f"encoder counts per revolution; default {d.encoder_counts}")
+    p.add_argument("--clock-scale", type=float, default=d.clock_scale,
+                   help=f"relative std of the true sample period; default {d.clock_scale:g}")
+    p.add_argument("--clock-jitter", type=float, default=d.clock_jitter,
+                   help=f"std of each hold edge's latency, s; default {d.clock_jitter:g}")
+    p.add_argument("--out", required=True, help="output .parquet")
+    p.set_defaults(run=_trials)
+
+    p = sub.add_parser("bench-sim", help="benchmark the batched simulator's trial throughput",
+                       description="Time a batch of trials (trial-spread model + batched exact simulator) of a "
+                       "design against the single-trial simulate() loop on a subset, and write a markdown table "
+                       "(and .csv).")
+    p.add_argument("--design", default="results/design/nonrobust.parquet", help="design .parquet whose profile is run")
+    p.add_argument("--trials", type=int, default=10_000, help="trials in the batch; default 10000")
+    p.add_argument("--baseline-trials", type=int, default=200, help="trials run one by one; default 200")
+    p.add_argument("--out", default="reports/benchmarks/simulation.md", help="output markdown file")
+    p.set_defaults(run=_bench_sim)
     return parser
 
 

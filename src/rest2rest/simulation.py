@@ -482,8 +482,11 @@ def _piece_step(tr: _Trials, ix, x, mode, sector, acc, rem, u: float):
     return (kind == _NONE) & end
 
 
-def _run(tr: _Trials, u_steps: np.ndarray, h: float, x0: np.ndarray) -> dict[str, np.ndarray]:
-    """Simulate all trials over len(u_steps) intervals of h seconds; outputs shaped (steps + 1, T)."""
+def _run(tr: _Trials, u_steps: np.ndarray, h, x0: np.ndarray) -> dict[str, np.ndarray]:
+    """Simulate all trials over len(u_steps) intervals; outputs shaped (steps + 1, T).
+
+    h: interval length, s: a number, or (steps, T) per interval and trial.
+    """
     n_trials, n_out = x0.shape[0], u_steps.size + 1
     x = x0.copy()
     mode = np.sign(x[:, 2]).astype(np.int8)
@@ -492,6 +495,7 @@ def _run(tr: _Trials, u_steps: np.ndarray, h: float, x0: np.ndarray) -> dict[str
     else:
         pos = x[:, 0] * tr.n_sectors / (2.0 * np.pi)
         sector = np.where(mode < 0, np.ceil(pos) - 1, np.floor(pos)).astype(np.int64)
+    h = np.broadcast_to(h, (u_steps.size, n_trials))
     acc = np.zeros((n_trials, 3))  # input work, friction loss, damping loss (J)
     out = {name: np.empty((n_out, n_trials)) for name in ("th1", "th2", "w1", "w2", "f")}
     out["mode"] = np.empty((n_out, n_trials), np.int8)
@@ -509,7 +513,7 @@ def _run(tr: _Trials, u_steps: np.ndarray, h: float, x0: np.ndarray) -> dict[str
         out["W_in"][i], out["W_friction"][i], out["W_damping"][i] = acc.T
         if i == u_steps.size:
             break
-        rem = np.full(n_trials, h)
+        rem = h[i].copy()
         ix = np.arange(n_trials)
         for _ in range(_MAX_PIECES):
             if ix.size == 0:
@@ -523,23 +527,39 @@ def _run(tr: _Trials, u_steps: np.ndarray, h: float, x0: np.ndarray) -> dict[str
 # --------------------------------------------------------------------------- public API
 
 
-def _simulate(cols, u, dt, settle, ripples, x0, substeps) -> dict[str, np.ndarray]:
+def _check_intervals(intervals, n_trials: int, n_steps: int) -> np.ndarray | None:
+    """Hold durations per trial and sample, shape (T, N + M), s, or None for the nominal dt."""
+    if intervals is None:
+        return None
+    h = _floats(intervals, "intervals")
+    if h.shape != (n_trials, n_steps):
+        raise Rest2restError(f"intervals: expected shape ({n_trials}, {n_steps}) (trials, samples), got {h.shape}")
+    if not np.all(np.isfinite(h)) or np.any(h <= 0):
+        raise Rest2restError("intervals: hold durations must be finite and > 0 (s)")
+    return h
+
+
+def _simulate(cols, u, dt, settle, ripples, x0, substeps, intervals=None) -> dict[str, np.ndarray]:
     u, dt, n_settle = _check_profile(u, dt, settle, substeps)
     n_trials = cols["J1"].size
     tr = _Trials(cols, _check_ripples(ripples, n_trials))
     x0 = _check_x0(x0, n_trials)
     u_steps = np.repeat(np.concatenate([u, np.zeros(n_settle)]), substeps)
-    out = _run(tr, u_steps, dt / substeps, x0)
+    held = _check_intervals(intervals, n_trials, u.size + n_settle)
+    h = dt / substeps if held is None else np.repeat(held / substeps, substeps, axis=1).T
+    out = _run(tr, u_steps, h, x0)
     th1, th2, w1, w2 = out["th1"], out["th2"], out["w1"], out["w2"]
     out["spring"] = tr.k * (th1 - th2)
     out["E"] = 0.5 * (tr.J1 * w1**2 + tr.J2 * w2**2 + tr.k * (th1 - th2) ** 2)
     out = {name: out[name].T for name in COLUMNS[1:]}
     out["t"] = np.arange(u_steps.size + 1) / substeps * dt
+    if held is not None:
+        out["t_true"] = np.concatenate([np.zeros((n_trials, 1)), np.cumsum(h.T, axis=1)], axis=1)
     return out
 
 
 def simulate_batch(
-    plants, u, dt: float, settle: float, ripples=None, x0=None, substeps: int = 1
+    plants, u, dt: float, settle: float, ripples=None, x0=None, substeps: int = 1, intervals=None
 ) -> dict[str, np.ndarray]:
     """Simulate T trials of the same input profile, each with its own plant and friction ripple.
 
@@ -551,14 +571,17 @@ def simulate_batch(
         one revolution of disk 1 (sector i: th1 mod 2 pi in [2 pi i/S, 2 pi (i+1)/S)).
     x0: None (rest at 0) or [th1, th2, w1, w2] of shape (4,) or (T, 4); rad, rad/s.
     substeps: output points per sample.
+    intervals: None (every sample lasts dt) or (T, N + M) true hold durations, s, of each trial's
+        samples (a real sample clock); sample j of trial i then lasts intervals[i, j].
 
     Returns a dict: "t" (n,) s and, shaped (T, n) with n = (N + M) substeps + 1: th1, th2 (rad),
     w1, w2 (rad/s), mode (int8: +1/-1 sliding forward/backward, 0 stuck, just after t), f (friction
     torque just after t, N m), spring = k (th1 - th2) (N m), E (stored energy, J), and the
     cumulative W_in (input work), W_friction (friction loss), W_damping (damping loss), J, with
-    W_in = W_friction + W_damping + E - E(0).
+    W_in = W_friction + W_damping + E - E(0).  With intervals, also "t_true" (T, n): the true
+    time of each output point, s ("t" stays the nominal grid).
     """
-    return _simulate(_plant_arrays(plants), u, dt, settle, ripples, x0, substeps)
+    return _simulate(_plant_arrays(plants), u, dt, settle, ripples, x0, substeps, intervals)
 
 
 def simulate(plant: Plant, u, dt: float, settle: float, ripple=None, x0=None, substeps: int = 1) -> pd.DataFrame:

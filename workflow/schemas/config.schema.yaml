@@ -2,7 +2,7 @@ $schema: "https://json-schema.org/draft/2020-12/schema"
 description: rest2rest workflow configuration (config/README.md explains every key)
 type: object
 additionalProperties: false
-required: [plant, design]
+required: [plant, design, trials]
 properties:
   plant:
     description: nominal plant parameters, SI units
@@ -32,3 +32,45 @@ properties:
       epsilon: {type: number, exclusiveMinimum: 0, description: "constraint margin, N m and rad/s"}
       objective: {enum: [velocity_margin, spring_torque]}
       max_tf: {type: number, exclusiveMinimum: 0, description: "horizon cap, s"}
+  trials:
+    type: object
+    additionalProperties: false
+    required: [backend, count, seed, settle, spread]
+    properties:
+      backend: {enum: [sim, rig], description: "where trials run; rig is not implemented yet"}
+      count: {type: integer, minimum: 1, maximum: 100000, description: "trials per design"}
+      seed: {type: integer, minimum: 0, description: "seed of the spread draws"}
+      settle: {type: number, minimum: 0, maximum: 60, description: "window after the profile, s"}
+      spread:
+        type: object
+        additionalProperties: false
+        required: [model_error, friction_drift, ripple, encoder_counts, clock]
+        properties:
+          model_error:
+            description: relative std of each true parameter about the model value
+            type: object
+            additionalProperties: false
+            required: [J1, J2, k, fc, fs, beta]
+            properties:
+              J1: {type: number, minimum: 0, maximum: 0.3}
+              J2: {type: number, minimum: 0, maximum: 0.3}
+              k: {type: number, minimum: 0, maximum: 0.3}
+              fc: {type: number, minimum: 0, maximum: 0.3}
+              fs: {type: number, minimum: 0, maximum: 0.3}
+              beta: {type: number, minimum: 0, maximum: 0.3}
+          friction_drift: {type: number, minimum: -0.5, maximum: 0.5, description: "relative, first to last trial"}
+          ripple:
+            type: object
+            additionalProperties: false
+            required: [amplitude, sectors]
+            properties:
+              amplitude: {type: number, minimum: 0, maximum: 0.5, description: "relative"}
+              sectors: {type: integer, minimum: 2, maximum: 4096}
+          encoder_counts: {type: integer, minimum: 1, description: "counts per revolution"}
+          clock:
+            type: object
+            additionalProperties: false
+            required: [scale, jitter]
+            properties:
+              scale: {type: number, minimum: 0, maximum: 0.01, description: "relative std of the period"}
+              jitter: {type: number, minimum: 0, description: "std of the edge latency, s (< dt/6)"}

@@ -1,0 +1,30 @@
+rule trials:
+    input:
+        plant="results/plant/nominal.parquet",
+        design="results/design/{variant}.parquet",
+    output:
+        trials="results/trials/sim/{variant}.parquet",
+    params:
+        n_trials=config["trials"]["count"],
+        seed=config["trials"]["seed"],
+        settle=config["trials"]["settle"],
+        model_error=" ".join(f"{k}={v}" for k, v in sorted(config["trials"]["spread"]["model_error"].items())),
+        friction_drift=config["trials"]["spread"]["friction_drift"],
+        ripple_amplitude=config["trials"]["spread"]["ripple"]["amplitude"],
+        ripple_sectors=config["trials"]["spread"]["ripple"]["sectors"],
+        encoder_counts=config["trials"]["spread"]["encoder_counts"],
+        clock_scale=config["trials"]["spread"]["clock"]["scale"],
+        clock_jitter=config["trials"]["spread"]["clock"]["jitter"],
+    log:
+        "logs/trials/sim/{variant}.log",
+    benchmark:
+        "benchmarks/trials/sim/{variant}.tsv"
+    conda:
+        "../envs/rest2rest.yaml"
+    shell:
+        "rest2rest trials --backend sim --plant {input.plant} --profile {input.design}"
+        " --count {params.n_trials} --seed {params.seed} --settle {params.settle}"
+        " --model-error {params.model_error} --friction-drift {params.friction_drift}"
+        " --ripple-amplitude {params.ripple_amplitude} --ripple-sectors {params.ripple_sectors}"
+        " --encoder-counts {params.encoder_counts} --clock-scale {params.clock_scale}"
+        " --clock-jitter {params.clock_jitter} --out {output.trials} > {log} 2>&1"
