@@ -52,7 +52,7 @@ def design_benchmark(dts=(0.005, 0.001, 0.0005), fine_dts=(0.0001,), umax=0.6) -
                 "N": ours.N,
                 "tf_s": ours.tf,
                 "ours_s": t_ours,
-                "ours_lp_solves": len(ours.trail) + 1,
+                "ours_lp_solves": ours.lp_solves,
                 "baseline_N": None,
                 "baseline_s": None,
                 "baseline_lp_solves": None,

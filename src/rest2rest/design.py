@@ -95,7 +95,8 @@ class Design:
 
     u: (N,) input samples, N m, u[j] held over [j dt, (j+1) dt).
     states: (N+1, n) design-model states at t = j dt, recomputed from u by the exact recursion.
-    trail: every N the search solved, with its feasibility, in solve order.
+    trail: every N the search solved at dt, with its feasibility, in solve order.
+    lp_solves: LPs solved in all, guides at coarser dt and the objective LP included.
     """
 
     spec: DesignSpec
@@ -105,6 +106,7 @@ class Design:
     status: str
     objective_value: float
     trail: tuple[tuple[int, bool], ...]
+    lp_solves: int
 
     @property
     def N(self) -> int:
@@ -402,7 +404,7 @@ def _cap(spec: DesignSpec) -> int:
 def design(plant: Plant, spec: DesignSpec) -> Design:
     """The minimum-time design of spec.variant at spec.dt, with the secondary objective."""
     spec.check(plant)
-    N, trail = min_samples(plant, spec)
+    N, trail, solves = min_samples(plant, spec)
     status, h = _solve(sparse_lp(plant, spec, N, objective=True))
     if status != "Optimal":
         raise Rest2restError(f"design: the objective LP at the minimal N = {N} returned {status!r}")
@@ -410,11 +412,12 @@ def design(plant: Plant, spec: DesignSpec) -> Design:
     w = Ad.shape[0] + 1
     u = np.clip(np.asarray(h.getSolution().col_value)[: N * w : w] + plant.fc, 0.0, spec.umax)
     states = simulate_design_model(Ad, Bd, u, plant.fc)
-    return Design(spec, plant, u, states, status, float(h.getInfo().objective_function_value), trail)
+    objective_value = float(h.getInfo().objective_function_value)
+    return Design(spec, plant, u, states, status, objective_value, trail, solves + 1)
 
 
-def min_samples(plant: Plant, spec: DesignSpec) -> tuple[int, tuple[tuple[int, bool], ...]]:
-    """Smallest feasible N at spec.dt and the search trail at this dt.
+def min_samples(plant: Plant, spec: DesignSpec) -> tuple[int, tuple[tuple[int, bool], ...], int]:
+    """Smallest feasible N at spec.dt, the search trail at this dt, and the LPs solved in all.
 
     The search starts just above the rigid-body bound.  At fine dt it starts instead from
     the minimum at GUIDE_FACTOR times the period (found the same way, recursively): the
@@ -423,17 +426,18 @@ def min_samples(plant: Plant, spec: DesignSpec) -> tuple[int, tuple[tuple[int, b
     lo, cap = lower_bound_samples(plant, spec), _cap(spec)
     if lo >= cap:
         raise _no_design(spec)
-    first = None
+    first, guide_solves = None, 0
     if lo > GUIDE_FACTOR * _GUIDE_SAMPLES:
         coarse = replace(spec, dt=spec.dt * GUIDE_FACTOR)
-        guess = min_samples(plant, coarse)[0] * GUIDE_FACTOR
+        coarse_n, _, guide_solves = min_samples(plant, coarse)
+        guess = coarse_n * GUIDE_FACTOR
         # The minimum is nearly always within one coarse sample below the guess: probe
         # that span at its thirds, so one more round usually settles it.
         first = [guess - 2 * GUIDE_FACTOR // 3 - 1, guess - GUIDE_FACTOR // 3 - 1]
     N, trail = bracket_search(lambda n: sparse_feasible(plant, spec, n), lo, cap, first)
     if N is None:
         raise _no_design(spec)
-    return N, trail
+    return N, trail, guide_solves + len(trail)
 
 
 def _no_design(spec: DesignSpec) -> Rest2restError:
@@ -524,6 +528,7 @@ def design_table(d: Design) -> tuple[pd.DataFrame, dict]:
         "objective_value": d.objective_value,
         "rigid_body_tf": rigid_body_min_time(d.plant, d.spec.umax, d.spec.xf),
         "search_trail": [list(step) for step in d.trail],
+        "lp_solves": d.lp_solves,
         "plant": d.plant.as_dict(),
         **d.validation(),
     }
