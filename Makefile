@@ -1,14 +1,15 @@
 # Two commands do all the set-up on a fresh machine with Python 3.11:
 #   make run    the full simulation-branch reproduction (snakemake --cores 2)
 #   make test   the test suite
-# Both create .venv and install the pinned dependencies (requirements.lock) on first use.
+# Both create .venv and install the pinned dependencies (requirements.lock) on first use;
+# `make test` also installs Debian's chromium if it is missing (as root).
 
 PYTHON ?= python3.11
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: run test bench lint clean
+.PHONY: run test bench lint clean chromium
 
 $(STAMP): requirements.lock pyproject.toml
 	@command -v $(PYTHON) >/dev/null || { echo "make: $(PYTHON) not found; set PYTHON=/path/to/python3.11" >&2; exit 1; }
@@ -21,7 +22,12 @@ $(STAMP): requirements.lock pyproject.toml
 run: $(STAMP)
 	PATH="$(CURDIR)/$(BIN):$$PATH" $(BIN)/snakemake --cores 2
 
-test: $(STAMP)
+# The report test renders reports/index.html in headless Chromium (Debian package).
+chromium:
+	@command -v chromium >/dev/null || { apt-get update -qq && apt-get install -y -qq chromium; } \
+	  || { echo "make: install Chromium (Debian: apt-get install chromium) for the report test" >&2; exit 1; }
+
+test: $(STAMP) chromium
 	PATH="$(CURDIR)/$(BIN):$$PATH" $(BIN)/pytest -q
 
 bench: $(STAMP)
@@ -33,4 +39,4 @@ lint: $(STAMP)
 	PATH="$(CURDIR)/$(BIN):$$PATH" $(BIN)/snakemake --lint
 
 clean:
-	rm -rf results logs benchmarks reports/figures .snakemake
+	rm -rf results logs benchmarks reports/figures reports/index.html reports/report.html .snakemake

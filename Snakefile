@@ -25,11 +25,12 @@ BACKEND = config["trials"]["backend"]
 include: "workflow/rules/plant.smk"
 include: "workflow/rules/design.smk"
 include: "workflow/rules/trials.smk"
+include: "workflow/rules/statistics.smk"
+include: "workflow/rules/report.smk"
 
 
+# The report depends on every artefact and figure, so it is built last.
 rule all:
     input:
-        expand("results/design/{variant}.parquet", variant=VARIANTS),
-        "reports/figures/input_profiles.png",
-        expand("results/trials/{backend}/{variant}.parquet", backend=BACKEND, variant=VARIANTS),
+        "reports/index.html",
     default_target: True

@@ -41,3 +41,10 @@ trials:
     clock:
       scale: 1.0e-4         # relative std of the true sample period
       jitter: 1.0e-4        # s, std of each hold edge's latency
+
+# Statistics of each batch and the robust-vs-nonrobust comparison (issue 4, config/README.md).
+statistics:
+  rest_band: 0.02     # rad: a disk is at rest once it stays this close to its steady state (2 % of xf)
+  bootstrap:
+    samples: 10000    # bootstrap resamples of the trials for the 95 % CIs
+    seed: 2010        # seed of the bootstrap draws

@@ -149,7 +149,9 @@ def test_errors_reach_the_shell_as_one_line_without_traceback(tmp_path):
     assert proc.stderr.startswith("rest2rest design: error:") and "bad.yaml" in proc.stderr
 
 
-@pytest.mark.parametrize("command", ["plant", "design", "inspect", "plot-profiles", "bench", "simulate", "trials", "bench-sim"])
+@pytest.mark.parametrize("command", ["plant", "design", "inspect", "plot-profiles", "bench", "simulate", "trials",
+                                     "bench-sim", "statistics", "compare", "plot-extremes", "plot-positions",
+                                     "plot-spring", "report"])
 def test_every_subcommand_has_help(command, capsys):
     with pytest.raises(SystemExit) as exit_:
         main([command, "--help"])

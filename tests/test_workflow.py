@@ -12,6 +12,9 @@ import yaml
 from rest2rest import artefacts
 
 ROOT = Path(__file__).resolve().parents[1]
+# Everything downstream of a trial batch: statistics of each variant, the comparison, the figures, the report.
+STATS_JOBS = {"statistics": 2, "comparison": 1, "extreme_trials_figure": 1, "positions_figure": 2,
+              "spring_torque_figure": 1, "report": 1}
 ENV = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}
 
 
@@ -67,6 +70,30 @@ def test_full_run_gives_a_trial_batch_of_each_design(full_run):
         assert art.frame["trial"].nunique() == config["trials"]["count"]
 
 
+def test_full_run_ends_with_the_report_of_statistics_and_figures(full_run):
+    comparison = artefacts.read(full_run / "results/stats/comparison.parquet", "comparison")
+    assert comparison.provenance["config"]["statistics"]["bootstrap"]["samples"] == 10_000
+    paper = artefacts.read(full_run / "results/stats/paper.parquet", "paper_claims").frame
+    assert len(paper) == 8
+    for variant in ("nonrobust", "robust"):
+        stats = artefacts.read(full_run / f"results/stats/{variant}/trials.parquet", "trial_stats")
+        assert len(stats.frame) == 25 and stats.meta["rest_band"] == 0.02
+    page = (full_run / "reports/index.html").read_text()
+    assert page.count("<img ") == 5 and "The paper against this run" in page
+    for log in ("logs/stats/robust.log", "logs/stats/comparison.log", "logs/report/index.log",
+                "benchmarks/report/index.tsv", "reports/figures/spring_torque.png"):
+        assert (full_run / log).exists()
+
+
+def test_snakemake_report_has_every_flagged_figure(full_run):
+    proc = snakemake(full_run, "--report", "reports/report.html")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    page = (full_run / "reports/report.html").read_text()
+    for name in ("input_profiles.png", "extreme_trials.png", "positions_nonrobust.png", "positions_robust.png",
+                 "spring_torque.png"):
+        assert name in page
+
+
 def test_second_run_does_nothing(full_run):
     proc = snakemake(full_run, "--cores", "2")
     assert proc.returncode == 0
@@ -78,7 +105,8 @@ def test_changing_the_trial_seed_reruns_the_trials_only(full_run, tmp_path):
     override.write_text("trials:\n  seed: 7\n")
     dry = snakemake(full_run, "-n", "--configfile", "config/config.yaml", str(override))
     assert dry.returncode == 0, dry.stderr
-    assert {line.split()[0]: int(line.split()[1]) for line in _job_table(dry.stdout + dry.stderr)} == {"all": 1, "trials": 2}
+    assert {line.split()[0]: int(line.split()[1]) for line in _job_table(dry.stdout + dry.stderr)} == {
+        "all": 1, "trials": 2, **STATS_JOBS}
 
 
 def test_changing_umax_reruns_designs_and_dependents_only(full_run, tmp_path):
@@ -87,7 +115,7 @@ def test_changing_umax_reruns_designs_and_dependents_only(full_run, tmp_path):
     dry = snakemake(full_run, "-n", "--configfile", "config/config.yaml", str(override))
     assert dry.returncode == 0, dry.stderr
     jobs = {line.split()[0]: int(line.split()[1]) for line in _job_table(dry.stdout + dry.stderr)}
-    assert jobs == {"all": 1, "design": 2, "input_profiles_figure": 1, "trials": 2}
+    assert jobs == {"all": 1, "design": 2, "input_profiles_figure": 1, "trials": 2, **STATS_JOBS}
     assert snakemake(full_run, "--cores", "2", "--configfile", "config/config.yaml", str(override)).returncode == 0
     assert artefacts.read(full_run / "results/design/nonrobust.parquet").meta["umax"] == 0.5
 

@@ -14,6 +14,7 @@ import hashlib
 import json
 import os
 import tempfile
+from contextlib import contextmanager
 from dataclasses import dataclass
 from importlib.metadata import version
 from pathlib import Path
@@ -26,7 +27,8 @@ import pyarrow.parquet as pq
 from .errors import Rest2restError
 
 # Schema version of each artefact kind: bump when its columns or metadata change meaning.
-SCHEMA_VERSIONS = {"plant": 1, "design": 1, "simulation": 1, "trials": 1}
+SCHEMA_VERSIONS = {"plant": 1, "design": 1, "simulation": 1, "trials": 1, "position_stats": 1, "outliers": 1,
+                   "trial_stats": 1, "spring_stats": 1, "comparison": 1, "paper_claims": 1}
 _PREFIX = "rest2rest."
 
 
@@ -79,9 +81,29 @@ def provenance(config: dict, inputs: dict[str, str | Path]) -> dict:
     }
 
 
+@contextmanager
+def atomic_path(path: str | Path):
+    """A temporary path beside `path`, renamed onto it when the block succeeds and removed
+    when it fails, so readers never see a partial file.  The file gets the usual mode
+    (0666 less the umask), not mkstemp's private 0600."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=path.parent)
+    os.close(fd)
+    try:
+        yield tmp
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
 def write(path: str | Path, kind: str, frame: pd.DataFrame, meta: dict, prov: dict) -> None:
     """Write frame with kind, schema version, meta and provenance, atomically."""
-    path = Path(path)
     table = pa.Table.from_pandas(frame, preserve_index=False)
     table = table.replace_schema_metadata(
         {
@@ -91,15 +113,8 @@ def write(path: str | Path, kind: str, frame: pd.DataFrame, meta: dict, prov: di
             _PREFIX + "provenance": _canonical(prov),
         }
     )
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    os.close(fd)
-    try:
+    with atomic_path(path) as tmp:
         pq.write_table(table, tmp, compression="zstd")
-        os.replace(tmp, path)
-    except BaseException:
-        os.unlink(tmp)
-        raise
 
 
 def read(path: str | Path, kind: str | None = None) -> Artefact:

@@ -87,6 +87,61 @@ def _trials(args) -> None:
     print(f"{args.count} trials: final th1 (encoder) {final.min():.4f} .. {final.max():.4f} rad")
 
 
+STATS_TABLES = ("positions", "outliers", "trials", "spring")
+
+
+def _statistics(args) -> None:
+    from pathlib import Path
+
+    from .statistics import not_at_rest, run_statistics
+
+    out = {name: Path(args.out_dir) / f"{name}.parquet" for name in STATS_TABLES}
+    table = run_statistics(args.trials, args.design, args.rest_band, out)
+    print(f"{len(table)} trials: err1 {table['err1_pct'].min():+.1f} .. {table['err1_pct'].max():+.1f} % of xf; "
+          f"not at rest within the record: {not_at_rest(table) or 'none'}")
+
+
+def _compare(args) -> None:
+    from .statistics import run_comparison
+
+    comparison, paper = run_comparison(args.stats, args.samples, args.seed, args.out, args.paper)
+    print(comparison.drop(columns="definition").to_string(index=False))
+    print(f"paper claims holding: {int(paper['holds'].sum())} of {len(paper)}")
+
+
+def _plot_extremes(args) -> None:
+    from .figures import extreme_trials, save
+
+    batches = [artefacts.read(path, "trials") for path in args.trials]
+    stats = [artefacts.read(path, "trial_stats") for path in args.stats]
+    known = {s.meta["variant"] for s in stats}
+    for path, batch in zip(args.trials, batches):
+        if batch.meta.get("variant") not in known:
+            raise Rest2restError(f"{path}: no trial statistics of its variant {batch.meta.get('variant')!r} given")
+    save(extreme_trials(batches, stats), args.out)
+
+
+def _plot_positions(args) -> None:
+    from .figures import positions, save
+
+    stats, outliers = artefacts.read(args.positions, "position_stats"), artefacts.read(args.outliers, "outliers")
+    if stats.provenance["inputs"] != outliers.provenance["inputs"]:
+        raise Rest2restError(f"{args.outliers}: the outliers of another batch than {args.positions}")
+    save(positions(stats, outliers), args.out)
+
+
+def _plot_spring(args) -> None:
+    from .figures import save, spring_torque
+
+    save(spring_torque([artefacts.read(path, "spring_stats") for path in args.spring]), args.out)
+
+
+def _report(args) -> None:
+    from .report import write_report
+
+    write_report(args.artefacts, args.figures, args.out)
+
+
 def _bench_sim(args) -> None:
     from .bench_sim import simulation_benchmark, write_simulation_benchmark
 
@@ -194,6 +249,56 @@ def _parser() -> argparse.ArgumentParser:
                    help=f"std of each hold edge's latency, s; default {d.clock_jitter:g}")
     p.add_argument("--out", required=True, help="output .parquet")
     p.set_defaults(run=_trials)
+
+    p = sub.add_parser("statistics", help="statistics of one trial batch (box stats, per trial, spring torque)",
+                       description="Compute the statistics of a 'trials' artefact (sim or rig) against its design and "
+                       "write four artefacts to OUT_DIR: positions.parquet (box-plot statistics of each disk's position "
+                       "per sample time), outliers.parquet, trials.parquet (one row per trial) and spring.parquet "
+                       "(max and mean |spring torque| per sample time). Uses only the encoder positions th1, th2.")
+    p.add_argument("--trials", required=True, help="a trials .parquet")
+    p.add_argument("--design", required=True, help="the design .parquet the batch ran (xf, tf, dt, nominal plant)")
+    p.add_argument("--rest-band", type=float, default=0.02,
+                   help="rad: a disk is at rest once it stays this close to its steady state; default 0.02")
+    p.add_argument("--out-dir", required=True, help="output directory")
+    p.set_defaults(run=_statistics)
+
+    p = sub.add_parser("compare", help="robust vs nonrobust with bootstrap CIs, and the paper's claims",
+                       description="From the trial statistics of both variants, write the comparison (robust minus "
+                       "nonrobust, bootstrap 95 %% CIs) and the paper-claims table.")
+    p.add_argument("--stats", nargs="+", required=True, help="trial statistics .parquet of each variant")
+    p.add_argument("--samples", type=int, default=10_000, help="bootstrap resamples (>= 100); default 10000")
+    p.add_argument("--seed", type=int, default=2010, help="seed of the bootstrap; default 2010")
+    p.add_argument("--out", required=True, help="output comparison .parquet")
+    p.add_argument("--paper", required=True, help="output paper-claims .parquet")
+    p.set_defaults(run=_compare)
+
+    p = sub.add_parser("plot-extremes", help="figure of the extreme trials of each disk (paper Figs. 5-6)",
+                       description="Plot, per variant and disk, the trials with the largest and smallest steady-state error.")
+    p.add_argument("--trials", nargs="+", required=True, help="trials .parquet of each variant")
+    p.add_argument("--stats", nargs="+", required=True, help="their trial statistics .parquet")
+    p.add_argument("--out", required=True, help="output image (.png or .svg)")
+    p.set_defaults(run=_plot_extremes)
+
+    p = sub.add_parser("plot-positions", help="box plots of each disk's position over time (paper Figs. 7-8)",
+                       description="Box plots of each disk's position across the trials over time, inset on the first 0.2 s.")
+    p.add_argument("--positions", required=True, help="position statistics .parquet")
+    p.add_argument("--outliers", required=True, help="outliers .parquet of the same batch")
+    p.add_argument("--out", required=True, help="output image (.png or .svg)")
+    p.set_defaults(run=_plot_positions)
+
+    p = sub.add_parser("plot-spring", help="max and mean spring torque over time (paper Figs. 9-10)",
+                       description="Max and mean |spring torque| across the trials over time, design tf marked.")
+    p.add_argument("--spring", nargs="+", required=True, help="spring statistics .parquet of each variant")
+    p.add_argument("--out", required=True, help="output image (.png or .svg)")
+    p.set_defaults(run=_plot_spring)
+
+    p = sub.add_parser("report", help="the run's report: one self-contained HTML page",
+                       description="Write one self-contained HTML page (figures embedded) with the run's provenance, "
+                       "the designs' key numbers, the statistics, the paper-vs-this-run table and the figures.")
+    p.add_argument("--artefacts", nargs="+", required=True, help="every artefact of the run (.parquet)")
+    p.add_argument("--figures", nargs="+", required=True, help="the figures (.png)")
+    p.add_argument("--out", required=True, help="output .html")
+    p.set_defaults(run=_report)
 
     p = sub.add_parser("bench-sim", help="benchmark the batched simulator's trial throughput",
                        description="Time a batch of trials (trial-spread model + batched exact simulator) of a "

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import matplotlib
@@ -11,7 +9,9 @@ import matplotlib
 matplotlib.use("Agg")  # files only; no display on CI or the rig's PC
 import matplotlib.pyplot as plt  # noqa: E402
 
-from .artefacts import Artefact  # noqa: E402
+import numpy as np  # noqa: E402
+
+from .artefacts import Artefact, atomic_path  # noqa: E402
 
 STYLE = {
     "figure.dpi": 110,
@@ -24,6 +24,8 @@ STYLE = {
     "legend.frameon": False,
 }
 COLOURS = {"nonrobust": "tab:blue", "robust": "tab:orange"}
+BOX_STRIDE = 0.05  # s between the boxes of the main box-plot axes (every sample in the inset)
+INSET_SPAN = 0.2  # s: the inset shows the first 0.2 s, where the trials have not yet spread
 
 
 def input_profiles(designs: list[Artefact]):
@@ -46,17 +48,101 @@ def input_profiles(designs: list[Artefact]):
     return fig
 
 
+def _mark_tf(ax, tf: float, colour="k", label=True) -> None:
+    ax.axvline(tf, color=colour, ls="-.", lw=1, label=f"design tf = {tf:.3f} s" if label else None)
+
+
+def extreme_trials(batches: list[Artefact], stats: list[Artefact]):
+    """Figs. 5-6: per variant (rows) and disk (columns), the trials with the largest and smallest
+    |steady-state error|, th (rad) from the encoders against t (s), xf and tf marked."""
+    by_variant = {s.meta["variant"]: s for s in stats}
+    with plt.rc_context(STYLE):
+        fig, axes = plt.subplots(len(batches), 2, figsize=(9.0, 2.8 * len(batches)), sharex=True, squeeze=False)
+        for row, batch in zip(axes, batches):
+            st = by_variant[batch.meta["variant"]]
+            table = st.frame.set_index("trial")
+            for d, ax in zip((1, 2), row):
+                for which, ls in (("worst", "-"), ("best", "--")):
+                    i = st.meta["extreme_trials"][f"disk{d}"][which]
+                    trial = batch.frame[batch.frame["trial"] == i]
+                    ax.plot(trial["t"], trial[f"th{d}"], ls=ls, color=COLOURS.get(st.meta["variant"], "k"), lw=1.3,
+                            label=f"{which}: trial {i} ({table.loc[i, f'err{d}_pct']:+.1f} %)")
+                ax.axhline(st.meta["xf"], color="0.4", ls=":", lw=1, label=f"xf = {st.meta['xf']:g} rad")
+                _mark_tf(ax, st.meta["tf"])
+                ax.set_title(f"{st.meta['variant']}: disk {d}", loc="left")
+                ax.set_ylabel(f"th{d} (rad)")
+                ax.legend(loc="lower right", fontsize=8)
+        for ax in axes[-1]:
+            ax.set_xlabel("time t (s)")
+        fig.tight_layout()
+    return fig
+
+
+def _boxes(frame, stride: int) -> list[dict]:
+    rows = frame.iloc[::stride]
+    return [{"med": r.median, "q1": r.q1, "q3": r.q3, "whislo": r.whisker_low, "whishi": r.whisker_high,
+             "fliers": r.fliers} for r in rows.itertuples()]
+
+
+def positions(stats: Artefact, outliers: Artefact):
+    """Figs. 7-8: box plots of each disk's position (rad) across the trials at the sample times,
+    mean, min and max curves, outliers as dots; an inset shows every sample of the first 0.2 s."""
+    m = stats.meta
+    colour = COLOURS.get(m["variant"], "k")
+    dt = m["dt"]
+    with plt.rc_context(STYLE):
+        fig, axes = plt.subplots(2, 1, figsize=(8.0, 7.0), sharex=True)
+        for d, ax in zip((1, 2), axes):
+            f = stats.frame[stats.frame["disk"] == d].reset_index(drop=True)
+            out = outliers.frame[outliers.frame["disk"] == d]
+            f["fliers"] = [out.loc[np.isclose(out["t"], t), "th"].to_numpy() for t in f["t"]]
+            for target, stride, width in ((ax, max(1, round(BOX_STRIDE / dt)), 0.6 * BOX_STRIDE), (None, 1, 0.6 * dt)):
+                if target is None:
+                    target = ax.inset_axes([0.58, 0.07, 0.4, 0.42])
+                    f = f[f["t"] <= INSET_SPAN + 1e-9]
+                target.bxp(_boxes(f, stride), positions=f["t"].iloc[::stride], widths=width, manage_ticks=False,
+                           boxprops={"color": colour}, medianprops={"color": "k"}, whiskerprops={"color": colour},
+                           capprops={"color": colour}, flierprops={"marker": ".", "markersize": 4, "markerfacecolor": "tab:red",
+                                       "markeredgecolor": "tab:red"})
+                target.plot(f["t"], f["mean"], color="k", lw=1, label="mean")
+                target.plot(f["t"], f["max"], color="0.5", lw=0.8, ls="--", label="max / min")
+                target.plot(f["t"], f["min"], color="0.5", lw=0.8, ls="--")
+            target.set_xlim(-dt, INSET_SPAN + dt)
+            target.set_xticks(np.linspace(0.0, INSET_SPAN, 5))
+            target.set_title(f"first {INSET_SPAN:g} s", fontsize=8)
+            target.tick_params(labelsize=7)
+            _mark_tf(ax, m["tf"])
+            ax.axhline(m["xf"], color="0.4", ls=":", lw=1, label=f"xf = {m['xf']:g} rad")
+            ax.set_ylabel(f"th{d} (rad)")
+            ax.set_title(f"{m['variant']}: disk {d}, {m['count']} trials (boxes every {BOX_STRIDE * 1e3:g} ms)", loc="left")
+            ax.legend(loc="upper left", fontsize=8)
+        axes[-1].set_xlabel("time t (s)")
+        fig.tight_layout()
+    return fig
+
+
+def spring_torque(stats: list[Artefact]):
+    """Figs. 9-10: max and mean |spring torque| k |th1 - th2| (N m) across the trials over time,
+    each variant's design tf marked."""
+    with plt.rc_context(STYLE):
+        fig, ax = plt.subplots(figsize=(8.0, 3.6))
+        for st in stats:
+            v, colour = st.meta["variant"], COLOURS.get(st.meta["variant"], "k")
+            ax.plot(st.frame["t"], st.frame["max"], color=colour, lw=1.4, label=f"{v}: max")
+            ax.plot(st.frame["t"], st.frame["mean"], color=colour, lw=1.0, ls="--", label=f"{v}: mean")
+            ax.axvline(st.meta["tf"], color=colour, ls="-.", lw=1, label=f"{v}: design tf = {st.meta['tf']:.3f} s")
+        ax.set_xlabel("time t (s)")
+        ax.set_ylabel("|spring torque| k |th1 - th2| (N m)")
+        ax.set_title(f"across {stats[0].meta['count']} trials of each design", loc="left")
+        ax.legend(loc="upper right", fontsize=8)
+        fig.tight_layout()
+    return fig
+
+
 def save(fig, path: str | Path) -> None:
     """Save a figure atomically (temporary file + rename), without timestamps inside."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=path.parent)
-    os.close(fd)
     try:
-        fig.savefig(tmp, metadata={"Software": None})
-        os.replace(tmp, path)
-    except BaseException:
-        os.unlink(tmp)
-        raise
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, metadata={"Software": None})
     finally:
         plt.close(fig)

@@ -2,7 +2,7 @@ $schema: "https://json-schema.org/draft/2020-12/schema"
 description: rest2rest workflow configuration (config/README.md explains every key)
 type: object
 additionalProperties: false
-required: [plant, design, trials]
+required: [plant, design, trials, statistics]
 properties:
   plant:
     description: nominal plant parameters, SI units
@@ -74,3 +74,16 @@ properties:
             properties:
               scale: {type: number, minimum: 0, maximum: 0.01, description: "relative std of the period"}
               jitter: {type: number, minimum: 0, description: "std of the edge latency, s (< dt/6)"}
+  statistics:
+    type: object
+    additionalProperties: false
+    required: [rest_band, bootstrap]
+    properties:
+      rest_band: {type: number, exclusiveMinimum: 0, maximum: 1, description: "rest band about the steady state, rad"}
+      bootstrap:
+        type: object
+        additionalProperties: false
+        required: [samples, seed]
+        properties:
+          samples: {type: integer, minimum: 100, maximum: 1000000, description: "bootstrap resamples"}
+          seed: {type: integer, minimum: 0, description: "seed of the bootstrap draws"}

@@ -1,0 +1,380 @@
+"""Statistics of a trial batch (the paper's Section 3 evidence) and the robust-vs-nonrobust comparison.
+
+Works on any 'trials' artefact, simulated or from the rig: every figure is computed from the
+columns a rig batch also has, `trial, t, u, th1, th2` (encoder positions, rad, on the nominal
+tick grid t = j dt, s).  Velocities come from the encoder positions by central differences,
+w(t_j) = (th(t_{j+1}) - th(t_{j-1})) / (2 dt) (one-sided at the ends), so their resolution is
+one count / (2 dt): 0.077 rad/s at 8192 counts/rev and dt = 5 ms.  Where a batch also holds the
+true states (the sim backend: `w1`, `energy`), the same figures from the true states are added
+as `*_true` columns, as a check of the encoder-derived ones; they are NaN for a rig batch.
+
+Symbols (method.md): J1, J2 (kg m^2) and k (N m/rad) of the nominal plant the design used; xf
+(rad) the target; tf = N dt (s) the design's final time.  Spring torque k |th1 - th2| (N m).
+Residual energy E = 1/2 J1 w1^2 + 1/2 J2 w2^2 + 1/2 k (th1 - th2)^2 (J).
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from . import artefacts
+from .errors import Rest2restError
+
+DISKS = (1, 2)
+WHISKER = 1.5  # whiskers reach the most extreme sample within 1.5 IQR of the box (matplotlib, the paper)
+GRID_TOL = 1e-9  # s: tolerance of the tick grid t = j dt
+RIG_COLUMNS = ("trial", "t", "u", "th1", "th2")
+VARIANTS = ("nonrobust", "robust")
+# "About" in the paper's claims, in percentage points of xf (or of the compared figure).
+ABOUT_PP = 2.0
+
+
+# --------------------------------------------------------------------------- the batch
+
+
+def batch_matrices(art: artefacts.Artefact, path, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict]:
+    """Check a trials batch and return t (n,) s, th1 and th2 (T, n) rad, and optional true arrays.
+
+    Refuses, naming the file and what is wrong: missing columns or non-finite values, trial
+    ids that are not 0..T-1, a trial count that differs from the metadata, unequal sample
+    counts, and time grids that differ between trials or are not uniform at the design dt.
+    Never drops a trial.
+    """
+    artefacts.require_columns(art, path, RIG_COLUMNS)
+    f = art.frame.sort_values(["trial", "t"], kind="stable")
+    ids = np.unique(f["trial"].to_numpy())
+    if ids.size == 0:
+        raise Rest2restError(f"{path}: the batch holds no trials")
+    if not np.array_equal(ids, np.arange(ids.size)):
+        missing = sorted(set(range(int(ids.max()) + 1)) - set(ids.tolist()))
+        raise Rest2restError(f"{path}: trial ids are not 0..{ids.size - 1} (missing {missing[:5]}, ids {ids.min()}..{ids.max()})")
+    count = art.meta.get("count")
+    if count is not None and count != ids.size:
+        raise Rest2restError(f"{path}: metadata count = {count} but the batch holds {ids.size} trials")
+    sizes = f.groupby("trial").size().to_numpy()
+    if np.any(sizes != sizes[0]):
+        odd = int(np.flatnonzero(sizes != sizes[0])[0])
+        raise Rest2restError(f"{path}: unequal sample counts: trial 0 has {sizes[0]}, trial {odd} has {sizes[odd]}")
+    T, n = ids.size, int(sizes[0])
+    t_all = f["t"].to_numpy(dtype=float).reshape(T, n)
+    t = t_all[0]
+    differ = np.flatnonzero(np.abs(t_all - t).max(axis=1) > GRID_TOL)
+    if differ.size:
+        raise Rest2restError(f"{path}: trial {differ[0]} has a different time grid from trial 0")
+    if n < 3 or abs(t[0]) > GRID_TOL or np.abs(np.diff(t) - dt).max() > GRID_TOL:
+        raise Rest2restError(f"{path}: time grid t is not uniform from 0 at the design dt = {dt:g} s")
+    true = {c: f[c].to_numpy(dtype=float).reshape(T, n) for c in ("w1", "energy") if c in f.columns}
+    return t, f["th1"].to_numpy(dtype=float).reshape(T, n), f["th2"].to_numpy(dtype=float).reshape(T, n), true
+
+
+def design_context(design: artefacts.Artefact, batch: artefacts.Artefact, design_path, batch_path) -> dict:
+    """What the statistics need from the design: variant, dt, N, tf (s), xf (rad), the nominal plant."""
+    variant = batch.meta.get("variant")
+    if variant not in VARIANTS:
+        raise Rest2restError(f"{batch_path}: metadata variant = {variant!r}; expected one of {', '.join(VARIANTS)}")
+    if design.meta.get("variant") != variant:
+        raise Rest2restError(f"{batch_path}: a {variant} batch, but {design_path} is the {design.meta.get('variant')} design")
+    m = design.meta
+    return {"variant": variant, "dt": m["dt"], "N": m["N"], "tf": m["tf"], "xf": m["xf"], "plant": m["plant"]}
+
+
+def ringing_period(plant: dict) -> float:
+    """Period (s) of disk 2 ringing on the spring about a stuck disk 1: 2 pi sqrt(J2 / k)."""
+    return 2.0 * math.pi * math.sqrt(plant["J2"] / plant["k"])
+
+
+# --------------------------------------------------------------------------- per sample, across trials
+
+
+def box_stats(x: np.ndarray) -> dict[str, np.ndarray]:
+    """Box-plot five-number summary of each column of x (trials, samples), plus mean, min, max.
+
+    Quartiles by linear interpolation (numpy's default, as matplotlib); whisker ends are the most
+    extreme samples within WHISKER IQR of the box; samples beyond them are outliers.
+    """
+    q1, med, q3 = np.percentile(x, [25, 50, 75], axis=0)
+    iqr = q3 - q1
+    lo_fence, hi_fence = q1 - WHISKER * iqr, q3 + WHISKER * iqr
+    return {
+        "q1": q1, "median": med, "q3": q3,
+        "whisker_low": np.where(x >= lo_fence, x, np.inf).min(axis=0),
+        "whisker_high": np.where(x <= hi_fence, x, -np.inf).max(axis=0),
+        "mean": x.mean(axis=0), "min": x.min(axis=0), "max": x.max(axis=0),
+        "n_outliers": ((x < lo_fence) | (x > hi_fence)).sum(axis=0),
+    }
+
+
+def outlier_rows(x: np.ndarray, t: np.ndarray, disk: int) -> pd.DataFrame:
+    """Every outlier of box_stats(x): one row (disk, t, trial, th) per sample beyond the fences."""
+    q1, q3 = np.percentile(x, [25, 75], axis=0)
+    iqr = q3 - q1
+    trial, j = np.nonzero((x < q1 - WHISKER * iqr) | (x > q3 + WHISKER * iqr))
+    order = np.lexsort((trial, j))
+    return pd.DataFrame({"disk": np.full(order.size, disk, dtype=np.int8), "t": t[j[order]],
+                         "trial": trial[order].astype(np.int32), "th": x[trial[order], j[order]]})
+
+
+def position_table(t: np.ndarray, th: dict[int, np.ndarray]) -> pd.DataFrame:
+    """Per (disk, sample time): the box statistics of the disk's position across trials, rad."""
+    parts = [pd.DataFrame({"disk": np.full(t.size, d, dtype=np.int8), "t": t, **box_stats(th[d])}) for d in DISKS]
+    return pd.concat(parts, ignore_index=True)
+
+
+def spring_torque(th1: np.ndarray, th2: np.ndarray, k: float) -> np.ndarray:
+    """|spring torque| k |th1 - th2|, N m."""
+    return k * np.abs(th1 - th2)
+
+
+def spring_table(t: np.ndarray, torque: np.ndarray) -> pd.DataFrame:
+    """Per sample time: max and mean |spring torque| across trials, N m (the paper's Figs. 9-10)."""
+    return pd.DataFrame({"t": t, "max": torque.max(axis=0), "mean": torque.mean(axis=0)})
+
+
+# --------------------------------------------------------------------------- per trial
+
+
+def sign_changes(x: np.ndarray) -> np.ndarray:
+    """Sign changes of each row's nonzero entries (zeros, e.g. a stuck disk, are skipped)."""
+    out = np.zeros(x.shape[0], dtype=np.int64)
+    for i, row in enumerate(np.sign(x)):
+        nz = row[row != 0]
+        out[i] = np.count_nonzero(nz[1:] != nz[:-1])
+    return out
+
+
+def time_to_rest(t: np.ndarray, th: np.ndarray, ss: np.ndarray, band: float, hold: float) -> np.ndarray:
+    """Earliest t (s) after which th stays within band (rad) of ss to the record's end, NaN unless that
+    stay lasts at least hold (s): a ringing disk passing through ss at the end is not at rest."""
+    inside = np.abs(th - ss[:, None]) <= band
+    stays = np.flip(np.logical_and.accumulate(np.flip(inside, axis=1), axis=1), axis=1)
+    start = t[np.argmax(stays, axis=1)]
+    return np.where(stays[:, -1] & (start <= t[-1] - hold + GRID_TOL), start, np.nan)
+
+
+def trial_table(t, th1, th2, true: dict, ctx: dict, rest_band: float) -> pd.DataFrame:
+    """One row per trial: steady state and its error, residual energy and vibration, rest, reversals.
+
+    - th1_ss, th2_ss (rad): mean position over the record's last ringing period 2 pi sqrt(J2/k),
+      which averages disk 2's residual ringing out; err1_pct, err2_pct = 100 (th_ss - xf) / xf.
+    - residual_energy (J): E at t = tf from encoder positions and central-difference velocities.
+    - residual_vibration (rad): max |th2 - th2_ss| for t >= tf.
+    - time_to_rest (s): from t = 0, the earliest time after which both disks stay within
+      rest_band (rad) of their steady state; NaN if they do not stay there for at least the
+      last ringing period of the record (not at rest within the record).
+    - w1_sign_changes: reversals of disk 1, sign changes of its nonzero encoder steps.
+    - max_spring_torque (N m): max over the record of k |th1 - th2|.
+    """
+    p, dt, xf, tf = ctx["plant"], ctx["dt"], ctx["xf"], ctx["tf"]
+    window = t >= t[-1] - ringing_period(p) + GRID_TOL
+    if t[-1] - tf < ringing_period(p) - GRID_TOL:
+        raise Rest2restError(f"the record ends {t[-1] - tf:.3f} s after tf; the steady state needs one ringing "
+                             f"period 2 pi sqrt(J2/k) = {ringing_period(p):.3f} s after it")
+    ss1, ss2 = th1[:, window].mean(axis=1), th2[:, window].mean(axis=1)
+    j = int(np.searchsorted(t, tf - GRID_TOL))
+    w1, w2 = np.gradient(th1, dt, axis=1)[:, j], np.gradient(th2, dt, axis=1)[:, j]
+    energy = 0.5 * p["J1"] * w1**2 + 0.5 * p["J2"] * w2**2 + 0.5 * p["k"] * (th1[:, j] - th2[:, j]) ** 2
+    hold = ringing_period(p)
+    rest = np.maximum(time_to_rest(t, th1, ss1, rest_band, hold), time_to_rest(t, th2, ss2, rest_band, hold))  # NaN stays
+    T = th1.shape[0]
+    return pd.DataFrame({
+        "trial": np.arange(T, dtype=np.int32),
+        "th1_ss": ss1, "th2_ss": ss2,
+        "err1_pct": 100.0 * (ss1 - xf) / xf, "err2_pct": 100.0 * (ss2 - xf) / xf,
+        "residual_energy": energy,
+        "residual_energy_true": true["energy"][:, j] if "energy" in true else np.full(T, np.nan),
+        "residual_vibration": np.abs(th2[:, j:] - ss2[:, None]).max(axis=1),
+        "time_to_rest": rest,
+        "w1_sign_changes": sign_changes(np.diff(th1, axis=1)),
+        "w1_sign_changes_true": sign_changes(true["w1"]).astype(float) if "w1" in true else np.full(T, np.nan),
+        "max_spring_torque": spring_torque(th1, th2, p["k"]).max(axis=1),
+    })
+
+
+def extreme_trials(trials: pd.DataFrame) -> dict:
+    """Per disk, the trials with the largest and smallest |steady-state error| (the paper's picks)."""
+    out = {}
+    for d in DISKS:
+        err = trials[f"err{d}_pct"].abs().to_numpy()
+        out[f"disk{d}"] = {"worst": int(np.argmax(err)), "best": int(np.argmin(err))}
+    return out
+
+
+def not_at_rest(trials: pd.DataFrame) -> list[int]:
+    """Trials left out of the time-to-rest summary: not within the rest band by the record's end."""
+    return trials.loc[trials["time_to_rest"].isna(), "trial"].astype(int).tolist()
+
+
+# --------------------------------------------------------------------------- comparison
+
+
+def bootstrap_difference(a: np.ndarray, b: np.ndarray, stat, samples: int, seed) -> dict:
+    """stat(b) - stat(a) and its 95 % percentile-bootstrap CI, and the same as % of stat(a).
+
+    a and b are independent samples (trials of two batches), each resampled with replacement;
+    stat maps an array (B, n) to (B,); seed is an int or a numpy SeedSequence.
+    """
+    rng = np.random.default_rng(seed)
+    ra = a[rng.integers(0, a.size, (samples, a.size))]
+    rb = b[rng.integers(0, b.size, (samples, b.size))]
+    sa, sb = stat(ra), stat(rb)
+    point_a, point_b = stat(a[None, :])[0], stat(b[None, :])[0]
+    diff = sb - sa
+    with np.errstate(divide="ignore", invalid="ignore"):  # relative to a zero figure: inf/NaN, stated as n/a
+        rel, point_rel = 100.0 * (sb / sa - 1.0), 100.0 * (point_b / point_a - 1.0)
+    return {
+        "nonrobust": float(point_a), "robust": float(point_b), "difference": float(point_b - point_a),
+        "ci_low": float(np.percentile(diff, 2.5)), "ci_high": float(np.percentile(diff, 97.5)),
+        "relative_pct": float(point_rel),
+        "relative_ci_low": float(np.percentile(rel, 2.5)), "relative_ci_high": float(np.percentile(rel, 97.5)),
+    }
+
+
+def _std(x: np.ndarray) -> np.ndarray:
+    return x.std(axis=1, ddof=1) if x.shape[1] > 1 else np.zeros(x.shape[0])
+
+
+def _mean(x: np.ndarray) -> np.ndarray:
+    return x.mean(axis=1)
+
+
+# (name, trial-table column, statistic, unit, what)
+COMPARED = (
+    ("steady_state_error_spread", "err1_pct", _std, "pp of xf", "std across trials of disk 1's steady-state error"),
+    ("max_spring_torque", "max_spring_torque", _mean, "N m", "mean across trials of each trial's max k |th1 - th2|"),
+    ("residual_energy", "residual_energy", _mean, "J", "mean across trials of the energy at tf"),
+    ("residual_vibration", "residual_vibration", _mean, "rad", "mean across trials of disk 2's max |th2 - th2_ss| after tf"),
+)
+
+
+def comparison_table(trials: dict[str, pd.DataFrame], samples: int, seed: int) -> pd.DataFrame:
+    """Robust minus nonrobust for each COMPARED figure, with bootstrap 95 % CIs (each row its own stream)."""
+    rows = []
+    streams = np.random.SeedSequence(seed).spawn(len(COMPARED))
+    for (name, column, stat, unit, what), stream in zip(COMPARED, streams):
+        a, b = (trials[v][column].to_numpy(dtype=float) for v in VARIANTS)
+        rows.append({"quantity": name, "unit": unit, "definition": what,
+                     **bootstrap_difference(a, b, stat, samples, stream)})
+    return pd.DataFrame(rows)
+
+
+# --------------------------------------------------------------------------- the paper's claims
+
+
+def _range(trials: pd.DataFrame, column: str) -> tuple[float, float]:
+    return float(trials[column].min()), float(trials[column].max())
+
+
+def paper_table(trials: dict[str, pd.DataFrame], comparison: pd.DataFrame, designs: dict[str, dict]) -> pd.DataFrame:
+    """Each claim of method.md ("What the paper reports", and the nonrobust tf) next to this run's figure.
+
+    `holds` applies the stated criterion; "about" allows ABOUT_PP percentage points.
+    """
+    nr, rb = trials["nonrobust"], trials["robust"]
+    cmp = comparison.set_index("quantity")
+    lo, hi = _range(nr, "err1_pct")
+    rlo, rhi = _range(rb, "err1_pct")
+    reversing = int((nr["w1_sign_changes"] > 0).sum())
+    vib_nr = float(nr["residual_vibration"].median())
+    xf = designs["nonrobust"]["xf"]
+    spread, torque, vib = cmp.loc["steady_state_error_spread"], cmp.loc["max_spring_torque"], cmp.loc["residual_vibration"]
+    dt, tf = designs["nonrobust"]["dt"], designs["nonrobust"]["tf"]
+    a = ABOUT_PP
+    rows = [
+        ("nonrobust design final time tf = 0.572 s", f"tf = {tf:.3f} s", "within one sample dt of 0.572 s",
+         abs(tf - 0.572) <= dt),
+        ("nonrobust: steady-state th1 from 0.9 to 1.2 rad (-10 % to +20 %)",
+         f"{xf * (1 + lo / 100):.3f} to {xf * (1 + hi / 100):.3f} rad ({lo:+.1f} % to {hi:+.1f} %)",
+         f"every trial within -10 % to +20 % (+-{a:g} pp)", lo >= -10 - a and hi <= 20 + a),
+        ("nonrobust: occasional sign changes of w1", f"{reversing} of {len(nr)} trials reverse (encoder)",
+         "at least one trial, at most half", 1 <= reversing <= len(nr) / 2),
+        ("nonrobust: visible residual vibration after tf", f"median amplitude {vib_nr * 1e3:.1f} mrad "
+         f"({100 * vib_nr / xf:.1f} % of xf)", "median amplitude >= 1 % of xf", vib_nr >= 0.01 * xf),
+        ("robust: steady-state error within about +-10 %", f"{rlo:+.1f} % to {rhi:+.1f} %",
+         f"every trial within +-10 % (+-{a:g} pp)", max(-rlo, rhi) <= 10 + a),
+        ("robust: trajectories closer together", f"spread of err1 {spread['robust']:.1f} vs {spread['nonrobust']:.1f} pp, "
+         f"difference {spread['difference']:+.1f} pp [{spread['ci_low']:+.1f}, {spread['ci_high']:+.1f}]",
+         "95 % CI of the spread difference below 0", spread["ci_high"] < 0),
+        ("robust: maximum spring torque about 20 % lower", f"{torque['relative_pct']:+.1f} % "
+         f"[{torque['relative_ci_low']:+.1f}, {torque['relative_ci_high']:+.1f}]",
+         f"-20 % +- {5 * a:g} pp", abs(torque["relative_pct"] + 20) <= 5 * a),
+        ("robust: less residual vibration after tf", f"{vib['relative_pct']:+.1f} % "
+         f"[{vib['relative_ci_low']:+.1f}, {vib['relative_ci_high']:+.1f}]", "95 % CI of the difference below 0",
+         vib["ci_high"] < 0),
+    ]
+    return pd.DataFrame(rows, columns=["claim", "this_run", "criterion", "holds"])
+
+
+# --------------------------------------------------------------------------- stages
+
+
+def _prov_config(rest_band: float) -> dict:
+    return {"statistics": {"rest_band": rest_band}}
+
+
+def run_statistics(trials_path, design_path, rest_band: float, out: dict[str, Path]) -> pd.DataFrame:
+    """`rest2rest statistics`: the four statistics artefacts of one batch (out maps table -> path).
+
+    Tables: positions (box stats per disk and t), outliers, trials (per trial), spring (over t).
+    Everything is computed before anything is written, so bad input leaves no artefact.
+    """
+    if not (isinstance(rest_band, (int, float)) and 0 < rest_band < math.inf):
+        raise Rest2restError(f"--rest-band: must be a positive number of rad, got {rest_band!r}")
+    batch = artefacts.read(trials_path, "trials")
+    design = artefacts.read(design_path, "design")
+    ctx = design_context(design, batch, design_path, trials_path)
+    t, th1, th2, true = batch_matrices(batch, trials_path, ctx["dt"])
+    try:
+        per_trial = trial_table(t, th1, th2, true, ctx, rest_band)
+    except Rest2restError as exc:
+        raise Rest2restError(f"{trials_path}: {exc}") from None
+    th = {1: th1, 2: th2}
+    tables = {
+        "positions": ("position_stats", position_table(t, th)),
+        "outliers": ("outliers", pd.concat([outlier_rows(th[d], t, d) for d in DISKS], ignore_index=True)),
+        "trials": ("trial_stats", per_trial),
+        "spring": ("spring_stats", spring_table(t, spring_torque(th1, th2, ctx["plant"]["k"]))),
+    }
+    meta = {**ctx, "count": int(th1.shape[0]), "backend": batch.meta.get("backend"), "rest_band": rest_band,
+            "steady_window": ringing_period(ctx["plant"]), "extreme_trials": extreme_trials(per_trial),
+            "not_at_rest": not_at_rest(per_trial)}
+    prov = artefacts.provenance(_prov_config(rest_band), {"trials": trials_path, "design": design_path})
+    for name, (kind, frame) in tables.items():
+        artefacts.write(out[name], kind, frame, meta, prov)
+    return per_trial
+
+
+def read_trial_stats(paths) -> dict[str, tuple[artefacts.Artefact, Path]]:
+    """trial_stats artefacts by variant; refuses a duplicate or a missing variant."""
+    found: dict[str, tuple[artefacts.Artefact, Path]] = {}
+    for path in paths:
+        art = artefacts.read(path, "trial_stats")
+        variant = art.meta.get("variant")
+        if variant in found:
+            raise Rest2restError(f"{path}: a second {variant} batch (first: {found[variant][1]})")
+        found[variant] = (art, Path(path))
+    missing = [v for v in VARIANTS if v not in found]
+    if missing:
+        raise Rest2restError(f"the comparison needs both variants; no trial statistics of {', '.join(missing)} given")
+    return found
+
+
+def run_comparison(stats_paths, samples: int, seed: int, out_comparison, out_paper) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """`rest2rest compare`: the comparison and paper-claims artefacts from both variants' trial statistics."""
+    if isinstance(samples, bool) or not isinstance(samples, int) or samples < 100:
+        raise Rest2restError(f"--samples: must be an integer >= 100, got {samples!r}")
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise Rest2restError(f"--seed: must be an integer >= 0, got {seed!r}")
+    found = read_trial_stats(stats_paths)
+    trials = {v: found[v][0].frame for v in VARIANTS}
+    comparison = comparison_table(trials, samples, seed)
+    paper = paper_table(trials, comparison, {v: found[v][0].meta for v in VARIANTS})
+    config = {"statistics": {"bootstrap": {"samples": samples, "seed": seed}}}
+    prov = artefacts.provenance(config, {v: found[v][1] for v in VARIANTS})
+    meta = {"samples": samples, "seed": seed, "count": {v: len(trials[v]) for v in VARIANTS}}
+    artefacts.write(out_comparison, "comparison", comparison, meta, prov)
+    artefacts.write(out_paper, "paper_claims", paper, {**meta, "about_pp": ABOUT_PP}, prov)
+    return comparison, paper

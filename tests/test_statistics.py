@@ -1,0 +1,210 @@
+"""Statistics of a trial batch: hand-computed cases, the comparison, the paper table and bad batches."""
+
+import numpy as np
+import pytest
+import yaml
+from matplotlib import cbook
+
+from conftest import TABLE1
+from rest2rest import artefacts, statistics
+from rest2rest.cli import main
+
+DT = 0.005
+PLANT = {**TABLE1, "beta": 1e-3}
+
+
+def run_cli(*args) -> int:
+    return main([str(a) for a in args])
+
+
+def make_batches(root, count=8) -> dict[str, tuple]:
+    """Both designs of the Table-1 plant and a small simulated batch of each: {variant: (design, trials)}."""
+    plant = root / "plant.yaml"
+    plant.write_text(yaml.safe_dump(PLANT))
+    out = {}
+    for variant in statistics.VARIANTS:
+        design, trials = root / f"design_{variant}.parquet", root / f"trials_{variant}.parquet"
+        assert run_cli("design", "--plant", plant, "--variant", variant, "--dt", DT, "--umax", 0.6, "--xf", 1,
+                       "--out", design) == 0
+        assert run_cli("trials", "--backend", "sim", "--plant", plant, "--profile", design, "--count", count,
+                       "--seed", 3, "--out", trials) == 0
+        out[variant] = (design, trials)
+    return out
+
+
+@pytest.fixture(scope="module")
+def batches(tmp_path_factory):
+    return make_batches(tmp_path_factory.mktemp("stats"))
+
+
+# --------------------------------------------------------------------------- hand-computed cases
+
+
+def test_box_stats_match_numpy_percentiles_and_matplotlib_whiskers():
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=(25, 6))
+    x[3, 2], x[7, 4] = 9.0, -8.0  # one high and one low outlier
+    got = statistics.box_stats(x)
+    np.testing.assert_allclose(got["q1"], np.percentile(x, 25, axis=0))
+    np.testing.assert_allclose(got["median"], np.median(x, axis=0))
+    for j in range(x.shape[1]):
+        ref = cbook.boxplot_stats(x[:, j], whis=1.5)[0]
+        assert (got["whisker_low"][j], got["whisker_high"][j]) == (ref["whislo"], ref["whishi"])
+        assert got["n_outliers"][j] == ref["fliers"].size
+    assert got["n_outliers"][2] >= 1 and got["whisker_high"][2] < 9.0 and got["max"][2] == 9.0
+
+
+def test_whiskers_stop_at_the_last_sample_inside_the_fences():
+    # q1 = 2, q3 = 4, IQR 2: fences at -1 and 7. 6.5 is inside (whisker end); 7.5 and -2 are outliers.
+    column = np.array([-2.0, 2.0, 2.0, 3.0, 3.0, 4.0, 4.0, 6.5, 7.5])
+    x = np.column_stack([column, column[::-1]])
+    got = statistics.box_stats(x)
+    assert got["q1"][0] == 2.0 and got["q3"][0] == 4.0
+    assert got["whisker_low"][0] == 2.0 and got["whisker_high"][0] == 6.5
+    rows = statistics.outlier_rows(x, np.array([0.0, 0.005]), disk=1)
+    assert rows[["t", "trial", "th"]].values.tolist() == [[0.0, 0, -2.0], [0.0, 8, 7.5], [0.005, 0, 7.5], [0.005, 8, -2.0]]
+
+
+def test_sign_changes_skip_standstill_and_count_reversals():
+    steps = np.array([[1, 1, 0, 0, -1, 0, 1, 1], [0, 0, 0, 0, 0, 0, 0, 0], [2, 0, 3, 0, 0, 1, 0, 1]], dtype=float)
+    assert statistics.sign_changes(steps).tolist() == [2, 0, 0]
+
+
+def test_time_to_rest_is_the_start_of_the_last_stay_in_the_band():
+    t = np.arange(6) * 0.1
+    th = np.array([[0.0, 0.5, 1.05, 0.99, 1.0, 1.0], [0.0, 1.0, 0.5, 1.0, 1.0, 1.5], [0.0, 0.5, 0.5, 0.5, 0.5, 1.0]])
+    got = statistics.time_to_rest(t, th, np.array([1.0, 1.0, 1.0]), band=0.02, hold=0.2)
+    assert got[0] == pytest.approx(0.3) and np.isnan(got[1])
+    assert np.isnan(got[2])  # inside the band only at the last sample: shorter than hold
+
+
+def test_bootstrap_ci_covers_a_known_difference_and_is_seeded():
+    rng = np.random.default_rng(1)
+    a, b = rng.normal(1.0, 0.2, 400), rng.normal(1.5, 0.2, 400)
+    got = statistics.bootstrap_difference(a, b, statistics._mean, 2000, seed=5)
+    assert got["ci_low"] < 0.5 < got["ci_high"] and got["ci_high"] - got["ci_low"] < 0.1
+    assert got["difference"] == pytest.approx(b.mean() - a.mean())
+    assert got["relative_ci_low"] < 50 < got["relative_ci_high"]
+    assert got == statistics.bootstrap_difference(a, b, statistics._mean, 2000, seed=5)
+    same = statistics.bootstrap_difference(np.ones(10), np.full(10, 2.0), statistics._std, 500, seed=1)
+    assert same["ci_low"] == same["ci_high"] == 0.0
+
+
+def test_trial_figures_on_a_crafted_batch():
+    """Disk 1 parks at xf (1 + i/100) at tf; disk 2 rings about it with amplitude a_i; k = 2."""
+    ctx = {"dt": 0.01, "tf": 0.5, "xf": 1.0, "plant": {"J1": 0.01, "J2": 2.0 * (0.5 / (2 * np.pi)) ** 2, "k": 2.0}}
+    period = statistics.ringing_period(ctx["plant"])  # 0.5 s: 50 samples
+    t = np.arange(0, 1.5 + 1e-9, 0.01)
+    final = 1.0 + np.arange(3)[:, None] / 100
+    th1 = np.where(t <= 0.5, final * t / 0.5, final)
+    amp = np.array([[0.0], [0.01], [0.05]])
+    th2 = th1 + np.where(t >= 0.5, amp * np.sin(2 * np.pi * (t - 0.5) / period), 0.0)
+    got = statistics.trial_table(t, th1, th2, {}, ctx, rest_band=0.03)
+    np.testing.assert_allclose(got["err1_pct"], [0.0, 1.0, 2.0], atol=1e-12)
+    np.testing.assert_allclose(got["th2_ss"], final[:, 0], atol=1e-12)  # one full period averages the ringing out
+    np.testing.assert_allclose(got["residual_vibration"], amp[:, 0], rtol=3e-3)  # sampled sine peak
+    np.testing.assert_allclose(got["max_spring_torque"], 2.0 * amp[:, 0], rtol=3e-3)
+    assert got["time_to_rest"].iloc[0] == pytest.approx(0.49) and np.isnan(got["time_to_rest"].iloc[2])
+    assert got["w1_sign_changes"].tolist() == [0, 0, 0] and got["residual_energy_true"].isna().all()
+    # At tf disk 1 has just stopped: the central difference sees half its ramp speed; disk 2 adds its ringing.
+    w1 = final[:, 0] / 0.5 / 2
+    w2 = w1 + amp[:, 0] * np.sin(2 * np.pi * 0.01 / period) / 0.02
+    np.testing.assert_allclose(got["residual_energy"], 0.5 * 0.01 * w1**2 + 0.5 * ctx["plant"]["J2"] * w2**2, rtol=1e-9)
+
+
+# --------------------------------------------------------------------------- the stage on simulated batches
+
+
+def _stats(tmp_path, batches, variant="nonrobust"):
+    design, trials = batches[variant]
+    out = tmp_path / variant
+    assert run_cli("statistics", "--trials", trials, "--design", design, "--rest-band", 0.02, "--out-dir", out) == 0
+    return out
+
+
+def test_statistics_artefacts_of_a_simulated_batch(batches, tmp_path):
+    out = _stats(tmp_path, batches)
+    batch = artefacts.read(batches["nonrobust"][1], "trials")
+    trials = artefacts.read(out / "trials.parquet", "trial_stats")
+    assert trials.frame["trial"].tolist() == list(range(8))  # no trial dropped
+    assert trials.provenance["inputs"]["trials"] == artefacts.file_hash(batches["nonrobust"][1])
+    # Encoder-derived figures agree with the simulator's true states to within the encoder's resolution.
+    final = batch.frame.groupby("trial")["th1_true"].last().to_numpy()
+    np.testing.assert_allclose(trials.frame["th1_ss"], final, atol=2e-3)
+    np.testing.assert_allclose(trials.frame["residual_energy"], trials.frame["residual_energy_true"], atol=2e-3)
+    positions = artefacts.read(out / "positions.parquet", "position_stats").frame
+    assert len(positions) == 2 * batch.meta["samples_per_trial"]
+    th1 = batch.frame.pivot(index="trial", columns="t", values="th1").to_numpy()
+    np.testing.assert_allclose(positions.loc[positions["disk"] == 1, "median"], np.median(th1, axis=0))
+    spring = artefacts.read(out / "spring.parquet", "spring_stats").frame
+    assert spring["max"].max() == pytest.approx(trials.frame["max_spring_torque"].max())
+    worst = trials.meta["extreme_trials"]["disk1"]["worst"]
+    assert abs(trials.frame["err1_pct"][worst]) == trials.frame["err1_pct"].abs().max()
+
+
+def test_comparison_and_paper_table(batches, tmp_path):
+    stats = [_stats(tmp_path, batches, v) / "trials.parquet" for v in statistics.VARIANTS]
+    cmp_path, paper_path = tmp_path / "c.parquet", tmp_path / "p.parquet"
+    assert run_cli("compare", "--stats", *stats[::-1], "--samples", 500, "--seed", 1, "--out", cmp_path,
+                   "--paper", paper_path) == 0
+    comparison = artefacts.read(cmp_path, "comparison").frame.set_index("quantity")
+    assert list(comparison.index) == [c[0] for c in statistics.COMPARED]
+    assert (comparison["ci_low"] <= comparison["difference"]).all() and (comparison["difference"] <= comparison["ci_high"]).all()
+    assert comparison.loc["max_spring_torque", "relative_pct"] < 0  # robust gentler on the spring
+    paper = artefacts.read(paper_path, "paper_claims").frame
+    assert len(paper) == 8 and paper["holds"].dtype == bool and paper["claim"].str.len().min() > 10
+
+
+def _rewrite(tmp_path, trials_path, change):
+    art = artefacts.read(trials_path, "trials")
+    frame, meta = change(art.frame.copy(), dict(art.meta))
+    bad = tmp_path / "bad.parquet"
+    artefacts.write(bad, "trials", frame, meta, art.provenance)
+    return bad
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        (lambda f, m: (f[f["trial"] != 3], m), "trial ids are not 0..6 (missing [3]"),
+        (lambda f, m: (f[f["trial"] != 7], m), "metadata count = 8 but the batch holds 7 trials"),
+        (lambda f, m: (f.drop(index=f.index[(f["trial"] == 2)][-1]), m), "unequal sample counts: trial 0 has"),
+        (lambda f, m: (f.assign(t=f["t"] * 1.001), m), "time grid t is not uniform from 0 at the design dt = 0.005 s"),
+        (lambda f, m: (f.assign(t=np.where(f["trial"] == 4, f["t"] + 0.001, f["t"])), m),
+         "trial 4 has a different time grid"),
+        (lambda f, m: (f, {k: v for k, v in m.items() if k != "variant"}), "metadata variant = None"),
+        (lambda f, m: (f, {**m, "variant": "robust"}), "a robust batch, but"),
+        (lambda f, m: (f.drop(columns="th2"), m), "lacks column(s) th2"),
+        (lambda f, m: (f.assign(th1=np.where(f.index == 5, np.nan, f["th1"])), m), "'th1' has a non-finite value"),
+    ],
+)
+def test_bad_batch_is_one_line_error_and_no_artefact(batches, tmp_path, capsys, change, message):
+    design, trials = batches["nonrobust"]
+    bad = _rewrite(tmp_path, trials, change)
+    out = tmp_path / "stats"
+    assert run_cli("statistics", "--trials", bad, "--design", design, "--out-dir", out) == 2
+    err = capsys.readouterr().err
+    assert message in err and "bad.parquet" in err and err.count("\n") == 1
+    assert not out.exists()
+
+
+def test_short_record_and_bad_options_are_refused(batches, tmp_path, capsys):
+    design, trials = batches["nonrobust"]
+    short = _rewrite(tmp_path, trials, lambda f, m: (f[f["t"] < 0.9], m))
+    assert run_cli("statistics", "--trials", short, "--design", design, "--out-dir", tmp_path / "s") == 2
+    assert "the steady state needs one ringing period" in capsys.readouterr().err
+    assert run_cli("statistics", "--trials", trials, "--design", design, "--rest-band", 0, "--out-dir", tmp_path / "s") == 2
+    assert "--rest-band: must be a positive number" in capsys.readouterr().err
+    assert not (tmp_path / "s").exists()
+
+
+def test_comparison_needs_both_variants_once(batches, tmp_path, capsys):
+    one = _stats(tmp_path, batches) / "trials.parquet"
+    out = tmp_path / "c.parquet"
+    assert run_cli("compare", "--stats", one, "--out", out, "--paper", tmp_path / "p.parquet") == 2
+    assert "no trial statistics of robust given" in capsys.readouterr().err
+    assert run_cli("compare", "--stats", one, one, "--out", out, "--paper", tmp_path / "p.parquet") == 2
+    assert "a second nonrobust batch" in capsys.readouterr().err
+    assert run_cli("compare", "--stats", one, "--samples", 10, "--out", out, "--paper", tmp_path / "p.parquet") == 2
+    assert "--samples: must be an integer >= 100" in capsys.readouterr().err
+    assert not out.exists()
