@@ -22,6 +22,7 @@ from rest2rest.design import (
     bracket_search,
     condensed_feasible,
     design,
+    lower_bound_samples,
     min_w1_between_samples,
     plain_bisection,
     rigid_body_min_time,
@@ -243,8 +244,24 @@ def test_minimum_times_observed():
     robust longer."""
     nr = design(TABLE1, spec("nonrobust"))
     rb = design(TABLE1, spec("robust"))
-    assert abs(nr.tf - 0.572) <= 0.01
-    assert rb.N > nr.N
+    assert (nr.N, rb.N) == (115, 120)  # the table of config/README.md
+    assert 0 < nr.tf - 0.572 <= DT  # the first grid time not below the paper's 0.572 s
+
+
+def test_guided_search_at_fine_dt_and_a_tight_cap():
+    """At dt = 1 ms the search is guided by the 5 ms minimum (N = 115, tf = 0.575 s); a cap
+    below the guide's tf must still find the fine minimum (N = 571, tf = 0.571 s)."""
+    fine = spec("nonrobust", dt=0.001, max_tf=0.572)
+    assert lower_bound_samples(TABLE1, fine) > 5 * 60  # the guide is in play
+    d = design(TABLE1, fine)
+    assert d.N == 571
+    assert dict(d.trail)[570] is False and sparse_feasible(TABLE1, fine, 571)
+    assert d.lp_solves > len(d.trail) + 1  # the guide's LPs are counted
+
+
+def test_no_coulomb_friction_is_refused():
+    with pytest.raises(Rest2restError, match="plant.fc: .*fc > 0"):
+        design(replace(TABLE1, fc=0.0), spec("nonrobust"))
 
 
 # ------------------------------------------------ 4. sparse and condensed agree on feasibility

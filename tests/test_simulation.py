@@ -16,7 +16,6 @@ from rest2rest.simulation import (
     _damping_integral,
     _first_zero,
     _Piece,
-    benchmark_batch,
     simulate,
     simulate_batch,
 )
@@ -342,11 +341,6 @@ def test_output_columns_and_settle_length():
     assert tuple(df.columns) == COLUMNS
     assert len(df) == 10 + 3 + 1 and df["mode"].dtype == np.int8
     np.testing.assert_allclose(df.spring, TABLE1.k * (df.th1 - df.th2), rtol=0, atol=0)
-
-
-def test_benchmark_smoke():
-    result = benchmark_batch(20)
-    assert result["n_trials"] == 20 and result["trials_per_s"] > 0
 
 
 # --------------------------------------------------------------------------- bad input

@@ -104,7 +104,8 @@ def test_trial_figures_on_a_crafted_batch():
     np.testing.assert_allclose(got["th2_ss"], final[:, 0], atol=1e-12)  # one full period averages the ringing out
     np.testing.assert_allclose(got["residual_vibration"], amp[:, 0], rtol=3e-3)  # sampled sine peak
     np.testing.assert_allclose(got["max_spring_torque"], 2.0 * amp[:, 0], rtol=3e-3)
-    assert got["time_to_rest"].iloc[0] == pytest.approx(0.49) and np.isnan(got["time_to_rest"].iloc[2])
+    # Disk 1 is inside the band from 0.49 s but still moving until tf = 0.5 s: not at rest before.
+    assert got["time_to_rest"].iloc[0] == pytest.approx(0.5) and np.isnan(got["time_to_rest"].iloc[2])
     assert got["w1_sign_changes"].tolist() == [0, 0, 0] and got["residual_energy_true"].isna().all()
     # At tf disk 1 has just stopped: the central difference sees half its ramp speed; disk 2 adds its ringing.
     w1 = final[:, 0] / 0.5 / 2
@@ -131,7 +132,23 @@ def test_statistics_artefacts_of_a_simulated_batch(batches, tmp_path):
     # Encoder-derived figures agree with the simulator's true states to within the encoder's resolution.
     final = batch.frame.groupby("trial")["th1_true"].last().to_numpy()
     np.testing.assert_allclose(trials.frame["th1_ss"], final, atol=2e-3)
-    np.testing.assert_allclose(trials.frame["residual_energy"], trials.frame["residual_energy_true"], atol=2e-3)
+    # Quantisation alone: the same central differences on the true positions give the energy the
+    # encoder estimate must match to within one count / (2 dt) per velocity and one count per angle.
+    p, count, dt = batch.meta["nominal_plant"], 2 * np.pi / 8192, batch.meta["dt"]
+    th1_true, th2_true = (batch.frame.pivot(index="trial", columns="t", values=c).to_numpy() for c in ("th1_true", "th2_true"))
+    ctx = statistics.design_context(artefacts.read(batches["nonrobust"][0], "design"), batch, batches["nonrobust"][0],
+                                    batches["nonrobust"][1])
+    t = np.sort(batch.frame["t"].unique())
+    smooth = statistics.trial_table(t, th1_true, th2_true, {}, ctx, rest_band=0.02)
+    j = int(np.searchsorted(t, ctx["tf"] - 1e-9))
+    w1, w2 = (np.abs(np.gradient(x, dt, axis=1)[:, j]) for x in (th1_true, th2_true))
+    dw, twist = count / (2 * dt), np.abs(th1_true[:, j] - th2_true[:, j])
+    bound = (p["J1"] * w1 + p["J2"] * w2) * dw + 0.5 * (p["J1"] + p["J2"]) * dw**2 + p["k"] * (2 * count * twist + 2 * count**2)
+    gap = np.abs(trials.frame["residual_energy"] - smooth["residual_energy"]).to_numpy()
+    assert np.all(gap <= bound), (gap, bound)
+    # ...and the true energy within a factor of two on average (central differences at a stop are rough).
+    ratio = trials.frame["residual_energy"].mean() / trials.frame["residual_energy_true"].mean()
+    assert 0.5 < ratio < 2.0
     positions = artefacts.read(out / "positions.parquet", "position_stats").frame
     assert len(positions) == 2 * batch.meta["samples_per_trial"]
     th1 = batch.frame.pivot(index="trial", columns="t", values="th1").to_numpy()

@@ -269,3 +269,10 @@ def test_benchmark_writes_its_tables(files, tmp_path):
     write_simulation_benchmark(table, tmp_path / "sim.md")
     assert "trials_per_s" in (tmp_path / "sim.md").read_text()
     assert pd.read_csv(tmp_path / "sim.csv")["trials"].tolist() == [20, 4]
+
+
+def test_config_check_refuses_a_settle_window_shorter_than_the_ringing_period():
+    config = yaml.safe_load((Path(__file__).resolve().parents[1] / "config/config.yaml").read_text())
+    config["trials"]["settle"] = 0.4
+    with pytest.raises(Rest2restError, match=r"trials.settle: 0.4 s is shorter than one ringing period .* 0.530 s"):
+        check_config(config)

@@ -131,19 +131,19 @@ def read(path: str | Path, kind: str | None = None) -> Artefact:
         raise Rest2restError(f"{path}: not a rest2rest artefact (no {_PREFIX}kind metadata)")
     if kind is not None and found != kind:
         raise Rest2restError(f"{path}: expected a {kind!r} artefact, found {found!r}")
-    found_version = int(raw[_PREFIX + "schema_version"])
-    expected = SCHEMA_VERSIONS.get(found)
+    if found not in SCHEMA_VERSIONS:
+        raise Rest2restError(f"{path}: unknown artefact kind {found!r}")
+    try:
+        found_version = int(raw[_PREFIX + "schema_version"])
+        meta, prov = json.loads(raw[_PREFIX + "meta"]), json.loads(raw[_PREFIX + "provenance"])
+    except (KeyError, ValueError) as exc:
+        raise Rest2restError(f"{path}: damaged rest2rest metadata ({type(exc).__name__}: {exc})") from None
+    expected = SCHEMA_VERSIONS[found]
     if found_version != expected:
         raise Rest2restError(
             f"{path}: {found!r} artefact has schema version {found_version}; this rest2rest reads version {expected}"
         )
-    return Artefact(
-        kind=found,
-        schema_version=found_version,
-        frame=table.to_pandas(),
-        meta=json.loads(raw[_PREFIX + "meta"]),
-        provenance=json.loads(raw[_PREFIX + "provenance"]),
-    )
+    return Artefact(kind=found, schema_version=found_version, frame=table.to_pandas(), meta=meta, provenance=prov)
 
 
 def require_columns(art: Artefact, path: str | Path, columns: tuple[str, ...]) -> None:

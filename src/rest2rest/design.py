@@ -80,6 +80,10 @@ class DesignSpec:
             value = getattr(self, name)
             if not math.isfinite(value) or value <= 0:
                 raise Rest2restError(f"design.{name}: must be a finite number > 0, got {value}")
+        if plant.fc <= 0:
+            raise Rest2restError(
+                f"plant.fc: {plant.fc} N m: positive pulses need Coulomb friction fc > 0 to bring the disks to rest"
+            )
         if self.umax <= plant.fs + self.epsilon:
             raise Rest2restError(
                 f"design.umax: {self.umax} N m cannot break disk 1 away: it must exceed "
@@ -362,8 +366,8 @@ def bracket_search(
     Each round tests `workers` values of N at once (HiGHS releases the GIL), the first
     round the values `first` (default: just above lo).  Until the minimum is bracketed the
     rounds gallop in doubling steps, up from lo or down from the smallest feasible N; then
-    they split the bracket evenly.  Returns (N, trail); N - 1 is in the trail as
-    infeasible.  Feasibility is taken to be monotone in N above lo.
+    they split the bracket evenly.  Returns (N, trail); N - 1 is either lo or in the trail
+    as infeasible.  Feasibility is taken to be monotone in N above lo.
     """
     trail: list[tuple[int, bool]] = []
     hi: int | None = None
@@ -428,12 +432,17 @@ def min_samples(plant: Plant, spec: DesignSpec) -> tuple[int, tuple[tuple[int, b
         raise _no_design(spec)
     first, guide_solves = None, 0
     if lo > GUIDE_FACTOR * _GUIDE_SAMPLES:
-        coarse = replace(spec, dt=spec.dt * GUIDE_FACTOR)
-        coarse_n, _, guide_solves = min_samples(plant, coarse)
-        guess = coarse_n * GUIDE_FACTOR
-        # The minimum is nearly always within one coarse sample below the guess: probe
-        # that span at its thirds, so one more round usually settles it.
-        first = [guess - 2 * GUIDE_FACTOR // 3 - 1, guess - GUIDE_FACTOR // 3 - 1]
+        # The coarse grid may need one coarse sample more than the cap allows the fine one.
+        coarse = replace(spec, dt=spec.dt * GUIDE_FACTOR, max_tf=spec.max_tf + spec.dt * GUIDE_FACTOR)
+        try:
+            coarse_n, _, guide_solves = min_samples(plant, coarse)
+        except Rest2restError:  # no guide: search unguided, and report failure at this dt
+            coarse_n = None
+        if coarse_n is not None:
+            guess = coarse_n * GUIDE_FACTOR
+            # The minimum is nearly always within one coarse sample below the guess: probe
+            # that span at its thirds, so one more round usually settles it.
+            first = [guess - 2 * GUIDE_FACTOR // 3 - 1, guess - GUIDE_FACTOR // 3 - 1]
     N, trail = bracket_search(lambda n: sparse_feasible(plant, spec, n), lo, cap, first)
     if N is None:
         raise _no_design(spec)

@@ -31,7 +31,6 @@ the current interval take the event-resolving path.
 from __future__ import annotations
 
 import math
-import time
 from collections.abc import Mapping, Sequence
 from typing import NamedTuple
 
@@ -594,42 +593,3 @@ def simulate(plant: Plant, u, dt: float, settle: float, ripple=None, x0=None, su
         raise Rest2restError(f"x0: expected [th1, th2, w1, w2] of shape (4,), got {np.shape(x0)}")
     out = _simulate(_plant_arrays([plant]), u, dt, settle, ripple, x0, substeps)
     return pd.DataFrame({name: out[name] if name == "t" else out[name][0] for name in COLUMNS})
-
-
-def benchmark_batch(n_trials: int = 10_000, seed: int = 0, u=None, n_sectors: int = 16) -> dict[str, float]:
-    """Time simulate_batch on the Table-1 plant: profile u (default benchmark_profile(), 115 samples)
-    at dt 0.005 s plus a 1 s settle window.
-
-    Every trial has its own plant (J1, J2, k, fc, fs, beta each scaled by a uniform factor in
-    [0.95, 1.05]) and its own ripple (n_sectors factors uniform in [0.9, 1.1]).  Returns the wall
-    time (s) of the batch call, trials/s, and the mean number of sampled mode changes per trial.
-    """
-    rng = np.random.default_rng(seed)
-    nominal = Plant(J1=0.00214, J2=0.01129, k=1.585, fc=0.119, fs=0.25, beta=1e-3)
-    cols = {p: getattr(nominal, p) * rng.uniform(0.95, 1.05, n_trials) for p in PARAMETERS}
-    cols["fs"] = np.maximum(cols["fs"], cols["fc"])
-    ripples = rng.uniform(0.9, 1.1, (n_trials, n_sectors))
-    u = benchmark_profile() if u is None else u
-    start = time.perf_counter()
-    out = simulate_batch(cols, u, 0.005, 1.0, ripples)
-    seconds = time.perf_counter() - start
-    mode = out["mode"]
-    return {
-        "n_trials": n_trials,
-        "n_samples": mode.shape[1],
-        "seconds": seconds,
-        "trials_per_s": n_trials / seconds,
-        "mode_changes_per_trial": float(np.mean(np.sum(mode[:, 1:] != mode[:, :-1], axis=1))),
-    }
-
-
-def benchmark_profile() -> np.ndarray:
-    """A 115-sample (dt 0.005 s) pulse profile, N m: on the Table-1 plant it slides, reverses, sticks
-    and breaks away again about ten times (more eventful than an LP design, so a conservative load)."""
-    u = np.zeros(115)
-    u[0:14] = 0.40  # breakaway and accelerate
-    u[14:40] = 0.10  # coast below fc: disk 1 decelerates
-    u[40:52] = 0.35  # second pulse
-    u[52:80] = 0.0
-    u[80:88] = 0.30  # re-breakaway after sticking
-    return u

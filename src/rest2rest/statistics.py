@@ -78,6 +78,8 @@ def design_context(design: artefacts.Artefact, batch: artefacts.Artefact, design
         raise Rest2restError(f"{batch_path}: metadata variant = {variant!r}; expected one of {', '.join(VARIANTS)}")
     if design.meta.get("variant") != variant:
         raise Rest2restError(f"{batch_path}: a {variant} batch, but {design_path} is the {design.meta.get('variant')} design")
+    if batch.provenance.get("inputs", {}).get("profile") != artefacts.file_hash(design_path):
+        raise Rest2restError(f"{batch_path}: the batch was not run with the profile of {design_path}")
     m = design.meta
     return {"variant": variant, "dt": m["dt"], "N": m["N"], "tf": m["tf"], "xf": m["xf"], "plant": m["plant"]}
 
@@ -155,6 +157,15 @@ def time_to_rest(t: np.ndarray, th: np.ndarray, ss: np.ndarray, band: float, hol
     return np.where(stays[:, -1] & (start <= t[-1] - hold + GRID_TOL), start, np.nan)
 
 
+def time_stopped(t: np.ndarray, th: np.ndarray, hold: float) -> np.ndarray:
+    """Earliest t (s) after which the encoder position th no longer changes, NaN unless it stays
+    unchanged for at least hold (s) to the record's end."""
+    moving = np.diff(th, axis=1) != 0
+    last = np.where(moving.any(axis=1), moving.shape[1] - 1 - np.argmax(moving[:, ::-1], axis=1), -1)
+    start = t[last + 1]
+    return np.where(start <= t[-1] - hold + GRID_TOL, start, np.nan)
+
+
 def trial_table(t, th1, th2, true: dict, ctx: dict, rest_band: float) -> pd.DataFrame:
     """One row per trial: steady state and its error, residual energy and vibration, rest, reversals.
 
@@ -162,9 +173,10 @@ def trial_table(t, th1, th2, true: dict, ctx: dict, rest_band: float) -> pd.Data
       which averages disk 2's residual ringing out; err1_pct, err2_pct = 100 (th_ss - xf) / xf.
     - residual_energy (J): E at t = tf from encoder positions and central-difference velocities.
     - residual_vibration (rad): max |th2 - th2_ss| for t >= tf.
-    - time_to_rest (s): from t = 0, the earliest time after which both disks stay within
-      rest_band (rad) of their steady state; NaN if they do not stay there for at least the
-      last ringing period of the record (not at rest within the record).
+    - time_to_rest (s): from t = 0, the earliest time after which disk 1 no longer moves (its
+      encoder count is constant) and both disks stay within rest_band (rad) of their steady
+      state; NaN if that does not last at least the record's last ringing period (not at rest
+      within the record).
     - w1_sign_changes: reversals of disk 1, sign changes of its nonzero encoder steps.
     - max_spring_torque (N m): max over the record of k |th1 - th2|.
     """
@@ -178,7 +190,8 @@ def trial_table(t, th1, th2, true: dict, ctx: dict, rest_band: float) -> pd.Data
     w1, w2 = np.gradient(th1, dt, axis=1)[:, j], np.gradient(th2, dt, axis=1)[:, j]
     energy = 0.5 * p["J1"] * w1**2 + 0.5 * p["J2"] * w2**2 + 0.5 * p["k"] * (th1[:, j] - th2[:, j]) ** 2
     hold = ringing_period(p)
-    rest = np.maximum(time_to_rest(t, th1, ss1, rest_band, hold), time_to_rest(t, th2, ss2, rest_band, hold))  # NaN stays
+    rest = np.maximum.reduce([time_stopped(t, th1, hold), time_to_rest(t, th1, ss1, rest_band, hold),
+                              time_to_rest(t, th2, ss2, rest_band, hold)])  # NaN (not at rest) stays NaN
     T = th1.shape[0]
     return pd.DataFrame({
         "trial": np.arange(T, dtype=np.int32),

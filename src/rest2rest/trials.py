@@ -34,7 +34,6 @@ from .errors import Rest2restError
 from .plant import PARAMETERS, Plant
 from .simulation import simulate, simulate_batch
 
-BACKENDS = ("sim", "rig")
 CLIP = 3.0  # standard normal draws are clipped to +-CLIP
 MAX_MODEL_ERROR = 0.3  # relative std; with CLIP it keeps every factor >= 0.1
 # Long-format columns of a trials artefact: the encoder view, then the simulator's true states.
@@ -115,13 +114,21 @@ def _integer(name: str, value, lo: int) -> None:
 
 
 def check_config(config: dict) -> None:
-    """What the config schema cannot say about trials: the backend and the clock spread vs dt."""
+    """What the config schema cannot say about trials: the backend, the clock spread vs dt, and
+    a settle window long enough for the statistics."""
     if config["trials"]["backend"] == "rig":
         raise Rest2restError("config: trials.backend: the rig backend is not implemented yet (issue 6); use sim")
     try:
         Spread.from_config(config["trials"]["spread"]).check_timing(config["design"]["dt"])
     except Rest2restError as exc:
         raise Rest2restError(f"config: trials.{exc}") from None
+    # The statistics take the steady state over one ringing period of disk 2 after tf.
+    period = 2.0 * math.pi * math.sqrt(config["plant"]["J2"] / config["plant"]["k"])
+    if config["trials"]["settle"] < period:
+        raise Rest2restError(
+            f"config: trials.settle: {config['trials']['settle']} s is shorter than one ringing period of disk 2, "
+            f"2 pi sqrt(J2/k) = {period:.3f} s, which the steady-state statistics need"
+        )
 
 
 def check_batch(count, seed) -> None:
