@@ -10,7 +10,13 @@ plant:
   fs: 0.25      # N m, static friction on disk 1
   beta: 0.001   # N m s/rad, viscous damping of the spring (simulation only)
 
+# System identification from encoder logs (issue 5, config/README.md, data/README.md).
+identification:
+  logs: data/encoder_logs   # directory of encoder logs (*.csv)
+  counts_per_rev: 8192      # encoder counts per revolution (2048 cycles in quadrature)
+
 design:
+  plant: identified   # identified (results/identification/parameters.parquet) or nominal (plant: above)
   variants: [nonrobust, robust]
   dt: 0.005           # s, sample (hold) period of the rig's real-time loop
   umax: 0.6           # N m, largest motor torque (derivation in config/README.md)

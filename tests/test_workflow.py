@@ -10,6 +10,7 @@ import pytest
 import yaml
 
 from rest2rest import artefacts
+from rest2rest.config import load_plant
 
 ROOT = Path(__file__).resolve().parents[1]
 # Everything downstream of a trial batch: statistics of each variant, the comparison, the figures, the report.
@@ -32,7 +33,7 @@ def snakemake(workdir: Path, *args: str) -> subprocess.CompletedProcess:
 def workflow_copy(tmp_path_factory) -> Path:
     """The workflow files only, as a user's fresh clone has them."""
     root = tmp_path_factory.mktemp("pipeline")
-    for item in ("Snakefile", "workflow", "config", "profiles"):
+    for item in ("Snakefile", "workflow", "config", "profiles", "data"):
         source = ROOT / item
         (shutil.copytree if source.is_dir() else shutil.copy)(source, root / item)
     return root
@@ -51,11 +52,12 @@ def test_full_run_gives_both_designs_and_the_figure(full_run):
         art = artefacts.read(full_run / f"results/design/{variant}.parquet", "design")
         assert art.meta["variant"] == variant and art.meta["status"] == "Optimal"
         assert art.meta["umax"] == config["design"]["umax"] and art.meta["dt"] == config["design"]["dt"]
-        assert art.meta["plant"]["k"] == config["plant"]["k"]
+        assert art.meta["plant"] == load_plant(full_run / "results/identification/parameters.parquet").as_dict()
         assert art.meta["terminal_position_residual"] < 1e-7
         assert [n - 1 for n, ok in art.meta["search_trail"] if not ok].count(art.meta["N"] - 2) == 1
     assert (full_run / "reports/figures/input_profiles.png").stat().st_size > 10_000
-    for log in ("logs/plant/nominal.log", "logs/design/robust.log", "benchmarks/design/robust.tsv",
+    assert not (full_run / "results/plant/nominal.parquet").exists()  # design.plant: identified
+    for log in ("logs/identification/identify.log", "logs/design/robust.log", "benchmarks/design/robust.tsv",
                 "logs/trials/sim/robust.log", "benchmarks/trials/sim/robust.tsv"):
         assert (full_run / log).exists()
 
@@ -79,7 +81,7 @@ def test_full_run_ends_with_the_report_of_statistics_and_figures(full_run):
         stats = artefacts.read(full_run / f"results/stats/{variant}/trials.parquet", "trial_stats")
         assert len(stats.frame) == 25 and stats.meta["rest_band"] == 0.02
     page = (full_run / "reports/index.html").read_text()
-    assert page.count("<img ") == 5 and "The paper against this run" in page
+    assert page.count("<img ") == 6 and "Plant (identified)" in page and "The paper against this run" in page
     for log in ("logs/stats/robust.log", "logs/stats/comparison.log", "logs/report/index.log",
                 "benchmarks/report/index.tsv", "reports/figures/spring_torque.png"):
         assert (full_run / log).exists()
@@ -89,7 +91,7 @@ def test_snakemake_report_has_every_flagged_figure(full_run):
     proc = snakemake(full_run, "--report", "reports/report.html")
     assert proc.returncode == 0, proc.stderr[-3000:]
     page = (full_run / "reports/report.html").read_text()
-    for name in ("input_profiles.png", "extreme_trials.png", "positions_nonrobust.png", "positions_robust.png",
+    for name in ("identification_residuals.png", "input_profiles.png", "extreme_trials.png", "positions_nonrobust.png", "positions_robust.png",
                  "spring_torque.png"):
         assert name in page
 
@@ -98,6 +100,52 @@ def test_second_run_does_nothing(full_run):
     proc = snakemake(full_run, "--cores", "2")
     assert proc.returncode == 0
     assert "Nothing to be done" in proc.stdout + proc.stderr
+
+
+# Everything downstream of the plant the designs use.
+PLANT_JOBS = {"all": 1, "design": 2, "input_profiles_figure": 1, "trials": 2, **STATS_JOBS}
+IDENTIFY_JOBS = {**PLANT_JOBS, "identify": 1, "identification_figure": 1}
+
+
+def _dry_jobs(workdir: Path, *args: str) -> dict[str, int]:
+    dry = snakemake(workdir, "-n", *args)
+    assert dry.returncode == 0, dry.stderr
+    return {line.split()[0]: int(line.split()[1]) for line in _job_table(dry.stdout + dry.stderr)}
+
+
+def _nothing_to_do(workdir: Path) -> bool:
+    proc = snakemake(workdir, "-n")
+    return proc.returncode == 0 and "Nothing to be done" in proc.stdout + proc.stderr
+
+
+def test_adding_removing_or_editing_a_log_reruns_identification_and_downstream_only(full_run):
+    logs = full_run / "data/encoder_logs"
+    added = logs / "pulses_4.csv"
+    shutil.copy(logs / "pulses_3.csv", added)
+    assert _dry_jobs(full_run) == IDENTIFY_JOBS
+    added.unlink()
+    assert _nothing_to_do(full_run)
+    removed = full_run / "pulses_3.csv"
+    shutil.move(logs / "pulses_3.csv", removed)
+    assert _dry_jobs(full_run) == IDENTIFY_JOBS
+    shutil.move(removed, logs / "pulses_3.csv")
+    edited = logs / "pulses_2.csv"
+    stat = edited.stat()
+    edited.write_text(edited.read_text().replace("# rest2rest", "# edited: rest2rest", 1))
+    assert _dry_jobs(full_run) == IDENTIFY_JOBS
+    edited.write_text(edited.read_text().replace("# edited: rest2rest", "# rest2rest", 1))
+    os.utime(edited, ns=(stat.st_atime_ns, stat.st_mtime_ns))
+    assert _nothing_to_do(full_run)
+
+
+def test_forcing_identify_reruns_it_and_downstream_only(full_run):
+    assert _dry_jobs(full_run, "-R", "identify") == IDENTIFY_JOBS
+
+
+def test_nominal_plant_designs_skip_identification(full_run, tmp_path):
+    override = tmp_path / "nominal.yaml"
+    override.write_text("design:\n  plant: nominal\n")
+    assert _dry_jobs(full_run, "--configfile", "config/config.yaml", str(override)) == {**PLANT_JOBS, "nominal_plant": 1}
 
 
 def test_changing_the_trial_seed_reruns_the_trials_only(full_run, tmp_path):

@@ -150,6 +150,50 @@ def _bench_sim(args) -> None:
     print(table.to_string(index=False))
 
 
+def _excite(args) -> None:
+    from .identification import write_excitation
+
+    paths = write_excitation(args.out)
+    print(f"{len(paths)} torque profiles in {args.out}")
+
+
+def _synth_logs(args) -> None:
+    from .config import load_plant
+    from .identification import TABLE1, Imperfections, write_synthetic_logs
+
+    truth = load_plant(args.plant) if args.plant else TABLE1
+    imp = Imperfections(args.ripple_amplitude, args.ripple_sectors, args.friction_drift, args.torque_offset,
+                        args.counts_per_rev)
+    if args.seed < 0:
+        raise Rest2restError(f"--seed: must be >= 0, got {args.seed}")
+    paths = write_synthetic_logs(args.out, truth, imp, args.seed)
+    print(f"{len(paths)} encoder logs in {args.out}")
+
+
+def _identify(args) -> None:
+    from .identification import run_identify
+
+    result = run_identify(args.logs, args.counts_per_rev, args.out)
+    for name, value in result.estimate.items():
+        low, high = result.ci[name]
+        print(f"{name} = {value:.5g} (95 % CI {low:.5g} .. {high:.5g})")
+
+
+def _plot_identification(args) -> None:
+    from .figures import identification_residuals, save
+    from .identification import fit_residuals
+
+    save(identification_residuals(fit_residuals(args.plant, args.logs)), args.out)
+
+
+def _bench_identification(args) -> None:
+    from .identification import study_summary, validation_study, write_study
+
+    table = validation_study(args.truths, args.seed)
+    write_study(table, args.out)
+    print(study_summary(table).to_string(index=False))
+
+
 def _bench(args) -> None:
     from .bench import design_benchmark, write_design_benchmark
 
@@ -299,6 +343,51 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--figures", nargs="+", required=True, help="the figures (.png)")
     p.add_argument("--out", required=True, help="output .html")
     p.set_defaults(run=_report)
+
+    p = sub.add_parser("excite", help="write the identification torque profiles (data/README.md)",
+                       description="Write the torque profiles an operator runs on the rig to identify it, one CSV "
+                       "(time_s, torque_Nm; hold each value for one sample of 5 ms) per profile.")
+    p.add_argument("--out", required=True, help="output directory")
+    p.set_defaults(run=_excite)
+
+    p = sub.add_parser("synth-logs", help="simulate encoder logs of the excitation profiles (seeded)",
+                       description="Run every excitation profile on the exact simulator with a true plant and rig "
+                       "imperfections (friction ripple and drift, torque offset, quantised and wrapping encoder "
+                       "counters) and write the encoder logs, one CSV per profile (data/README.md).")
+    p.add_argument("--out", required=True, help="output directory")
+    p.add_argument("--plant", help="true plant: PLANT.yaml or a plant .parquet; default Table 1 with beta 0.001")
+    p.add_argument("--seed", type=int, default=2010, help="seed of the ripple phases and counter starts; default 2010")
+    p.add_argument("--ripple-amplitude", type=float, default=0.01, help="relative friction ripple; default 0.01")
+    p.add_argument("--ripple-sectors", type=int, default=16, help="ripple sectors per revolution; default 16")
+    p.add_argument("--friction-drift", type=float, default=-0.02,
+                   help="relative change of fc, fs over the session; default -0.02")
+    p.add_argument("--torque-offset", type=float, default=0.004, help="torque offset u0 of the amplifier, N m; default 0.004")
+    p.add_argument("--counts-per-rev", type=int, default=8192, help="encoder counts per revolution; default 8192")
+    p.set_defaults(run=_synth_logs)
+
+    p = sub.add_parser("identify", help="identify J1, J2, k, fc, fs, beta from encoder logs",
+                       description="Validate the encoder logs and estimate J1, J2, k, fc, fs and beta with standard "
+                       "errors and 95 %% intervals (output error through the exact simulator, fs from breakaway); "
+                       "write a 'plant' artefact that design and trials accept as --plant.")
+    p.add_argument("--logs", nargs="+", required=True, help="log files and/or directories of *.csv logs")
+    p.add_argument("--counts-per-rev", type=int, default=8192, help="encoder counts per revolution; default 8192")
+    p.add_argument("--out", required=True, help="output .parquet")
+    p.set_defaults(run=_identify)
+
+    p = sub.add_parser("plot-identification", help="figure of the identification's fit residuals",
+                       description="Simulate every log on the identified plant and plot the encoder residuals (counts).")
+    p.add_argument("--plant", required=True, help="the identified plant .parquet")
+    p.add_argument("--logs", nargs="+", required=True, help="the logs it was identified from (files or directories)")
+    p.add_argument("--out", required=True, help="output image (.png or .svg)")
+    p.set_defaults(run=_plot_identification)
+
+    p = sub.add_parser("bench-identification", help="accuracy and interval coverage of the identification",
+                       description="Identify synthetic logs of random truths (+-30 %% around Table 1) and write the "
+                       "errors and the coverage of the 95 %% intervals as markdown (and .csv).")
+    p.add_argument("--truths", type=int, default=20, help="number of random truths; default 20")
+    p.add_argument("--seed", type=int, default=2010, help="seed of the truths; default 2010")
+    p.add_argument("--out", default="reports/benchmarks/identification.md", help="output markdown file")
+    p.set_defaults(run=_bench_identification)
 
     p = sub.add_parser("bench-sim", help="benchmark the batched simulator's trial throughput",
                        description="Time a batch of trials (trial-spread model + batched exact simulator) of a "

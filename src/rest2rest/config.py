@@ -26,11 +26,11 @@ def validate_config(config: dict, schema_path: str | Path) -> None:
     errors = sorted(validator.iter_errors(config), key=lambda e: (list(map(str, e.path)), e.message))
     if errors:
         _schema_error(errors[0])
-    # What the schema cannot say: relations between keys (fs >= fc, umax > fs + epsilon).
+    # What the schema cannot say: relations between keys (fs >= fc, umax > fs + epsilon of plant:).
     try:
         plant = Plant.from_mapping(config["plant"])
         for variant in config["design"]["variants"]:
-            DesignSpec(variant, **{k: v for k, v in config["design"].items() if k != "variants"}).check(plant)
+            DesignSpec(variant, **{k: v for k, v in config["design"].items() if k not in ("variants", "plant")}).check(plant)
     except Rest2restError as exc:
         raise Rest2restError(f"config: {exc}") from None
 

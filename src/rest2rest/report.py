@@ -28,7 +28,11 @@ TRIAL_FIGURES = (("err1_pct", "% of xf"), ("err2_pct", "% of xf"), ("th1_ss", "r
                  ("residual_energy", "J"), ("residual_energy_true", "J"), ("residual_vibration", "rad"),
                  ("time_to_rest", "s"), ("w1_sign_changes", "-"), ("w1_sign_changes_true", "-"),
                  ("max_spring_torque", "N m"))
+# Table 1 of Kased & Singh (2010), method.md; beta is not in it.
+TABLE1 = {"J1": 0.00214, "J2": 0.01129, "k": 1.585, "fc": 0.1190, "fs": 0.25}
 CAPTIONS = {
+    "identification_residuals": "Identification fit residuals: per pulse log, the encoder angles simulated on the "
+                                "identified plant minus the measured ones, counts.",
     "input_profiles": "Fig. 4 equivalent: the LP input profiles u(t), N m; Umax, fs and the design tf marked.",
     "extreme_trials": "Figs. 5-6 equivalent: per design and disk, the trials with the largest (solid) and smallest "
                       "(dashed) |steady-state error|, encoder positions in rad.",
@@ -130,6 +134,27 @@ def design_section(designs: dict[str, artefacts.Artefact]) -> str:
             + html_table(pd.DataFrame(plants).reset_index(names="parameter")))
 
 
+def plant_section(plants: dict[str, artefacts.Artefact]) -> str:
+    """The plant the designs used, with its standard errors and 95 % intervals, beside Table 1."""
+    parts = []
+    for art in plants.values():
+        f = art.frame.copy()
+        f.insert(1, "Table 1", [TABLE1.get(n, float("nan")) for n in f["name"]])
+        f["vs Table 1 (%)"] = 100.0 * (f["estimate"] / f["Table 1"] - 1.0)
+        source = art.meta.get("source", "nominal")
+        if source == "identified":
+            m = art.meta
+            note = (f"Identified from {len(m['logs'])} encoder logs ({_e(', '.join(m['logs']))}) at "
+                    f"{m['counts_per_rev']} counts/rev; torque offset u0 = {m['u0']:.4g} +- {m['u0_std_error']:.2g} N m; "
+                    f"fs of each breakaway log (N m): "
+                    f"{_e(', '.join(f'{k} {v:.4g}' for k, v in sorted(m['breakaway_fs'].items())))}; rms fit residual "
+                    f"(counts): {_e(', '.join(f'{k} {v:.3g}' for k, v in sorted(m['rms_residual_counts'].items())))}.")
+        else:
+            note = "The nominal plant of config.yaml (plant:), no uncertainty stated."
+        parts.append(f"<h2>Plant ({_e(source)})</h2><p>{note}</p>" + html_table(f))
+    return "".join(parts)
+
+
 def batch_section(batches: dict[str, artefacts.Artefact]) -> str:
     keys = ("backend", "count", "seed", "settle", "dt", "N", "tf", "samples_per_trial")
     rows = [{"variant": v, **{k: batches[v].meta.get(k) for k in keys}} for v in sorted(batches)]
@@ -185,6 +210,7 @@ def render(artefact_paths, figure_paths) -> str:
         c = comparison["comparison"]
         body.append(f"<h2>Robust minus nonrobust</h2><p>Bootstrap 95 % percentile CIs, {c.meta['samples']} resamples "
                     f"of the trials of each batch, seed {c.meta['seed']}.</p>" + html_table(c.frame))
+    body.append(plant_section(_one(loaded, "plant")))
     body.append(design_section(_one(loaded, "design")))
     body.append(batch_section(_one(loaded, "trials")))
     body.append(statistics_section(_one(loaded, "trial_stats"), _one(loaded, "position_stats")))

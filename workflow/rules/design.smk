@@ -4,7 +4,7 @@ wildcard_constraints:
 
 rule design:
     input:
-        plant="results/plant/nominal.parquet",
+        plant=design_plant,
     output:
         design="results/design/{variant}.parquet",
     params:

@@ -1,6 +1,6 @@
 rule trials:
     input:
-        plant="results/plant/nominal.parquet",
+        plant=design_plant,
         design="results/design/{variant}.parquet",
     output:
         trials="results/trials/sim/{variant}.parquet",

@@ -2,7 +2,7 @@ $schema: "https://json-schema.org/draft/2020-12/schema"
 description: rest2rest workflow configuration (config/README.md explains every key)
 type: object
 additionalProperties: false
-required: [plant, design, trials, statistics]
+required: [plant, identification, design, trials, statistics]
 properties:
   plant:
     description: nominal plant parameters, SI units
@@ -16,11 +16,19 @@ properties:
       fc: {type: number, minimum: 0, description: "Coulomb friction on disk 1, N m"}
       fs: {type: number, minimum: 0, description: "static friction on disk 1, N m (>= fc)"}
       beta: {type: number, minimum: 0, description: "viscous damping of the spring, N m s/rad"}
+  identification:
+    type: object
+    additionalProperties: false
+    required: [logs, counts_per_rev]
+    properties:
+      logs: {type: string, minLength: 1, description: "directory of encoder logs (*.csv)"}
+      counts_per_rev: {type: integer, minimum: 4, description: "encoder counts per revolution"}
   design:
     type: object
     additionalProperties: false
-    required: [variants, dt, umax, xf, epsilon, objective, max_tf]
+    required: [plant, variants, dt, umax, xf, epsilon, objective, max_tf]
     properties:
+      plant: {enum: [identified, nominal], description: "the plant the designs use"}
       variants:
         type: array
         minItems: 1

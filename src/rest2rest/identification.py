@@ -1,0 +1,612 @@
+"""System identification of the two-mass plant from encoder logs (data/README.md).
+
+Logs hold the commanded motor torque u (N m, held over each sample) and raw encoder counts of
+both disks.  Counts exist only at this boundary: `read_log` validates a file, unwraps 16- and
+32-bit counter wrap-around and returns angles th1, th2 in rad.  Inside, SI units throughout.
+
+The estimator (the paper's plant, method.md, plus a constant torque offset u0, N m, of the
+amplifier: the disk feels u + u0):
+
+1. start: equation-error least squares on the pulse logs.  Savitzky-Golay derivatives of the
+   quantised angles give w, a; the sum of the two equations of motion on sliding samples,
+   J1 a1 + J2 a2 + fc sign(w1) - u0 = u, and disk 2's equation on every sample,
+   J2 a2 - k (th1 - th2) - beta (w1 - w2) = 0, are linear in [J1, J2, k, beta, fc, u0];
+2. fs from breakaway: in a breakaway log the torque ramps slowly from rest.  With the other
+   parameters fixed, the log is simulated for each candidate sample of breakaway j (fs just
+   below |u_j + u0|) and the best match of the encoder angles picks j; fs lies in
+   (|u_(j-1) + u0|, |u_j + u0|], estimated by the midpoint.  Several breakaways, forward and
+   backward at different angles, average out the offset and the friction ripple;
+3. output error: J1, J2, k, beta, u0 and one Coulomb friction fc_i per pulse log (friction
+   drifts between logs) minimise the encoder-angle residuals of the exact stick-slip simulator
+   (rest2rest.simulation) on the pulse logs, scipy least_squares, with a finite-difference
+   Jacobian computed as one batch of perturbed plants per log; fc is the mean of the fc_i (its
+   interval from their scatter); then step 2 again with the refined values.
+
+Standard errors: output-error parameters from a cluster-robust sandwich covariance with
+clusters of CLUSTER_SAMPLES consecutive samples (the residuals are correlated in time by
+unmodelled ripple and drift, so the plain s^2 (J'J)^-1 would be too narrow); fs from the
+scatter of the breakaways (t quantile) plus the ramp's step.  95 % intervals: estimate +- q se.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from scipy import optimize, signal, stats
+
+from . import artefacts
+from .errors import Rest2restError
+from .plant import PARAMETERS, UNITS, Plant
+from .simulation import simulate_batch
+
+LOG_COLUMNS = ("time_s", "torque_Nm", "encoder1_counts", "encoder2_counts")
+PROFILE_COLUMNS = ("time_s", "torque_Nm")
+COUNTER_MODULI = (2**16, 2**32)  # 16- and 32-bit hardware counters
+MAX_STEP_REV = 0.25  # rev per sample: a larger step is impossible for the rig (> 300 rad/s at 5 ms)
+TIME_TOLERANCE = 0.01  # relative: every time step within 1 % of the mean step
+DT = 0.005  # s, the rig's real-time loop (method.md)
+TABLE1 = Plant(J1=0.00214, J2=0.01129, k=1.585, fc=0.1190, fs=0.25, beta=0.001)
+SHARED = ("J1", "J2", "k", "beta", "u0")  # output-error parameters common to every log, in this order
+SG_WINDOW, SG_ORDER = 9, 3  # Savitzky-Golay: 45 ms at 5 ms, a fifth of the flexible period
+SLIDE_SPEED = 0.3  # rad/s: |w1| above this (after smoothing) counts as sliding for the start
+CLUSTER_SAMPLES = 108  # 0.54 s: a quarter of a pulse log; ripple and drift correlate the residuals that long
+BREAKAWAY_WINDOW = 30  # samples after first movement compared when picking the breakaway sample
+Z95 = 1.959963984540054
+
+
+@dataclass(frozen=True)
+class Log:
+    """One validated encoder log: name (file stem), dt (s), u (N,) commanded torque (N m),
+    th1, th2 (N,) disk angles relative to the first sample (rad)."""
+
+    name: str
+    dt: float
+    u: np.ndarray
+    th1: np.ndarray
+    th2: np.ndarray
+
+    @property
+    def breakaway(self) -> bool:
+        """A breakaway log: disk 1 starts from rest later than the second sample (a slow ramp)."""
+        return _first_move(self.th1) > 1
+
+
+# --------------------------------------------------------------------------- log files
+
+
+def _rows(path: Path, columns: tuple[str, ...]) -> tuple[list[tuple[int, list[str]]], int]:
+    """(line number, fields) of every data row after the comment lines and the header."""
+    try:
+        lines = path.read_text().splitlines()
+    except FileNotFoundError:
+        raise Rest2restError(f"{path}: no such file") from None
+    except UnicodeDecodeError:
+        raise Rest2restError(f"{path}: not a text file") from None
+    start = 0
+    while start < len(lines) and lines[start].startswith("#"):
+        start += 1
+    if start == len(lines) or not lines[start].strip():
+        raise Rest2restError(f"{path}: empty file (no header row {','.join(columns)})")
+    header = [h.strip() for h in lines[start].split(",")]
+    missing = [c for c in columns if c not in header]
+    extra = [h for h in header if h not in columns]
+    if missing or extra or header != list(columns):
+        what = (f"missing column(s) {', '.join(missing)}" if missing else
+                f"extra column(s) {', '.join(extra)}" if extra else "columns out of order")
+        raise Rest2restError(f"{path}: line {start + 1}: {what}; expected header {','.join(columns)}")
+    rows = [(start + 2 + i, fields) for i, fields in enumerate(csv.reader(lines[start + 1:])) if fields]
+    if len(rows) < 2:
+        raise Rest2restError(f"{path}: empty file (fewer than 2 data rows)")
+    return rows, len(columns)
+
+
+def _table(path: Path, columns: tuple[str, ...], integer: tuple[str, ...] = ()) -> tuple[np.ndarray, list[int]]:
+    """The data rows as a float array (rows, columns) and their line numbers; one-line errors."""
+    rows, n = _rows(path, columns)
+    values = np.empty((len(rows), n))
+    for r, (line, fields) in enumerate(rows):
+        if len(fields) != n:
+            raise Rest2restError(f"{path}: line {line}: expected {n} values, found {len(fields)}")
+        for c, text in enumerate(fields):
+            try:
+                v = int(text) if columns[c] in integer else float(text)
+            except ValueError:
+                kind = "an integer count" if columns[c] in integer else "a number"
+                raise Rest2restError(f"{path}: line {line}: {columns[c]}: expected {kind}, got {text.strip()!r}") from None
+            if not math.isfinite(v):
+                raise Rest2restError(f"{path}: line {line}: {columns[c]}: not finite ({text.strip()})")
+            values[r, c] = v
+    return values, [line for line, _ in rows]
+
+
+def _check_time(path: Path, t: np.ndarray, lines: list[int]) -> float:
+    """The sample period dt (s) of a strictly increasing, uniform time column."""
+    steps = np.diff(t)
+    bad = np.flatnonzero(steps <= 0)
+    if bad.size:
+        raise Rest2restError(f"{path}: line {lines[bad[0] + 1]}: time_s not increasing ({t[bad[0]]:g} then {t[bad[0] + 1]:g})")
+    dt = (t[-1] - t[0]) / (t.size - 1)
+    bad = np.flatnonzero(np.abs(steps - dt) > TIME_TOLERANCE * dt)
+    if bad.size:
+        raise Rest2restError(f"{path}: line {lines[bad[0] + 1]}: time step {steps[bad[0]]:g} s differs from the "
+                             f"mean {dt:g} s by more than {TIME_TOLERANCE:.0%} (time_s must be uniform)")
+    return float(dt)
+
+
+def unwrap_counts(counts: np.ndarray, counts_per_rev: int, where: str, lines: list[int]) -> np.ndarray:
+    """Counts (int) with 16- and 32-bit counter wrap-around removed, relative to the first sample.
+
+    A step larger than MAX_STEP_REV revolutions is a wrap if it is one modulo 2^16 or 2^32
+    away from a possible step; otherwise it is refused, naming the line.
+    """
+    steps = np.diff(counts.astype(np.int64))
+    limit = MAX_STEP_REV * counts_per_rev
+    for i in np.flatnonzero(np.abs(steps) > limit):
+        for modulus in COUNTER_MODULI:
+            wrapped = steps[i] - modulus * round(steps[i] / modulus)
+            if abs(wrapped) <= limit:
+                steps[i] = wrapped
+                break
+        else:
+            raise Rest2restError(f"{where}: line {lines[i + 1]}: impossible jump of {steps[i]} counts in one sample "
+                                 f"(more than {MAX_STEP_REV:g} rev, and not a 16- or 32-bit counter wrap)")
+    return np.concatenate([[0], np.cumsum(steps)])
+
+
+def read_log(path: str | Path, counts_per_rev: int) -> Log:
+    """A validated encoder log (data/README.md), angles in rad; one-line errors naming file and line."""
+    path = Path(path)
+    if isinstance(counts_per_rev, bool) or not isinstance(counts_per_rev, int) or counts_per_rev < 4:
+        raise Rest2restError(f"counts_per_rev: must be an integer >= 4, got {counts_per_rev!r}")
+    values, lines = _table(path, LOG_COLUMNS, integer=LOG_COLUMNS[2:])
+    dt = _check_time(path, values[:, 0], lines)
+    rad = 2.0 * np.pi / counts_per_rev
+    th1, th2 = (unwrap_counts(values[:, c].astype(np.int64), counts_per_rev, str(path), lines) * rad for c in (2, 3))
+    return Log(path.stem, dt, values[:, 1].copy(), th1, th2)
+
+
+def log_files(directory: str | Path) -> list[Path]:
+    """The *.csv logs of a directory, sorted by name; refuses a directory without any."""
+    directory = Path(directory)
+    if not directory.is_dir():
+        raise Rest2restError(f"{directory}: no such directory of encoder logs")
+    files = sorted(directory.glob("*.csv"))
+    if not files:
+        raise Rest2restError(f"{directory}: no encoder logs (*.csv) in it")
+    return files
+
+
+def expand_logs(paths) -> list[Path]:
+    """Log files from a mix of directories (their *.csv, sorted) and files."""
+    out: list[Path] = []
+    for p in map(Path, paths):
+        out += log_files(p) if p.is_dir() else [p]
+    return out
+
+
+def _write_csv(path: Path, comments: list[str], columns, rows: list[str]) -> None:
+    with artefacts.atomic_path(path) as tmp:
+        Path(tmp).write_text("".join(f"# {c}\n" for c in comments) + ",".join(columns) + "\n" + "\n".join(rows) + "\n")
+
+
+# --------------------------------------------------------------------------- excitation
+
+
+def excitation_profiles(dt: float = DT) -> dict[str, np.ndarray]:
+    """The identification torque profiles u (N m per sample of dt s), by name (data/README.md).
+
+    breakaway_{fwd,bwd}_{1,2}: from rest, |u| ramps from 0.15 to 0.35 N m in steps of 0.0005 N m
+    per sample (0.2 % of Table 1's fs: the resolution of fs), then 0 for 0.25 s; every fs within
+    +-30 % of Table 1's (and a breakaway below 0.15 N m, i.e. fs < 0.6 x Table 1, is refused).
+    pulses_{1,2,3}: forward then backward, each a breakaway pulse of height h (0.45, 0.55, 0.65 N m:
+    above any fs in range) for 0.08 s, a sustain of 0.16 N m (near fc) for 0.25 s, a pulse of 0.7 h for
+    0.05 s and 0.7 s of rest while disk 1 sticks and disk 2 rings: the accelerations separate J1, J2
+    and fc, the ringing k and beta, the two directions fc and the offset u0.
+    """
+    n = lambda seconds: int(round(seconds / dt))  # noqa: E731
+    ramp = np.concatenate([np.arange(0.15, 0.35 + 1e-12, 0.0005), np.zeros(n(0.25))])
+    profiles = {}
+    for i in (1, 2):
+        profiles[f"breakaway_fwd_{i}"] = ramp.copy()
+        profiles[f"breakaway_bwd_{i}"] = -ramp
+    for i, h in enumerate((0.45, 0.55, 0.65), start=1):
+        half = np.concatenate([np.full(n(0.08), h), np.full(n(0.25), 0.16), np.full(n(0.05), 0.7 * h), np.zeros(n(0.7))])
+        profiles[f"pulses_{i}"] = np.concatenate([half, -half])
+    return profiles
+
+
+def write_excitation(out_dir: str | Path, dt: float = DT) -> list[Path]:
+    """`rest2rest excite`: one CSV (time_s, torque_Nm) per profile in out_dir."""
+    paths = []
+    for name, u in excitation_profiles(dt).items():
+        path = Path(out_dir) / f"{name}.csv"
+        rows = [f"{j * dt:.4f},{v:.6f}" for j, v in enumerate(u)]
+        _write_csv(path, [f"rest2rest excite: torque profile {name}, dt {dt:g} s, hold each value for one sample"],
+                   PROFILE_COLUMNS, rows)
+        paths.append(path)
+    return paths
+
+
+# --------------------------------------------------------------------------- synthetic logs
+
+
+@dataclass(frozen=True)
+class Imperfections:
+    """What the synthetic rig adds to the exact simulation (defaults: data/README.md).
+
+    ripple: relative friction ripple a over `sectors` sectors of one revolution, random start angle per log;
+    drift: relative change of fc, fs over the session, linear from +drift/2 (first log) to -drift/2 (last),
+        so the session mean is the truth; offset: torque offset u0 of the amplifier, N m;
+    counts_per_rev: encoder resolution; the counters start at random values and wrap at 16 or 32 bits.
+    """
+
+    ripple: float = 0.01
+    sectors: int = 16
+    drift: float = -0.02
+    offset: float = 0.004
+    counts_per_rev: int = 8192
+
+
+def synthetic_logs(truth: Plant, imp: Imperfections, seed: int, dt: float = DT) -> dict[str, pd.DataFrame]:
+    """Encoder logs (time_s, torque_Nm, encoder1_counts, encoder2_counts) of every excitation profile,
+    simulated exactly on `truth` with the imperfections, seeded."""
+    profiles = excitation_profiles(dt)
+    rng = np.random.default_rng(seed)
+    n = len(profiles)
+    logs = {}
+    for i, (name, u) in enumerate(profiles.items()):
+        factor = 1.0 + imp.drift * (i / (n - 1) - 0.5)
+        centres = 2.0 * np.pi * (np.arange(imp.sectors) + 0.5) / imp.sectors
+        ripple = 1.0 + imp.ripple * np.cos(rng.uniform(0.0, 2.0 * np.pi) + centres)
+        plant = {**truth.as_dict(), "fc": truth.fc * factor, "fs": truth.fs * factor}
+        out = simulate_batch({p: [plant[p]] for p in PARAMETERS}, u + imp.offset, dt, 0.0, ripples=ripple)
+        modulus = COUNTER_MODULI[i % 2]
+        start = rng.integers(0, modulus, size=2)
+        counts = [(np.round(out[f"th{d}"][0, :-1] * imp.counts_per_rev / (2 * np.pi)).astype(np.int64) + start[d - 1])
+                  % modulus for d in (1, 2)]
+        logs[name] = pd.DataFrame({"time_s": np.arange(u.size) * dt, "torque_Nm": u,
+                                   "encoder1_counts": counts[0], "encoder2_counts": counts[1]})
+    return logs
+
+
+def write_synthetic_logs(out_dir: str | Path, truth: Plant, imp: Imperfections, seed: int) -> list[Path]:
+    """`rest2rest synth-logs`: the synthetic logs as CSV files in out_dir."""
+    paths = []
+    note = (f"truth J1={truth.J1:g} J2={truth.J2:g} k={truth.k:g} fc={truth.fc:g} fs={truth.fs:g} beta={truth.beta:g}; "
+            f"ripple {imp.ripple:g} x {imp.sectors} sectors, drift {imp.drift:g}, offset {imp.offset:g} N m, "
+            f"{imp.counts_per_rev} counts/rev, seed {seed}")
+    for name, frame in synthetic_logs(truth, imp, seed).items():
+        path = Path(out_dir) / f"{name}.csv"
+        rows = [f"{t:.4f},{u:.6f},{c1},{c2}" for t, u, c1, c2 in frame.itertuples(index=False)]
+        _write_csv(path, [f"rest2rest synth-logs: profile {name}", note], LOG_COLUMNS, rows)
+        paths.append(path)
+    return paths
+
+
+# --------------------------------------------------------------------------- estimation
+
+
+def _first_move(th: np.ndarray) -> int:
+    moved = np.flatnonzero(th != th[0])
+    return int(moved[0]) if moved.size else th.size
+
+
+def _derivatives(log: Log):
+    d = lambda x, k: signal.savgol_filter(x, SG_WINDOW, SG_ORDER, deriv=k, delta=log.dt)  # noqa: E731
+    return d(log.th1, 1), d(log.th2, 1), d(log.th1, 2), d(log.th2, 2)
+
+
+def equation_error(logs: list[Log]) -> dict[str, float]:
+    """Start values of J1, J2, k, beta, fc, u0 by linear least squares (module docstring, step 1)."""
+    rows, rhs = [], []
+    for log in logs:
+        w1, w2, a1, a2 = _derivatives(log)
+        s = np.sign(w1)
+        run = np.abs(w1) > SLIDE_SPEED
+        # sliding with a steady direction over the whole filter window, away from torque steps
+        steady = np.convolve((run & (s == np.roll(s, 1))).astype(float), np.ones(SG_WINDOW), "same") == SG_WINDOW
+        still = np.convolve((np.diff(log.u, prepend=log.u[0]) == 0).astype(float), np.ones(SG_WINDOW), "same") == SG_WINDOW
+        sl = steady & still
+        rows.append(np.column_stack([a1[sl], a2[sl], 0 * a1[sl], 0 * a1[sl], s[sl], -np.ones(sl.sum())]))
+        rhs.append(log.u[sl])
+        rows.append(np.column_stack([0 * a2, a2, -(log.th1 - log.th2), -(w1 - w2), 0 * a2, 0 * a2]))
+        rhs.append(np.zeros(a2.size))
+    theta = np.linalg.lstsq(np.vstack(rows), np.concatenate(rhs), rcond=None)[0]
+    est = dict(zip(("J1", "J2", "k", "beta", "fc", "u0"), map(float, theta)))
+    for name in ("J1", "J2", "k", "fc"):
+        if not est[name] > 0:
+            raise Rest2restError(f"identification: the pulse logs do not determine {name} (estimate {est[name]:.3g}); "
+                                 "do they follow the protocol of data/README.md?")
+    est["beta"] = max(est["beta"], 1e-5)  # a start value only; the output error refines it
+    return est
+
+
+def _plants(values: list[dict]) -> dict[str, np.ndarray]:
+    cols = {p: np.array([v[p] for v in values]) for p in PARAMETERS}
+    cols["fs"] = np.maximum(cols["fs"], cols["fc"])
+    return cols
+
+
+def _simulate(log: Log, values: list[dict], n: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """th1, th2 (T, n) of the log's first n samples simulated on each parameter set (with u0)."""
+    n = log.u.size if n is None else n
+    out = simulate_batch(_plants(values), log.u[:n] + values[0]["u0"], log.dt, 0.0)
+    if len({v["u0"] for v in values}) > 1:  # u0 perturbed: that trial needs its own input
+        for i, v in enumerate(values):
+            if v["u0"] != values[0]["u0"]:
+                one = simulate_batch(_plants([v]), log.u[:n] + v["u0"], log.dt, 0.0)
+                out["th1"][i], out["th2"][i] = one["th1"][0], one["th2"][0]
+    return out["th1"][:, :n], out["th2"][:, :n]
+
+
+def _residuals(log: Log, values: list[dict], rad: float) -> np.ndarray:
+    """(T, 2n) encoder-angle residuals in counts (simulated minus measured)."""
+    th1, th2 = _simulate(log, values)
+    return np.hstack([(th1 - log.th1) / rad, (th2 - log.th2) / rad])
+
+
+def breakaway_fs(log: Log, values: dict) -> tuple[float, float]:
+    """fs (N m) from one breakaway log, and the width (N m) of its interval (step 2)."""
+    m = _first_move(log.th1)
+    s = np.sign(log.u[m - 1])
+    level = s * (log.u + values["u0"])
+    if m < 2 or not np.all(np.diff(level[:m]) > 0):
+        raise Rest2restError(f"{log.name}: disk 1 must start from rest under a slowly rising torque (breakaway log)")
+    candidates = list(range(max(1, m - 4), m))
+    n = min(log.u.size, m + BREAKAWAY_WINDOW)
+    trials = [{**values, "fs": float(level[j] - 1e-9 * abs(level[j]))} for j in candidates]
+    th1, th2 = _simulate(log, trials, n)
+    sse = np.sum((th1 - log.th1[:n]) ** 2 + (th2 - log.th2[:n]) ** 2, axis=1)
+    j = candidates[int(np.argmin(sse))]
+    return float(0.5 * (level[j - 1] + level[j])), float(level[j] - level[j - 1])
+
+
+def _fs_estimate(breakaways: list[Log], values: dict) -> tuple[float, float, list[float]]:
+    """fs (N m), its standard error and the single breakaways."""
+    found = [breakaway_fs(log, values) for log in breakaways]
+    fs = np.array([f for f, _ in found])
+    step2 = np.mean([w**2 for _, w in found]) / 12.0  # uniform within the breakaway interval
+    scatter = fs.var(ddof=1) / fs.size if fs.size > 1 else 0.0
+    return float(fs.mean()), float(math.sqrt(scatter + step2 / fs.size)), fs.tolist()
+
+
+def output_error(logs: list[Log], start: dict, rad: float):
+    """Least-squares refinement through the simulator (step 3): values, covariance of SHARED, per-log fc.
+
+    The brake's friction differs between logs (pad wear, the warp under the angles a log covers),
+    so each log i has its own Coulomb friction fc_i; fc is their mean.
+    """
+    names = [*SHARED, *(f"fc_{i}" for i in range(len(logs)))]
+    scale = np.array([abs(start[p]) if p not in ("u0", "beta") else 0.01 if p == "u0" else max(start[p], 1e-3)
+                      for p in SHARED] + [start["fc"]] * len(logs))
+    x0 = np.array([start[p] for p in SHARED] + [start["fc"]] * len(logs)) / scale
+    step = 1e-4
+
+    def values(x, i):
+        v = dict(zip(names, x * scale))
+        return {**start, **{p: v[p] for p in SHARED}, "fc": v[f"fc_{i}"]}
+
+    def batch(x):
+        out = []
+        for i, log in enumerate(logs):
+            base = values(x, i)
+            own = [*SHARED, "fc"]
+            scales = [*scale[: len(SHARED)], scale[len(SHARED) + i]]
+            sets = [base] + [{**base, p: base[p] + step * sc} for p, sc in zip(own, scales)]
+            out.append(_residuals(log, sets, rad))
+        return out
+
+    cache: dict = {}
+
+    def fun(x):
+        key = x.tobytes()
+        if key not in cache:
+            cache.clear()
+            cache[key] = batch(x)
+        return np.concatenate([r[0] for r in cache[key]])
+
+    def jac(x):
+        fun(x)
+        blocks = []
+        for i, r in enumerate(cache[x.tobytes()]):
+            d = ((r[1:] - r[0]) / step).T
+            block = np.zeros((d.shape[0], len(names)))
+            block[:, : len(SHARED)] = d[:, : len(SHARED)]
+            block[:, len(SHARED) + i] = d[:, -1]
+            blocks.append(block)
+        return np.vstack(blocks)
+
+    lower = np.array([1e-9, 1e-9, 1e-9, 0.0, -np.inf] + [0.0] * len(logs))
+    fit = optimize.least_squares(fun, x0, jac=jac, bounds=(lower, np.inf), method="trf", x_scale="jac",
+                                 xtol=1e-6, ftol=1e-6, max_nfev=30)
+    J, r = jac(fit.x), fun(fit.x)
+    cov = _cluster_covariance(J, r, [log.u.size for log in logs]) * np.outer(scale, scale)
+    shared = dict(zip(SHARED, fit.x[: len(SHARED)] * scale[: len(SHARED)]))
+    fcs = fit.x[len(SHARED):] * scale[len(SHARED):]
+    return {**start, **shared, "fc": float(fcs.mean())}, cov[: len(SHARED), : len(SHARED)], fcs, fit
+
+
+def _cluster_covariance(J: np.ndarray, r: np.ndarray, lengths: list[int]) -> np.ndarray:
+    """Sandwich covariance (J'J)^-1 (sum_c J_c' r_c r_c' J_c) (J'J)^-1 over clusters of
+    CLUSTER_SAMPLES consecutive samples of a log (both disks' residuals of those samples)."""
+    labels, offset, cluster = [], 0, 0
+    for n in lengths:
+        c = cluster + np.arange(n) // CLUSTER_SAMPLES
+        labels += [c, c]  # th1 then th2 residuals of the log
+        cluster = c[-1] + 1
+        offset += 2 * n
+    labels = np.concatenate(labels)
+    scores = np.zeros((cluster, J.shape[1]))
+    np.add.at(scores, labels, J * r[:, None])
+    bread = np.linalg.pinv(J.T @ J)
+    g = cluster / max(cluster - 1, 1)  # small-sample correction
+    return g * bread @ (scores.T @ scores) @ bread
+
+
+@dataclass(frozen=True)
+class Identification:
+    """Estimates (PARAMETERS and u0), standard errors, 95 % intervals, the fs of each breakaway log,
+    the rms residual (counts) of each pulse log and the simulator evaluations of the fit."""
+
+    estimate: dict
+    std_error: dict
+    ci: dict
+    breakaways: dict
+    rms_counts: dict
+    iterations: int
+
+
+def identify(logs: list[Log], counts_per_rev: int) -> Identification:
+    """Estimate J1, J2, k, fc, fs, beta (and the torque offset u0) from validated logs."""
+    pulses = [log for log in logs if not log.breakaway]
+    breakaways = [log for log in logs if log.breakaway]
+    if not pulses or not breakaways:
+        raise Rest2restError(f"identification: needs pulse logs and breakaway logs (data/README.md); "
+                             f"got {len(pulses)} pulse and {len(breakaways)} breakaway log(s)")
+    dts = {round(log.dt, 9) for log in logs}
+    if len(dts) > 1:
+        raise Rest2restError(f"identification: the logs have different sample periods {sorted(dts)} s")
+    rad = 2.0 * np.pi / counts_per_rev
+    start = equation_error(pulses)
+    start["fs"] = _fs_estimate(breakaways, start)[0]
+    values, cov, fcs, fit = output_error(pulses, start, rad)
+    fs, fs_se, fs_values = _fs_estimate(breakaways, values)
+    values["fs"] = fs
+    se = {p: float(math.sqrt(cov[i, i])) for i, p in enumerate(SHARED)}
+    se["fs"] = fs_se
+    se["fc"] = float(fcs.std(ddof=1) / math.sqrt(fcs.size)) if fcs.size > 1 else float("nan")
+    # fc and fs vary between logs: their intervals use the t quantile of that scatter
+    q = {p: Z95 for p in SHARED}
+    q["fs"] = stats.t.ppf(0.975, len(fs_values) - 1) if len(fs_values) > 1 else Z95
+    q["fc"] = stats.t.ppf(0.975, fcs.size - 1) if fcs.size > 1 else float("nan")
+    ci = {p: (values[p] - q[p] * se[p], values[p] + q[p] * se[p]) for p in (*PARAMETERS, "u0")}
+    Plant(**{p: values[p] for p in PARAMETERS})  # refuses a non-physical result (fs < fc, ...)
+    rms = {log.name: float(np.sqrt(np.mean(_residuals(log, [values], rad) ** 2))) for log in pulses}
+    return Identification({p: float(values[p]) for p in (*PARAMETERS, "u0")}, se, ci,
+                          dict(zip([log.name for log in breakaways], fs_values)), rms, int(fit.nfev))
+
+
+def identification_frame(result: Identification) -> pd.DataFrame:
+    """The 'plant' artefact table (same schema as the nominal plant's)."""
+    return pd.DataFrame({
+        "name": list(PARAMETERS),
+        "estimate": [result.estimate[p] for p in PARAMETERS],
+        "std_error": [result.std_error[p] for p in PARAMETERS],
+        "ci_low": [result.ci[p][0] for p in PARAMETERS],
+        "ci_high": [result.ci[p][1] for p in PARAMETERS],
+        "unit": [UNITS[p] for p in PARAMETERS],
+    })
+
+
+def run_identify(log_paths, counts_per_rev: int, out) -> Identification:
+    """`rest2rest identify`: read and validate every log, identify, write the 'plant' artefact."""
+    paths = expand_logs(log_paths)
+    names = [p.name for p in paths]
+    if len(set(names)) != len(names):
+        raise Rest2restError(f"identification: two logs named {sorted(n for n in names if names.count(n) > 1)[0]}")
+    logs = [read_log(p, counts_per_rev) for p in paths]
+    result = identify(logs, counts_per_rev)
+    meta = {"source": "identified", "counts_per_rev": counts_per_rev, "dt": logs[0].dt,
+            "u0": result.estimate["u0"], "u0_std_error": result.std_error["u0"],
+            "logs": names, "breakaway_fs": result.breakaways, "rms_residual_counts": result.rms_counts,
+            "output_error_evaluations": result.iterations}
+    prov = artefacts.provenance({"identification": {"counts_per_rev": counts_per_rev}},
+                                {f"log:{p.name}": p for p in paths})
+    artefacts.write(out, "plant", identification_frame(result), meta, prov)
+    return result
+
+
+def fit_residuals(plant_path, log_paths) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """Per pulse log: t (s) and the residuals of th1, th2 (counts) of the identified plant's simulation
+    (a breakaway log is fitted only near its breakaway, so it is left out)."""
+    art = artefacts.read(plant_path, "plant")
+    if art.meta.get("source") != "identified":
+        raise Rest2restError(f"{plant_path}: not an identified plant (source {art.meta.get('source')!r})")
+    values = {**dict(zip(art.frame["name"], art.frame["estimate"].astype(float))), "u0": art.meta["u0"]}
+    cpr = art.meta["counts_per_rev"]
+    rad = 2.0 * np.pi / cpr
+    out = {}
+    for path in expand_logs(log_paths):
+        log = read_log(path, cpr)
+        if log.breakaway:
+            continue
+        r = _residuals(log, [values], rad)[0]
+        out[log.name] = (np.arange(log.u.size) * log.dt, r[: log.u.size], r[log.u.size:])
+    return out
+
+
+# --------------------------------------------------------------------------- validation study
+
+
+def random_truth(rng: np.random.Generator, spread: float = 0.3) -> Plant:
+    """A plant with every parameter uniform within +-spread of Table 1 (fs kept >= 1.05 fc)."""
+    v = {p: getattr(TABLE1, p) * rng.uniform(1 - spread, 1 + spread) for p in PARAMETERS}
+    v["fs"] = max(v["fs"], 1.05 * v["fc"])
+    return Plant(**v)
+
+
+def validation_study(n_truths: int, seed: int) -> pd.DataFrame:
+    """Identify synthetic logs of n_truths random truths (default imperfections, offset uniform in
+    +-0.01 N m): one row per (truth, parameter) with the relative error (%) and interval coverage."""
+    rng = np.random.default_rng(seed)
+    rows = []
+    for i in range(n_truths):
+        truth = random_truth(rng)
+        imp = Imperfections(offset=float(rng.uniform(-0.01, 0.01)))
+        logs = [_frame_log(name, frame, imp.counts_per_rev) for name, frame in synthetic_logs(truth, imp, seed + i).items()]
+        result = identify(logs, imp.counts_per_rev)
+        for p in PARAMETERS:
+            true = getattr(truth, p)
+            rows.append({"truth": i, "parameter": p, "true": true, "estimate": result.estimate[p],
+                         "error_pct": 100.0 * (result.estimate[p] - true) / true,
+                         "se_pct": 100.0 * result.std_error[p] / true,
+                         "covered": bool(result.ci[p][0] <= true <= result.ci[p][1])})
+    return pd.DataFrame(rows)
+
+
+def _frame_log(name: str, frame: pd.DataFrame, counts_per_rev: int) -> Log:
+    """A Log from an in-memory synthetic log (the same unwrapping as a file's)."""
+    lines = list(range(2, len(frame) + 2))
+    rad = 2.0 * np.pi / counts_per_rev
+    th = [unwrap_counts(frame[c].to_numpy(), counts_per_rev, name, lines) * rad for c in LOG_COLUMNS[2:]]
+    return Log(name, _check_time(Path(name), frame["time_s"].to_numpy(), lines), frame["torque_Nm"].to_numpy(), *th)
+
+
+TARGETS = {"J1": 2.0, "J2": 2.0, "k": 2.0, "fc": 3.0, "fs": 5.0}  # % of the truth (issue 5)
+
+
+def study_summary(table: pd.DataFrame) -> pd.DataFrame:
+    """Per parameter: mean and max |error| (%), rms error, mean stated se (%), coverage of the 95 % interval."""
+    g = table.groupby("parameter", sort=False)
+    return pd.DataFrame({
+        "target_pct": [TARGETS.get(p, float("nan")) for p in g.groups],
+        "mean_abs_error_pct": g["error_pct"].apply(lambda e: e.abs().mean()),
+        "max_abs_error_pct": g["error_pct"].apply(lambda e: e.abs().max()),
+        "rms_error_pct": g["error_pct"].apply(lambda e: float(np.sqrt(np.mean(e**2)))),
+        "mean_se_pct": g["se_pct"].mean(),
+        "coverage_95": g["covered"].mean(),
+    }).reindex(list(PARAMETERS)).reset_index(names="parameter")
+
+
+def write_study(table: pd.DataFrame, out) -> None:
+    """The validation study as markdown (summary and every truth) and its table as .csv beside it."""
+    out = Path(out)
+    summary = study_summary(table)
+    n = table["truth"].nunique()
+    text = ("# Identification accuracy on random truths\n\n"
+            f"`rest2rest bench-identification`: {n} truths, every parameter uniform within +-30 % of Table 1; "
+            "synthetic logs of the excitation protocol (data/README.md) with 8192 counts/rev quantisation, "
+            "counter wrap, 1 % friction ripple over 16 sectors, -2 % friction drift over the session, beta, "
+            "and a torque offset uniform in +-0.01 N m. Errors are estimate minus truth in % of the truth; "
+            "coverage is the share of truths inside the stated 95 % interval.\n\n"
+            + summary.to_markdown(index=False, floatfmt=".3g") + "\n\n## Every truth\n\n"
+            + table.to_markdown(index=False, floatfmt=".4g") + "\n")
+    with artefacts.atomic_path(out) as tmp:
+        Path(tmp).write_text(text)
+    with artefacts.atomic_path(out.with_suffix(".csv")) as tmp:
+        table.to_csv(tmp, index=False)
