@@ -95,8 +95,10 @@ def test_figures_refuse_statistics_of_another_batch(run, tmp_path, capsys):
                    stats / "nonrobust/outliers.parquet", "--out", out) == 2
     assert "the outliers of another batch" in capsys.readouterr().err
     assert run_cli("plot-extremes", "--trials", files[1], "--stats", stats / "robust/trials.parquet", "--out", out) == 2
-    assert "no trial statistics of its variant 'nonrobust'" in capsys.readouterr().err
-    assert not out.exists()
+    assert "none of the trial statistics given was computed from this batch" in capsys.readouterr().err
+    assert run_cli("plot-spring", "--spring", stats / "robust/spring.parquet", "--out", tmp_path / "f.svg") == 2
+    assert "figures are written as .png" in capsys.readouterr().err
+    assert not out.exists() and not (tmp_path / "f.svg").exists()
 
 
 def test_every_figure_loads_in_headless_chromium(run, tmp_path):

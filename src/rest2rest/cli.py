@@ -114,10 +114,10 @@ def _plot_extremes(args) -> None:
 
     batches = [artefacts.read(path, "trials") for path in args.trials]
     stats = [artefacts.read(path, "trial_stats") for path in args.stats]
-    known = {s.meta["variant"] for s in stats}
+    made_from = {s.provenance["inputs"].get("trials") for s in stats}
     for path, batch in zip(args.trials, batches):
-        if batch.meta.get("variant") not in known:
-            raise Rest2restError(f"{path}: no trial statistics of its variant {batch.meta.get('variant')!r} given")
+        if artefacts.file_hash(path) not in made_from:
+            raise Rest2restError(f"{path}: none of the trial statistics given was computed from this batch")
     save(extreme_trials(batches, stats), args.out)
 
 
@@ -242,7 +242,7 @@ def _parser() -> argparse.ArgumentParser:
     p = sub.add_parser("plot-profiles", help="figure of the LP input profiles (paper Fig. 4)",
                        description="Plot the input profiles of design artefacts, one panel each.")
     p.add_argument("--designs", nargs="+", required=True, help="design .parquet artefacts")
-    p.add_argument("--out", required=True, help="output image (.png or .svg)")
+    p.add_argument("--out", required=True, help="output image (.png)")
     p.set_defaults(run=_plot_profiles)
 
     p = sub.add_parser("bench", help="benchmark the min-time LP search against the paper's dense baseline",
@@ -320,20 +320,20 @@ def _parser() -> argparse.ArgumentParser:
                        description="Plot, per variant and disk, the trials with the largest and smallest steady-state error.")
     p.add_argument("--trials", nargs="+", required=True, help="trials .parquet of each variant")
     p.add_argument("--stats", nargs="+", required=True, help="their trial statistics .parquet")
-    p.add_argument("--out", required=True, help="output image (.png or .svg)")
+    p.add_argument("--out", required=True, help="output image (.png)")
     p.set_defaults(run=_plot_extremes)
 
     p = sub.add_parser("plot-positions", help="box plots of each disk's position over time (paper Figs. 7-8)",
                        description="Box plots of each disk's position across the trials over time, inset on the first 0.2 s.")
     p.add_argument("--positions", required=True, help="position statistics .parquet")
     p.add_argument("--outliers", required=True, help="outliers .parquet of the same batch")
-    p.add_argument("--out", required=True, help="output image (.png or .svg)")
+    p.add_argument("--out", required=True, help="output image (.png)")
     p.set_defaults(run=_plot_positions)
 
     p = sub.add_parser("plot-spring", help="max and mean spring torque over time (paper Figs. 9-10)",
                        description="Max and mean |spring torque| across the trials over time, design tf marked.")
     p.add_argument("--spring", nargs="+", required=True, help="spring statistics .parquet of each variant")
-    p.add_argument("--out", required=True, help="output image (.png or .svg)")
+    p.add_argument("--out", required=True, help="output image (.png)")
     p.set_defaults(run=_plot_spring)
 
     p = sub.add_parser("report", help="the run's report: one self-contained HTML page",
@@ -378,7 +378,7 @@ def _parser() -> argparse.ArgumentParser:
                        description="Simulate every log on the identified plant and plot the encoder residuals (counts).")
     p.add_argument("--plant", required=True, help="the identified plant .parquet")
     p.add_argument("--logs", nargs="+", required=True, help="the logs it was identified from (files or directories)")
-    p.add_argument("--out", required=True, help="output image (.png or .svg)")
+    p.add_argument("--out", required=True, help="output image (.png)")
     p.set_defaults(run=_plot_identification)
 
     p = sub.add_parser("bench-identification", help="accuracy and interval coverage of the identification",

@@ -12,6 +12,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from .artefacts import Artefact, atomic_path  # noqa: E402
+from .errors import Rest2restError  # noqa: E402
 
 STYLE = {
     "figure.dpi": 110,
@@ -141,6 +142,9 @@ def spring_torque(stats: list[Artefact]):
 
 def save(fig, path: str | Path) -> None:
     """Save a figure atomically (temporary file + rename), without timestamps inside."""
+    if Path(path).suffix != ".png":
+        plt.close(fig)
+        raise Rest2restError(f"{path}: figures are written as .png")
     try:
         with atomic_path(path) as tmp:
             fig.savefig(tmp, metadata={"Software": None})

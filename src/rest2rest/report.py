@@ -112,15 +112,12 @@ def _one(loaded, kind: str) -> dict[str, artefacts.Artefact]:
 
 def provenance_section(loaded) -> str:
     versions = sorted({a.provenance["package_version"] for _, a in loaded})
-    configs: dict[str, dict] = {}
-    for _, art in loaded:
-        for key, value in art.provenance["config"].items():
-            configs[key] = {**configs.get(key, {}), **value}  # stages share a section (statistics)
+    configs = {str(path): art.provenance["config"] for path, art in loaded}  # per artefact: no merging
     rows = pd.DataFrame([{"file": str(p), "kind": a.kind, "schema": a.schema_version,
                           "sha256": artefacts.file_hash(p)} for p, a in loaded])
     return ("<h2>Provenance</h2>"
             f"<p>rest2rest package version: {_e(', '.join(versions))}</p>"
-            "<h3>Configuration the stages used (from each artefact's provenance)</h3>"
+            "<h3>Configuration each artefact's stage used (from its provenance)</h3>"
             f"<pre>{_e(yaml.safe_dump(configs, sort_keys=True))}</pre>"
             "<h3>Artefacts</h3>" + html_table(rows))
 
