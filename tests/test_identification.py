@@ -78,7 +78,7 @@ def test_shipped_logs_are_what_synth_logs_writes(tmp_path):
     assert sum(p.stat().st_size for p in SHIPPED.glob("*.csv")) < 300_000
 
 
-@pytest.mark.parametrize("seed", [11, 12])
+@pytest.mark.parametrize("seed", [11, 12, 13, 14])
 def test_identification_meets_the_accuracy_targets_on_random_truths(seed):
     rng = np.random.default_rng(seed)
     truth = idf.random_truth(rng)

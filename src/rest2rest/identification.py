@@ -16,16 +16,23 @@ amplifier: the disk feels u + u0):
    below |u_j + u0|) and the best match of the encoder angles picks j; fs lies in
    (|u_(j-1) + u0|, |u_j + u0|], estimated by the midpoint.  Several breakaways, forward and
    backward at different angles, average out the offset and the friction ripple;
-3. output error: J1, J2, k, beta, u0 and one Coulomb friction fc_i per pulse log (friction
-   drifts between logs) minimise the encoder-angle residuals of the exact stick-slip simulator
-   (rest2rest.simulation) on the pulse logs, scipy least_squares, with a finite-difference
-   Jacobian computed as one batch of perturbed plants per log; fc is the mean of the fc_i (its
-   interval from their scatter); then step 2 again with the refined values.
+3. output error, one fit per pulse log: J1, J2, k, beta, u0 and a Coulomb friction fc_h per half
+   (forward, backward) minimise the encoder-angle residuals of the exact stick-slip simulator
+   (rest2rest.simulation), scipy least_squares with a finite-difference Jacobian computed as one
+   batch of perturbed plants per half.  The backward half is simulated from the measured state at its
+   start (disk 1 at rest, disk 2's angle and smoothed velocity): simulated over the whole log, the
+   stop of the forward half, shifted by the unmodelled friction ripple, carried over as an angle offset
+   that grew through the log and bent J1, J2, k by up to 12 % (reports/benchmarks/identification.md).
+   The estimates are the means over the pulse logs (fc: of the fc_h); then step 2 again with them.
 
-Standard errors: output-error parameters from a cluster-robust sandwich covariance with
-clusters of CLUSTER_SAMPLES consecutive samples (the residuals are correlated in time by
-unmodelled ripple and drift, so the plain s^2 (J'J)^-1 would be too narrow); fs from the
+Standard errors: every pulse log is an independent estimate (its own ripple phase, friction and
+quantisation), so the standard errors of J1, J2, k, beta, u0 and fc are the between-log scatter
+sd / sqrt(L) of the L pulse logs' estimates, with the t quantile of L - 1 degrees of freedom (one
+pulse log only: the cluster-robust sandwich of its fit, clusters of CLUSTER_SAMPLES samples, z
+quantile).  The cluster sandwich of one joint fit was too narrow (coverage 25-38 %).  fs from the
 scatter of the breakaways (t quantile) plus the ramp's step.  95 % intervals: estimate +- q se.
+Friction drift within the session biases fc and fs by the drift between the session mean and the
+mean of the pulse (breakaway) logs; it is not modelled.
 """
 
 from __future__ import annotations
@@ -55,6 +62,7 @@ SHARED = ("J1", "J2", "k", "beta", "u0")  # output-error parameters common to ev
 SG_WINDOW, SG_ORDER = 9, 3  # Savitzky-Golay: 45 ms at 5 ms, a fifth of the flexible period
 SLIDE_SPEED = 0.3  # rad/s: |w1| above this (after smoothing) counts as sliding for the start
 CLUSTER_SAMPLES = 108  # 0.54 s: a quarter of a pulse log; ripple and drift correlate the residuals that long
+OE_XTOL, OE_MAX_NFEV = 1e-8, 60  # output-error stopping rule (per pulse log)
 BREAKAWAY_WINDOW = 30  # samples after first movement compared when picking the breakaway sample
 Z95 = 1.959963984540054
 
@@ -69,6 +77,7 @@ class Log:
     u: np.ndarray
     th1: np.ndarray
     th2: np.ndarray
+    x0: tuple | None = None  # initial state [th1, th2, w1, w2] of a segment (None: rest at 0)
 
     @property
     def breakaway(self) -> bool:
@@ -335,11 +344,12 @@ def _plants(values: list[dict]) -> dict[str, np.ndarray]:
 def _simulate(log: Log, values: list[dict], n: int | None = None) -> tuple[np.ndarray, np.ndarray]:
     """th1, th2 (T, n) of the log's first n samples simulated on each parameter set (with u0)."""
     n = log.u.size if n is None else n
-    out = simulate_batch(_plants(values), log.u[:n] + values[0]["u0"], log.dt, 0.0)
+    x0 = None if log.x0 is None else np.asarray(log.x0, dtype=float)
+    out = simulate_batch(_plants(values), log.u[:n] + values[0]["u0"], log.dt, 0.0, x0=x0)
     if len({v["u0"] for v in values}) > 1:  # u0 perturbed: that trial needs its own input
         for i, v in enumerate(values):
             if v["u0"] != values[0]["u0"]:
-                one = simulate_batch(_plants([v]), log.u[:n] + v["u0"], log.dt, 0.0)
+                one = simulate_batch(_plants([v]), log.u[:n] + v["u0"], log.dt, 0.0, x0=x0)
                 out["th1"][i], out["th2"][i] = one["th1"][0], one["th2"][0]
     return out["th1"][:, :n], out["th2"][:, :n]
 
@@ -373,6 +383,21 @@ def _fs_estimate(breakaways: list[Log], values: dict) -> tuple[float, float, lis
     step2 = np.mean([w**2 for _, w in found]) / 12.0  # uniform within the breakaway interval
     scatter = fs.var(ddof=1) / fs.size if fs.size > 1 else 0.0
     return float(fs.mean()), float(math.sqrt(scatter + step2 / fs.size)), fs.tolist()
+
+
+def halves(log: Log) -> list[Log]:
+    """A pulse log as its forward and backward halves (split where the torque first turns negative),
+    the backward half simulated from the measured state at its start (disk 1 at rest, disk 2's angle
+    and its smoothed velocity), so that a ripple-shifted stop of the forward half does not carry over."""
+    neg = np.flatnonzero(log.u < 0)
+    if not neg.size or neg[0] < 2 * SG_WINDOW or log.u.size - neg[0] < 2 * SG_WINDOW:
+        return [log]
+    m = int(neg[0])
+    w1, w2, _, _ = _derivatives(log)
+    moving1 = log.th1[m] != log.th1[m - 1] or log.th1[m] != log.th1[max(m - 3, 0)]
+    x0 = (float(log.th1[m]), float(log.th2[m]), float(w1[m]) if moving1 else 0.0, float(w2[m]))
+    return [Log(f"{log.name}:fwd", log.dt, log.u[:m], log.th1[:m], log.th2[:m], log.x0),
+            Log(f"{log.name}:bwd", log.dt, log.u[m:], log.th1[m:], log.th2[m:], x0)]
 
 
 def output_error(logs: list[Log], start: dict, rad: float):
@@ -423,7 +448,7 @@ def output_error(logs: list[Log], start: dict, rad: float):
 
     lower = np.array([1e-9, 1e-9, 1e-9, 0.0, -np.inf] + [0.0] * len(logs))
     fit = optimize.least_squares(fun, x0, jac=jac, bounds=(lower, np.inf), method="trf", x_scale="jac",
-                                 xtol=1e-6, ftol=1e-6, max_nfev=30)
+                                 xtol=OE_XTOL, ftol=OE_XTOL, max_nfev=OE_MAX_NFEV)
     J, r = jac(fit.x), fun(fit.x)
     cov = _cluster_covariance(J, r, [log.u.size for log in logs]) * np.outer(scale, scale)
     shared = dict(zip(SHARED, fit.x[: len(SHARED)] * scale[: len(SHARED)]))
@@ -474,21 +499,28 @@ def identify(logs: list[Log], counts_per_rev: int) -> Identification:
     rad = 2.0 * np.pi / counts_per_rev
     start = equation_error(pulses)
     start["fs"] = _fs_estimate(breakaways, start)[0]
-    values, cov, fcs, fit = output_error(pulses, start, rad)
+    fits = [output_error(halves(log), start, rad) for log in pulses]
+    per_log = {p: np.array([f[0][p] for f in fits]) for p in (*SHARED, "fc")}
+    values = {**start, **{p: float(v.mean()) for p, v in per_log.items()}}
+    nfev = sum(f[3].nfev for f in fits)
     fs, fs_se, fs_values = _fs_estimate(breakaways, values)
     values["fs"] = fs
-    se = {p: float(math.sqrt(cov[i, i])) for i, p in enumerate(SHARED)}
+    L = len(pulses)
+    if L > 1:  # every pulse log is an independent estimate: the between-log scatter, t quantile
+        se = {p: float(v.std(ddof=1) / math.sqrt(L)) for p, v in per_log.items()}
+        q = {p: stats.t.ppf(0.975, L - 1) for p in per_log}
+    else:  # one log: the cluster sandwich of its fit
+        cov = fits[0][1]
+        se = {p: float(math.sqrt(cov[i, i])) for i, p in enumerate(SHARED)}
+        se["fc"] = float(fits[0][2].std(ddof=1) / math.sqrt(fits[0][2].size))
+        q = {p: Z95 for p in per_log}
     se["fs"] = fs_se
-    se["fc"] = float(fcs.std(ddof=1) / math.sqrt(fcs.size)) if fcs.size > 1 else float("nan")
-    # fc and fs vary between logs: their intervals use the t quantile of that scatter
-    q = {p: Z95 for p in SHARED}
     q["fs"] = stats.t.ppf(0.975, len(fs_values) - 1) if len(fs_values) > 1 else Z95
-    q["fc"] = stats.t.ppf(0.975, fcs.size - 1) if fcs.size > 1 else float("nan")
     ci = {p: (values[p] - q[p] * se[p], values[p] + q[p] * se[p]) for p in (*PARAMETERS, "u0")}
     Plant(**{p: values[p] for p in PARAMETERS})  # refuses a non-physical result (fs < fc, ...)
     rms = {log.name: float(np.sqrt(np.mean(_residuals(log, [values], rad) ** 2))) for log in pulses}
     return Identification({p: float(values[p]) for p in (*PARAMETERS, "u0")}, se, ci,
-                          dict(zip([log.name for log in breakaways], fs_values)), rms, int(fit.nfev))
+                          dict(zip([log.name for log in breakaways], fs_values)), rms, int(nfev))
 
 
 def identification_frame(result: Identification) -> pd.DataFrame:
@@ -593,6 +625,23 @@ def study_summary(table: pd.DataFrame) -> pd.DataFrame:
     }).reindex(list(PARAMETERS)).reset_index(names="parameter")
 
 
+def _verdict(summary: pd.DataFrame, n: int) -> str:
+    """Whether each target is met: max |error| within the target on every truth, and coverage at least
+    the binomial 2.5 % quantile of n truths at 95 % (what an honest 95 % interval gives 97.5 % of the time)."""
+    low = stats.binom.ppf(0.025, n, 0.95) / n
+    lines = [f"**Targets** (accuracy: |error| within the target on all {n} truths; coverage: at least "
+             f"{low:.3g}, the binomial 2.5 % quantile of {n} truths at 95 %):", ""]
+    for row in summary.itertuples(index=False):
+        cov = "met" if row.coverage_95 >= low else "NOT met"
+        if math.isnan(row.target_pct):
+            lines.append(f"- {row.parameter}: no accuracy target; coverage {row.coverage_95:.3g} ({cov})")
+            continue
+        acc = "met" if row.max_abs_error_pct <= row.target_pct else "NOT met"
+        lines.append(f"- {row.parameter}: within {row.target_pct:g} %: {acc} (max {row.max_abs_error_pct:.3g} %); "
+                     f"coverage {row.coverage_95:.3g} ({cov})")
+    return "\n".join(lines)
+
+
 def write_study(table: pd.DataFrame, out) -> None:
     """The validation study as markdown (summary and every truth) and its table as .csv beside it."""
     out = Path(out)
@@ -604,6 +653,7 @@ def write_study(table: pd.DataFrame, out) -> None:
             "counter wrap, 1 % friction ripple over 16 sectors, -2 % friction drift over the session, beta, "
             "and a torque offset uniform in +-0.01 N m. Errors are estimate minus truth in % of the truth; "
             "coverage is the share of truths inside the stated 95 % interval.\n\n"
+            + _verdict(summary, n) + "\n\n"
             + summary.to_markdown(index=False, floatfmt=".3g") + "\n\n## Every truth\n\n"
             + table.to_markdown(index=False, floatfmt=".4g") + "\n")
     with artefacts.atomic_path(out) as tmp:
