@@ -23,7 +23,8 @@ amplifier: the disk feels u + u0):
    start (disk 1 at rest, disk 2's angle and smoothed velocity): simulated over the whole log, the
    stop of the forward half, shifted by the unmodelled friction ripple, carried over as an angle offset
    that grew through the log and bent J1, J2, k by up to 12 % (reports/benchmarks/identification.md).
-   The estimates are the means over the pulse logs (fc: of the fc_h); then step 2 again with them.
+   The estimates are the medians over the pulse logs (fc: of the fc_h), robust to one log whose
+   fit goes astray; then step 2 again with them.
 
 Standard errors: every pulse log is an independent estimate (its own ripple phase, friction and
 quantisation), so the standard errors of J1, J2, k, beta, u0 and fc are the between-log scatter
@@ -501,7 +502,7 @@ def identify(logs: list[Log], counts_per_rev: int) -> Identification:
     start["fs"] = _fs_estimate(breakaways, start)[0]
     fits = [output_error(halves(log), start, rad) for log in pulses]
     per_log = {p: np.array([f[0][p] for f in fits]) for p in (*SHARED, "fc")}
-    values = {**start, **{p: float(v.mean()) for p, v in per_log.items()}}
+    values = {**start, **{p: float(np.median(v)) for p, v in per_log.items()}}
     nfev = sum(f[3].nfev for f in fits)
     fs, fs_se, fs_values = _fs_estimate(breakaways, values)
     values["fs"] = fs
