@@ -87,15 +87,12 @@ def _trials(args) -> None:
     print(f"{args.count} trials: final th1 (encoder) {final.min():.4f} .. {final.max():.4f} rad")
 
 
-STATS_TABLES = ("positions", "outliers", "trials", "spring")
-
-
 def _statistics(args) -> None:
     from pathlib import Path
 
-    from .statistics import not_at_rest, run_statistics
+    from .statistics import TABLES, not_at_rest, run_statistics
 
-    out = {name: Path(args.out_dir) / f"{name}.parquet" for name in STATS_TABLES}
+    out = {name: Path(args.out_dir) / f"{name}.parquet" for name in TABLES}
     table = run_statistics(args.trials, args.design, args.rest_band, out)
     print(f"{len(table)} trials: err1 {table['err1_pct'].min():+.1f} .. {table['err1_pct'].max():+.1f} % of xf; "
           f"not at rest within the record: {not_at_rest(table) or 'none'}")

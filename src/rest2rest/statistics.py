@@ -29,6 +29,8 @@ WHISKER = 1.5  # whiskers reach the most extreme sample within 1.5 IQR of the bo
 GRID_TOL = 1e-9  # s: tolerance of the tick grid t = j dt
 RIG_COLUMNS = ("trial", "t", "u", "th1", "th2")
 VARIANTS = ("nonrobust", "robust")
+# The artefacts of one batch's statistics, results/stats/{variant}/{table}.parquet.
+TABLES = ("positions", "outliers", "trials", "spring")
 # "About" in the paper's claims, in percentage points of xf (or of the compared figure).
 ABOUT_PP = 2.0
 

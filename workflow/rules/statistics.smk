@@ -1,4 +1,4 @@
-STATS_TABLES = ["positions", "outliers", "trials", "spring"]
+from rest2rest.statistics import TABLES as STATS_TABLES
 
 
 rule statistics:
