@@ -143,3 +143,15 @@ def test_bad_identification_input_is_one_line_error_and_no_artefact(tmp_path, ca
         err = capsys.readouterr().err
         assert message in err and err.count("\n") == 1, err
         assert not out.exists()
+
+
+def test_friction_trend_is_read_from_the_protocol_order_and_recovered():
+    names = list(idf.excitation_profiles())
+    assert [idf.session_index(n) for n in names] == list(range(7)) and idf.session_index("my_run") is None
+    d = -0.02 / 6  # the synthetic drift per log
+    f = lambda n, x: x * np.exp(d * (idf.session_index(n) - 3))  # noqa: E731
+    pulses, breaks = names[4:], names[:4]
+    fc, fs = np.array([f(n, 0.1) for n in pulses]), np.array([f(n, 0.25) for n in breaks])
+    slope, var, mean = idf.friction_trend(pulses, fc, np.ones(3, bool), breaks, fs)
+    assert slope == pytest.approx(d) and var == pytest.approx(0, abs=1e-20) and mean == 3
+    assert idf.friction_trend(["my_run"], fc[:1], np.ones(1, bool), breaks, fs) == (0.0, 0.0, 0.0)

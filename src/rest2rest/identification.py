@@ -23,8 +23,16 @@ amplifier: the disk feels u + u0):
    start (disk 1 at rest, disk 2's angle and smoothed velocity): simulated over the whole log, the
    stop of the forward half, shifted by the unmodelled friction ripple, carried over as an angle offset
    that grew through the log and bent J1, J2, k by up to 12 % (reports/benchmarks/identification.md).
-   The estimates are the medians over the pulse logs (fc: of the fc_h), robust to one log whose
-   fit goes astray; then step 2 again with them.
+   The estimates of J1, J2, k, beta, u0 are the medians over the pulse logs, robust to one log whose
+   fit goes astray; then step 2 again with them;
+4. friction drift: the brake's friction drifts over a session, and the pulse logs come late in it,
+   the breakaway logs early.  A log's place in the session is its profile's position in the
+   protocol's order (`session_index`); fc and fs share one relative linear trend in it, fitted by
+   least squares to log fc of the pulse logs (fc of a log: the mean of its fc_h) and log fs of the
+   breakaways (`friction_trend`), and every log's fc and fs is moved along it to the session mean
+   index.  fc is the mean over the pulse logs whose fit cost is within ASTRAY_COST x the median cost
+   (one astray fit is left out), fs the mean over the breakaways.  Logs not named after protocol
+   profiles: no trend.
 
 Standard errors: every pulse log is an independent estimate (its own ripple phase, friction and
 quantisation), so the standard errors of J1, J2, k, beta, u0 and fc are the between-log scatter
@@ -32,8 +40,8 @@ sd / sqrt(L) of the L pulse logs' estimates, with the t quantile of L - 1 degree
 pulse log only: the cluster-robust sandwich of its fit, clusters of CLUSTER_SAMPLES samples, z
 quantile).  The cluster sandwich of one joint fit was too narrow (coverage 25-38 %).  fs from the
 scatter of the breakaways (t quantile) plus the ramp's step.  95 % intervals: estimate +- q se.
-Friction drift within the session biases fc and fs by the drift between the session mean and the
-mean of the pulse (breakaway) logs; it is not modelled.
+fc's and fs's standard errors add the trend's: (distance of the group's mean index from the session
+mean)^2 x var(slope), times the estimate squared.
 """
 
 from __future__ import annotations
@@ -64,6 +72,7 @@ SG_WINDOW, SG_ORDER = 9, 3  # Savitzky-Golay: 45 ms at 5 ms, a fifth of the flex
 SLIDE_SPEED = 0.3  # rad/s: |w1| above this (after smoothing) counts as sliding for the start
 CLUSTER_SAMPLES = 108  # 0.54 s: a quarter of a pulse log; ripple and drift correlate the residuals that long
 OE_XTOL, OE_MAX_NFEV = 1e-8, 60  # output-error stopping rule (per pulse log)
+ASTRAY_COST = 20.0  # a pulse log's fit whose cost exceeds this x the median cost went astray: left out of fc
 BREAKAWAY_WINDOW = 30  # samples after first movement compared when picking the breakaway sample
 Z95 = 1.959963984540054
 
@@ -504,12 +513,27 @@ def identify(logs: list[Log], counts_per_rev: int) -> Identification:
     per_log = {p: np.array([f[0][p] for f in fits]) for p in (*SHARED, "fc")}
     values = {**start, **{p: float(np.median(v)) for p, v in per_log.items()}}
     nfev = sum(f[3].nfev for f in fits)
+    # fc: the mean over the pulse logs whose fit did not go astray (cost within ASTRAY_COST x the median)
+    cost = np.array([f[3].cost for f in fits])
+    good = cost <= ASTRAY_COST * np.median(cost)
+    values["fc"] = float(per_log["fc"][good].mean())
     fs, fs_se, fs_values = _fs_estimate(breakaways, values)
-    values["fs"] = fs
+    d, d_var, s_mean = friction_trend([log.name for log in pulses], per_log["fc"], good,
+                                      [log.name for log in breakaways], np.array(fs_values))
+    sp, sb = (np.array([session_index(log.name) or 0.0 for log in group]) for group in (pulses, breakaways))
+    fc_l = per_log["fc"][good] * np.exp(d * (s_mean - sp[good]))  # each log's fc moved to the session mean
+    fs_b = np.array(fs_values) * np.exp(d * (s_mean - sb))
+    values["fc"], values["fs"] = float(fc_l.mean()), float(fs_b.mean())
+    fs_values = fs_b.tolist()
+    fs_se = math.sqrt(fs_se**2 + (values["fs"] * (s_mean - sb.mean()))**2 * d_var)
     L = len(pulses)
     if L > 1:  # every pulse log is an independent estimate: the between-log scatter, t quantile
         se = {p: float(v.std(ddof=1) / math.sqrt(L)) for p, v in per_log.items()}
         q = {p: stats.t.ppf(0.975, L - 1) for p in per_log}
+        Lg = int(good.sum())
+        if Lg > 1:
+            se["fc"] = float(math.sqrt(fc_l.var(ddof=1) / Lg + (values["fc"] * (s_mean - sp[good].mean()))**2 * d_var))
+            q["fc"] = stats.t.ppf(0.975, Lg - 1)
     else:  # one log: the cluster sandwich of its fit
         cov = fits[0][1]
         se = {p: float(math.sqrt(cov[i, i])) for i, p in enumerate(SHARED)}
@@ -522,6 +546,40 @@ def identify(logs: list[Log], counts_per_rev: int) -> Identification:
     rms = {log.name: float(np.sqrt(np.mean(_residuals(log, [values], rad) ** 2))) for log in pulses}
     return Identification({p: float(values[p]) for p in (*PARAMETERS, "u0")}, se, ci,
                           dict(zip([log.name for log in breakaways], fs_values)), rms, int(nfev))
+
+
+def session_index(name: str) -> float | None:
+    """The place of a log in the session: the position of its profile in the protocol's order
+    (data/README.md: breakaway_fwd_1, breakaway_fwd_2, breakaway_bwd_1, breakaway_bwd_2, pulses_1..3);
+    None for a log not named after a protocol profile."""
+    order = list(excitation_profiles())
+    return float(order.index(name)) if name in order else None
+
+
+def friction_trend(pulse_names, fc_logs, good, breakaway_names, fs_logs) -> tuple[float, float, float]:
+    """The relative friction drift per log of the session, its variance and the session's mean index.
+
+    The brake's friction drifts over a session (pad temperature, wear) and fc, fs are one brake, so
+    they share one relative linear trend in the session index: ordinary least squares of log fc of the
+    (good) pulse logs and log fs of the breakaway logs on [1_pulse, 1_breakaway, index], two intercepts
+    and a common slope d.  No trend (0, 0, 0) when a log is not named after a protocol profile (its
+    place in the session is unknown) or the trend is not determined (fewer than 4 logs, one per group)."""
+    names = [n for n, g in zip(pulse_names, good) if g] + list(breakaway_names)
+    idx = [session_index(n) for n in names]
+    if any(i is None for i in [session_index(n) for n in (*pulse_names, *breakaway_names)]) or len(names) < 4:
+        return 0.0, 0.0, 0.0
+    npulse = int(np.sum(good))
+    X = np.column_stack([np.r_[np.ones(npulse), np.zeros(len(fs_logs))], np.r_[np.zeros(npulse), np.ones(len(fs_logs))],
+                         np.array(idx)])
+    y = np.log(np.r_[np.asarray(fc_logs)[good], fs_logs])
+    if np.linalg.matrix_rank(X) < 3:
+        return 0.0, 0.0, 0.0
+    theta, *_ = np.linalg.lstsq(X, y, rcond=None)
+    dof = y.size - 3
+    s2 = float(np.sum((y - X @ theta) ** 2) / dof) if dof > 0 else 0.0
+    d_var = float(s2 * np.linalg.inv(X.T @ X)[2, 2])
+    s_mean = float(np.mean([session_index(n) for n in (*pulse_names, *breakaway_names)]))
+    return float(theta[2]), d_var, s_mean
 
 
 def identification_frame(result: Identification) -> pd.DataFrame:
