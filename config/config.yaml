@@ -27,7 +27,7 @@ design:
 
 # Trial batch (issue 3): count trials of each design on the simulated rig (config/README.md).
 trials:
-  backend: sim        # sim (the simulator) or rig (not implemented yet)
+  backend: sim        # sim (the simulator) or rig (the test bed over a serial port, trials.rig)
   count: 25           # trials per design, as in the paper
   seed: 2010          # seed of the trial-spread draws
   settle: 1.0         # s simulated/logged after the profile ends
@@ -47,6 +47,24 @@ trials:
     clock:
       scale: 1.0e-4         # relative std of the true sample period
       jitter: 1.0e-4        # s, std of each hold edge's latency
+  rig:                # the rig backend's link and limits (issue 6, config/README.md)
+    port: /dev/ttyUSB0      # pyserial URL: a device, socket://host:port, or the rig-emulator's pty
+    baud: 115200            # bit/s, 8N1
+    node: 1                 # controller node number
+    timeout: 0.01           # s, on every read and write (a missing reply is a fault after this)
+    reply_latency: 1.0e-4   # s, the controller's turnaround per query (bandwidth budget)
+    status_every: 0         # read the status word every n ticks; 0: before and after each trial only
+    late_tolerance: 0.2     # a tick is late when sent more than this fraction of dt after its deadline
+    max_late_ticks: 3       # late ticks a trial may have
+    max_speed: 100.0        # rad/s; an encoder step above max_speed x dt in one tick is a jump
+    between: prompt         # between trials: prompt (operator), home (position move back) or none
+    torque:                 # torque = Kt x current; current limit (ANO) = current x units_per_amp
+      kt: 0.0375            # N m/A, torque constant (MicroMo 4490 024B datasheet; check yours)
+      units_per_amp: 1000   # current-limit units per A (ANO in mA)
+      max_current: 20.0     # A; a profile needing more is refused
+      home_current: 2.0     # A, current limit of the homing move (between: home)
+      velocity: 10000       # rpm, the saturating velocity command (never reached)
+      pwm_limit: 1000       # SM value set before each trial
 
 # Statistics of each batch and the robust-vs-nonrobust comparison (issue 4, config/README.md).
 statistics:

@@ -157,12 +157,14 @@ def test_spread_refuses_bad_magnitudes():
         draw(NOMINAL, Spread(), 3, -1, DT, 10)
 
 
-def test_config_check_refuses_the_rig_backend_and_a_clock_too_coarse_for_dt():
+def test_config_check_refuses_a_rig_link_too_slow_and_a_clock_too_coarse_for_dt():
     config = yaml.safe_load((Path(__file__).resolve().parents[1] / "config/config.yaml").read_text())
     check_config(config)
     assert Spread.from_config(config["trials"]["spread"]) == Spread()  # config defaults = the package defaults
-    with pytest.raises(Rest2restError, match="^config: trials.backend: the rig backend is not implemented yet"):
-        check_config({**config, "trials": {**config["trials"], "backend": "rig"}})
+    rig = {**config["trials"], "backend": "rig"}
+    check_config({**config, "trials": rig})
+    with pytest.raises(Rest2restError, match="^config: trials.rig.baud: a tick needs 7.04 ms at 57600 baud"):
+        check_config({**config, "trials": {**rig, "rig": {**rig["rig"], "baud": 57600}}})
     with pytest.raises(Rest2restError, match="^config: trials.spread.clock_jitter"):
         check_config({**config, "design": {**config["design"], "dt": 1e-4}})
 
@@ -234,7 +236,7 @@ def _nan_design(design, tmp_path):
         ({"plant_text": "J1: 0.002\nJ2: 0.01\nk: 1.5\nfc: 0.3\nfs: 0.2\nbeta: 0\n"}, "plant.fs"),
         ({"count": 0}, "count: must be an integer >= 1"),
         ({"seed": -3}, "seed: must be an integer >= 0"),
-        ({"backend": "rig"}, "rig backend is not implemented yet"),
+        ({"backend": "rig"}, "--journal: required with --backend rig"),
         ({"extra": ["--model-error", "mass=0.1"]}, "--model-error: expected NAME=STD"),
         ({"extra": ["--ripple-amplitude", "0.9"]}, "spread.ripple_amplitude"),
         ({"extra": ["--clock-jitter", "0.001"]}, "spread.clock_jitter"),

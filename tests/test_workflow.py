@@ -188,13 +188,14 @@ def test_bad_config_is_one_line_error_and_runs_nothing(workflow_copy, tmp_path):
     assert "Traceback" not in proc.stderr
 
 
-def test_rig_backend_is_refused_at_config_load(workflow_copy, tmp_path):
+def test_a_rig_link_too_slow_for_dt_is_refused_at_config_load(workflow_copy, tmp_path):
     override = tmp_path / "rig.yaml"
-    override.write_text("trials:\n  backend: rig\n")
+    override.write_text("trials:\n  backend: rig\n  rig:\n    baud: 57600\n")
     proc = snakemake(workflow_copy, "-n", "--configfile", "config/config.yaml", str(override))
     assert proc.returncode != 0 and "Traceback" not in proc.stderr
     assert proc.stderr.strip().splitlines()[-1] == (
-        "rest2rest: config: trials.backend: the rig backend is not implemented yet (issue 6); use sim"
+        "rest2rest: config: trials.rig.baud: a tick needs 7.04 ms at 57600 baud, more than 90% of dt = 5 ms; "
+        "would work: 115200 baud or dt >= 7.83 ms"
     )
 
 

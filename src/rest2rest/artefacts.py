@@ -27,7 +27,7 @@ import pyarrow.parquet as pq
 from .errors import Rest2restError
 
 # Schema version of each artefact kind: bump when its columns or metadata change meaning.
-SCHEMA_VERSIONS = {"plant": 1, "design": 1, "simulation": 1, "trials": 1, "position_stats": 1, "outliers": 1,
+SCHEMA_VERSIONS = {"plant": 1, "design": 1, "simulation": 1, "trials": 2, "rig_trial": 1, "position_stats": 1, "outliers": 1,
                    "trial_stats": 1, "spring_stats": 1, "comparison": 1, "paper_claims": 1}
 _PREFIX = "rest2rest."
 

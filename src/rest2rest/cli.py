@@ -79,12 +79,32 @@ def _trials(args) -> None:
     from .trials import Spread, run_trials
 
     if args.backend == "rig":
-        raise Rest2restError("--backend rig: the rig backend is not implemented yet (issue 6); use sim")
+        return _rig_trials(args)
+    if args.seed is None:
+        raise Rest2restError("--seed: required with --backend sim")
     spread = Spread(_model_error(args.model_error), args.friction_drift, args.ripple_amplitude, args.ripple_sectors,
                     args.encoder_counts, args.clock_scale, args.clock_jitter)
     frame = run_trials(args.plant, args.profile, args.settle, spread, args.count, args.seed, args.out)
     final = frame.groupby("trial")["th1"].last()
     print(f"{args.count} trials: final th1 (encoder) {final.min():.4f} .. {final.max():.4f} rad")
+
+
+def _rig_trials(args) -> None:
+    from .rig import RigSettings, run_rig_trials
+
+    if args.journal is None:
+        raise Rest2restError("--journal: required with --backend rig")
+    frame = run_rig_trials(args.plant, args.profile, args.settle, args.count, RigSettings.from_pairs(args.rig),
+                           args.out, args.journal)
+    final = frame.groupby("trial")["th1"].last()
+    print(f"{args.count} rig trials: final th1 (encoder) {final.min():.4f} .. {final.max():.4f} rad, "
+          f"{int(frame['late'].sum())} late tick(s)")
+
+
+def _rig_emulator(args) -> None:
+    from .emulator import run
+
+    run(args)
 
 
 def _statistics(args) -> None:
@@ -262,16 +282,19 @@ def _parser() -> argparse.ArgumentParser:
     from .trials import Spread
 
     d = Spread()
-    p = sub.add_parser("trials", help="a batch of trials of one design (sim backend: the trial-spread model)",
+    p = sub.add_parser("trials", help="a batch of trials of one design (sim: the trial-spread model; rig: the test bed)",
                        description="Run COUNT trials of a design profile and write a 'trials' artefact, one row per "
                        "(trial, sample). With --backend sim each trial runs on its own drawn 'true' plant, friction "
                        "ripple and sample clock, and positions are quantised as the encoders report them. "
-                       "Defaults of the spread options are those of config/config.yaml.")
-    p.add_argument("--backend", required=True, choices=("sim", "rig"), help="sim: the simulator; rig: not implemented yet")
+                       "Defaults of the spread options are those of config/config.yaml. With --backend rig the "
+                       "trials run on the test bed over the serial port of --rig port=URL; every finished trial is "
+                       "journalled under --journal, a fault ends the run with the motor off, and the next run "
+                       "resumes at the failed trial. The artefact is written once all COUNT trials are done.")
+    p.add_argument("--backend", required=True, choices=("sim", "rig"), help="sim: the simulator; rig: the test bed")
     p.add_argument("--plant", required=True, help="the model plant the design used: PLANT.yaml or a plant .parquet")
     p.add_argument("--profile", required=True, help="a design .parquet")
     p.add_argument("--count", type=int, required=True, help="number of trials (>= 1)")
-    p.add_argument("--seed", type=int, required=True, help="seed of the spread draws (>= 0)")
+    p.add_argument("--seed", type=int, help="seed of the spread draws (>= 0); sim only, required there")
     p.add_argument("--settle", type=float, default=1.0, help="seconds after the profile ends; default 1")
     p.add_argument("--model-error", nargs="*", default=[], metavar="NAME=STD",
                    help="relative std of true J1, J2, k, fc, fs, beta about the model; default "
@@ -288,8 +311,23 @@ def _parser() -> argparse.ArgumentParser:
                    help=f"relative std of the true sample period; default {d.clock_scale:g}")
     p.add_argument("--clock-jitter", type=float, default=d.clock_jitter,
                    help=f"std of each hold edge's latency, s; default {d.clock_jitter:g}")
+    p.add_argument("--rig", nargs="*", default=[], metavar="KEY=VALUE",
+                   help="rig only: link and limits, the keys of config trials.rig with torque's flattened "
+                   "(port, baud, node, timeout, reply_latency, status_every, late_tolerance, max_late_ticks, max_speed, "
+                   "between, kt, units_per_amp, max_current, velocity, pwm_limit) and counts_per_rev; port is required")
+    p.add_argument("--journal", help="rig only: directory of the per-trial journal and raw encoder logs "
+                   "(results/trials/rig/raw in the workflow)")
     p.add_argument("--out", required=True, help="output .parquet")
     p.set_defaults(run=_trials)
+
+    p = sub.add_parser("rig-emulator", help="serve an emulated motion controller and rig on a pty or TCP port",
+                       description="Emulate the MicroMo MVP 2001 controller and the two-disk rig behind it, backed by "
+                       "the exact simulator with the trial-spread model of the config, so the rig backend can run "
+                       "without hardware. Prints the device path (pty) or socket:// URL to use as trials.rig.port.")
+    from .emulator import add_arguments
+
+    add_arguments(p)
+    p.set_defaults(run=_rig_emulator)
 
     p = sub.add_parser("statistics", help="statistics of one trial batch (box stats, per trial, spring torque)",
                        description="Compute the statistics of a 'trials' artefact (sim or rig) against its design and "

@@ -153,9 +153,19 @@ def plant_section(plants: dict[str, artefacts.Artefact]) -> str:
 
 
 def batch_section(batches: dict[str, artefacts.Artefact]) -> str:
+    """The batches' settings; for rig batches also their late ticks and every failed attempt."""
     keys = ("backend", "count", "seed", "settle", "dt", "N", "tf", "samples_per_trial")
     rows = [{"variant": v, **{k: batches[v].meta.get(k) for k in keys}} for v in sorted(batches)]
-    return "<h2>Trial batches</h2>" + html_table(pd.DataFrame(rows))
+    html = "<h2>Trial batches</h2>" + html_table(pd.DataFrame(rows))
+    rig = {v: a for v, a in sorted(batches.items()) if a.meta.get("backend") == "rig"}
+    if rig:
+        late = [{"variant": v, "late ticks": int(a.frame["late"].sum()), "failed attempts": len(a.meta["failures"])}
+                for v, a in rig.items()]
+        html += "<p>Rig batches: ticks sent late, and attempts that failed (each was run again).</p>" + html_table(pd.DataFrame(late))
+        failed = [{"variant": v, **f} for v, a in rig.items() for f in a.meta["failures"]]
+        if failed:
+            html += "<p>Failed attempts:</p>" + html_table(pd.DataFrame(failed))
+    return html
 
 
 def statistics_section(trial_stats: dict[str, artefacts.Artefact], positions: dict[str, artefacts.Artefact]) -> str:

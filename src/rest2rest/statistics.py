@@ -69,7 +69,9 @@ def batch_matrices(art: artefacts.Artefact, path, dt: float) -> tuple[np.ndarray
         raise Rest2restError(f"{path}: trial {differ[0]} has a different time grid from trial 0")
     if n < 3 or abs(t[0]) > GRID_TOL or np.abs(np.diff(t) - dt).max() > GRID_TOL:
         raise Rest2restError(f"{path}: time grid t is not uniform from 0 at the design dt = {dt:g} s")
-    true = {c: f[c].to_numpy(dtype=float).reshape(T, n) for c in ("w1", "energy") if c in f.columns}
+    # The true states exist only in a simulated batch; a rig batch has the columns, all NaN.
+    true = {c: f[c].to_numpy(dtype=float).reshape(T, n) for c in ("w1", "energy")
+            if c in f.columns and np.isfinite(f[c].to_numpy(dtype=float)).all()}
     return t, f["th1"].to_numpy(dtype=float).reshape(T, n), f["th2"].to_numpy(dtype=float).reshape(T, n), true
 
 

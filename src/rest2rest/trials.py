@@ -114,10 +114,16 @@ def _integer(name: str, value, lo: int) -> None:
 
 
 def check_config(config: dict) -> None:
-    """What the config schema cannot say about trials: the backend, the clock spread vs dt, and
-    a settle window long enough for the statistics."""
+    """What the config schema cannot say about trials: the rig link's bandwidth vs dt, the clock
+    spread vs dt, and a settle window long enough for the statistics."""
     if config["trials"]["backend"] == "rig":
-        raise Rest2restError("config: trials.backend: the rig backend is not implemented yet (issue 6); use sim")
+        from .rig import RigSettings, check_budget
+
+        try:
+            check_budget(RigSettings.from_config(config["trials"]["rig"], config["identification"]["counts_per_rev"]),
+                         config["design"]["dt"])
+        except Rest2restError as exc:
+            raise Rest2restError(f"config: {exc}") from None
     try:
         Spread.from_config(config["trials"]["spread"]).check_timing(config["design"]["dt"])
     except Rest2restError as exc:

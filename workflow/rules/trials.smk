@@ -28,3 +28,36 @@ rule trials:
         " --ripple-amplitude {params.ripple_amplitude} --ripple-sectors {params.ripple_sectors}"
         " --encoder-counts {params.encoder_counts} --clock-scale {params.clock_scale}"
         " --clock-jitter {params.clock_jitter} --out {output.trials} > {log} 2>&1"
+
+
+# The rig batch talks to the test bed: it runs on this machine (localrule), one batch per serial port
+# at a time (the serial_port resource, limited to 1 in profiles/default), with its progress on the
+# terminal as well as in the log.  The journal directory is deliberately not an output: Snakemake
+# would delete it when a batch fails, and it holds the finished trials the next run resumes from.
+localrules:
+    trials_rig,
+
+
+rule trials_rig:
+    input:
+        plant=design_plant,
+        design="results/design/{variant}.parquet",
+    output:
+        trials="results/trials/rig/{variant}.parquet",
+    params:
+        n_trials=config["trials"]["count"],
+        settle=config["trials"]["settle"],
+        rig=rig_settings,
+        journal="results/trials/rig/raw",
+    resources:
+        serial_port=1,
+    log:
+        "logs/trials/rig/{variant}.log",
+    benchmark:
+        "benchmarks/trials/rig/{variant}.tsv"
+    conda:
+        "../envs/rest2rest.yaml"
+    shell:
+        "rest2rest trials --backend rig --plant {input.plant} --profile {input.design}"
+        " --count {params.n_trials} --settle {params.settle} --rig {params.rig}"
+        " --journal {params.journal} --out {output.trials} 2>&1 | tee {log}"

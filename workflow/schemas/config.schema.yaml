@@ -43,9 +43,9 @@ properties:
   trials:
     type: object
     additionalProperties: false
-    required: [backend, count, seed, settle, spread]
+    required: [backend, count, seed, settle, spread, rig]
     properties:
-      backend: {enum: [sim, rig], description: "where trials run; rig is not implemented yet"}
+      backend: {enum: [sim, rig], description: "where trials run: the simulator or the test bed"}
       count: {type: integer, minimum: 1, maximum: 100000, description: "trials per design"}
       seed: {type: integer, minimum: 0, description: "seed of the spread draws"}
       settle: {type: number, minimum: 0, maximum: 60, description: "window after the profile, s"}
@@ -82,6 +82,33 @@ properties:
             properties:
               scale: {type: number, minimum: 0, maximum: 0.01, description: "relative std of the period"}
               jitter: {type: number, minimum: 0, description: "std of the edge latency, s (< dt/6)"}
+      rig:
+        type: object
+        additionalProperties: false
+        required: [port, baud, node, timeout, reply_latency, status_every, late_tolerance, max_late_ticks, max_speed,
+                   between, torque]
+        properties:
+          port: {type: string, minLength: 1, description: "pyserial URL of the controller's port"}
+          baud: {type: integer, minimum: 300, description: "bit/s"}
+          node: {type: integer, minimum: 0, maximum: 9999}
+          timeout: {type: number, exclusiveMinimum: 0, maximum: 10, description: "s, per read and write"}
+          reply_latency: {type: number, minimum: 0, maximum: 1, description: "s per query"}
+          status_every: {type: integer, minimum: 0, description: "ticks between status reads; 0: per trial only"}
+          late_tolerance: {type: number, exclusiveMinimum: 0, maximum: 1, description: "fraction of dt"}
+          max_late_ticks: {type: integer, minimum: 0}
+          max_speed: {type: number, exclusiveMinimum: 0, description: "rad/s, encoder jump threshold"}
+          between: {enum: [prompt, home, none]}
+          torque:
+            type: object
+            additionalProperties: false
+            required: [kt, units_per_amp, max_current, home_current, velocity, pwm_limit]
+            properties:
+              kt: {type: number, exclusiveMinimum: 0, description: "N m/A"}
+              units_per_amp: {type: number, exclusiveMinimum: 0, description: "current-limit units per A"}
+              max_current: {type: number, exclusiveMinimum: 0, description: "A"}
+              home_current: {type: number, exclusiveMinimum: 0, description: "A, homing move"}
+              velocity: {type: integer, minimum: 1, description: "rpm"}
+              pwm_limit: {type: integer, minimum: 0}
   statistics:
     type: object
     additionalProperties: false
