@@ -325,3 +325,15 @@ def test_tcp_server_accepts_the_next_client():
     finally:
         stop.set()
         thread.join(timeout=5)
+
+
+def test_a_position_move_holds_the_disks_with_no_torque_and_no_ticks():
+    emu = emulator()
+    send(emu, f"1 HO\r1 V 100\r1 ANO {ano(0.5)}\r1 EN\r")
+    assert emu.torque > 0
+    send(emu, "1 LA 40\r1 M\r")
+    assert emu.torque == 0.0 and query(emu, "position") == 40 and emu.tick == -1
+    assert np.allclose(emu.state, [40 * 2 * np.pi / C] * 2 + [0, 0])
+    send(emu, "1 V 100\r")  # velocity mode again: the next POS is tick 0
+    query(emu, "position")
+    assert emu.tick == 0 and emu.torque > 0

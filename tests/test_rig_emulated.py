@@ -18,6 +18,7 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
 import yaml
 
@@ -230,3 +231,13 @@ def test_the_snakemake_rig_rule_runs_the_batch_through_the_emulator(files, tmp_p
     assert len(list((tmp_path / "results/trials/rig/raw/robust").glob("*/trial_*.csv"))) == 2
     assert "rig: trial 2 of 2 done" in (tmp_path / "logs/trials/rig/robust.log").read_text()
     assert artefacts.read(tmp_path / "results/stats/robust/trials.parquet", "trial_stats").frame.shape[0] == 2
+
+
+def test_the_rig_timing_benchmark_writes_its_tables(files, tmp_path):
+    plant, design = files
+    code = main(["bench-rig", "--design", str(design), "--config", str(ROOT / "config/config.yaml"), "--trials", "1",
+                 "--out", str(tmp_path / "rig.md")])
+    assert code == 0
+    table = pd.read_csv(tmp_path / "rig.csv")
+    assert table["figure"].tolist()[-2:] == ["wire time at 115200 baud (model)", "emulator cost per tick"]
+    assert (table["ms"] > 0).all() and "Late ticks" in (tmp_path / "rig.md").read_text()

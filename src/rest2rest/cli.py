@@ -107,6 +107,14 @@ def _rig_emulator(args) -> None:
     run(args)
 
 
+def _bench_rig(args) -> None:
+    from .bench_rig import rig_benchmark, write_rig_benchmark
+
+    table = rig_benchmark(args.design, args.config, args.trials)
+    write_rig_benchmark(table, args.out)
+    print(table.to_string(index=False))
+
+
 def _statistics(args) -> None:
     from pathlib import Path
 
@@ -328,6 +336,16 @@ def _parser() -> argparse.ArgumentParser:
 
     add_arguments(p)
     p.set_defaults(run=_rig_emulator)
+
+    p = sub.add_parser("bench-rig", help="benchmark the rig loop's timing through the emulator on a pty",
+                       description="Run TRIALS real-time trials of a design through `rest2rest rig-emulator` on a "
+                       "pty (its own process) with the config's trials.rig settings; write tick lateness, reply "
+                       "round trips, the RS-232 wire time they are compared with, and the emulator's cost per tick.")
+    p.add_argument("--design", required=True, help="a design .parquet")
+    p.add_argument("--config", default="config/config.yaml", help="workflow config; default config/config.yaml")
+    p.add_argument("--trials", type=int, default=5, help="trials to run; default 5")
+    p.add_argument("--out", required=True, help="output .md (a .csv copy beside it)")
+    p.set_defaults(run=_bench_rig)
 
     p = sub.add_parser("statistics", help="statistics of one trial batch (box stats, per trial, spring torque)",
                        description="Compute the statistics of a 'trials' artefact (sim or rig) against its design and "
