@@ -151,7 +151,8 @@ def test_errors_reach_the_shell_as_one_line_without_traceback(tmp_path):
 
 @pytest.mark.parametrize("command", ["plant", "design", "inspect", "plot-profiles", "bench", "simulate", "trials",
                                      "bench-sim", "statistics", "compare", "plot-extremes", "plot-positions",
-                                     "plot-spring", "report"])
+                                     "plot-spring", "report", "excite", "synth-logs", "identify",
+                                     "plot-identification", "bench-identification", "rig-emulator", "bench-rig"])
 def test_every_subcommand_has_help(command, capsys):
     with pytest.raises(SystemExit) as exit_:
         main([command, "--help"])

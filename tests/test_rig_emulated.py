@@ -218,8 +218,7 @@ def test_the_snakemake_rig_rule_runs_the_batch_through_the_emulator(files, tmp_p
                     "trials": {"backend": "rig", "count": 2, "settle": 0.6, "rig": {"port": port, "between": "none", "timeout": 0.1, "late_tolerance": 0.5,
                                        "max_late_ticks": 20}}}  # wide: a busy test machine is no rig PC
         (tmp_path / "rig.yaml").write_text(yaml.safe_dump(override))
-        command = [str(BIN / "snakemake"), "--configfile", "config/config.yaml", "rig.yaml", "--cores", "2",
-                   "results/stats/robust/trials.parquet"]
+        command = [str(BIN / "snakemake"), "--configfile", "config/config.yaml", "rig.yaml", "--cores", "2"]
         env = {**os.environ, "PATH": f"{BIN}{os.pathsep}{os.environ['PATH']}"}
         run = subprocess.run(command, cwd=tmp_path, env=env, capture_output=True, text=True)
         assert run.returncode == 0, run.stderr[-3000:]
@@ -231,6 +230,8 @@ def test_the_snakemake_rig_rule_runs_the_batch_through_the_emulator(files, tmp_p
     assert len(list((tmp_path / "results/trials/rig/raw/robust").glob("*/trial_*.csv"))) == 2
     assert "rig: trial 2 of 2 done" in (tmp_path / "logs/trials/rig/robust.log").read_text()
     assert artefacts.read(tmp_path / "results/stats/robust/trials.parquet", "trial_stats").frame.shape[0] == 2
+    page = (tmp_path / "reports/index.html").read_text()
+    assert "Rig batches: ticks sent late" in page and "Failed attempts:" not in page
 
 
 def test_the_rig_timing_benchmark_writes_its_tables(files, tmp_path):

@@ -65,18 +65,20 @@ def design_benchmark(dts=(0.005, 0.001, 0.0005), fine_dts=(0.0001,), umax=0.6) -
     return pd.DataFrame(rows)
 
 
-def write_design_benchmark(table: pd.DataFrame, out: str | Path) -> None:
-    """Markdown table plus the machine it ran on; a CSV copy beside it."""
+def write_benchmark(table: pd.DataFrame, out: str | Path, title: str, text: str) -> None:
+    """A benchmark's markdown file `out`: title, the machine it ran on, text, the table; a CSV copy beside it."""
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     table.to_csv(out.with_suffix(".csv"), index=False, float_format="%.6g")
-    header = (
-        "# Minimum-time LP design benchmark\n\n"
-        f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
-        f"Python {platform.python_version()}.  Plant: Table 1, Umax 0.6 N m, xf 1 rad, eps 1e-3.\n\n"
-        "ours: sparse LP (states as variables) through highspy, guided search two LPs at a time, "
-        "then the secondary-objective LP.  baseline: the paper's condensed LP through "
-        "scipy.optimize.linprog(method='highs'), plain bisection on N from the rigid-body bound.  "
-        "speedup = baseline_s / ours_s.  Empty baseline cells: not run (dense N x N too large).\n\n"
-    )
-    out.write_text(header + table.to_markdown(index=False, floatfmt=".4g") + "\n")
+    machine = (f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
+               f"Python {platform.python_version()}.")
+    out.write_text(f"# {title}\n\n{machine}  {text}\n\n" + table.to_markdown(index=False, floatfmt=".4g") + "\n")
+
+
+def write_design_benchmark(table: pd.DataFrame, out: str | Path) -> None:
+    write_benchmark(table, out, "Minimum-time LP design benchmark",
+                    "Plant: Table 1, Umax 0.6 N m, xf 1 rad, eps 1e-3.\n\n"
+                    "ours: sparse LP (states as variables) through highspy, guided search two LPs at a time, "
+                    "then the secondary-objective LP.  baseline: the paper's condensed LP through "
+                    "scipy.optimize.linprog(method='highs'), plain bisection on N from the rigid-body bound.  "
+                    "speedup = baseline_s / ours_s.  Empty baseline cells: not run (dense N x N too large).")

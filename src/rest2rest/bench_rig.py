@@ -9,7 +9,6 @@ Also the emulator's own cost per tick, against dt, which bounds how fast it can 
 from __future__ import annotations
 
 import os
-import platform
 import subprocess
 import sys
 import tempfile
@@ -20,6 +19,7 @@ import numpy as np
 import pandas as pd
 import yaml
 
+from .bench import write_benchmark
 from .emulator import Emulator
 from .errors import Rest2restError
 from .plant import Plant
@@ -87,22 +87,14 @@ def rig_benchmark(design_path, config_path, trials: int = 5) -> pd.DataFrame:
 
 
 def write_rig_benchmark(table: pd.DataFrame, out: str | Path) -> None:
-    """Markdown table plus the machine it ran on; a CSV copy beside it."""
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    table.to_csv(out.with_suffix(".csv"), index=False, float_format="%.6g")
     a = table.attrs
-    header = (
-        "# Rig loop timing benchmark\n\n"
-        f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
-        f"Python {platform.python_version()}.  {a['trials']} trials of the {a['variant']} design (N = {a['N']}, "
-        f"dt = {a['dt']} s, settle {SETTLE:g} s): {a['ticks']} ticks through `rest2rest rig-emulator --clock realtime` "
-        f"on a pty, in its own process, with the trials.rig settings of the config except: no late-tick limit and a "
-        f"{BENCH_TIMEOUT:g} s reply timeout, so that stalls are measured rather than fail the batch.\n\n"
-        "lateness: how long after its deadline each tick's burst went out.  round trip: from the burst to the last "
-        "reply, on the pty (no baud limit).  wire time: what the RS-232 line adds on a real rig, the baseline "
-        "(protocol.tick_time).  of_dt: the figure over dt.\n\n"
-        f"Late ticks (more than {a['tolerance_ms']:.2f} ms late): {a['late']} of {a['ticks']}.  "
-        f"Median pty round trip / wire time: {a['pty_over_wire']:.3f}.\n\n"
-    )
-    out.write_text(header + table.to_markdown(index=False, floatfmt=".4g") + "\n")
+    write_benchmark(table, out, "Rig loop timing benchmark",
+                    f"{a['trials']} trials of the {a['variant']} design (N = {a['N']}, dt = {a['dt']} s, settle "
+                    f"{SETTLE:g} s): {a['ticks']} ticks through `rest2rest rig-emulator --clock realtime` on a pty, in its "
+                    "own process, with the trials.rig settings of the config except: no late-tick limit and a "
+                    f"{BENCH_TIMEOUT:g} s reply timeout, so that stalls are measured rather than fail the batch.\n\n"
+                    "lateness: how long after its deadline each tick's burst went out.  round trip: from the burst to "
+                    "the last reply, on the pty (no baud limit).  wire time: what the RS-232 line adds on a real rig, "
+                    "the baseline (protocol.tick_time).  of_dt: the figure over dt.\n\n"
+                    f"Late ticks (more than {a['tolerance_ms']:.2f} ms late): {a['late']} of {a['ticks']}.  "
+                    f"Median pty round trip / wire time: {a['pty_over_wire']:.3f}.")

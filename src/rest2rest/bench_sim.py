@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import os
-import platform
 import time
 from pathlib import Path
 
 import pandas as pd
 
+from .bench import write_benchmark
 from .errors import Rest2restError
 from .simulation import simulate
 from .trials import Spread, draw, read_profile, simulate_trials
@@ -48,20 +47,12 @@ def simulation_benchmark(design_path, n_trials: int = 10_000, n_baseline: int = 
 
 
 def write_simulation_benchmark(table: pd.DataFrame, out: str | Path) -> None:
-    """Markdown table plus the machine it ran on; a CSV copy beside it."""
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    table.to_csv(out.with_suffix(".csv"), index=False, float_format="%.6g")
     a = table.attrs
-    header = (
-        "# Simulated trial batch benchmark\n\n"
-        f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
-        f"Python {platform.python_version()}.  Profile: the {a['variant']} design (N = {a['N']}, dt = {a['dt']} s) "
-        f"plus a {SETTLE:g} s settle window, {a['samples']} output samples per trial; the default spread "
-        "of config/config.yaml (every trial its own plant, ripple and clock).\n\n"
-        "batch: `trials.simulate_trials` (draws, exact batched simulator, encoder quantisation) on all trials "
-        "at once.  loop: `simulation.simulate` called once per trial on the first trials of the same draws "
-        "(without the clock spread).  speedup = trials_per_s / loop trials_per_s.  Target of issue 3: "
-        "10 000 trials in under 10 s.\n\n"
-    )
-    out.write_text(header + table.to_markdown(index=False, floatfmt=".4g") + "\n")
+    write_benchmark(table, out, "Simulated trial batch benchmark",
+                    f"Profile: the {a['variant']} design (N = {a['N']}, dt = {a['dt']} s) "
+                    f"plus a {SETTLE:g} s settle window, {a['samples']} output samples per trial; the default spread "
+                    "of config/config.yaml (every trial its own plant, ripple and clock).\n\n"
+                    "batch: `trials.simulate_trials` (draws, exact batched simulator, encoder quantisation) on all "
+                    "trials at once.  loop: `simulation.simulate` called once per trial on the first trials of the "
+                    "same draws (without the clock spread).  speedup = trials_per_s / loop trials_per_s.  Target of "
+                    "issue 3: 10 000 trials in under 10 s.")
