@@ -322,7 +322,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--rig", nargs="*", default=[], metavar="KEY=VALUE",
                    help="rig only: link and limits, the keys of config trials.rig with torque's flattened "
                    "(port, baud, node, timeout, reply_latency, status_every, late_tolerance, max_late_ticks, max_speed, "
-                   "between, kt, units_per_amp, max_current, velocity, pwm_limit) and counts_per_rev; port is required")
+                   "between, kt, units_per_amp, max_current, home_current, velocity, pwm_limit) and counts_per_rev; "
+                   "port is required")
     p.add_argument("--journal", help="rig only: directory of the per-trial journal and raw encoder logs "
                    "(results/trials/rig/raw in the workflow)")
     p.add_argument("--out", required=True, help="output .parquet")

@@ -36,10 +36,10 @@ VARIANTS = ("nonrobust", "robust")
 # Secondary objectives among the feasible profiles at the minimal N.  Least total impulse
 # is not offered: momentum balance fixes sum(u) dt = N dt fc for every feasible profile.
 OBJECTIVES = ("velocity_margin", "spring_torque")
-# At fine dt the search is guided by the minimum at GUIDE_FACTOR times dt, recursively,
-# down to about _GUIDE_SAMPLES samples.
+# At fine dt the search is guided by the minimal tf at GUIDE_FACTOR times dt, recursively,
+# down to about _GUIDE_SAMPLES samples (Table 1: 0.5 ms <- 2.5 ms <- 12.5 ms).
 GUIDE_FACTOR = 5
-_GUIDE_SAMPLES = 60
+_GUIDE_SAMPLES = 40
 # A dip of w1 below -(REVERSAL_TOL + |w1(tf)|), rad/s, counts as disk 1 reversing; smaller
 # dips are the LP's round-off.
 REVERSAL_TOL = 1e-9
@@ -347,12 +347,17 @@ def _solve(lp: highspy.HighsLp) -> tuple[str, highspy.Highs]:
     return h.modelStatusToString(h.getModelStatus()), h
 
 
-def sparse_feasible(plant: Plant, spec: DesignSpec, N: int) -> bool:
-    """Is the sparse LP with N samples feasible (phase-1 optimum <= FEASIBILITY_TOL)?"""
+def phase1_violation(plant: Plant, spec: DesignSpec, N: int) -> float:
+    """Optimum of the phase-1 LP with N samples: the least total terminal violation."""
     status, h = _solve(sparse_lp(plant, spec, N, objective=False))
     if status != "Optimal":
         raise Rest2restError(f"design: HiGHS returned status {status!r} on the phase-1 LP for N = {N}")
-    return h.getInfo().objective_function_value <= FEASIBILITY_TOL
+    return h.getInfo().objective_function_value
+
+
+def sparse_feasible(plant: Plant, spec: DesignSpec, N: int) -> bool:
+    """Is the sparse LP with N samples feasible (phase-1 optimum <= FEASIBILITY_TOL)?"""
+    return phase1_violation(plant, spec, N) <= FEASIBILITY_TOL
 
 
 # ------------------------------------------------------------------------ min-time search
@@ -424,8 +429,21 @@ def min_samples(plant: Plant, spec: DesignSpec) -> tuple[int, tuple[tuple[int, b
     """Smallest feasible N at spec.dt, the search trail at this dt, and the LPs solved in all.
 
     The search starts just above the rigid-body bound.  At fine dt it starts instead from
-    the minimum at GUIDE_FACTOR times the period (found the same way, recursively): the
-    minimal tf barely moves with dt, so a few LPs near the guess bracket the minimum.
+    the minimal tf estimated at GUIDE_FACTOR times the period (see `_guided_search`).
+    """
+    N, trail, solves, _ = _guided_search(plant, spec, estimate=False)
+    return N, trail, solves
+
+
+def _guided_search(
+    plant: Plant, spec: DesignSpec, estimate: bool
+) -> tuple[int, tuple[tuple[int, bool], ...], int, float | None]:
+    """`min_samples`, and (if estimate) the crossing tf* (s) where the phase-1 violation reaches zero.
+
+    Close below the minimum the violation is nearly linear in N, so the secant through the
+    two largest infeasible N extrapolates to tf*, and tf* barely moves with dt (Table 1,
+    from 2.5 ms: within 0.05 samples of the 0.5 ms crossing).  The finer search then opens
+    with N* - 1 and N* = ceil(tf* / dt), which bracket its minimum in one round.
     """
     lo, cap = lower_bound_samples(plant, spec), _cap(spec)
     if lo >= cap:
@@ -435,18 +453,37 @@ def min_samples(plant: Plant, spec: DesignSpec) -> tuple[int, tuple[tuple[int, b
         # The coarse grid may need one coarse sample more than the cap allows the fine one.
         coarse = replace(spec, dt=spec.dt * GUIDE_FACTOR, max_tf=spec.max_tf + spec.dt * GUIDE_FACTOR)
         try:
-            coarse_n, _, guide_solves = min_samples(plant, coarse)
+            _, _, guide_solves, guide_tf = _guided_search(plant, coarse, estimate=True)
         except Rest2restError:  # no guide: search unguided, and report failure at this dt
-            coarse_n = None
-        if coarse_n is not None:
-            guess = coarse_n * GUIDE_FACTOR
-            # The minimum is nearly always within one coarse sample below the guess: probe
-            # that span at its thirds, so one more round usually settles it.
-            first = [guess - 2 * GUIDE_FACTOR // 3 - 1, guess - GUIDE_FACTOR // 3 - 1]
-    N, trail = bracket_search(lambda n: sparse_feasible(plant, spec, n), lo, cap, first)
+            guide_tf = None
+        if guide_tf is not None:
+            guess = math.ceil(guide_tf / spec.dt)
+            first = [guess - 1, guess]
+    violation: dict[int, float] = {}
+
+    def feasible(n: int) -> bool:
+        violation[n] = phase1_violation(plant, spec, n)
+        return violation[n] <= FEASIBILITY_TOL
+
+    N, trail = bracket_search(feasible, lo, cap, first)
     if N is None:
         raise _no_design(spec)
-    return N, trail, guide_solves + len(trail)
+    if not estimate:
+        return N, trail, guide_solves + len(trail), None
+    below = sorted(n for n, ok in trail if not ok and n < N)[-2:]
+    if len(below) == 1 and below[0] > 1:
+        # A guided search often settles in one round, leaving one infeasible N (N - 1):
+        # one more, small, LP at N - 2 gives the secant (a missed finer round costs more).
+        extra = below[0] - 1
+        trail += ((extra, feasible(extra)),)
+        below.insert(0, extra)
+    # Without two infeasible N to extrapolate from, take the middle of the last sample.
+    crossing = N - 0.5
+    if len(below) == 2:
+        (a, fa), (b, fb) = ((n, violation[n]) for n in below)
+        if fa > fb:  # the crossing lies in (b, N]: b is infeasible and N feasible
+            crossing = min(b + fb * (b - a) / (fa - fb), N)
+    return N, trail, guide_solves + len(trail), crossing * spec.dt
 
 
 def _no_design(spec: DesignSpec) -> Rest2restError:

@@ -51,7 +51,7 @@ class RigSettings:
     port: pyserial URL (/dev/ttyUSB0, socket://host:port, the emulator's pty).  baud: bit/s.
     node: controller node number.  timeout: s, on every read and write.  reply_latency: s, the
     controller's turnaround per query (bandwidth budget).  status_every: read the status word every
-    this many ticks (0: only before and after each trial).  late_tolerance: fraction of dt a burst
+    this many ticks (0: only before each trial and at its end).  late_tolerance: fraction of dt a burst
     may go out after its deadline.  max_late_ticks: late ticks a trial may have.  max_speed: rad/s;
     an encoder step above max_speed x dt in one tick is a jump.  between: prompt (the operator returns
     the rig, then presses Enter), home (a position move back to the previous trial's start) or none.
@@ -145,7 +145,8 @@ def check_budget(s: RigSettings, dt: float) -> None:
     """Refuse a link that cannot exchange one tick within BUDGET x dt, and say what would."""
     def worst(baud: int, status_every: int) -> float:
         queries = list(ENCODERS) + (["status"] if status_every else [])
-        torque = len(command_bytes("velocity", -abs(s.velocity), s.node)) + len(command_bytes("current_limit", 10**6, s.node))
+        most = int(s.max_current * s.units_per_amp)  # the longest current limit a profile may send
+        torque = len(command_bytes("velocity", -abs(s.velocity), s.node)) + len(command_bytes("current_limit", most, s.node))
         return tick_time(baud, queries, torque, s.reply_latency, s.node)
 
     need = worst(s.baud, s.status_every)
@@ -156,7 +157,7 @@ def check_budget(s: RigSettings, dt: float) -> None:
         return
     fixes = [f"{b} baud" for b in STANDARD_BAUDS if b > s.baud and worst(b, s.status_every) <= BUDGET * dt][:1]
     if s.status_every and worst(s.baud, 0) <= BUDGET * dt:
-        fixes.append("status_every: 0 (status only before and after each trial)")
+        fixes.append("status_every: 0 (status only before each trial and at its end)")
     fixes.append(f"dt >= {need / BUDGET * 1e3:.2f} ms")
     raise Rest2restError(
         f"trials.rig.baud: a tick needs {need * 1e3:.2f} ms at {s.baud} baud, more than "
@@ -247,15 +248,14 @@ def torque_plan(u, n_ticks: int, s: RigSettings) -> np.ndarray:
     return np.concatenate([units, np.zeros(n_ticks - units.size, np.int64)])
 
 
-def _still(link: Link, dt: float, sleep) -> tuple[int, int]:
-    """Both encoders' counts, refusing a rig that moves by more than STILL_COUNTS over one dt."""
+def _still(link: Link, dt: float, sleep) -> None:
+    """Refuse a rig whose encoders move by more than STILL_COUNTS over one dt."""
     first = link.query(*ENCODERS)
     sleep(dt)
     second = link.query(*ENCODERS)
     for disk, (a, b) in enumerate(zip(first, second), start=1):
         if abs(b - a) > STILL_COUNTS:
             raise RigFault(f"the rig is not at rest: disk {disk} moved {b - a} counts in {dt * 1e3:g} ms")
-    return second[0], second[1]
 
 
 def _tick_commands(units: int, previous: int, direction: int, node: int, s: RigSettings) -> tuple[bytes, int]:

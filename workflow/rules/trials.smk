@@ -31,8 +31,10 @@ rule trials:
 
 
 # The rig batch talks to the test bed: it runs on this machine (localrule), one batch per serial port
-# at a time (the serial_port resource, limited to 1 in profiles/default), with its progress on the
-# terminal as well as in the log.  The journal directory is deliberately not an output: Snakemake
+# at a time (the serial_port resource, limited to 1 in profiles/default), and alone (all cores: a job
+# beside it would steal the real-time loop's CPU and make ticks late), with its progress on the
+# terminal as well as in the log (Snakemake starts the log afresh on each run; the journal keeps
+# every failed attempt).  The journal directory is deliberately not an output: Snakemake
 # would delete it when a batch fails, and it holds the finished trials the next run resumes from.
 localrules:
     trials_rig,
@@ -49,6 +51,7 @@ rule trials_rig:
         settle=config["trials"]["settle"],
         rig=rig_settings,
         journal="results/trials/rig/raw",
+    threads: workflow.cores
     resources:
         serial_port=1,
     log:
