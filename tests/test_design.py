@@ -19,14 +19,17 @@ from scipy.linalg import expm
 from rest2rest.design import (
     OBJECTIVES,
     DesignSpec,
+    _solve,
     bracket_search,
     condensed_feasible,
     design,
     lower_bound_samples,
+    min_samples,
     min_w1_between_samples,
     plain_bisection,
     rigid_body_min_time,
     sparse_feasible,
+    sparse_lp,
 )
 from rest2rest.errors import Rest2restError
 from rest2rest.plant import Plant, design_matrices, zoh
@@ -249,14 +252,44 @@ def test_minimum_times_observed():
 
 
 def test_guided_search_at_fine_dt_and_a_tight_cap():
-    """At dt = 1 ms the search is guided by the 5 ms minimum (N = 115, tf = 0.575 s); a cap
-    below the guide's tf must still find the fine minimum (N = 571, tf = 0.571 s)."""
+    """At dt = 1 ms the search is guided by the 5 ms search (minimum N = 115, tf = 0.575 s);
+    a cap below the guide's tf must still find the fine minimum (N = 571, tf = 0.571 s)."""
     fine = spec("nonrobust", dt=0.001, max_tf=0.572)
-    assert lower_bound_samples(TABLE1, fine) > 5 * 60  # the guide is in play
+    assert lower_bound_samples(TABLE1, fine) > 5 * 40  # the guide is in play
     d = design(TABLE1, fine)
     assert d.N == 571
     assert dict(d.trail)[570] is False and sparse_feasible(TABLE1, fine, 571)
     assert d.lp_solves > len(d.trail) + 1  # the guide's LPs are counted
+
+
+def fresh_objective_design(s: DesignSpec, N: int) -> np.ndarray:
+    """u of the objective LP at N, solved on its own in this thread."""
+    status, h = _solve(sparse_lp(TABLE1, s, N, objective=True))
+    assert status == "Optimal"
+    w = (6 if s.variant == "robust" else 4) + 1  # columns per sample: v(j), z(j+1)
+    return np.clip(np.asarray(h.getSolution().col_value)[: N * w : w] + TABLE1.fc, 0.0, s.umax)
+
+
+@pytest.mark.parametrize("variant,n_min", [("nonrobust", 571), ("robust", 596)])
+def test_guide_estimate_brackets_the_minimum_in_one_round(variant, n_min):
+    """At 1 ms the crossing extrapolated at 5 ms gives N* = the minimum: the first round
+    (N* - 1, N*) settles the search, and the objective LP solved beside it at N* is the
+    design, bit for bit the LP solved afresh, counted once."""
+    s = spec(variant, dt=0.001)
+    d = design(TABLE1, s)
+    assert d.trail == ((n_min - 1, False), (n_min, True))
+    assert d.u.tobytes() == fresh_objective_design(s, n_min).tobytes()
+    assert d.lp_solves == min_samples(TABLE1, s)[2] + 1
+
+
+def test_missed_speculation_gives_the_same_design():
+    """Umax 1.2 N m, xf 0.3 rad, 0.5 ms: the guide's N* = 693 is one short (seen), so the
+    speculative objective LP there is wasted, counted, and the design is the LP at N = 694."""
+    s = spec("nonrobust", dt=0.0005, umax=1.2, xf=0.3)
+    d = design(TABLE1, s)
+    assert d.trail[:2] == ((692, False), (693, False)) and d.N == 694
+    assert d.u.tobytes() == fresh_objective_design(s, 694).tobytes()
+    assert d.lp_solves == min_samples(TABLE1, s)[2] + 2
 
 
 def test_no_coulomb_friction_is_refused():
@@ -511,7 +544,7 @@ def check_trail(trail, lo, cap, t):
 
 def first_round(guess):
     """The first probes min_samples uses around a guide's guess (None: no guide)."""
-    return None if guess is None else [guess - 4, guess - 2]
+    return None if guess is None else [guess - 1, guess]
 
 
 @pytest.mark.parametrize("lo", [0, 7, 106])

@@ -78,7 +78,8 @@ def write_benchmark(table: pd.DataFrame, out: str | Path, title: str, text: str)
 def write_design_benchmark(table: pd.DataFrame, out: str | Path) -> None:
     write_benchmark(table, out, "Minimum-time LP design benchmark",
                     "Plant: Table 1, Umax 0.6 N m, xf 1 rad, eps 1e-3.\n\n"
-                    "ours: sparse LP (states as variables) through highspy, guided search two LPs at a time, "
-                    "then the secondary-objective LP.  baseline: the paper's condensed LP through "
+                    "ours: sparse LP (states as variables) through highspy; the search two LPs at a time, "
+                    "opened at the minimal tf extrapolated from the phase-1 violations at 5 x dt, with the "
+                    "secondary-objective LP at that guess solved beside the first round.  baseline: the paper's condensed LP through "
                     "scipy.optimize.linprog(method='highs'), plain bisection on N from the rigid-body bound.  "
                     "speedup = baseline_s / ours_s.  Empty baseline cells: not run (dense N x N too large).")

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import asdict, dataclass, replace
 from importlib.metadata import version
 
@@ -100,7 +100,8 @@ class Design:
     u: (N,) input samples, N m, u[j] held over [j dt, (j+1) dt).
     states: (N+1, n) design-model states at t = j dt, recomputed from u by the exact recursion.
     trail: every N the search solved at dt, with its feasibility, in solve order.
-    lp_solves: LPs solved in all, guides at coarser dt and the objective LP included.
+    lp_solves: LPs solved in all, guides at coarser dt and the objective LP included (and a
+        speculative objective LP at an N the search then rejected).
     """
 
     spec: DesignSpec
@@ -413,8 +414,23 @@ def _cap(spec: DesignSpec) -> int:
 def design(plant: Plant, spec: DesignSpec) -> Design:
     """The minimum-time design of spec.variant at spec.dt, with the secondary objective."""
     spec.check(plant)
-    N, trail, solves = min_samples(plant, spec)
-    status, h = _solve(sparse_lp(plant, spec, N, objective=True))
+
+    def objective_lp(n: int) -> tuple[str, highspy.Highs]:
+        return _solve(sparse_lp(plant, spec, n, objective=True))
+
+    # Speculation: the objective LP at the guide's candidate N* solves beside the search's
+    # first round (N* - 1, N*), which usually proves N* minimal.  Three LPs at once on two
+    # cores take less time than the round and then the objective LP: about 0.08 s of a
+    # design at dt = 0.5 ms (10-15 %).  Serial HiGHS: the same LP, the same design in any thread.
+    speculative: dict[int, Future] = {}
+    with ThreadPoolExecutor(1) as spare:
+
+        def speculate(n: int) -> None:
+            speculative[n] = spare.submit(objective_lp, n)
+
+        N, trail, solves, _ = _guided_search(plant, spec, estimate=False, candidate=speculate)
+        status, h = speculative[N].result() if N in speculative else objective_lp(N)
+    solves += len(speculative) + (N not in speculative)
     if status != "Optimal":
         raise Rest2restError(f"design: the objective LP at the minimal N = {N} returned {status!r}")
     Ad, Bd, _ = sampled_model(plant, spec)
@@ -422,7 +438,7 @@ def design(plant: Plant, spec: DesignSpec) -> Design:
     u = np.clip(np.asarray(h.getSolution().col_value)[: N * w : w] + plant.fc, 0.0, spec.umax)
     states = simulate_design_model(Ad, Bd, u, plant.fc)
     objective_value = float(h.getInfo().objective_function_value)
-    return Design(spec, plant, u, states, status, objective_value, trail, solves + 1)
+    return Design(spec, plant, u, states, status, objective_value, trail, solves)
 
 
 def min_samples(plant: Plant, spec: DesignSpec) -> tuple[int, tuple[tuple[int, bool], ...], int]:
@@ -436,14 +452,15 @@ def min_samples(plant: Plant, spec: DesignSpec) -> tuple[int, tuple[tuple[int, b
 
 
 def _guided_search(
-    plant: Plant, spec: DesignSpec, estimate: bool
+    plant: Plant, spec: DesignSpec, estimate: bool, candidate: Callable[[int], None] | None = None
 ) -> tuple[int, tuple[tuple[int, bool], ...], int, float | None]:
     """`min_samples`, and (if estimate) the crossing tf* (s) where the phase-1 violation reaches zero.
 
     Close below the minimum the violation is nearly linear in N, so the secant through the
     two largest infeasible N extrapolates to tf*, and tf* barely moves with dt (Table 1,
     from 2.5 ms: within 0.05 samples of the 0.5 ms crossing).  The finer search then opens
-    with N* - 1 and N* = ceil(tf* / dt), which bracket its minimum in one round.
+    with N* - 1 and N* = ceil(tf* / dt), which bracket its minimum in one round; it calls
+    candidate(N*) first, if given.
     """
     lo, cap = lower_bound_samples(plant, spec), _cap(spec)
     if lo >= cap:
@@ -457,8 +474,10 @@ def _guided_search(
         except Rest2restError:  # no guide: search unguided, and report failure at this dt
             guide_tf = None
         if guide_tf is not None:
-            guess = math.ceil(guide_tf / spec.dt)
+            guess = min(max(math.ceil(guide_tf / spec.dt), lo + 1), cap)
             first = [guess - 1, guess]
+            if candidate is not None:
+                candidate(guess)
     violation: dict[int, float] = {}
 
     def feasible(n: int) -> bool:
