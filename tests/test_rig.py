@@ -17,6 +17,7 @@ from rest2rest.trials import TRIAL_COLUMNS
 
 DT = 0.005
 QUERIES = {"POS": "position", "EP": "external_position", "ST": "status"}
+OFF = b"\r" + command_bytes("current_limit", 0) + command_bytes("disable")  # what Link.disable sends
 
 
 class FakeClock:
@@ -48,7 +49,7 @@ class FakePort:
         if self.closed:
             raise OSError("device disconnected")
         self.sent.append(data)
-        for line in data.split(b"\r")[:-1]:
+        for line in filter(None, data.split(b"\r")[:-1]):  # a bare CR ends a half-sent line: no command
             node, cmd, arg = parse_command(line)
             if cmd == "EN":
                 self.enabled, self.ticks = True, -1
@@ -148,7 +149,7 @@ def test_a_fault_disables_the_motor_at_once_and_keeps_the_rows(fault, reason):
     with pytest.raises(RigFault, match=reason) as info:
         trial(port, [200] * 6, settings(status_every=1))
     assert info.value.tick is not None and info.value.tick <= 2
-    assert port.sent[-1] == command_bytes("current_limit", 0) + command_bytes("disable")
+    assert port.sent[-1] == OFF
     assert not port.enabled
     replied = not any(word in reason for word in ("reply", "hex", "garbled"))  # else the tick has no data
     assert len(info.value.rows) == info.value.tick + replied
@@ -174,7 +175,7 @@ def test_ctrl_c_mid_trial_disables_the_motor_and_is_a_recorded_fault():
 
     with pytest.raises(RigFault, match="interrupted by the operator") as info:
         run_trial(Link(port), np.full(6, 100), DT, settings(), clock=clock, sleep=sleep)
-    assert port.sent[-1] == command_bytes("current_limit", 0) + command_bytes("disable") and len(info.value.rows) == 4
+    assert port.sent[-1] == OFF and len(info.value.rows) == 4
 
 
 class Homing(FakePort):
@@ -197,11 +198,11 @@ class Homing(FakePort):
 def test_homing_moves_back_at_its_current_limit_and_waits_for_the_move():
     port, clock = Homing(polls=2), FakeClock()
     home(Link(port), settings(home_current=1.5), sleep=clock.sleep, clock=clock)
-    assert port.sent == [b"1 ANO 1500\r1 LA 0\r1 EN\r1 M\r"] + [b"1 ST\r1 POS\r"] * 3 + [b"1 ANO 0\r1 DI\r"]
+    assert port.sent == [b"1 SM 1000\r1 ANO 1500\r1 LA 0\r1 EN\r1 M\r"] + [b"1 ST\r1 POS\r"] * 3 + [OFF]
     port, clock = Homing(polls=10**6), FakeClock()
     with pytest.raises(RigFault, match="homing did not reach the start within 10 s"):
         home(Link(port), settings(), sleep=clock.sleep, clock=clock)
-    assert port.sent[-1] == b"1 ANO 0\r1 DI\r"
+    assert port.sent[-1] == OFF
 
 
 def test_the_port_failing_mid_trial_is_a_fault_naming_it():
@@ -215,8 +216,9 @@ def test_the_port_failing_mid_trial_is_a_fault_naming_it():
         return original(data)
 
     port.write = write
-    with pytest.raises(RigFault, match="port failed on write.*could not send the disable command"):
+    with pytest.raises(RigFault, match="tick 3: port failed on write: device disconnected") as info:
         run_trial(Link(port), np.full(6, 100), DT, settings(), clock=clock, sleep=clock.sleep)
+    assert not info.value.disabled  # the disable command could not go out either
 
 
 def test_too_many_late_ticks_end_the_trial():
@@ -252,6 +254,14 @@ def test_the_budget_refuses_a_slow_link_and_says_what_would_work():
         check_budget(settings(baud=115200, status_every=10), DT)
 
 
+def test_budget_fixes_also_meet_the_timeout():
+    with pytest.raises(Rest2restError, match=r"at 9600 baud.*would work: 115200 baud or dt >= 46.41 ms with "
+                       r"timeout >= 41.77 ms$"):  # a longer dt alone would leave the 10 ms timeout too short
+        check_budget(settings(baud=9600), DT)
+    with pytest.raises(Rest2restError, match="timeout: 10 ms is shorter than a tick's exchange, 41.77 ms"):
+        check_budget(settings(baud=9600), 0.0465)
+
+
 def test_tick_time_is_the_critical_path_of_the_replies():
     # One query at 10 bits per byte: 6 bytes out, latency, 17 bytes back; commands sent meanwhile.
     byte = 10 / 115200
@@ -269,7 +279,8 @@ def test_settings_from_cli_pairs_are_typed_and_checked():
     s = RigSettings.from_pairs(["port=/dev/ttyS0", "baud=57600", "kt=0.05", "between=home"])
     assert (s.port, s.baud, s.kt, s.between) == ("/dev/ttyS0", 57600, 0.05, "home")
     for bad, message in ((["baud=57600"], "port=URL is required"), (["port=x", "baud=fast"], "baud: expected int"),
-                         (["port=x", "colour=red"], "KEY one of"), (["port=x", "between=later"], "between: must be one of")):
+                         (["port=x", "colour=red"], "KEY one of"), (["port=x", "between=later"], "between: must be one of"),
+                         (["port=x", "home_current=30"], "home_current: 30 A is above max_current = 20 A")):
         with pytest.raises(Rest2restError, match=message):
             RigSettings.from_pairs(bad)
 
@@ -359,6 +370,17 @@ def test_the_operator_is_asked_before_every_trial_but_the_first_and_before_a_ret
     run_rig_trials(plant_yaml, profile, 0.1, 3, s, out, raw, progress=open("/dev/null", "w"), opener=opener,
                    prompt=lambda i, n: asked.append((i, n)))
     assert asked == [(0, 3), (1, 3), (2, 3)]  # trial 0 again: the failed attempt left the rig off its start
+
+
+def test_ctrl_c_between_trials_is_a_one_line_error_and_the_motor_is_off(profile, plant_yaml, tmp_path):
+    def interrupt(i, n):
+        raise KeyboardInterrupt
+
+    opener = Opener()
+    with pytest.raises(Rest2restError, match=r"^rig: interrupted at trial 2 of 3, which is not kept; 1 finished"):
+        run_rig_trials(plant_yaml, profile, 0.1, 3, batch_settings(between="prompt"), tmp_path / "out.parquet",
+                       tmp_path / "raw", progress=open("/dev/null", "w"), opener=opener, prompt=interrupt)
+    assert opener.ports[0].sent[-1] == OFF and opener.ports[0].closed
 
 
 @pytest.mark.parametrize("settle", [-1.0, float("inf"), float("nan")])

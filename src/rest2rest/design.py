@@ -474,7 +474,8 @@ def _guided_search(
         except Rest2restError:  # no guide: search unguided, and report failure at this dt
             guide_tf = None
         if guide_tf is not None:
-            guess = min(max(math.ceil(guide_tf / spec.dt), lo + 1), cap)
+            # (- 1e-9: a crossing clamped to a coarse sample must not round up past its fine twin)
+            guess = min(max(math.ceil(guide_tf / spec.dt - 1e-9), lo + 1), cap)
             first = [guess - 1, guess]
             if candidate is not None:
                 candidate(guess)

@@ -8,7 +8,9 @@ documented, so the following are choices of this emulator, not facts about the c
   driver zeroes the encoders at the start of every trial, and only then) starts the next trial k
   (0-based); it runs on plant k % count and its friction ripple.  So in lock-step, emulator trial k
   has the true plant of sim-backend trial k of the same seed.  Ripple sectors are counted from disk
-  1's angle at HO, as the sim backend starts every trial at th1 = 0.  The spread's clock terms are not used: lock-step holds are exactly dt, and in real
+  1's angle at HO, as the sim backend starts every trial at th1 = 0.  HO commands count attempts,
+  not batch trials: after a failed trial is run again (or across runs on one TCP emulator) the
+  emulator's trial k is a later batch trial, for the plants and for --fault KIND@TRIAL:TICK.  The spread's clock terms are not used: lock-step holds are exactly dt, and in real
   time the wall clock is the clock.
 - Encoders: counts are taken on a fixed grid of C = spread.encoder_counts per revolution.
   POS = round(th1 C / 2 pi) + offset, where HO <arg> (no arg: 0) sets the offset so that POS reads
@@ -191,7 +193,7 @@ class Emulator:
         self.trial = self.tick = -1
         self.transcript: list[tuple[float, int, int, str]] = []
         self._x = np.zeros(4)  # true absolute [th1, th2, w1, w2], rad, rad/s
-        self._th1_ref = 0.0  # th1 at the trial's EN, rad
+        self._th1_ref = 0.0  # th1 at the trial's HO, rad
         self._plant: dict | None = None  # this trial's plant, arrays (1,) for simulate_batch
         self._ripple: np.ndarray | None = None  # (1, S) friction factors, or None
         self._pos_offset = 0  # counts, set by HO

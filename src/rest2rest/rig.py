@@ -41,6 +41,7 @@ STANDARD_BAUDS = (9600, 19200, 38400, 57600, 115200, 230400, 460800, 921600)
 STILL_COUNTS = 2  # counts an encoder may flicker by while the rig is at rest
 HOME_POLL, HOME_TIMEOUT = 0.05, 10.0  # s: status polls while homing, and the most a homing move may take
 TIMING_COLUMNS = ("t_send", "t_reply", "late")
+INTERRUPTS = {signal.SIGINT, signal.SIGTERM, signal.SIGHUP}
 BETWEEN = ("prompt", "home", "none")
 
 
@@ -82,6 +83,9 @@ class RigSettings:
         for name in ("timeout", "kt", "units_per_amp", "max_current", "home_current", "max_speed", "late_tolerance"):
             if not getattr(self, name) > 0:
                 raise Rest2restError(f"trials.rig.{name}: must be > 0, got {getattr(self, name)!r}")
+        if self.home_current > self.max_current:
+            raise Rest2restError(f"trials.rig.torque.home_current: {self.home_current:g} A is above max_current = "
+                                 f"{self.max_current:g} A")
         if self.between not in BETWEEN:
             raise Rest2restError(f"trials.rig.between: must be one of {', '.join(BETWEEN)}, got {self.between!r}")
 
@@ -121,6 +125,7 @@ class RigFault(Rest2restError):
         super().__init__(reason)
         self.reason, self.tick = reason, tick
         self.rows: pd.DataFrame | None = None  # the ticks logged before the fault
+        self.disabled = True  # False: the disable command could not be sent (the port is gone)
 
 
 # --------------------------------------------------------------------------- torque and budget
@@ -149,16 +154,19 @@ def check_budget(s: RigSettings, dt: float) -> None:
         torque = len(command_bytes("velocity", -abs(s.velocity), s.node)) + len(command_bytes("current_limit", most, s.node))
         return tick_time(baud, queries, torque, s.reply_latency, s.node)
 
+    def fits(t: float) -> bool:  # in the budget, and the replies come within the timeout
+        return t <= min(BUDGET * dt, s.timeout)
+
     need = worst(s.baud, s.status_every)
     if need <= BUDGET * dt:
         if s.timeout < need:
             raise Rest2restError(f"trials.rig.timeout: {s.timeout * 1e3:g} ms is shorter than a tick's exchange, "
                                  f"{need * 1e3:.2f} ms at {s.baud} baud")
         return
-    fixes = [f"{b} baud" for b in STANDARD_BAUDS if b > s.baud and worst(b, s.status_every) <= BUDGET * dt][:1]
-    if s.status_every and worst(s.baud, 0) <= BUDGET * dt:
+    fixes = [f"{b} baud" for b in STANDARD_BAUDS if b > s.baud and fits(worst(b, s.status_every))][:1]
+    if s.status_every and fits(worst(s.baud, 0)):
         fixes.append("status_every: 0 (status only before each trial and at its end)")
-    fixes.append(f"dt >= {need / BUDGET * 1e3:.2f} ms")
+    fixes.append(f"dt >= {need / BUDGET * 1e3:.2f} ms" + (f" with timeout >= {need * 1e3:.2f} ms" if s.timeout < need else ""))
     raise Rest2restError(
         f"trials.rig.baud: a tick needs {need * 1e3:.2f} ms at {s.baud} baud, more than "
         f"{BUDGET:.0%} of dt = {dt * 1e3:g} ms; would work: {' or '.join(fixes)}"
@@ -218,12 +226,19 @@ class Link:
         return self.replies(list(names))
 
     def disable(self) -> bool:
-        """Motor off: zero current limit and disable; False if the port no longer takes it."""
+        """Motor off: zero current limit and disable; False if the port no longer takes it.
+
+        Ctrl-C, SIGTERM and SIGHUP are held off meanwhile (a second Ctrl-C, or Snakemake's SIGTERM
+        after it, must not cut this short; they arrive once it is sent).  The leading CR ends any
+        command line an interrupted write left half sent."""
+        held = signal.pthread_sigmask(signal.SIG_BLOCK, INTERRUPTS)
         try:
-            self.send(command_bytes("current_limit", 0, self.node) + command_bytes("disable", None, self.node))
+            self.send(b"\r" + command_bytes("current_limit", 0, self.node) + command_bytes("disable", None, self.node))
             return True
         except RigFault:
             return False
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, held)
 
 
 def open_port(url: str, s: RigSettings):
@@ -299,16 +314,21 @@ def run_trial(link: Link, plan: np.ndarray, dt: float, s: RigSettings, clock=tim
         link.command("current_limit", 0)
         link.command("disable")
     except (RigFault, KeyboardInterrupt) as exc:
-        off = link.disable()
-        fault = exc if isinstance(exc, RigFault) else RigFault("interrupted by the operator", len(rows))
-        if not off:
-            fault = RigFault(f"{fault.reason}; could not send the disable command (port gone)", fault.tick)
+        fault = _motor_off(link, exc, len(rows) if rows else None)
         fault.rows = _rows_frame(rows)
         raise fault from None
     except BaseException:
         link.disable()  # whatever went wrong, the motor goes off first
         raise
     return _rows_frame(rows)
+
+
+def _motor_off(link: Link, exc: BaseException, tick: int | None) -> RigFault:
+    """Disable the motor and return the fault to raise for exc (a RigFault, or Ctrl-C at `tick`)."""
+    off = link.disable()
+    fault = exc if isinstance(exc, RigFault) else RigFault("interrupted by the operator", tick)
+    fault.disabled = off
+    return fault
 
 
 def _drive_fault(status: int) -> str | None:
@@ -365,8 +385,9 @@ def home(link: Link, s: RigSettings, sleep=time.sleep, clock=time.monotonic) -> 
     units = int(round(s.home_current * s.units_per_amp))
     try:
         link.flush()
-        link.send(command_bytes("current_limit", units, link.node) + command_bytes("load_absolute", 0, link.node)
-                  + command_bytes("enable", None, link.node) + command_bytes("move", None, link.node))
+        link.send(command_bytes("pwm_limit", s.pwm_limit, link.node) + command_bytes("current_limit", units, link.node)
+                  + command_bytes("load_absolute", 0, link.node) + command_bytes("enable", None, link.node)
+                  + command_bytes("move", None, link.node))
         end = clock() + HOME_TIMEOUT
         while True:
             status, position = link.query("status", "position")
@@ -377,8 +398,12 @@ def home(link: Link, s: RigSettings, sleep=time.sleep, clock=time.monotonic) -> 
             if clock() > end:
                 raise RigFault(f"homing did not reach the start within {HOME_TIMEOUT:g} s (position {position} counts)")
             sleep(HOME_POLL)
-    finally:
+    except RigFault as exc:
+        raise _motor_off(link, exc, None) from None
+    except BaseException:
         link.disable()
+        raise
+    link.disable()
 
 
 # --------------------------------------------------------------------------- the batch and its journal
@@ -463,15 +488,21 @@ def run_batch(profile_path, u: np.ndarray, meta: dict, settle: float, count: int
     print(f"rig: {meta.get('variant')}: {count - len(todo)} of {count} trials already in {journal}", file=progress)
     prov = artefacts.provenance({"key": key, "settle": settle, **s.journal_settings}, {"profile": profile_path})
     if todo:
-        port = opener(s.port, s)
-        try:
-            with _signals_interrupt():
-                for i in todo:
-                    _one(Link(port, s.node), i, count, plan, dt, s, journal, key, prov, progress, prompt)
-        except KeyboardInterrupt:
-            raise Rest2restError(f"rig: interrupted before trial {i + 1} of {count} ran; {_kept(journal, count)}") from None
-        finally:
-            port.close()
+        with _signals_interrupt():
+            try:
+                port = opener(s.port, s)
+            except KeyboardInterrupt:
+                raise Rest2restError("rig: interrupted while opening the port") from None
+            link, current = Link(port, s.node), todo[0]
+            try:
+                for current in todo:
+                    _one(link, current, count, plan, dt, s, journal, key, prov, progress, prompt)
+            except KeyboardInterrupt:
+                raise Rest2restError(f"rig: interrupted at trial {current + 1} of {count}, which is not kept; "
+                                     f"{_kept(journal, count)}") from None
+            finally:
+                link.disable()  # on every way out; a second DI does no harm
+                port.close()
     trials = [artefacts.read(_trial_path(journal, i), "rig_trial").frame for i in range(count)]
     failures = [artefacts.read(p, "rig_trial").meta["failure"] for i in range(count) for p in _failures(journal, i)]
     return trials, failures, journal
@@ -493,7 +524,8 @@ def _one(link: Link, i: int, count: int, plan, dt: float, s: RigSettings, journa
         record = {"trial": i, "attempt": attempt, "tick": fault.tick, "reason": fault.reason}
         rows = fault.rows if fault.rows is not None else _rows_frame([])
         _journal(journal / f"trial_{i:03d}.failed-{attempt}.parquet", rows, {**meta, "failure": record}, prov)
-        raise Rest2restError(f"rig: trial {i + 1} of {count} failed: {fault.reason}; motor disabled; "
+        off = "motor disabled" if fault.disabled else "the disable command could not be sent (port gone): use the e-stop"
+        raise Rest2restError(f"rig: trial {i + 1} of {count} failed: {fault.reason}; {off}; "
                              f"{_kept(journal, count)}") from None
     late = int(rows["late"].sum())
     lateness = float(np.max(rows["t_send"].to_numpy() - rows["tick"].to_numpy() * dt))
@@ -521,7 +553,7 @@ def _signals_interrupt():
         yield
     finally:
         for sig, handler in saved.items():
-            signal.signal(sig, handler)
+            signal.signal(sig, signal.SIG_DFL if handler is None else handler)
 
 
 def batch_frame(trials: list[pd.DataFrame], dt: float, s: RigSettings) -> pd.DataFrame:

@@ -63,4 +63,4 @@ rule trials_rig:
     shell:
         "rest2rest trials --backend rig --plant {input.plant} --profile {input.design}"
         " --count {params.n_trials} --settle {params.settle} --rig {params.rig}"
-        " --journal {params.journal} --out {output.trials} 2>&1 | tee {log}"
+        " --journal {params.journal} --out {output.trials} 2>&1 | tee -i {log}"
