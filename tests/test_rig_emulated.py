@@ -242,3 +242,25 @@ def test_the_rig_timing_benchmark_writes_its_tables(files, tmp_path):
     table = pd.read_csv(tmp_path / "rig.csv")
     assert table["figure"].tolist()[-2:] == ["wire time at 115200 baud (model)", "emulator cost per tick"]
     assert (table["ms"] > 0).all() and "Late ticks" in (tmp_path / "rig.md").read_text()
+
+
+def test_sigterm_mid_trial_turns_the_motor_off_and_records_the_attempt(files, tmp_path):
+    plant, design = files
+    emu = emulator(plant)
+    with served(emu) as port:
+        run = subprocess.Popen([str(BIN / "rest2rest"), "trials", "--backend", "rig", "--plant", str(plant),
+                                "--profile", str(design), "--count", "2", "--settle", str(SETTLE),
+                                "--rig", f"port={port}", "between=none", "timeout=0.1", "late_tolerance=0.5",
+                                "max_late_ticks=50", "--journal", str(tmp_path / "raw"),
+                                "--out", str(tmp_path / "rig.parquet")], stderr=subprocess.PIPE, text=True)
+        wait_until(lambda: emu.tick >= 30, timeout=30)  # the first trial is streaming
+        run.send_signal(signal.SIGTERM)
+        err = run.communicate(timeout=10)[1]
+        wait_until(lambda: not emu.enabled)
+    assert run.returncode != 0 and "Traceback" not in err
+    assert err.strip().splitlines()[-1].endswith("interrupted by the operator; motor disabled; 0 finished trial(s) "
+                                                 f"kept in {next((tmp_path / 'raw' / 'robust').iterdir())}, "
+                                                 "run again to resume")
+    assert emu.transcript[-1][3] == "1 DI" and not (tmp_path / "rig.parquet").exists()
+    journal = next((tmp_path / "raw" / "robust").iterdir())
+    assert [p.name for p in journal.iterdir()] == ["trial_000.failed-1.parquet"]
