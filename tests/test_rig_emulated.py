@@ -79,10 +79,15 @@ def wait_until(condition, timeout=2.0):
     assert condition()
 
 
+# A test machine is no real-time PC: now and then it stalls for 50 ms or more and a burst of ticks
+# goes late.  Tests of anything but lateness take no late-tick limit and a wide reply timeout.
+NO_LATE_LIMIT = 10**6
+
+
 def settings(port, **kw):
-    """Every tick reads the status word (the pty has no baud limit); a reply timeout and late tolerance
-    wide enough that a busy test machine does not fail a trial that the emulator did not fault."""
-    kw = {"between": "none", "timeout": 0.1, "late_tolerance": 0.5, "max_late_ticks": 50, **kw}
+    """Every tick reads the status word (the pty has no baud limit); timeouts and late-tick limits
+    a busy test machine cannot trip unless the emulator faults."""
+    kw = {"between": "none", "timeout": 0.3, "late_tolerance": 0.5, "max_late_ticks": NO_LATE_LIMIT, **kw}
     return RigSettings(port=port, baud=921600, status_every=1, kt=KT, units_per_amp=UPA, **kw)
 
 
@@ -117,7 +122,8 @@ FAULTS = {  # emulator fault at trial 1, tick 40 -> the reason the driver record
     "drop": ("drop@1:40", "tick 40: short reply to position, external_position, status: 13 of 47 bytes"),
     "garbage": ("garbage@1:40", "tick 40: POS: garbled reply"),
     "short": ("short@1:40", "tick 40: short reply to position, external_position, status: 38 of 47 bytes"),
-    "delay": ("delay@1:40=0.06", "9 late ticks, more than max_late_ticks = 8"),  # 60 ms: about 12 ticks go out late
+    # 150 ms: about 30 ticks go out more than dt late, far beyond what a stall of the machine gives
+    "delay": ("delay@1:40=0.15", "26 late ticks, more than max_late_ticks = 25"),
     "estop": ("estop@1:40", "tick 40: e-stop"),
     "glitch": ("glitch@1:40", "tick 40: encoder 2 jumped 10"),  # 1000 counts of glitch and the tick's motion
     "disconnect": ("disconnect@1:40", "tick 40: port failed on read"),
@@ -128,7 +134,7 @@ FAULTS = {  # emulator fault at trial 1, tick 40 -> the reason the driver record
 def test_a_fault_turns_the_motor_off_at_once_records_the_trial_and_the_batch_resumes(files, tmp_path, kind):
     fault, reason = FAULTS[kind]
     emu = emulator(files[0], faults=[fault])
-    limits = {"max_late_ticks": 8} if kind == "delay" else {}
+    limits = {"max_late_ticks": 25, "late_tolerance": 1.0} if kind == "delay" else {}
     with served(emu) as port:
         with pytest.raises(Rest2restError) as info:
             batch(files, tmp_path, port, **limits)
@@ -183,8 +189,8 @@ def test_rig_emulator_command_and_the_trials_command_over_its_pty(files, tmp_pat
         port = first.split()[-1]
         run = subprocess.run([str(BIN / "rest2rest"), "trials", "--backend", "rig", "--plant", str(plant),
                               "--profile", str(design), "--count", "1", "--settle", str(SETTLE),
-                              "--rig", f"port={port}", "between=none", "timeout=0.1", "late_tolerance=0.5",
-                              "max_late_ticks=50", "--journal", str(tmp_path / "raw"),
+                              "--rig", f"port={port}", "between=none", "timeout=0.3", "late_tolerance=0.5",
+                              f"max_late_ticks={NO_LATE_LIMIT}", "--journal", str(tmp_path / "raw"),
                               "--out", str(tmp_path / "rig.parquet")], capture_output=True, text=True)
         assert run.returncode == 0, run.stderr
         assert re.search(r"rig: trial 1 of 1 done: \d+ late tick\(s\), worst lateness [\d.]+ ms", run.stderr)
@@ -215,8 +221,8 @@ def test_the_snakemake_rig_rule_runs_the_batch_through_the_emulator(files, tmp_p
     emu = emulator(files[0])
     with served(emu) as port:
         override = {"design": {"plant": "nominal", "variants": ["robust"]},
-                    "trials": {"backend": "rig", "count": 2, "settle": 0.6, "rig": {"port": port, "between": "none", "timeout": 0.1, "late_tolerance": 0.5,
-                                       "max_late_ticks": 20}}}  # wide: a busy test machine is no rig PC
+                    "trials": {"backend": "rig", "count": 2, "settle": 0.6, "rig": {"port": port, "between": "none", "timeout": 0.3, "late_tolerance": 0.5,
+                                       "max_late_ticks": NO_LATE_LIMIT}}}
         (tmp_path / "rig.yaml").write_text(yaml.safe_dump(override))
         command = [str(BIN / "snakemake"), "--configfile", "config/config.yaml", "rig.yaml", "--cores", "2"]
         env = {**os.environ, "PATH": f"{BIN}{os.pathsep}{os.environ['PATH']}"}
@@ -250,8 +256,8 @@ def test_sigterm_mid_trial_turns_the_motor_off_and_records_the_attempt(files, tm
     with served(emu) as port:
         run = subprocess.Popen([str(BIN / "rest2rest"), "trials", "--backend", "rig", "--plant", str(plant),
                                 "--profile", str(design), "--count", "2", "--settle", str(SETTLE),
-                                "--rig", f"port={port}", "between=none", "timeout=0.1", "late_tolerance=0.5",
-                                "max_late_ticks=50", "--journal", str(tmp_path / "raw"),
+                                "--rig", f"port={port}", "between=none", "timeout=0.3", "late_tolerance=0.5",
+                                f"max_late_ticks={NO_LATE_LIMIT}", "--journal", str(tmp_path / "raw"),
                                 "--out", str(tmp_path / "rig.parquet")], stderr=subprocess.PIPE, text=True)
         wait_until(lambda: emu.tick >= 30, timeout=30)  # the first trial is streaming
         run.send_signal(signal.SIGTERM)

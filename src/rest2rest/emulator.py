@@ -65,7 +65,6 @@ import numpy as np
 import yaml
 
 from . import protocol
-from .config import load_plant
 from .errors import Rest2restError
 from .plant import PARAMETERS, Plant
 from .simulation import simulate_batch
@@ -504,6 +503,8 @@ def from_args(args: argparse.Namespace) -> Emulator:
         spread = Spread.from_config(spread_config)
     except (KeyError, TypeError) as exc:
         raise Rest2restError(f"{source}: trials.spread: missing or malformed key {exc}") from None
+    from .config import load_plant  # not at import: the CLI imports this module for its options
+
     nominal = load_plant(args.plant) if args.plant else Plant.from_mapping(_key(config, "plant", source), source)
     return Emulator(
         nominal, spread,

@@ -10,10 +10,12 @@ def design_plant(wildcards):
 
 
 def rig_settings(wildcards):
-    """trials.rig flattened to the sorted KEY=VALUE pairs of `rest2rest trials --rig`, shell-quoted."""
+    """trials.rig (and identification.counts_per_rev) as the sorted, shell-quoted KEY=VALUE pairs
+    of `rest2rest trials --rig`."""
     import shlex
+    from dataclasses import asdict
 
-    rig = config["trials"]["rig"]
-    flat = {**{k: v for k, v in rig.items() if k != "torque"}, **rig["torque"]}
-    flat["counts_per_rev"] = config["identification"]["counts_per_rev"]
-    return " ".join(shlex.quote(f"{k}={v}") for k, v in sorted(flat.items()))
+    from rest2rest.rig import RigSettings
+
+    s = RigSettings.from_config(config["trials"]["rig"], config["identification"]["counts_per_rev"])
+    return " ".join(shlex.quote(f"{k}={v}") for k, v in sorted(asdict(s).items()))
