@@ -8,8 +8,7 @@ import sys
 
 from rest2rest.config import validate_config
 from rest2rest.errors import Rest2restError
-from rest2rest.identification import log_files
-from rest2rest.trials import check_config as check_trials_config
+from rest2rest.identification.logs import log_files
 
 
 configfile: "config/config.yaml"
@@ -17,7 +16,6 @@ configfile: "config/config.yaml"
 
 try:
     validate_config(config, workflow.source_path("workflow/schemas/config.schema.yaml"))
-    check_trials_config(config)
     if config["design"]["plant"] == "identified":
         log_files(config["identification"]["logs"])  # refuses a missing or empty log directory
 except Rest2restError as error:

@@ -13,7 +13,7 @@ from .errors import Rest2restError
 
 
 def _plant(args) -> None:
-    from .config import plant_frame
+    from .plant_io import plant_frame
     from .plant import PARAMETERS, Plant
 
     plant = Plant(**{p: getattr(args, p) for p in PARAMETERS})
@@ -22,13 +22,15 @@ def _plant(args) -> None:
 
 
 def _design(args) -> None:
-    from . import design as lp
-    from .config import load_plant
+    from .design.lp import design, design_table
+    from .design.spec import DesignSpec
+    from .plant_io import load_plant
 
     plant = load_plant(args.plant)
-    spec = lp.DesignSpec(args.variant, args.dt, args.umax, args.xf, args.epsilon, args.objective, args.max_tf)
-    result = lp.design(plant, spec)
-    frame, meta = lp.design_table(result)
+    spec = DesignSpec(variant=args.variant, dt=args.dt, umax=args.umax, xf=args.xf, epsilon=args.epsilon,
+                      objective=args.objective, max_tf=args.max_tf)
+    result = design(plant, spec)
+    frame, meta = design_table(result)
     prov = artefacts.provenance({"design": asdict(spec)}, {"plant": args.plant})
     artefacts.write(args.out, "design", frame, meta, prov)
     print(f"{spec.variant}: N = {result.N}, tf = {result.tf:.4f} s, status {result.status}")
@@ -54,14 +56,14 @@ def _plot_profiles(args) -> None:
 
 
 def _simulate(args) -> None:
-    from .trials import run_simulation
+    from .trials.sim import run_simulation
 
     frame = run_simulation(args.plant, args.profile, args.settle, args.out)
     print(f"simulated {len(frame)} samples: th1 = {frame['th1'].iloc[-1]:.4f} rad at t = {frame['t'].iloc[-1]:.3f} s")
 
 
 def _model_error(items: list[str]) -> dict[str, float]:
-    from .trials import Spread
+    from .trials.spread import Spread
 
     errors = dict(Spread().model_error)
     for item in items:
@@ -76,21 +78,23 @@ def _model_error(items: list[str]) -> dict[str, float]:
 
 
 def _trials(args) -> None:
-    from .trials import Spread, run_trials
+    from .trials.sim import run_trials
+    from .trials.spread import Spread
 
     if args.backend == "rig":
         return _rig_trials(args)
     if args.seed is None:
         raise Rest2restError("--seed: required with --backend sim")
-    spread = Spread(_model_error(args.model_error), args.friction_drift, args.ripple_amplitude, args.ripple_sectors,
-                    args.encoder_counts, args.clock_scale, args.clock_jitter)
+    spread = Spread(model_error=_model_error(args.model_error), friction_drift=args.friction_drift,
+                    ripple_amplitude=args.ripple_amplitude, ripple_sectors=args.ripple_sectors,
+                    encoder_counts=args.encoder_counts, clock_scale=args.clock_scale, clock_jitter=args.clock_jitter)
     frame = run_trials(args.plant, args.profile, args.settle, spread, args.count, args.seed, args.out)
     final = frame.groupby("trial")["th1"].last()
     print(f"{args.count} trials: final th1 (encoder) {final.min():.4f} .. {final.max():.4f} rad")
 
 
 def _rig_trials(args) -> None:
-    from .rig import RigSettings, run_rig_trials
+    from .trials.rig import RigSettings, run_rig_trials
 
     if args.journal is None:
         raise Rest2restError("--journal: required with --backend rig")
@@ -102,13 +106,13 @@ def _rig_trials(args) -> None:
 
 
 def _rig_emulator(args) -> None:
-    from .emulator import run
+    from .trials.emulator import run
 
     run(args)
 
 
 def _bench_rig(args) -> None:
-    from .bench_rig import rig_benchmark, write_rig_benchmark
+    from .bench.rig import rig_benchmark, write_rig_benchmark
 
     table = rig_benchmark(args.design, args.config, args.trials)
     write_rig_benchmark(table, args.out)
@@ -168,7 +172,7 @@ def _report(args) -> None:
 
 
 def _bench_sim(args) -> None:
-    from .bench_sim import simulation_benchmark, write_simulation_benchmark
+    from .bench.sim import simulation_benchmark, write_simulation_benchmark
 
     table = simulation_benchmark(args.design, n_trials=args.trials, n_baseline=args.baseline_trials)
     write_simulation_benchmark(table, args.out)
@@ -176,19 +180,20 @@ def _bench_sim(args) -> None:
 
 
 def _excite(args) -> None:
-    from .identification import write_excitation
+    from .identification.excitation import write_excitation
 
     paths = write_excitation(args.out)
     print(f"{len(paths)} torque profiles in {args.out}")
 
 
 def _synth_logs(args) -> None:
-    from .config import load_plant
-    from .identification import TABLE1, Imperfections, write_synthetic_logs
+    from .identification.excitation import Imperfections, write_synthetic_logs
+    from .plant import TABLE1
+    from .plant_io import load_plant
 
     truth = load_plant(args.plant) if args.plant else TABLE1
-    imp = Imperfections(args.ripple_amplitude, args.ripple_sectors, args.friction_drift, args.torque_offset,
-                        args.counts_per_rev)
+    imp = Imperfections(ripple=args.ripple_amplitude, sectors=args.ripple_sectors, drift=args.friction_drift,
+                        offset=args.torque_offset, counts_per_rev=args.counts_per_rev)
     if args.seed < 0:
         raise Rest2restError(f"--seed: must be >= 0, got {args.seed}")
     paths = write_synthetic_logs(args.out, truth, imp, args.seed)
@@ -196,7 +201,7 @@ def _synth_logs(args) -> None:
 
 
 def _identify(args) -> None:
-    from .identification import run_identify
+    from .identification.estimator import run_identify
 
     result = run_identify(args.logs, args.counts_per_rev, args.out)
     for name, value in result.estimate.items():
@@ -206,13 +211,13 @@ def _identify(args) -> None:
 
 def _plot_identification(args) -> None:
     from .figures import identification_residuals, save
-    from .identification import fit_residuals
+    from .identification.estimator import fit_residuals
 
     save(identification_residuals(fit_residuals(args.plant, args.logs)), args.out)
 
 
 def _bench_identification(args) -> None:
-    from .identification import study_summary, validation_study, write_study
+    from .bench.identification import study_summary, validation_study, write_study
 
     table = validation_study(args.truths, args.seed)
     write_study(table, args.out)
@@ -220,7 +225,7 @@ def _bench_identification(args) -> None:
 
 
 def _bench(args) -> None:
-    from .bench import design_benchmark, write_design_benchmark
+    from .bench.design import design_benchmark, write_design_benchmark
 
     table = design_benchmark(dts=tuple(args.dt), fine_dts=tuple(args.fine_dt))
     write_design_benchmark(table, args.out)
@@ -287,7 +292,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="output .parquet")
     p.set_defaults(run=_simulate)
 
-    from .trials import Spread
+    from .trials.spread import Spread
 
     d = Spread()
     p = sub.add_parser("trials", help="a batch of trials of one design (sim: the trial-spread model; rig: the test bed)",
@@ -333,7 +338,7 @@ def _parser() -> argparse.ArgumentParser:
                        description="Emulate the MicroMo MVP 2001 controller and the two-disk rig behind it, backed by "
                        "the exact simulator with the trial-spread model of the config, so the rig backend can run "
                        "without hardware. Prints the device path (pty) or socket:// URL to use as trials.rig.port.")
-    from .emulator import add_arguments
+    from .trials.emulator import add_arguments
 
     add_arguments(p)
     p.set_defaults(run=_rig_emulator)

@@ -1,18 +1,18 @@
-"""Loading and validating what users hand in: the workflow config and plant files."""
+"""The workflow config: its JSON schema, and the relations between keys the schema cannot state."""
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import jsonschema
-import numpy as np
-import pandas as pd
 import yaml
 
-from . import artefacts
+from .design.spec import DesignSpec
 from .errors import Rest2restError
-from .design import DesignSpec
-from .plant import PARAMETERS, UNITS, Plant
+from .plant import Plant
+from .trials.rig import RigSettings, check_budget
+from .trials.spread import check_config as check_spread
 
 
 def validate_config(config: dict, schema_path: str | Path) -> None:
@@ -26,11 +26,8 @@ def validate_config(config: dict, schema_path: str | Path) -> None:
     errors = sorted(validator.iter_errors(config), key=lambda e: (list(map(str, e.path)), e.message))
     if errors:
         _schema_error(errors[0])
-    # What the schema cannot say: relations between keys (fs >= fc, umax > fs + epsilon of plant:).
     try:
-        plant = Plant.from_mapping(config["plant"])
-        for variant in config["design"]["variants"]:
-            DesignSpec(variant, **{k: v for k, v in config["design"].items() if k not in ("variants", "plant")}).check(plant)
+        check_relations(config)
     except Rest2restError as exc:
         raise Rest2restError(f"config: {exc}") from None
 
@@ -45,34 +42,23 @@ def _schema_error(error: jsonschema.ValidationError) -> None:
     raise Rest2restError(f"config: {where}: {error.message}")
 
 
-def load_plant(path: str | Path) -> Plant:
-    """A Plant from a YAML file (keys J1, J2, k, fc, fs, beta in SI units) or a plant artefact."""
-    path = Path(path)
-    if path.suffix == ".parquet":
-        art = artefacts.read(path, "plant")
-        artefacts.require_columns(art, path, ("estimate",))
-        values = dict(zip(art.frame["name"], art.frame["estimate"].astype(float)))
-        return Plant.from_mapping(values, source=str(path))
-    if path.suffix not in (".yaml", ".yml"):
-        raise Rest2restError(f"{path}: a plant is a .yaml file or a plant .parquet artefact")
-    try:
-        values = yaml.safe_load(path.read_text())
-    except FileNotFoundError:
-        raise Rest2restError(f"{path}: no such file") from None
-    except yaml.YAMLError as exc:
-        raise Rest2restError(f"{path}: not valid YAML ({str(exc).splitlines()[0]})") from None
-    return Plant.from_mapping(values, source=str(path))
-
-
-def plant_frame(plant: Plant) -> pd.DataFrame:
-    """The plant artefact's table: one row per parameter, uncertainty columns NaN (nominal)."""
-    return pd.DataFrame(
-        {
-            "name": list(PARAMETERS),
-            "estimate": [getattr(plant, p) for p in PARAMETERS],
-            "std_error": np.nan,
-            "ci_low": np.nan,
-            "ci_high": np.nan,
-            "unit": [UNITS[p] for p in PARAMETERS],
-        }
-    )
+def check_relations(config: dict) -> None:
+    """What the schema cannot say: a physical plant (fs >= fc), a design that can break disk 1
+    away (umax > fs + epsilon) for every variant, the spread's bounds (defined once, in Spread) and
+    its clock vs dt, the rig link's bandwidth vs dt, and a settle window long enough for the
+    statistics (one ringing period of disk 2, over which they take the steady state)."""
+    plant = Plant.from_mapping(config["plant"])
+    design = config["design"]
+    for variant in design["variants"]:
+        DesignSpec(variant=variant, dt=design["dt"], umax=design["umax"], xf=design["xf"], epsilon=design["epsilon"],
+                   objective=design["objective"], max_tf=design["max_tf"]).check(plant)
+    trials = config["trials"]
+    check_spread(trials["spread"], design["dt"])
+    if trials["backend"] == "rig":
+        check_budget(RigSettings.from_config(trials["rig"], config["identification"]["counts_per_rev"]), design["dt"])
+    period = 2.0 * math.pi * math.sqrt(plant.J2 / plant.k)
+    if trials["settle"] < period:
+        raise Rest2restError(
+            f"trials.settle: {trials['settle']} s is shorter than one ringing period of disk 2, "
+            f"2 pi sqrt(J2/k) = {period:.3f} s, which the steady-state statistics need"
+        )

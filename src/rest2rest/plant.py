@@ -77,6 +77,11 @@ class Plant:
         return math.sqrt(self.k * (1.0 / self.J1 + 1.0 / self.J2))
 
 
+# Table 1 of Kased & Singh (2010).  beta is not in Table 1: 0.001 N m s/rad is this project's
+# value for the simulator (config/README.md); the design model has no damping.
+TABLE1 = Plant(J1=0.00214, J2=0.01129, k=1.585, fc=0.1190, fs=0.25, beta=0.001)
+
+
 def design_matrices(plant: Plant, robust: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """Continuous (A, B) of the design model (beta = 0, disk 1 sliding forward).
 

@@ -17,6 +17,7 @@ import yaml
 
 from . import artefacts
 from .errors import Rest2restError
+from .plant import TABLE1
 
 # Order of the stages on the page, with the heading each kind gets in the provenance table.
 KIND_ORDER = ("plant", "design", "trials", "position_stats", "outliers", "trial_stats", "spring_stats",
@@ -29,7 +30,6 @@ TRIAL_FIGURES = (("err1_pct", "% of xf"), ("err2_pct", "% of xf"), ("th1_ss", "r
                  ("time_to_rest", "s"), ("w1_sign_changes", "-"), ("w1_sign_changes_true", "-"),
                  ("max_spring_torque", "N m"))
 # Table 1 of Kased & Singh (2010), method.md; beta is not in it.
-TABLE1 = {"J1": 0.00214, "J2": 0.01129, "k": 1.585, "fc": 0.1190, "fs": 0.25}
 CAPTIONS = {
     "identification_residuals": "Identification fit residuals: per pulse log, the encoder angles simulated on the "
                                 "identified plant minus the measured ones, counts.",
@@ -136,7 +136,8 @@ def plant_section(plants: dict[str, artefacts.Artefact]) -> str:
     parts = []
     for art in plants.values():
         f = art.frame.copy()
-        f.insert(1, "Table 1", [TABLE1.get(n, float("nan")) for n in f["name"]])
+        table1 = [getattr(TABLE1, n) if n != "beta" else float("nan") for n in f["name"]]  # beta is not in Table 1
+        f.insert(1, "Table 1", table1)
         f["vs Table 1 (%)"] = 100.0 * (f["estimate"] / f["Table 1"] - 1.0)
         source = art.meta.get("source", "nominal")
         if source == "identified":

@@ -22,13 +22,13 @@ import numpy as np
 import pandas as pd
 
 from . import artefacts
+from .design.spec import VARIANTS
 from .errors import Rest2restError
 
 DISKS = (1, 2)
 WHISKER = 1.5  # whiskers reach the most extreme sample within 1.5 IQR of the box (matplotlib, the paper)
 GRID_TOL = 1e-9  # s: tolerance of the tick grid t = j dt
 RIG_COLUMNS = ("trial", "t", "u", "th1", "th2")
-VARIANTS = ("nonrobust", "robust")
 # The artefacts of one batch's statistics, results/stats/{variant}/{table}.parquet.
 TABLES = ("positions", "outliers", "trials", "spring")
 # "About" in the paper's claims, in percentage points of xf (or of the compared figure).

@@ -15,7 +15,7 @@ def rig_settings(wildcards):
     import shlex
     from dataclasses import asdict
 
-    from rest2rest.rig import RigSettings
+    from rest2rest.trials.rig import RigSettings
 
     s = RigSettings.from_config(config["trials"]["rig"], config["identification"]["counts_per_rev"])
     return " ".join(shlex.quote(f"{k}={v}") for k, v in sorted(asdict(s).items()))

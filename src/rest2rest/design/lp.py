@@ -11,8 +11,9 @@ The LP keeps the states as variables ("sparse" form), in modal coordinates: its
 constraint matrix is banded and block sparse and scales to fine dt.  Feasibility of an N
 is decided by a phase-1 LP; the minimal N by a guided search (`min_samples`); the profile
 at that N by a secondary objective.  The paper's "condensed" form (states eliminated,
-dense rows of Markov parameters) is kept in `condensed_lp` as the benchmark baseline.
+dense rows of Markov parameters) is kept in `rest2rest.design.baseline` as the benchmark baseline.
 """
+
 
 from __future__ import annotations
 
@@ -27,15 +28,11 @@ import numpy as np
 import pandas as pd
 import scipy.sparse as sp
 from scipy.linalg import block_diag
-from scipy.optimize import linprog
 
-from .errors import Rest2restError
-from .plant import Plant, design_matrices, state_names, zoh
+from ..errors import Rest2restError
+from ..plant import Plant, design_matrices, state_names, zoh
+from .spec import DesignSpec
 
-VARIANTS = ("nonrobust", "robust")
-# Secondary objectives among the feasible profiles at the minimal N.  Least total impulse
-# is not offered: momentum balance fixes sum(u) dt = N dt fc for every feasible profile.
-OBJECTIVES = ("velocity_margin", "spring_torque")
 # At fine dt the search is guided by the minimal tf at GUIDE_FACTOR times dt, recursively,
 # down to about _GUIDE_SAMPLES samples (Table 1: 0.5 ms <- 2.5 ms <- 12.5 ms).
 GUIDE_FACTOR = 5
@@ -48,49 +45,6 @@ _ROUND_OFF = 1e-13
 # Largest total terminal violation (scaled states, rad) of a phase-1 LP counted as feasible.
 FEASIBILITY_TOL = 1e-9
 
-
-@dataclass(frozen=True)
-class DesignSpec:
-    """What to design.
-
-    variant: "nonrobust" or "robust" (zero terminal sensitivity to the stiffness k).
-    dt: sample (hold) period, s.  umax: largest motor torque Umax, N m.  xf: target, rad.
-    epsilon: margin eps of the breakaway (N m) and no-reversal (rad/s) constraints.
-    objective: secondary objective at the minimal N (see OBJECTIVES).
-    max_tf: horizon cap, s; no feasible design with tf <= max_tf is an error.
-    """
-
-    variant: str
-    dt: float
-    umax: float
-    xf: float
-    epsilon: float
-    objective: str = "velocity_margin"
-    max_tf: float = 5.0
-
-    def check(self, plant: Plant) -> None:
-        """Refuse specifications that cannot give a design, naming the field."""
-        if self.variant not in VARIANTS:
-            raise Rest2restError(f"design.variant: must be one of {', '.join(VARIANTS)}, got {self.variant!r}")
-        if self.objective not in OBJECTIVES:
-            raise Rest2restError(
-                f"design.objective: must be one of {', '.join(OBJECTIVES)}, got {self.objective!r}"
-            )
-        for name in ("dt", "xf", "epsilon", "max_tf", "umax"):
-            value = getattr(self, name)
-            if not math.isfinite(value) or value <= 0:
-                raise Rest2restError(f"design.{name}: must be a finite number > 0, got {value}")
-        if plant.fc <= 0:
-            raise Rest2restError(
-                f"plant.fc: {plant.fc} N m: positive pulses need Coulomb friction fc > 0 to bring the disks to rest"
-            )
-        if self.umax <= plant.fs + self.epsilon:
-            raise Rest2restError(
-                f"design.umax: {self.umax} N m cannot break disk 1 away: it must exceed "
-                f"fs + epsilon = {plant.fs + self.epsilon:g} N m"
-            )
-        if self.max_tf < 2 * self.dt:
-            raise Rest2restError(f"design.max_tf: {self.max_tf} s leaves fewer than two samples of dt = {self.dt} s")
 
 
 @dataclass(frozen=True)
@@ -183,7 +137,7 @@ def min_w1_between_samples(plant: Plant, u: np.ndarray, states: np.ndarray, dt: 
     """
     J1, J2 = plant.J1, plant.J2
     Jt, omega = J1 + J2, plant.omega
-    th1, th2, w1, w2 = (states[:-1, _index(states.shape[1], name)] for name in ("th1", "th2", "w1", "w2"))
+    th1, th2, w1, w2 = (states[:-1, state_index(states.shape[1], name)] for name in ("th1", "th2", "w1", "w2"))
     v = u - plant.fc
     b = v / Jt
     a = (J1 * w1 + J2 * w2) / Jt
@@ -213,7 +167,7 @@ def min_w1_between_samples(plant: Plant, u: np.ndarray, states: np.ndarray, dt: 
     return float(values[j, i]), float(j * dt + candidates[j, i])
 
 
-def _index(n: int, name: str) -> int:
+def state_index(n: int, name: str) -> int:
     """Column of a state in a design-model state vector of size n (4, or 6 for robust)."""
     return state_names(n == 6).index(name)
 
@@ -292,7 +246,7 @@ def sparse_lp(plant: Plant, spec: DesignSpec, N: int, objective: bool) -> highsp
         row_upper.append(np.full(len(blocks), hi))
 
     w1 = np.zeros(n)
-    w1[_index(n, "w1")] = spec.dt  # w1 dt: rad per sample, the scale of the scaled rates
+    w1[state_index(n, "w1")] = spec.dt  # w1 dt: rad per sample, the scale of the scaled rates
     twist = np.zeros(n)
     twist[:2] = plant.k, -plant.k  # spring torque k (th1 - th2), N m
     inner = np.arange(N - 1)  # x(2..N)
@@ -511,62 +465,6 @@ def _no_design(spec: DesignSpec) -> Rest2restError:
         f"design: no feasible {spec.variant} design with tf <= design.max_tf = {spec.max_tf} s "
         f"(dt = {spec.dt} s, umax = {spec.umax} N m, xf = {spec.xf} rad, epsilon = {spec.epsilon})"
     )
-
-
-# ------------------------------------------------------------- condensed baseline (paper)
-
-
-def condensed_lp(plant: Plant, spec: DesignSpec, N: int) -> dict:
-    """The paper's condensed LP in u only, as keyword arguments of scipy's linprog.
-
-    x(j) = sum_{i<j} Ad^(j-1-i) Bd (u(i) - fc): a dense lower-triangular block of Markov
-    parameters for the w1 rows and N dense columns for the terminal rows.
-    """
-    Ad, Bd, target = sampled_model(plant, spec)
-    n = Ad.shape[0]
-    markov = np.empty((N, n))  # markov[i] = Ad^i Bd
-    markov[0] = Bd
-    for i in range(1, N):
-        markov[i] = Ad @ markov[i - 1]
-    lag = np.arange(N)[:, None] - np.arange(N)[None, :]  # row j+1 (state x(j+1)), column i
-    w1 = markov[:, _index(n, "w1")]
-    G = np.where(lag >= 0, w1[np.clip(lag, 0, None)], 0.0)  # w1(x(j+1)) = G[j] @ (u - fc)
-    terminal = markov[::-1].T  # x(N+1) = terminal @ (u - fc)
-    ub_rows = G[: N - 1]  # w1 of x(2..N) >= eps  ->  -G u <= -eps - G fc
-    bounds = [(plant.fs + spec.epsilon, spec.umax)] + [(0.0, spec.umax)] * (N - 1)
-    return {
-        "c": np.zeros(N),
-        "A_ub": -ub_rows,
-        "b_ub": -spec.epsilon - ub_rows.sum(axis=1) * plant.fc,
-        "A_eq": terminal,
-        "b_eq": target + terminal.sum(axis=1) * plant.fc,
-        "bounds": bounds,
-        "method": "highs",
-    }
-
-
-def condensed_feasible(plant: Plant, spec: DesignSpec, N: int) -> bool:
-    """Feasibility of the condensed LP through scipy.optimize.linprog (status 0 or 2)."""
-    result = linprog(**condensed_lp(plant, spec, N))
-    if result.status not in (0, 2):
-        raise Rest2restError(f"design: linprog returned status {result.status} ({result.message}) for N = {N}")
-    return result.status == 0
-
-
-def plain_bisection(feasible: Callable[[int], bool], lo: int, hi: int) -> tuple[int, int]:
-    """The paper's search: bisection on N between an infeasible lo and a feasible hi.
-
-    Returns (N, number of LPs solved).
-    """
-    solves = 0
-    while hi - lo > 1:
-        mid = (lo + hi) // 2
-        solves += 1
-        if feasible(mid):
-            hi = mid
-        else:
-            lo = mid
-    return hi, solves
 
 
 # ------------------------------------------------------------------------------ artefact

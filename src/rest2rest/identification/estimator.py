@@ -1,4 +1,4 @@
-"""System identification of the two-mass plant from encoder logs (data/README.md).
+"""The estimator: J1, J2, k, fc, fs, beta (and a torque offset u0) from validated encoder logs.
 
 Logs hold the commanded motor torque u (N m, held over each sample) and raw encoder counts of
 both disks.  Counts exist only at this boundary: `read_log` validates a file, unwraps 16- and
@@ -44,29 +44,24 @@ fc's and fs's standard errors add the trend's: (distance of the group's mean ind
 mean)^2 x var(slope), times the estimate squared.
 """
 
+
 from __future__ import annotations
 
-import csv
 import math
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
 from scipy import optimize, signal, stats
 
-from . import artefacts
-from .errors import Rest2restError
-from .plant import PARAMETERS, UNITS, Plant
-from .simulation import simulate_batch
+from .. import artefacts
+from ..encoder import rad_per_count
+from ..errors import Rest2restError
+from ..plant import PARAMETERS, UNITS, Plant
+from ..simulation import simulate_batch
+from .excitation import session_index
+from .logs import Log, expand_logs, first_move, read_log
 
-LOG_COLUMNS = ("time_s", "torque_Nm", "encoder1_counts", "encoder2_counts")
-PROFILE_COLUMNS = ("time_s", "torque_Nm")
-COUNTER_MODULI = (2**16, 2**32)  # 16- and 32-bit hardware counters
-MAX_STEP_REV = 0.25  # rev per sample: a larger step is impossible for the rig (> 300 rad/s at 5 ms)
-TIME_TOLERANCE = 0.01  # relative: every time step within 1 % of the mean step
-DT = 0.005  # s, the rig's real-time loop (method.md)
-TABLE1 = Plant(J1=0.00214, J2=0.01129, k=1.585, fc=0.1190, fs=0.25, beta=0.001)
 SHARED = ("J1", "J2", "k", "beta", "u0")  # output-error parameters common to every log, in this order
 SG_WINDOW, SG_ORDER = 9, 3  # Savitzky-Golay: 45 ms at 5 ms, a fifth of the flexible period
 SLIDE_SPEED = 0.3  # rad/s: |w1| above this (after smoothing) counts as sliding for the start
@@ -75,244 +70,6 @@ OE_XTOL, OE_MAX_NFEV = 1e-8, 60  # output-error stopping rule (per pulse log)
 ASTRAY_COST = 20.0  # a pulse log's fit whose cost exceeds this x the median cost went astray: left out of fc
 BREAKAWAY_WINDOW = 30  # samples after first movement compared when picking the breakaway sample
 Z95 = 1.959963984540054
-
-
-@dataclass(frozen=True)
-class Log:
-    """One validated encoder log: name (file stem), dt (s), u (N,) commanded torque (N m),
-    th1, th2 (N,) disk angles relative to the first sample (rad)."""
-
-    name: str
-    dt: float
-    u: np.ndarray
-    th1: np.ndarray
-    th2: np.ndarray
-    x0: tuple | None = None  # initial state [th1, th2, w1, w2] of a segment (None: rest at 0)
-
-    @property
-    def breakaway(self) -> bool:
-        """A breakaway log: disk 1 starts from rest later than the second sample (a slow ramp)."""
-        return _first_move(self.th1) > 1
-
-
-# --------------------------------------------------------------------------- log files
-
-
-def _rows(path: Path, columns: tuple[str, ...]) -> tuple[list[tuple[int, list[str]]], int]:
-    """(line number, fields) of every data row after the comment lines and the header."""
-    try:
-        lines = path.read_text().splitlines()
-    except FileNotFoundError:
-        raise Rest2restError(f"{path}: no such file") from None
-    except UnicodeDecodeError:
-        raise Rest2restError(f"{path}: not a text file") from None
-    start = 0
-    while start < len(lines) and lines[start].startswith("#"):
-        start += 1
-    if start == len(lines) or not lines[start].strip():
-        raise Rest2restError(f"{path}: empty file (no header row {','.join(columns)})")
-    header = [h.strip() for h in lines[start].split(",")]
-    missing = [c for c in columns if c not in header]
-    extra = [h for h in header if h not in columns]
-    if missing or extra or header != list(columns):
-        what = (f"missing column(s) {', '.join(missing)}" if missing else
-                f"extra column(s) {', '.join(extra)}" if extra else "columns out of order")
-        raise Rest2restError(f"{path}: line {start + 1}: {what}; expected header {','.join(columns)}")
-    rows = [(start + 2 + i, fields) for i, fields in enumerate(csv.reader(lines[start + 1:])) if fields]
-    if len(rows) < 2:
-        raise Rest2restError(f"{path}: empty file (fewer than 2 data rows)")
-    return rows, len(columns)
-
-
-def _table(path: Path, columns: tuple[str, ...], integer: tuple[str, ...] = ()) -> tuple[np.ndarray, list[int]]:
-    """The data rows as a float array (rows, columns) and their line numbers; one-line errors."""
-    rows, n = _rows(path, columns)
-    values = np.empty((len(rows), n))
-    for r, (line, fields) in enumerate(rows):
-        if len(fields) != n:
-            raise Rest2restError(f"{path}: line {line}: expected {n} values, found {len(fields)}")
-        for c, text in enumerate(fields):
-            try:
-                v = int(text) if columns[c] in integer else float(text)
-            except ValueError:
-                kind = "an integer count" if columns[c] in integer else "a number"
-                raise Rest2restError(f"{path}: line {line}: {columns[c]}: expected {kind}, got {text.strip()!r}") from None
-            if not math.isfinite(v):
-                raise Rest2restError(f"{path}: line {line}: {columns[c]}: not finite ({text.strip()})")
-            values[r, c] = v
-    return values, [line for line, _ in rows]
-
-
-def _check_time(path: Path, t: np.ndarray, lines: list[int]) -> float:
-    """The sample period dt (s) of a strictly increasing, uniform time column."""
-    steps = np.diff(t)
-    bad = np.flatnonzero(steps <= 0)
-    if bad.size:
-        raise Rest2restError(f"{path}: line {lines[bad[0] + 1]}: time_s not increasing ({t[bad[0]]:g} then {t[bad[0] + 1]:g})")
-    dt = (t[-1] - t[0]) / (t.size - 1)
-    bad = np.flatnonzero(np.abs(steps - dt) > TIME_TOLERANCE * dt)
-    if bad.size:
-        raise Rest2restError(f"{path}: line {lines[bad[0] + 1]}: time step {steps[bad[0]]:g} s differs from the "
-                             f"mean {dt:g} s by more than {TIME_TOLERANCE:.0%} (time_s must be uniform)")
-    return float(dt)
-
-
-def unwrap_counts(counts: np.ndarray, counts_per_rev: int, where: str, lines: list[int]) -> np.ndarray:
-    """Counts (int) with 16- and 32-bit counter wrap-around removed, relative to the first sample.
-
-    A step larger than MAX_STEP_REV revolutions is a wrap if it is one modulo 2^16 or 2^32
-    away from a possible step; otherwise it is refused, naming the line.
-    """
-    steps = np.diff(counts.astype(np.int64))
-    limit = MAX_STEP_REV * counts_per_rev
-    for i in np.flatnonzero(np.abs(steps) > limit):
-        for modulus in COUNTER_MODULI:
-            wrapped = steps[i] - modulus * round(steps[i] / modulus)
-            if abs(wrapped) <= limit:
-                steps[i] = wrapped
-                break
-        else:
-            raise Rest2restError(f"{where}: line {lines[i + 1]}: impossible jump of {steps[i]} counts in one sample "
-                                 f"(more than {MAX_STEP_REV:g} rev, and not a 16- or 32-bit counter wrap)")
-    return np.concatenate([[0], np.cumsum(steps)])
-
-
-def read_log(path: str | Path, counts_per_rev: int) -> Log:
-    """A validated encoder log (data/README.md), angles in rad; one-line errors naming file and line."""
-    path = Path(path)
-    if isinstance(counts_per_rev, bool) or not isinstance(counts_per_rev, int) or counts_per_rev < 4:
-        raise Rest2restError(f"counts_per_rev: must be an integer >= 4, got {counts_per_rev!r}")
-    values, lines = _table(path, LOG_COLUMNS, integer=LOG_COLUMNS[2:])
-    dt = _check_time(path, values[:, 0], lines)
-    rad = 2.0 * np.pi / counts_per_rev
-    th1, th2 = (unwrap_counts(values[:, c].astype(np.int64), counts_per_rev, str(path), lines) * rad for c in (2, 3))
-    return Log(path.stem, dt, values[:, 1].copy(), th1, th2)
-
-
-def log_files(directory: str | Path) -> list[Path]:
-    """The *.csv logs of a directory, sorted by name; refuses a directory without any."""
-    directory = Path(directory)
-    if not directory.is_dir():
-        raise Rest2restError(f"{directory}: no such directory of encoder logs")
-    files = sorted(directory.glob("*.csv"))
-    if not files:
-        raise Rest2restError(f"{directory}: no encoder logs (*.csv) in it")
-    return files
-
-
-def expand_logs(paths) -> list[Path]:
-    """Log files from a mix of directories (their *.csv, sorted) and files."""
-    out: list[Path] = []
-    for p in map(Path, paths):
-        out += log_files(p) if p.is_dir() else [p]
-    return out
-
-
-def _write_csv(path: Path, comments: list[str], columns, rows: list[str]) -> None:
-    with artefacts.atomic_path(path) as tmp:
-        Path(tmp).write_text("".join(f"# {c}\n" for c in comments) + ",".join(columns) + "\n" + "\n".join(rows) + "\n")
-
-
-# --------------------------------------------------------------------------- excitation
-
-
-def excitation_profiles(dt: float = DT) -> dict[str, np.ndarray]:
-    """The identification torque profiles u (N m per sample of dt s), by name (data/README.md).
-
-    breakaway_{fwd,bwd}_{1,2}: from rest, |u| ramps from 0.15 to 0.35 N m in steps of 0.0005 N m
-    per sample (0.2 % of Table 1's fs: the resolution of fs), then 0 for 0.25 s; every fs within
-    +-30 % of Table 1's (and a breakaway below 0.15 N m, i.e. fs < 0.6 x Table 1, is refused).
-    pulses_{1,2,3}: forward then backward, each a breakaway pulse of height h (0.45, 0.55, 0.65 N m:
-    above any fs in range) for 0.08 s, a sustain of 0.16 N m (near fc) for 0.25 s, a pulse of 0.7 h for
-    0.05 s and 0.7 s of rest while disk 1 sticks and disk 2 rings: the accelerations separate J1, J2
-    and fc, the ringing k and beta, the two directions fc and the offset u0.
-    """
-    n = lambda seconds: int(round(seconds / dt))  # noqa: E731
-    ramp = np.concatenate([np.arange(0.15, 0.35 + 1e-12, 0.0005), np.zeros(n(0.25))])
-    profiles = {}
-    for i in (1, 2):
-        profiles[f"breakaway_fwd_{i}"] = ramp.copy()
-        profiles[f"breakaway_bwd_{i}"] = -ramp
-    for i, h in enumerate((0.45, 0.55, 0.65), start=1):
-        half = np.concatenate([np.full(n(0.08), h), np.full(n(0.25), 0.16), np.full(n(0.05), 0.7 * h), np.zeros(n(0.7))])
-        profiles[f"pulses_{i}"] = np.concatenate([half, -half])
-    return profiles
-
-
-def write_excitation(out_dir: str | Path, dt: float = DT) -> list[Path]:
-    """`rest2rest excite`: one CSV (time_s, torque_Nm) per profile in out_dir."""
-    paths = []
-    for name, u in excitation_profiles(dt).items():
-        path = Path(out_dir) / f"{name}.csv"
-        rows = [f"{j * dt:.4f},{v:.6f}" for j, v in enumerate(u)]
-        _write_csv(path, [f"rest2rest excite: torque profile {name}, dt {dt:g} s, hold each value for one sample"],
-                   PROFILE_COLUMNS, rows)
-        paths.append(path)
-    return paths
-
-
-# --------------------------------------------------------------------------- synthetic logs
-
-
-@dataclass(frozen=True)
-class Imperfections:
-    """What the synthetic rig adds to the exact simulation (defaults: data/README.md).
-
-    ripple: relative friction ripple a over `sectors` sectors of one revolution, random start angle per log;
-    drift: relative change of fc, fs over the session, linear from +drift/2 (first log) to -drift/2 (last),
-        so the session mean is the truth; offset: torque offset u0 of the amplifier, N m;
-    counts_per_rev: encoder resolution; the counters start at random values and wrap at 16 or 32 bits.
-    """
-
-    ripple: float = 0.01
-    sectors: int = 16
-    drift: float = -0.02
-    offset: float = 0.004
-    counts_per_rev: int = 8192
-
-
-def synthetic_logs(truth: Plant, imp: Imperfections, seed: int, dt: float = DT) -> dict[str, pd.DataFrame]:
-    """Encoder logs (time_s, torque_Nm, encoder1_counts, encoder2_counts) of every excitation profile,
-    simulated exactly on `truth` with the imperfections, seeded."""
-    profiles = excitation_profiles(dt)
-    rng = np.random.default_rng(seed)
-    n = len(profiles)
-    logs = {}
-    for i, (name, u) in enumerate(profiles.items()):
-        factor = 1.0 + imp.drift * (i / (n - 1) - 0.5)
-        centres = 2.0 * np.pi * (np.arange(imp.sectors) + 0.5) / imp.sectors
-        ripple = 1.0 + imp.ripple * np.cos(rng.uniform(0.0, 2.0 * np.pi) + centres)
-        plant = {**truth.as_dict(), "fc": truth.fc * factor, "fs": truth.fs * factor}
-        out = simulate_batch({p: [plant[p]] for p in PARAMETERS}, u + imp.offset, dt, 0.0, ripples=ripple)
-        modulus = COUNTER_MODULI[i % 2]
-        start = rng.integers(0, modulus, size=2)
-        counts = [(np.round(out[f"th{d}"][0, :-1] * imp.counts_per_rev / (2 * np.pi)).astype(np.int64) + start[d - 1])
-                  % modulus for d in (1, 2)]
-        logs[name] = pd.DataFrame({"time_s": np.arange(u.size) * dt, "torque_Nm": u,
-                                   "encoder1_counts": counts[0], "encoder2_counts": counts[1]})
-    return logs
-
-
-def write_synthetic_logs(out_dir: str | Path, truth: Plant, imp: Imperfections, seed: int) -> list[Path]:
-    """`rest2rest synth-logs`: the synthetic logs as CSV files in out_dir."""
-    paths = []
-    note = (f"truth J1={truth.J1:g} J2={truth.J2:g} k={truth.k:g} fc={truth.fc:g} fs={truth.fs:g} beta={truth.beta:g}; "
-            f"ripple {imp.ripple:g} x {imp.sectors} sectors, drift {imp.drift:g}, offset {imp.offset:g} N m, "
-            f"{imp.counts_per_rev} counts/rev, seed {seed}")
-    for name, frame in synthetic_logs(truth, imp, seed).items():
-        path = Path(out_dir) / f"{name}.csv"
-        rows = [f"{t:.4f},{u:.6f},{c1},{c2}" for t, u, c1, c2 in frame.itertuples(index=False)]
-        _write_csv(path, [f"rest2rest synth-logs: profile {name}", note], LOG_COLUMNS, rows)
-        paths.append(path)
-    return paths
-
-
-# --------------------------------------------------------------------------- estimation
-
-
-def _first_move(th: np.ndarray) -> int:
-    moved = np.flatnonzero(th != th[0])
-    return int(moved[0]) if moved.size else th.size
 
 
 def _derivatives(log: Log):
@@ -372,7 +129,7 @@ def _residuals(log: Log, values: list[dict], rad: float) -> np.ndarray:
 
 def breakaway_fs(log: Log, values: dict) -> tuple[float, float]:
     """fs (N m) from one breakaway log, and the width (N m) of its interval (step 2)."""
-    m = _first_move(log.th1)
+    m = first_move(log.th1)
     s = np.sign(log.u[m - 1])
     level = s * (log.u + values["u0"])
     if m < 2 or not np.all(np.diff(level[:m]) > 0):
@@ -406,8 +163,8 @@ def halves(log: Log) -> list[Log]:
     w1, w2, _, _ = _derivatives(log)
     moving1 = log.th1[m] != log.th1[m - 1] or log.th1[m] != log.th1[max(m - 3, 0)]
     x0 = (float(log.th1[m]), float(log.th2[m]), float(w1[m]) if moving1 else 0.0, float(w2[m]))
-    return [Log(f"{log.name}:fwd", log.dt, log.u[:m], log.th1[:m], log.th2[:m], log.x0),
-            Log(f"{log.name}:bwd", log.dt, log.u[m:], log.th1[m:], log.th2[m:], x0)]
+    return [Log(name=f"{log.name}:fwd", dt=log.dt, u=log.u[:m], th1=log.th1[:m], th2=log.th2[:m], x0=log.x0),
+            Log(name=f"{log.name}:bwd", dt=log.dt, u=log.u[m:], th1=log.th1[m:], th2=log.th2[m:], x0=x0)]
 
 
 def output_error(logs: list[Log], start: dict, rad: float):
@@ -506,7 +263,7 @@ def identify(logs: list[Log], counts_per_rev: int) -> Identification:
     dts = {round(log.dt, 9) for log in logs}
     if len(dts) > 1:
         raise Rest2restError(f"identification: the logs have different sample periods {sorted(dts)} s")
-    rad = 2.0 * np.pi / counts_per_rev
+    rad = rad_per_count(counts_per_rev)
     start = equation_error(pulses)
     start["fs"] = _fs_estimate(breakaways, start)[0]
     fits = [output_error(halves(log), start, rad) for log in pulses]
@@ -546,14 +303,6 @@ def identify(logs: list[Log], counts_per_rev: int) -> Identification:
     rms = {log.name: float(np.sqrt(np.mean(_residuals(log, [values], rad) ** 2))) for log in pulses}
     return Identification({p: float(values[p]) for p in (*PARAMETERS, "u0")}, se, ci,
                           dict(zip([log.name for log in breakaways], fs_values)), rms, int(nfev))
-
-
-def session_index(name: str) -> float | None:
-    """The place of a log in the session: the position of its profile in the protocol's order
-    (data/README.md: breakaway_fwd_1, breakaway_fwd_2, breakaway_bwd_1, breakaway_bwd_2, pulses_1..3);
-    None for a log not named after a protocol profile."""
-    order = list(excitation_profiles())
-    return float(order.index(name)) if name in order else None
 
 
 def friction_trend(pulse_names, fc_logs, good, breakaway_names, fs_logs) -> tuple[float, float, float]:
@@ -620,7 +369,7 @@ def fit_residuals(plant_path, log_paths) -> dict[str, tuple[np.ndarray, np.ndarr
         raise Rest2restError(f"{plant_path}: not an identified plant (source {art.meta.get('source')!r})")
     values = {**dict(zip(art.frame["name"], art.frame["estimate"].astype(float))), "u0": art.meta["u0"]}
     cpr = art.meta["counts_per_rev"]
-    rad = 2.0 * np.pi / cpr
+    rad = rad_per_count(cpr)
     out = {}
     for path in expand_logs(log_paths):
         log = read_log(path, cpr)
@@ -629,93 +378,3 @@ def fit_residuals(plant_path, log_paths) -> dict[str, tuple[np.ndarray, np.ndarr
         r = _residuals(log, [values], rad)[0]
         out[log.name] = (np.arange(log.u.size) * log.dt, r[: log.u.size], r[log.u.size:])
     return out
-
-
-# --------------------------------------------------------------------------- validation study
-
-
-def random_truth(rng: np.random.Generator, spread: float = 0.3) -> Plant:
-    """A plant with every parameter uniform within +-spread of Table 1 (fs kept >= 1.05 fc)."""
-    v = {p: getattr(TABLE1, p) * rng.uniform(1 - spread, 1 + spread) for p in PARAMETERS}
-    v["fs"] = max(v["fs"], 1.05 * v["fc"])
-    return Plant(**v)
-
-
-def validation_study(n_truths: int, seed: int) -> pd.DataFrame:
-    """Identify synthetic logs of n_truths random truths (default imperfections, offset uniform in
-    +-0.01 N m): one row per (truth, parameter) with the relative error (%) and interval coverage."""
-    rng = np.random.default_rng(seed)
-    rows = []
-    for i in range(n_truths):
-        truth = random_truth(rng)
-        imp = Imperfections(offset=float(rng.uniform(-0.01, 0.01)))
-        logs = [_frame_log(name, frame, imp.counts_per_rev) for name, frame in synthetic_logs(truth, imp, seed + i).items()]
-        result = identify(logs, imp.counts_per_rev)
-        for p in PARAMETERS:
-            true = getattr(truth, p)
-            rows.append({"truth": i, "parameter": p, "true": true, "estimate": result.estimate[p],
-                         "error_pct": 100.0 * (result.estimate[p] - true) / true,
-                         "se_pct": 100.0 * result.std_error[p] / true,
-                         "covered": bool(result.ci[p][0] <= true <= result.ci[p][1])})
-    return pd.DataFrame(rows)
-
-
-def _frame_log(name: str, frame: pd.DataFrame, counts_per_rev: int) -> Log:
-    """A Log from an in-memory synthetic log (the same unwrapping as a file's)."""
-    lines = list(range(2, len(frame) + 2))
-    rad = 2.0 * np.pi / counts_per_rev
-    th = [unwrap_counts(frame[c].to_numpy(), counts_per_rev, name, lines) * rad for c in LOG_COLUMNS[2:]]
-    return Log(name, _check_time(Path(name), frame["time_s"].to_numpy(), lines), frame["torque_Nm"].to_numpy(), *th)
-
-
-TARGETS = {"J1": 2.0, "J2": 2.0, "k": 2.0, "fc": 3.0, "fs": 5.0}  # % of the truth (issue 5)
-
-
-def study_summary(table: pd.DataFrame) -> pd.DataFrame:
-    """Per parameter: mean and max |error| (%), rms error, mean stated se (%), coverage of the 95 % interval."""
-    g = table.groupby("parameter", sort=False)
-    return pd.DataFrame({
-        "target_pct": [TARGETS.get(p, float("nan")) for p in g.groups],
-        "mean_abs_error_pct": g["error_pct"].apply(lambda e: e.abs().mean()),
-        "max_abs_error_pct": g["error_pct"].apply(lambda e: e.abs().max()),
-        "rms_error_pct": g["error_pct"].apply(lambda e: float(np.sqrt(np.mean(e**2)))),
-        "mean_se_pct": g["se_pct"].mean(),
-        "coverage_95": g["covered"].mean(),
-    }).reindex(list(PARAMETERS)).reset_index(names="parameter")
-
-
-def _verdict(summary: pd.DataFrame, n: int) -> str:
-    """Whether each target is met: max |error| within the target on every truth, and coverage at least
-    the binomial 2.5 % quantile of n truths at 95 % (what an honest 95 % interval gives 97.5 % of the time)."""
-    low = stats.binom.ppf(0.025, n, 0.95) / n
-    lines = [f"**Targets** (accuracy: |error| within the target on all {n} truths; coverage: at least "
-             f"{low:.3g}, the binomial 2.5 % quantile of {n} truths at 95 %):", ""]
-    for row in summary.itertuples(index=False):
-        cov = "met" if row.coverage_95 >= low else "NOT met"
-        if math.isnan(row.target_pct):
-            lines.append(f"- {row.parameter}: no accuracy target; coverage {row.coverage_95:.3g} ({cov})")
-            continue
-        acc = "met" if row.max_abs_error_pct <= row.target_pct else "NOT met"
-        lines.append(f"- {row.parameter}: within {row.target_pct:g} %: {acc} (max {row.max_abs_error_pct:.3g} %); "
-                     f"coverage {row.coverage_95:.3g} ({cov})")
-    return "\n".join(lines)
-
-
-def write_study(table: pd.DataFrame, out) -> None:
-    """The validation study as markdown (summary and every truth) and its table as .csv beside it."""
-    out = Path(out)
-    summary = study_summary(table)
-    n = table["truth"].nunique()
-    text = ("# Identification accuracy on random truths\n\n"
-            f"`rest2rest bench-identification`: {n} truths, every parameter uniform within +-30 % of Table 1; "
-            "synthetic logs of the excitation protocol (data/README.md) with 8192 counts/rev quantisation, "
-            "counter wrap, 1 % friction ripple over 16 sectors, -2 % friction drift over the session, beta, "
-            "and a torque offset uniform in +-0.01 N m. Errors are estimate minus truth in % of the truth; "
-            "coverage is the share of truths inside the stated 95 % interval.\n\n"
-            + _verdict(summary, n) + "\n\n"
-            + summary.to_markdown(index=False, floatfmt=".3g") + "\n\n## Every truth\n\n"
-            + table.to_markdown(index=False, floatfmt=".4g") + "\n")
-    with artefacts.atomic_path(out) as tmp:
-        Path(tmp).write_text(text)
-    with artefacts.atomic_path(out.with_suffix(".csv")) as tmp:
-        table.to_csv(tmp, index=False)

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-from .errors import Rest2restError
+from ..errors import Rest2restError
 
 
 class Command(NamedTuple):

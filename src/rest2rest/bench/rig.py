@@ -19,15 +19,15 @@ import numpy as np
 import pandas as pd
 import yaml
 
-from .bench import write_benchmark
-from .emulator import Emulator
-from .errors import Rest2restError
-from .plant import Plant
-from .protocol import command_bytes, tick_time
-from .rig import ENCODERS, RigSettings, current_units, run_rig_trials
-from .trials import Spread, read_profile
+from ..errors import Rest2restError
+from ..plant import Plant
+from ..trials.batch import SETTLE, read_profile
+from ..trials.emulator import Emulator
+from ..trials.protocol import command_bytes, tick_time
+from ..trials.rig import ENCODERS, RigSettings, current_units, run_rig_trials
+from ..trials.spread import Spread
+from . import write_benchmark
 
-SETTLE = 1.0  # s, as trials.settle in config/config.yaml
 BENCH_TIMEOUT = 0.5  # s
 
 

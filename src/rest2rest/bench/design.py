@@ -1,39 +1,31 @@
-"""Benchmarks: measured side by side against a baseline in the same run, written to files."""
+"""Benchmark of the minimum-time design: our sparse LP and guided search against the paper's
+condensed LP and plain bisection (`rest2rest bench design`)."""
 
 from __future__ import annotations
 
-import os
-import platform
-import time
 from pathlib import Path
 
 import pandas as pd
 
-from . import design as lp
-from .plant import Plant
-
-# Table 1 of the paper, beta = 0 (the design model ignores it).
-TABLE1 = Plant(J1=0.00214, J2=0.01129, k=1.585, fc=0.1190, fs=0.25, beta=0.0)
-
-
-def _timed(fn):
-    start = time.perf_counter()
-    result = fn()
-    return result, time.perf_counter() - start
+from ..design.baseline import condensed_feasible, plain_bisection
+from ..design.lp import design, lower_bound_samples
+from ..design.spec import VARIANTS, DesignSpec
+from ..plant import TABLE1, Plant
+from . import timed, write_benchmark
 
 
-def baseline_search(plant: Plant, spec: lp.DesignSpec) -> tuple[int, int]:
+def baseline_search(plant: Plant, spec: DesignSpec) -> tuple[int, int]:
     """The paper's route: the condensed LP through scipy linprog, plain bisection on N.
 
     Bisection runs between the rigid-body bound (infeasible) and the first of twice, four
     times ... that bound which is feasible.  Returns (N, number of LPs solved).
     """
-    feasible = lambda n: lp.condensed_feasible(plant, spec, n)  # noqa: E731
-    lo = lp.lower_bound_samples(plant, spec)
+    feasible = lambda n: condensed_feasible(plant, spec, n)  # noqa: E731
+    lo = lower_bound_samples(plant, spec)
     hi, solves = 2 * lo, 1
     while not feasible(hi):
         lo, hi, solves = hi, 2 * hi, solves + 1
-    N, more = lp.plain_bisection(feasible, lo, hi)
+    N, more = plain_bisection(feasible, lo, hi)
     return N, solves + more
 
 
@@ -43,9 +35,9 @@ def design_benchmark(dts=(0.005, 0.001, 0.0005), fine_dts=(0.0001,), umax=0.6) -
     fine_dts, where the dense baseline does not fit in time or memory."""
     rows = []
     for dt in (*dts, *fine_dts):
-        for variant in lp.VARIANTS:
-            spec = lp.DesignSpec(variant, dt, umax, 1.0, 1e-3)
-            ours, t_ours = _timed(lambda: lp.design(TABLE1, spec))
+        for variant in VARIANTS:
+            spec = DesignSpec(variant=variant, dt=dt, umax=umax, xf=1.0, epsilon=1e-3)
+            ours, t_ours = timed(lambda: design(TABLE1, spec))
             row = {
                 "dt_s": dt,
                 "variant": variant,
@@ -59,20 +51,10 @@ def design_benchmark(dts=(0.005, 0.001, 0.0005), fine_dts=(0.0001,), umax=0.6) -
                 "speedup": None,
             }
             if dt in dts:
-                (n_base, solves), t_base = _timed(lambda: baseline_search(TABLE1, spec))
+                (n_base, solves), t_base = timed(lambda: baseline_search(TABLE1, spec))
                 row.update(baseline_N=n_base, baseline_s=t_base, baseline_lp_solves=solves, speedup=t_base / t_ours)
             rows.append(row)
     return pd.DataFrame(rows)
-
-
-def write_benchmark(table: pd.DataFrame, out: str | Path, title: str, text: str) -> None:
-    """A benchmark's markdown file `out`: title, the machine it ran on, text, the table; a CSV copy beside it."""
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    table.to_csv(out.with_suffix(".csv"), index=False, float_format="%.6g")
-    machine = (f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
-               f"Python {platform.python_version()}.")
-    out.write_text(f"# {title}\n\n{machine}  {text}\n\n" + table.to_markdown(index=False, floatfmt=".4g") + "\n")
 
 
 def write_design_benchmark(table: pd.DataFrame, out: str | Path) -> None:

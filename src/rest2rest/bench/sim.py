@@ -7,13 +7,14 @@ from pathlib import Path
 
 import pandas as pd
 
-from .bench import write_benchmark
-from .errors import Rest2restError
-from .simulation import simulate
-from .trials import Spread, draw, read_profile, simulate_trials
-from .plant import Plant
+from ..errors import Rest2restError
+from ..plant import Plant
+from ..simulation import simulate
+from ..trials.batch import SETTLE, read_profile
+from ..trials.sim import simulate_trials
+from ..trials.spread import Spread, draw
+from . import write_benchmark
 
-SETTLE = 1.0  # s, as trials.settle in config/config.yaml
 
 
 def simulation_benchmark(design_path, n_trials: int = 10_000, n_baseline: int = 200, seed: int = 0) -> pd.DataFrame:

@@ -30,8 +30,11 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from . import artefacts
-from .errors import Rest2restError
+from .. import artefacts
+from ..encoder import COUNTS_PER_REV, rad_per_count
+from ..errors import Rest2restError
+from ..plant_io import load_plant
+from .batch import TIMING_COLUMNS, TRIAL_COLUMNS, check_batch, read_profile, write_batch
 from .protocol import STATUS_DISABLED, STATUS_ESTOP, STATUS_MOVING, ProtocolError, command_bytes, parse_reply, \
     reply_size, tick_time
 
@@ -40,7 +43,6 @@ BUDGET = 0.9  # a tick's exchange may use this fraction of dt; the rest is the O
 STANDARD_BAUDS = (9600, 19200, 38400, 57600, 115200, 230400, 460800, 921600)
 STILL_COUNTS = 2  # counts an encoder may flicker by while the rig is at rest
 HOME_POLL, HOME_TIMEOUT = 0.05, 10.0  # s: status polls while homing, and the most a homing move may take
-TIMING_COLUMNS = ("t_send", "t_reply", "late")
 INTERRUPTS = {signal.SIGINT, signal.SIGTERM, signal.SIGHUP}
 BETWEEN = ("prompt", "home", "none")
 
@@ -77,7 +79,7 @@ class RigSettings:
     home_current: float = 2.0
     velocity: int = 10000
     pwm_limit: int = 1000
-    counts_per_rev: int = 8192
+    counts_per_rev: int = COUNTS_PER_REV
 
     def __post_init__(self) -> None:
         for name in ("timeout", "kt", "units_per_amp", "max_current", "home_current", "max_speed", "late_tolerance"):
@@ -341,7 +343,7 @@ def _drive_fault(status: int) -> str | None:
 
 
 def _stream(link: Link, plan, dt, s: RigSettings, clock, sleep, zero, rows: list) -> None:
-    jump = max(s.max_speed * dt * s.counts_per_rev / (2 * math.pi), 4 * STILL_COUNTS)
+    jump = max(s.max_speed * dt / rad_per_count(s.counts_per_rev), 4 * STILL_COUNTS)
     previous, direction, last, late = 0, 1, list(zero), 0  # enabled at zero current, velocity +
     start = clock()
     for j, units in enumerate(plan):
@@ -559,9 +561,7 @@ def _signals_interrupt():
 def batch_frame(trials: list[pd.DataFrame], dt: float, s: RigSettings) -> pd.DataFrame:
     """The trials artefact table (trials.TRIAL_COLUMNS plus TIMING_COLUMNS): encoder angles from the
     tick-0 counts, the states a rig cannot see as NaN (mode as a missing integer)."""
-    from .trials import TRIAL_COLUMNS
-
-    step = 2.0 * math.pi / s.counts_per_rev
+    step = rad_per_count(s.counts_per_rev)
     parts = []
     for i, rows in enumerate(trials):
         n = len(rows)
@@ -583,9 +583,6 @@ def batch_frame(trials: list[pd.DataFrame], dt: float, s: RigSettings) -> pd.Dat
 def run_rig_trials(plant_path, profile_path, settle: float, count: int, s: RigSettings, out_path, journal_root,
                    progress=sys.stderr, opener=open_port, prompt=_prompt) -> pd.DataFrame:
     """`rest2rest trials --backend rig`: run or resume the batch; writes the 'trials' artefact once all are done."""
-    from .config import load_plant
-    from .trials import check_batch, read_profile
-
     check_batch(count, 0)
     if isinstance(settle, bool) or not isinstance(settle, (int, float)) or not 0 <= settle <= 60:
         raise Rest2restError(f"settle: must be a number of seconds in [0, 60], got {settle!r}")
@@ -598,9 +595,6 @@ def run_rig_trials(plant_path, profile_path, settle: float, count: int, s: RigSe
     settings = {"backend": "rig", "count": count, "settle": settle, "rig": asdict(s)}
     table = [{"trial": i, "late_ticks": int(rows["late"].sum()),
               "attempts": 1 + sum(f["trial"] == i for f in failures)} for i, rows in enumerate(trials)]
-    meta = {**settings, "variant": design_meta.get("variant"), "N": design_meta["N"], "tf": design_meta["tf"],
-            "dt": dt, "samples_per_trial": len(trials[0]), "nominal_plant": nominal.as_dict(),
-            "trial_table": table, "failures": failures, "journal": journal.name}
-    prov = artefacts.provenance({"trials": settings}, {"plant": plant_path, "profile": profile_path})
-    artefacts.write(out_path, "trials", frame, meta, prov)
+    write_batch(out_path, frame, settings, design_meta, nominal, len(trials[0]), table,
+                {"plant": plant_path, "profile": profile_path}, failures=failures, journal=journal.name)
     return frame

@@ -64,11 +64,13 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from ..encoder import rad_per_count
+from ..errors import Rest2restError
+from ..plant import PARAMETERS, Plant
+from ..plant_io import load_plant
+from ..simulation import simulate_batch
 from . import protocol
-from .errors import Rest2restError
-from .plant import PARAMETERS, Plant
-from .simulation import simulate_batch
-from .trials import Spread, draw
+from .spread import Spread, draw
 
 FAULT_KINDS = ("drop", "garbage", "short", "delay", "estop", "disconnect", "glitch")
 FAULT_DEFAULTS = {"delay": 0.05, "glitch": 1000.0}  # s per reply; EP counts
@@ -186,7 +188,7 @@ class Emulator:
             raise Rest2restError("faults: expected Fault items (see parse_fault)")
         self.clock, self.node, self.count = clock, node, count
         self._draw = draw(nominal, spread, count, seed, dt, 1)
-        self._count_angle = 2.0 * np.pi / spread.encoder_counts  # rad per count, as trials.quantise
+        self._count_angle = rad_per_count(spread.encoder_counts)  # rad per count, as encoder.quantise
         self._pending = list(faults)
         self.enabled = self.estop = self.disconnected = False
         self.trial = self.tick = -1
@@ -354,7 +356,7 @@ class Emulator:
     # ------------------------------------------------------------------ the rig
 
     def _counts(self, th: float) -> int:
-        """Encoder counts of angle th (rad) on the fixed grid, rounded as trials.quantise does."""
+        """Encoder counts of angle th (rad) on the fixed grid, rounded as encoder.quantise does."""
         return int(np.round(th / self._count_angle))
 
     def _rest(self) -> None:
@@ -503,7 +505,6 @@ def from_args(args: argparse.Namespace) -> Emulator:
         spread = Spread.from_config(spread_config)
     except (KeyError, TypeError) as exc:
         raise Rest2restError(f"{source}: trials.spread: missing or malformed key {exc}") from None
-    from .config import load_plant  # not at import: the CLI imports this module for its options
 
     nominal = load_plant(args.plant) if args.plant else Plant.from_mapping(_key(config, "plant", source), source)
     return Emulator(

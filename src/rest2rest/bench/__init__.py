@@ -1,0 +1,30 @@
+"""Benchmarks, each measured against a baseline in the same run and written to a markdown file
+(with a .csv copy): design (the min-time LP search), sim (the simulated batch), rig (the rig loop's
+timing through the emulator), identification (accuracy and coverage on random truths), startup
+(the CLI's start-up time)."""
+
+from __future__ import annotations
+
+import os
+import platform
+import time
+from pathlib import Path
+
+import pandas as pd
+
+
+def timed(fn):
+    """(fn(), seconds it took on the performance counter)."""
+    start = time.perf_counter()
+    result = fn()
+    return result, time.perf_counter() - start
+
+
+def write_benchmark(table: pd.DataFrame, out: str | Path, title: str, text: str) -> None:
+    """A benchmark's markdown file `out`: title, the machine it ran on, text, the table; a CSV copy beside it."""
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    table.to_csv(out.with_suffix(".csv"), index=False, float_format="%.6g")
+    machine = (f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
+               f"Python {platform.python_version()}.")
+    out.write_text(f"# {title}\n\n{machine}  {text}\n\n" + table.to_markdown(index=False, floatfmt=".4g") + "\n")

@@ -1,0 +1,46 @@
+"""Plant files in and out: PLANT.yaml and the 'plant' artefact (nominal or identified)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import yaml
+
+from . import artefacts
+from .errors import Rest2restError
+from .plant import PARAMETERS, UNITS, Plant
+
+
+def load_plant(path: str | Path) -> Plant:
+    """A Plant from a YAML file (keys J1, J2, k, fc, fs, beta in SI units) or a plant artefact."""
+    path = Path(path)
+    if path.suffix == ".parquet":
+        art = artefacts.read(path, "plant")
+        artefacts.require_columns(art, path, ("estimate",))
+        values = dict(zip(art.frame["name"], art.frame["estimate"].astype(float)))
+        return Plant.from_mapping(values, source=str(path))
+    if path.suffix not in (".yaml", ".yml"):
+        raise Rest2restError(f"{path}: a plant is a .yaml file or a plant .parquet artefact")
+    try:
+        values = yaml.safe_load(path.read_text())
+    except FileNotFoundError:
+        raise Rest2restError(f"{path}: no such file") from None
+    except yaml.YAMLError as exc:
+        raise Rest2restError(f"{path}: not valid YAML ({str(exc).splitlines()[0]})") from None
+    return Plant.from_mapping(values, source=str(path))
+
+
+def plant_frame(plant: Plant) -> pd.DataFrame:
+    """The plant artefact's table: one row per parameter, uncertainty columns NaN (nominal)."""
+    return pd.DataFrame(
+        {
+            "name": list(PARAMETERS),
+            "estimate": [getattr(plant, p) for p in PARAMETERS],
+            "std_error": np.nan,
+            "ci_low": np.nan,
+            "ci_high": np.nan,
+            "unit": [UNITS[p] for p in PARAMETERS],
+        }
+    )

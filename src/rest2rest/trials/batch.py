@@ -1,0 +1,58 @@
+"""The trials artefact shared by both backends: its columns, the design profile a batch runs,
+the checks of a batch request and the one writer of a batch."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from .. import artefacts
+from ..errors import Rest2restError
+from ..plant import Plant
+
+# Long-format columns of a trials artefact: the encoder view, then the simulator's true states
+# (NaN in a rig batch, which cannot see them).  A rig batch adds TIMING_COLUMNS.
+TRIAL_COLUMNS = ("trial", "t", "t_true", "u", "th1", "th2", "th1_true", "th2_true", "w1", "w2", "mode",
+                 "friction", "spring", "energy")
+TIMING_COLUMNS = ("t_send", "t_reply", "late")
+SETTLE = 1.0  # s, the default window logged after the profile ends (config trials.settle)
+
+
+def read_profile(path: str | Path) -> tuple[np.ndarray, dict]:
+    """The input profile u (N,) N m of a design artefact, and its metadata (dt s, N, tf s, variant)."""
+    art = artefacts.read(path, "design")
+    artefacts.require_columns(art, path, ("t", "u"))
+    N = art.meta.get("N")
+    if not isinstance(N, int) or N < 1 or len(art.frame) != N + 1:
+        raise Rest2restError(f"{path}: design metadata N = {N!r} does not match its {len(art.frame)} rows")
+    return art.frame["u"].to_numpy(dtype=float)[:N], art.meta
+
+
+def check_integer(name: str, value, lo: int, hi: int | None = None) -> None:
+    """Refuse a value that is not an integer in [lo, hi] (hi None: no upper bound), naming it."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < lo or (hi is not None and value > hi):
+        bounds = f">= {lo}" if hi is None else f"in [{lo}, {hi}]"
+        raise Rest2restError(f"{name}: must be an integer {bounds}, got {value!r}")
+
+
+def check_batch(count, seed) -> None:
+    """Refuse a trial count below 1 or a negative seed."""
+    check_integer("count", count, 1)
+    check_integer("seed", seed, 0)
+
+
+def write_batch(out_path, frame: pd.DataFrame, settings: dict, design_meta: dict, nominal: Plant,
+                samples_per_trial: int, table: list[dict], inputs: dict, **extra) -> None:
+    """Write a 'trials' artefact: the backend's settings, the design's N, tf, dt and variant, the
+    nominal plant, and the per-trial side table (one record per trial); extra goes into the metadata."""
+    meta = {**settings, "variant": design_meta.get("variant"), "N": design_meta["N"], "tf": design_meta["tf"],
+            "dt": design_meta["dt"], "samples_per_trial": samples_per_trial, "nominal_plant": nominal.as_dict(),
+            "trial_table": table, **extra}
+    artefacts.write(out_path, "trials", frame, meta, artefacts.provenance({"trials": settings}, inputs))
+
+
+def trial_table(art: artefacts.Artefact) -> pd.DataFrame:
+    """The per-trial side table of a trials artefact as a DataFrame, one row per trial."""
+    return pd.DataFrame(art.meta["trial_table"])
