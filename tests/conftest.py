@@ -3,9 +3,10 @@
 import pytest
 import yaml
 
-from rest2rest.plant import Plant
+from rest2rest.plant import TABLE1 as TABLE1_PLANT, Plant
 
-TABLE1 = {"J1": 0.00214, "J2": 0.01129, "k": 1.585, "fc": 0.1190, "fs": 0.25, "beta": 0.0}
+# The analytic cases take beta = 0 (Table 1 does not give it).
+TABLE1 = {**TABLE1_PLANT.as_dict(), "beta": 0.0}
 
 
 @pytest.fixture

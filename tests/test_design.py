@@ -16,25 +16,25 @@ import pytest
 from scipy.integrate import quad_vec, solve_ivp
 from scipy.linalg import expm
 
-from rest2rest.design import (
-    OBJECTIVES,
-    DesignSpec,
+from rest2rest.design.baseline import condensed_feasible, plain_bisection
+from rest2rest.design.lp import (
     _solve,
     bracket_search,
-    condensed_feasible,
     design,
     lower_bound_samples,
     min_samples,
     min_w1_between_samples,
-    plain_bisection,
     rigid_body_min_time,
     sparse_feasible,
     sparse_lp,
 )
+from rest2rest.design.spec import OBJECTIVES, DesignSpec
 from rest2rest.errors import Rest2restError
 from rest2rest.plant import Plant, design_matrices, zoh
 
-TABLE1 = Plant(J1=0.00214, J2=0.01129, k=1.585, fc=0.119, fs=0.25, beta=0.0)
+from conftest import TABLE1 as TABLE1_VALUES
+
+TABLE1 = Plant(**TABLE1_VALUES)
 DT = 0.005
 UMAX = 0.6
 XF = 1.0

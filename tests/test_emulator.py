@@ -11,13 +11,14 @@ import pytest
 import serial
 import yaml
 
-from rest2rest import protocol
-from rest2rest.emulator import EP_OFFSET, Emulator, Fault, add_arguments, from_args, parse_fault, serve_pty, serve_tcp
+from rest2rest.encoder import quantise
+from rest2rest.trials import protocol
+from rest2rest.trials.emulator import EP_OFFSET, Emulator, Fault, add_arguments, from_args, parse_fault, serve_pty, serve_tcp
 from rest2rest.errors import Rest2restError
 from rest2rest.plant import PARAMETERS, Plant
-from rest2rest.protocol import STATUS_DISABLED, STATUS_ESTOP, ProtocolError, parse_reply
+from rest2rest.trials.protocol import STATUS_DISABLED, STATUS_ESTOP, ProtocolError, parse_reply
 from rest2rest.simulation import simulate_batch
-from rest2rest.trials import Spread, draw, quantise
+from rest2rest.trials.spread import Spread, draw
 
 DT = 0.005
 KT, UPA = 0.1, 1000.0  # N m/A, ANO units per A: ANO = u / KT * UPA

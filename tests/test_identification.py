@@ -5,9 +5,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rest2rest import artefacts, identification as idf
+from rest2rest import artefacts
+from rest2rest.bench import identification as study
+from rest2rest.identification import estimator, excitation
+from rest2rest.identification import logs as log_io
 from rest2rest.cli import main
-from rest2rest.config import load_plant
+from rest2rest.plant import TABLE1
+from rest2rest.plant_io import load_plant
 from rest2rest.errors import Rest2restError
 from rest2rest.plant import PARAMETERS
 
@@ -27,7 +31,7 @@ def _log(tmp_path, text: str) -> Path:
 
 
 def test_a_good_log_reads_as_angles_from_the_first_sample(tmp_path):
-    log = idf.read_log(_log(tmp_path, GOOD), 8192)
+    log = log_io.read_log(_log(tmp_path, GOOD), 8192)
     assert log.dt == pytest.approx(0.005)
     np.testing.assert_allclose(log.th1, np.array([0, 1, 3]) * 2 * np.pi / 8192)
     np.testing.assert_allclose(log.u, 0.4)
@@ -36,7 +40,7 @@ def test_a_good_log_reads_as_angles_from_the_first_sample(tmp_path):
 @pytest.mark.parametrize("modulus", [2**16, 2**32])
 def test_counter_wrap_is_unwrapped(modulus):
     counts = np.array([modulus - 2, modulus - 1, 0, 3, 1, modulus - 1]) % modulus
-    np.testing.assert_array_equal(idf.unwrap_counts(counts, 8192, "f", list(range(2, 8))), [0, 1, 2, 5, 3, 1])
+    np.testing.assert_array_equal(log_io.unwrap_counts(counts, 8192, "f", list(range(2, 8))), [0, 1, 2, 5, 3, 1])
 
 
 @pytest.mark.parametrize(
@@ -59,14 +63,14 @@ def test_counter_wrap_is_unwrapped(modulus):
 def test_bad_logs_are_one_line_errors_naming_file_and_line(tmp_path, text, message):
     path = _log(tmp_path, text)
     with pytest.raises(Rest2restError) as info:
-        idf.read_log(path, 8192)
+        log_io.read_log(path, 8192)
     assert message in str(info.value) and str(path) in str(info.value) and "\n" not in str(info.value)
 
 
 def test_excite_writes_the_same_profiles_twice(tmp_path):
     assert run_cli("excite", "--out", tmp_path / "a") == 0 and run_cli("excite", "--out", tmp_path / "b") == 0
     names = sorted(p.name for p in (tmp_path / "a").glob("*.csv"))
-    assert names == sorted(f"{n}.csv" for n in idf.excitation_profiles())
+    assert names == sorted(f"{n}.csv" for n in excitation.excitation_profiles())
     for name in names:
         assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes()
 
@@ -81,11 +85,11 @@ def test_shipped_logs_are_what_synth_logs_writes(tmp_path):
 @pytest.mark.parametrize("seed", [11, 12, 13, 14])
 def test_identification_meets_the_accuracy_targets_on_random_truths(seed):
     rng = np.random.default_rng(seed)
-    truth = idf.random_truth(rng)
-    imp = idf.Imperfections(offset=float(rng.uniform(-0.01, 0.01)))
-    logs = [idf._frame_log(n, f, imp.counts_per_rev) for n, f in idf.synthetic_logs(truth, imp, seed).items()]
-    result = idf.identify(logs, imp.counts_per_rev)
-    for name, target in idf.TARGETS.items():
+    truth = study.random_truth(rng)
+    imp = excitation.Imperfections(offset=float(rng.uniform(-0.01, 0.01)))
+    logs = [log_io.frame_log(n, f, imp.counts_per_rev) for n, f in excitation.synthetic_logs(truth, imp, seed).items()]
+    result = estimator.identify(logs, imp.counts_per_rev)
+    for name, target in study.TARGETS.items():
         true = getattr(truth, name)
         assert abs(result.estimate[name] / true - 1) < target / 100, (name, result.estimate[name], true)
         assert result.ci[name][0] < result.estimate[name] < result.ci[name][1]
@@ -106,8 +110,8 @@ def test_identified_plant_artefact_feeds_design_and_names_its_logs(identified, t
     f = art.frame.set_index("name")
     assert (f["ci_low"] < f["estimate"]).all() and (f["estimate"] < f["ci_high"]).all()
     plant = load_plant(identified)
-    for name, target in idf.TARGETS.items():
-        assert abs(getattr(plant, name) / getattr(idf.TABLE1, name) - 1) < target / 100
+    for name, target in study.TARGETS.items():
+        assert abs(getattr(plant, name) / getattr(TABLE1, name) - 1) < target / 100
     out = tmp_path / "d.parquet"
     assert run_cli("design", "--plant", identified, "--variant", "nonrobust", "--dt", 0.005, "--umax", 0.6,
                    "--xf", 1, "--out", out) == 0
@@ -146,12 +150,12 @@ def test_bad_identification_input_is_one_line_error_and_no_artefact(tmp_path, ca
 
 
 def test_friction_trend_is_read_from_the_protocol_order_and_recovered():
-    names = list(idf.excitation_profiles())
-    assert [idf.session_index(n) for n in names] == list(range(7)) and idf.session_index("my_run") is None
+    names = list(excitation.excitation_profiles())
+    assert [excitation.session_index(n) for n in names] == list(range(7)) and excitation.session_index("my_run") is None
     d = -0.02 / 6  # the synthetic drift per log
-    f = lambda n, x: x * np.exp(d * (idf.session_index(n) - 3))  # noqa: E731
+    f = lambda n, x: x * np.exp(d * (excitation.session_index(n) - 3))  # noqa: E731
     pulses, breaks = names[4:], names[:4]
     fc, fs = np.array([f(n, 0.1) for n in pulses]), np.array([f(n, 0.25) for n in breaks])
-    slope, var, mean = idf.friction_trend(pulses, fc, np.ones(3, bool), breaks, fs)
+    slope, var, mean = estimator.friction_trend(pulses, fc, np.ones(3, bool), breaks, fs)
     assert slope == pytest.approx(d) and var == pytest.approx(0, abs=1e-20) and mean == 3
-    assert idf.friction_trend(["my_run"], fc[:1], np.ones(1, bool), breaks, fs) == (0.0, 0.0, 0.0)
+    assert estimator.friction_trend(["my_run"], fc[:1], np.ones(1, bool), breaks, fs) == (0.0, 0.0, 0.0)

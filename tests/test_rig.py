@@ -8,12 +8,12 @@ import yaml
 
 from rest2rest import artefacts
 from rest2rest.errors import Rest2restError
-from rest2rest.identification import read_log
-from rest2rest.protocol import (STATUS_DISABLED, STATUS_ESTOP, STATUS_MOVING, command_bytes, parse_command,
+from rest2rest.identification.logs import read_log
+from rest2rest.trials.protocol import (STATUS_DISABLED, STATUS_ESTOP, STATUS_MOVING, command_bytes, parse_command,
                                 reply_bytes, tick_time)
-from rest2rest.rig import (Link, RigFault, RigSettings, check_budget, current_units, home, run_rig_trials, run_trial,
+from rest2rest.trials.rig import (Link, RigFault, RigSettings, check_budget, current_units, home, run_rig_trials, run_trial,
                            torque_plan, units_torque)
-from rest2rest.trials import TRIAL_COLUMNS
+from rest2rest.trials.batch import TRIAL_COLUMNS
 
 DT = 0.005
 QUERIES = {"POS": "position", "EP": "external_position", "ST": "status"}

@@ -24,11 +24,13 @@ import yaml
 
 from rest2rest import artefacts
 from rest2rest.cli import main
-from rest2rest.config import load_plant
-from rest2rest.emulator import Emulator, parse_fault, serve_pty
+from rest2rest.plant_io import load_plant
+from rest2rest.trials.emulator import Emulator, parse_fault, serve_pty
 from rest2rest.errors import Rest2restError
-from rest2rest.rig import RigSettings, run_rig_trials
-from rest2rest.trials import TRIAL_COLUMNS, Spread, run_trials
+from rest2rest.trials.batch import TRIAL_COLUMNS
+from rest2rest.trials.rig import RigSettings, run_rig_trials
+from rest2rest.trials.sim import run_trials
+from rest2rest.trials.spread import Spread
 
 ROOT = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent

@@ -10,22 +10,17 @@ import pytest
 import yaml
 
 from rest2rest import artefacts
-from rest2rest.bench_sim import simulation_benchmark, write_simulation_benchmark
+from rest2rest.bench.sim import simulation_benchmark, write_simulation_benchmark
 from rest2rest.cli import main
-from rest2rest.config import load_plant
+from rest2rest.config import validate_config
 from rest2rest.errors import Rest2restError
 from rest2rest.plant import PARAMETERS, Plant
+from rest2rest.plant_io import load_plant
 from rest2rest.simulation import simulate
-from rest2rest.trials import (
-    TRIAL_COLUMNS,
-    Spread,
-    check_config,
-    draw,
-    quantise,
-    read_profile,
-    simulate_trials,
-    trial_table,
-)
+from rest2rest.encoder import quantise
+from rest2rest.trials.batch import TRIAL_COLUMNS, read_profile, trial_table
+from rest2rest.trials.sim import simulate_trials
+from rest2rest.trials.spread import Spread, draw
 
 from conftest import TABLE1
 
@@ -33,6 +28,11 @@ NOMINAL = Plant(**{**TABLE1, "beta": 1e-3})
 ZERO = Spread(model_error={p: 0.0 for p in PARAMETERS}, friction_drift=0.0, ripple_amplitude=0.0,
               clock_scale=0.0, clock_jitter=0.0)
 DT = 0.005
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def check_config(config: dict) -> None:
+    validate_config(config, ROOT / "workflow/schemas/config.schema.yaml")
 
 
 def run_cli(*args) -> int:
@@ -165,7 +165,7 @@ def test_config_check_refuses_a_rig_link_too_slow_and_a_clock_too_coarse_for_dt(
     check_config({**config, "trials": rig})
     with pytest.raises(Rest2restError, match="^config: trials.rig.baud: a tick needs 7.04 ms at 57600 baud"):
         check_config({**config, "trials": {**rig, "rig": {**rig["rig"], "baud": 57600}}})
-    with pytest.raises(Rest2restError, match="^config: trials.spread.clock_jitter"):
+    with pytest.raises(Rest2restError, match="^config: trials.spread.clock.jitter: "):
         check_config({**config, "design": {**config["design"], "dt": 1e-4}})
 
 

@@ -1,27 +1,179 @@
-"""The rest2rest command: one subcommand per pipeline stage, each with --help."""
+"""The rest2rest command: one subcommand per pipeline stage, each with --help.
+
+Every command is one section below: `_NAME_args(parser)` declares its options (and sets its
+description) right above `_NAME(args)`, its handler; COMMANDS at the end lists them in pipeline
+order.  The parsers are built lazily: the top-level parser knows only the names and one-line helps,
+and only the chosen command's argument function runs, so `rest2rest --help` imports neither numpy
+nor pandas.  Defaults are read from the dataclasses (or functions) the options fill, never repeated.
+"""
 
 from __future__ import annotations
 
 import argparse
-import json
 import signal
 import sys
-from dataclasses import asdict
 
-from . import artefacts
 from .errors import Rest2restError
+
+PLANT_HELP = "PLANT.yaml (keys J1, J2, k, fc, fs, beta; SI) or a plant .parquet"
+
+
+def _field_defaults(cls) -> dict:
+    """The default of every field of dataclass cls that has one (default factories called), by name."""
+    from dataclasses import MISSING, fields
+
+    return {f.name: f.default if f.default is not MISSING else f.default_factory()
+            for f in fields(cls) if f.default is not MISSING or f.default_factory is not MISSING}
+
+
+def _parameter_default(fn, name: str):
+    """The default of parameter `name` of function fn."""
+    import inspect
+
+    return inspect.signature(fn).parameters[name].default
+
+
+# plant ------------------------------------------------------------------------------------------
+
+def _plant_args(p: argparse.ArgumentParser) -> None:
+    from .plant import PARAMETERS, UNITS
+
+    p.description = "Write a 'plant' artefact (one row per parameter) from nominal values."
+    for name in PARAMETERS:
+        p.add_argument(f"--{name}", type=float, required=True, help=f"{name} ({UNITS[name]})")
+    p.add_argument("--out", required=True, help="output .parquet")
 
 
 def _plant(args) -> None:
-    from .plant_io import plant_frame
+    from . import artefacts
     from .plant import PARAMETERS, Plant
+    from .plant_io import plant_frame
 
     plant = Plant(**{p: getattr(args, p) for p in PARAMETERS})
     prov = artefacts.provenance({"plant": plant.as_dict()}, {})
     artefacts.write(args.out, "plant", plant_frame(plant), {"source": "nominal"}, prov)
 
 
+# excite -----------------------------------------------------------------------------------------
+
+def _excite_args(p: argparse.ArgumentParser) -> None:
+    p.description = ("Write the torque profiles an operator runs on the rig to identify it, one CSV "
+                     "(time_s, torque_Nm; hold each value for one sample of 5 ms) per profile.")
+    p.add_argument("--out", required=True, help="output directory")
+
+
+def _excite(args) -> None:
+    from .identification.excitation import write_excitation
+
+    paths = write_excitation(args.out)
+    print(f"{len(paths)} torque profiles in {args.out}")
+
+
+# synth-logs -------------------------------------------------------------------------------------
+
+def _synth_logs_args(p: argparse.ArgumentParser) -> None:
+    from .identification.excitation import Imperfections
+
+    d = Imperfections()
+    p.description = ("Run every excitation profile on the exact simulator with a true plant and rig "
+                     "imperfections (friction ripple and drift, torque offset, quantised and wrapping encoder "
+                     "counters) and write the encoder logs, one CSV per profile (data/README.md).")
+    p.add_argument("--out", required=True, help="output directory")
+    p.add_argument("--plant", help="true plant: PLANT.yaml or a plant .parquet; default Table 1 with beta 0.001")
+    p.add_argument("--seed", type=int, default=2010,
+                   help="seed of the ripple phases and counter starts (>= 0); default %(default)s")
+    p.add_argument("--ripple-amplitude", type=float, default=d.ripple, help="relative friction ripple; default %(default)g")
+    p.add_argument("--ripple-sectors", type=int, default=d.sectors, help="ripple sectors per revolution; default %(default)s")
+    p.add_argument("--friction-drift", type=float, default=d.drift,
+                   help="relative change of fc, fs over the session; default %(default)g")
+    p.add_argument("--torque-offset", type=float, default=d.offset,
+                   help="torque offset u0 of the amplifier, N m; default %(default)g")
+    p.add_argument("--counts-per-rev", type=int, default=d.counts_per_rev,
+                   help="encoder counts per revolution; default %(default)s")
+
+
+def _synth_logs(args) -> None:
+    from .identification.excitation import Imperfections, write_synthetic_logs
+    from .plant import TABLE1
+    from .plant_io import load_plant
+
+    truth = load_plant(args.plant) if args.plant else TABLE1
+    imp = Imperfections(ripple=args.ripple_amplitude, sectors=args.ripple_sectors, drift=args.friction_drift,
+                        offset=args.torque_offset, counts_per_rev=args.counts_per_rev)
+    if args.seed < 0:
+        raise Rest2restError(f"--seed: must be >= 0, got {args.seed}")
+    paths = write_synthetic_logs(args.out, truth, imp, args.seed)
+    print(f"{len(paths)} encoder logs in {args.out}")
+
+
+# identify ---------------------------------------------------------------------------------------
+
+def _identify_args(p: argparse.ArgumentParser) -> None:
+    from .encoder import COUNTS_PER_REV
+
+    p.description = ("Validate the encoder logs and estimate J1, J2, k, fc, fs and beta with standard "
+                     "errors and 95 % intervals (output error through the exact simulator, fs from breakaway); "
+                     "write a 'plant' artefact that design and trials accept as --plant.")
+    p.add_argument("--logs", nargs="+", required=True, help="log files and/or directories of *.csv logs")
+    p.add_argument("--counts-per-rev", type=int, default=COUNTS_PER_REV,
+                   help="encoder counts per revolution; default %(default)s")
+    p.add_argument("--out", required=True, help="output .parquet")
+
+
+def _identify(args) -> None:
+    from .identification.estimator import run_identify
+
+    result = run_identify(args.logs, args.counts_per_rev, args.out)
+    for name, value in result.estimate.items():
+        low, high = result.ci[name]
+        print(f"{name} = {value:.5g} (95 % CI {low:.5g} .. {high:.5g})")
+
+
+# plot-identification ----------------------------------------------------------------------------
+
+def _plot_identification_args(p: argparse.ArgumentParser) -> None:
+    p.description = "Simulate every log on the identified plant and plot the encoder residuals (counts)."
+    p.add_argument("--plant", required=True, help="the identified plant .parquet")
+    p.add_argument("--logs", nargs="+", required=True, help="the logs it was identified from (files or directories)")
+    p.add_argument("--out", required=True, help="output image (.png)")
+
+
+def _plot_identification(args) -> None:
+    from .figures import identification_residuals, save
+    from .identification.estimator import fit_residuals
+
+    save(identification_residuals(fit_residuals(args.plant, args.logs)), args.out)
+
+
+# design -----------------------------------------------------------------------------------------
+
+def _design_args(p: argparse.ArgumentParser) -> None:
+    from .design.spec import OBJECTIVES, VARIANTS, DesignSpec
+
+    d = _field_defaults(DesignSpec)
+    p.description = ("Find the smallest N at period dt for which the LP of method.md is feasible, pick the "
+                     "profile by the secondary objective, and write a 'design' artefact.")
+    p.add_argument("--plant", required=True, help=PLANT_HELP)
+    p.add_argument("--variant", required=True, choices=VARIANTS,
+                   help="robust: zero terminal sensitivity to the stiffness k; nonrobust: without")
+    p.add_argument("--dt", type=float, required=True, help="sample (hold) period, s")
+    p.add_argument("--umax", type=float, required=True, help="largest motor torque Umax, N m (must exceed fs + epsilon)")
+    p.add_argument("--xf", type=float, required=True, help="target rotation, rad")
+    p.add_argument("--epsilon", type=float, default=d["epsilon"],
+                   help="margin of breakaway u(1) >= fs + eps (N m) and no reversal w1 >= eps (rad/s); "
+                   "default %(default)g")
+    p.add_argument("--objective", choices=OBJECTIVES, default=d["objective"],
+                   help="secondary objective at the minimal N: maximise min w1, or minimise max |k (th1 - th2)|; "
+                   "default %(default)s")
+    p.add_argument("--max-tf", type=float, default=d["max_tf"],
+                   help="horizon cap, s: no feasible design up to it is an error; default %(default)g")
+    p.add_argument("--out", required=True, help="output .parquet")
+
+
 def _design(args) -> None:
+    from dataclasses import asdict
+
+    from . import artefacts
     from .design.lp import design, design_table
     from .design.spec import DesignSpec
     from .plant_io import load_plant
@@ -36,7 +188,33 @@ def _design(args) -> None:
     print(f"{spec.variant}: N = {result.N}, tf = {result.tf:.4f} s, status {result.status}")
 
 
+# plot-profiles ----------------------------------------------------------------------------------
+
+def _plot_profiles_args(p: argparse.ArgumentParser) -> None:
+    p.description = "Plot the input profiles of design artefacts, one panel each."
+    p.add_argument("--designs", nargs="+", required=True, help="design .parquet artefacts")
+    p.add_argument("--out", required=True, help="output image (.png)")
+
+
+def _plot_profiles(args) -> None:
+    from . import artefacts
+    from .figures import input_profiles, save
+
+    save(input_profiles([artefacts.read(path, "design") for path in args.designs]), args.out)
+
+
+# inspect ----------------------------------------------------------------------------------------
+
+def _inspect_args(p: argparse.ArgumentParser) -> None:
+    p.description = "Print kind, schema version, provenance and scalar metadata of any rest2rest artefact."
+    p.add_argument("file", help="an artefact .parquet")
+
+
 def _inspect(args) -> None:
+    import json
+
+    from . import artefacts
+
     art = artefacts.read(args.file)
     print(f"kind: {art.kind}")
     print(f"schema_version: {art.schema_version}")
@@ -49,10 +227,15 @@ def _inspect(args) -> None:
         print(f"  {key}: {value}")
 
 
-def _plot_profiles(args) -> None:
-    from .figures import input_profiles, save
+# simulate ---------------------------------------------------------------------------------------
 
-    save(input_profiles([artefacts.read(path, "design") for path in args.designs]), args.out)
+def _simulate_args(p: argparse.ArgumentParser) -> None:
+    p.description = ("Simulate a design's input profile on a plant (no noise, from rest) with the exact "
+                     "event-driven simulator, through a settle window, and write a 'simulation' artefact.")
+    p.add_argument("--plant", required=True, help=PLANT_HELP)
+    p.add_argument("--profile", required=True, help="a design .parquet (its u and dt are used)")
+    p.add_argument("--settle", type=float, required=True, help="seconds simulated after the profile ends (>= 0)")
+    p.add_argument("--out", required=True, help="output .parquet")
 
 
 def _simulate(args) -> None:
@@ -60,6 +243,55 @@ def _simulate(args) -> None:
 
     frame = run_simulation(args.plant, args.profile, args.settle, args.out)
     print(f"simulated {len(frame)} samples: th1 = {frame['th1'].iloc[-1]:.4f} rad at t = {frame['t'].iloc[-1]:.3f} s")
+
+
+# trials -----------------------------------------------------------------------------------------
+
+def _trials_args(p: argparse.ArgumentParser) -> None:
+    from dataclasses import MISSING, fields
+
+    from .trials.batch import SETTLE
+    from .trials.rig import RigSettings
+    from .trials.spread import Spread
+
+    d = Spread()
+    rig_keys = ", ".join(f.name if f.default is MISSING else f"{f.name} (default {f.default})"
+                         for f in fields(RigSettings))
+    p.description = (
+        "Run COUNT trials of a design profile and write a 'trials' artefact, one row per (trial, sample). "
+        "With --backend sim each trial runs on its own drawn 'true' plant, friction ripple and sample clock, "
+        "and positions are quantised as the encoders report them. Defaults of the spread options are those "
+        "of config/config.yaml. With --backend rig the trials run on the test bed over the serial port of "
+        "--rig port=URL; every finished trial is journalled under --journal, a fault ends the run with the "
+        "motor off, and the next run resumes at the failed trial. The artefact is written once all COUNT "
+        "trials are done.")
+    p.add_argument("--backend", required=True, choices=("sim", "rig"), help="sim: the simulator; rig: the test bed")
+    p.add_argument("--plant", required=True, help="the model plant the design used: PLANT.yaml or a plant .parquet")
+    p.add_argument("--profile", required=True, help="a design .parquet")
+    p.add_argument("--count", type=int, required=True, help="number of trials (>= 1)")
+    p.add_argument("--seed", type=int, help="seed of the spread draws (>= 0); sim only, required there")
+    p.add_argument("--settle", type=float, default=SETTLE, help="seconds after the profile ends; default %(default)g")
+    p.add_argument("--model-error", nargs="*", default=[], metavar="NAME=STD",
+                   help="relative std of true J1, J2, k, fc, fs, beta about the model; default "
+                   + " ".join(f"{k}={v:g}" for k, v in d.model_error.items()))
+    p.add_argument("--friction-drift", type=float, default=d.friction_drift,
+                   help="relative change of fc, fs from first to last trial; default %(default)g")
+    p.add_argument("--ripple-amplitude", type=float, default=d.ripple_amplitude,
+                   help="relative once-per-revolution friction ripple; default %(default)g")
+    p.add_argument("--ripple-sectors", type=int, default=d.ripple_sectors,
+                   help="constant-friction sectors per revolution; default %(default)s")
+    p.add_argument("--encoder-counts", type=int, default=d.encoder_counts,
+                   help="encoder counts per revolution; default %(default)s")
+    p.add_argument("--clock-scale", type=float, default=d.clock_scale,
+                   help="relative std of the true sample period; default %(default)g")
+    p.add_argument("--clock-jitter", type=float, default=d.clock_jitter,
+                   help="std of each hold edge's latency, s; default %(default)g")
+    p.add_argument("--rig", nargs="*", default=[], metavar="KEY=VALUE",
+                   help="rig only: link and limits, the keys of config trials.rig with torque's flattened and "
+                   f"counts_per_rev: {rig_keys}; port is required")
+    p.add_argument("--journal", help="rig only: directory of the per-trial journal and raw encoder logs "
+                   "(results/trials/rig/raw in the workflow)")
+    p.add_argument("--out", required=True, help="output .parquet")
 
 
 def _model_error(items: list[str]) -> dict[str, float]:
@@ -105,18 +337,36 @@ def _rig_trials(args) -> None:
           f"{int(frame['late'].sum())} late tick(s)")
 
 
+# rig-emulator -----------------------------------------------------------------------------------
+
+def _rig_emulator_args(p: argparse.ArgumentParser) -> None:
+    from .trials.emulator import add_arguments
+
+    p.description = ("Emulate the MicroMo MVP 2001 controller and the two-disk rig behind it, backed by the "
+                     "exact simulator with the trial-spread model of the config, so the rig backend can run "
+                     "without hardware. Prints the device path (pty) or socket:// URL to use as trials.rig.port.")
+    add_arguments(p)
+
+
 def _rig_emulator(args) -> None:
     from .trials.emulator import run
 
     run(args)
 
 
-def _bench_rig(args) -> None:
-    from .bench.rig import rig_benchmark, write_rig_benchmark
+# statistics -------------------------------------------------------------------------------------
 
-    table = rig_benchmark(args.design, args.config, args.trials)
-    write_rig_benchmark(table, args.out)
-    print(table.to_string(index=False))
+def _statistics_args(p: argparse.ArgumentParser) -> None:
+    p.description = (
+        "Compute the statistics of a 'trials' artefact (sim or rig) against its design and write four "
+        "artefacts to OUT_DIR: positions.parquet (box-plot statistics of each disk's position per sample "
+        "time), outliers.parquet, trials.parquet (one row per trial) and spring.parquet (max and mean "
+        "|spring torque| per sample time). Uses only the encoder positions th1, th2.")
+    p.add_argument("--trials", required=True, help="a trials .parquet")
+    p.add_argument("--design", required=True, help="the design .parquet the batch ran (xf, tf, dt, nominal plant)")
+    p.add_argument("--rest-band", type=float, default=0.02,
+                   help="rad: a disk is at rest once it stays this close to its steady state; default %(default)g")
+    p.add_argument("--out-dir", required=True, help="output directory")
 
 
 def _statistics(args) -> None:
@@ -130,6 +380,18 @@ def _statistics(args) -> None:
           f"not at rest within the record: {not_at_rest(table) or 'none'}")
 
 
+# compare ----------------------------------------------------------------------------------------
+
+def _compare_args(p: argparse.ArgumentParser) -> None:
+    p.description = ("From the trial statistics of both variants, write the comparison (robust minus "
+                     "nonrobust, bootstrap 95 % CIs) and the paper-claims table.")
+    p.add_argument("--stats", nargs="+", required=True, help="trial statistics .parquet of each variant")
+    p.add_argument("--samples", type=int, default=10_000, help="bootstrap resamples (>= 100); default %(default)s")
+    p.add_argument("--seed", type=int, default=2010, help="seed of the bootstrap; default %(default)s")
+    p.add_argument("--out", required=True, help="output comparison .parquet")
+    p.add_argument("--paper", required=True, help="output paper-claims .parquet")
+
+
 def _compare(args) -> None:
     from .statistics import run_comparison
 
@@ -138,7 +400,17 @@ def _compare(args) -> None:
     print(f"paper claims holding: {int(paper['holds'].sum())} of {len(paper)}")
 
 
+# plot-extremes ----------------------------------------------------------------------------------
+
+def _plot_extremes_args(p: argparse.ArgumentParser) -> None:
+    p.description = "Plot, per variant and disk, the trials with the largest and smallest steady-state error."
+    p.add_argument("--trials", nargs="+", required=True, help="trials .parquet of each variant")
+    p.add_argument("--stats", nargs="+", required=True, help="their trial statistics .parquet")
+    p.add_argument("--out", required=True, help="output image (.png)")
+
+
 def _plot_extremes(args) -> None:
+    from . import artefacts
     from .figures import extreme_trials, save
 
     batches = [artefacts.read(path, "trials") for path in args.trials]
@@ -150,7 +422,17 @@ def _plot_extremes(args) -> None:
     save(extreme_trials(batches, stats), args.out)
 
 
+# plot-positions ---------------------------------------------------------------------------------
+
+def _plot_positions_args(p: argparse.ArgumentParser) -> None:
+    p.description = "Box plots of each disk's position across the trials over time, inset on the first 0.2 s."
+    p.add_argument("--positions", required=True, help="position statistics .parquet")
+    p.add_argument("--outliers", required=True, help="outliers .parquet of the same batch")
+    p.add_argument("--out", required=True, help="output image (.png)")
+
+
 def _plot_positions(args) -> None:
+    from . import artefacts
     from .figures import positions, save
 
     stats, outliers = artefacts.read(args.positions, "position_stats"), artefacts.read(args.outliers, "outliers")
@@ -159,16 +441,77 @@ def _plot_positions(args) -> None:
     save(positions(stats, outliers), args.out)
 
 
+# plot-spring ------------------------------------------------------------------------------------
+
+def _plot_spring_args(p: argparse.ArgumentParser) -> None:
+    p.description = "Max and mean |spring torque| across the trials over time, design tf marked."
+    p.add_argument("--spring", nargs="+", required=True, help="spring statistics .parquet of each variant")
+    p.add_argument("--out", required=True, help="output image (.png)")
+
+
 def _plot_spring(args) -> None:
+    from . import artefacts
     from .figures import save, spring_torque
 
     save(spring_torque([artefacts.read(path, "spring_stats") for path in args.spring]), args.out)
+
+
+# report -----------------------------------------------------------------------------------------
+
+def _report_args(p: argparse.ArgumentParser) -> None:
+    p.description = ("Write one self-contained HTML page (figures embedded) with the run's provenance, the "
+                     "designs' key numbers, the statistics, the paper-vs-this-run table and the figures.")
+    p.add_argument("--artefacts", nargs="+", required=True, help="every artefact of the run (.parquet)")
+    p.add_argument("--figures", nargs="+", required=True, help="the figures (.png)")
+    p.add_argument("--out", required=True, help="output .html")
 
 
 def _report(args) -> None:
     from .report import write_report
 
     write_report(args.artefacts, args.figures, args.out)
+
+
+# bench: one sub-benchmark each, named after what it measures ------------------------------------
+
+def _bench_args(p: argparse.ArgumentParser) -> None:
+    p.description = ("Benchmarks, each measured against a baseline in the same run and written as a markdown "
+                     "table (with a .csv copy beside it).")
+    _add_commands(p, BENCHMARKS, dest="benchmark", metavar="BENCHMARK", help="what to measure")
+
+
+def _bench_design_args(p: argparse.ArgumentParser) -> None:
+    from .bench.design import design_benchmark
+
+    p.description = ("Time the full min-time search of both variants, ours against the condensed LP with "
+                     "scipy linprog and plain bisection, and write a markdown table (and .csv).")
+    p.add_argument("--dt", type=float, nargs="+", default=_parameter_default(design_benchmark, "dts"),
+                   help="periods run by both, s; default %(default)s")
+    p.add_argument("--fine-dt", type=float, nargs="*", default=_parameter_default(design_benchmark, "fine_dts"),
+                   help="periods run by ours only, s; default %(default)s")
+    p.add_argument("--out", default="reports/benchmarks/design.md", help="output markdown file; default %(default)s")
+
+
+def _bench_design(args) -> None:
+    from .bench.design import design_benchmark, write_design_benchmark
+
+    table = design_benchmark(dts=tuple(args.dt), fine_dts=tuple(args.fine_dt))
+    write_design_benchmark(table, args.out)
+    print(table.to_string(index=False))
+
+
+def _bench_sim_args(p: argparse.ArgumentParser) -> None:
+    from .bench.sim import simulation_benchmark
+
+    p.description = ("Time a batch of trials (trial-spread model + batched exact simulator) of a design "
+                     "against the single-trial simulate() loop on a subset, and write a markdown table (and .csv).")
+    p.add_argument("--design", default="results/design/nonrobust.parquet",
+                   help="design .parquet whose profile is run; default %(default)s")
+    p.add_argument("--trials", type=int, default=_parameter_default(simulation_benchmark, "n_trials"),
+                   help="trials in the batch; default %(default)s")
+    p.add_argument("--baseline-trials", type=int, default=_parameter_default(simulation_benchmark, "n_baseline"),
+                   help="trials run one by one; default %(default)s")
+    p.add_argument("--out", default="reports/benchmarks/simulation.md", help="output markdown file; default %(default)s")
 
 
 def _bench_sim(args) -> None:
@@ -179,41 +522,34 @@ def _bench_sim(args) -> None:
     print(table.to_string(index=False))
 
 
-def _excite(args) -> None:
-    from .identification.excitation import write_excitation
+def _bench_rig_args(p: argparse.ArgumentParser) -> None:
+    from .bench.rig import rig_benchmark
 
-    paths = write_excitation(args.out)
-    print(f"{len(paths)} torque profiles in {args.out}")
-
-
-def _synth_logs(args) -> None:
-    from .identification.excitation import Imperfections, write_synthetic_logs
-    from .plant import TABLE1
-    from .plant_io import load_plant
-
-    truth = load_plant(args.plant) if args.plant else TABLE1
-    imp = Imperfections(ripple=args.ripple_amplitude, sectors=args.ripple_sectors, drift=args.friction_drift,
-                        offset=args.torque_offset, counts_per_rev=args.counts_per_rev)
-    if args.seed < 0:
-        raise Rest2restError(f"--seed: must be >= 0, got {args.seed}")
-    paths = write_synthetic_logs(args.out, truth, imp, args.seed)
-    print(f"{len(paths)} encoder logs in {args.out}")
+    p.description = ("Run TRIALS real-time trials of a design through `rest2rest rig-emulator` on a pty (its "
+                     "own process) with the config's trials.rig settings; write tick lateness, reply round trips, "
+                     "the RS-232 wire time they are compared with, and the emulator's cost per tick.")
+    p.add_argument("--design", required=True, help="a design .parquet")
+    p.add_argument("--config", default="config/config.yaml", help="workflow config; default %(default)s")
+    p.add_argument("--trials", type=int, default=_parameter_default(rig_benchmark, "trials"),
+                   help="trials to run; default %(default)s")
+    p.add_argument("--out", required=True, help="output .md (a .csv copy beside it)")
 
 
-def _identify(args) -> None:
-    from .identification.estimator import run_identify
+def _bench_rig(args) -> None:
+    from .bench.rig import rig_benchmark, write_rig_benchmark
 
-    result = run_identify(args.logs, args.counts_per_rev, args.out)
-    for name, value in result.estimate.items():
-        low, high = result.ci[name]
-        print(f"{name} = {value:.5g} (95 % CI {low:.5g} .. {high:.5g})")
+    table = rig_benchmark(args.design, args.config, args.trials)
+    write_rig_benchmark(table, args.out)
+    print(table.to_string(index=False))
 
 
-def _plot_identification(args) -> None:
-    from .figures import identification_residuals, save
-    from .identification.estimator import fit_residuals
-
-    save(identification_residuals(fit_residuals(args.plant, args.logs)), args.out)
+def _bench_identification_args(p: argparse.ArgumentParser) -> None:
+    p.description = ("Identify synthetic logs of random truths (+-30 % around Table 1) and write the errors "
+                     "and the coverage of the 95 % intervals as markdown (and .csv).")
+    p.add_argument("--truths", type=int, default=20, help="number of random truths; default %(default)s")
+    p.add_argument("--seed", type=int, default=2010, help="seed of the truths; default %(default)s")
+    p.add_argument("--out", default="reports/benchmarks/identification.md",
+                   help="output markdown file; default %(default)s")
 
 
 def _bench_identification(args) -> None:
@@ -224,250 +560,154 @@ def _bench_identification(args) -> None:
     print(study_summary(table).to_string(index=False))
 
 
-def _bench(args) -> None:
-    from .bench.design import design_benchmark, write_design_benchmark
+def _bench_startup_args(p: argparse.ArgumentParser) -> None:
+    from .bench.startup import startup_benchmark
 
-    table = design_benchmark(dts=tuple(args.dt), fine_dts=tuple(args.fine_dt))
-    write_design_benchmark(table, args.out)
+    p.description = ("Time the start-up of `python -m rest2rest --help`, `--version` and a small design run, "
+                     "each a fresh process, against the bare interpreter and an import of numpy and pandas "
+                     "in the same run; write the medians and their ratio to the bare interpreter.")
+    p.add_argument("--runs", type=int, default=_parameter_default(startup_benchmark, "runs"),
+                   help="timed runs of each command (after one untimed warm-up), the median reported; "
+                   "default %(default)s")
+    p.add_argument("--out", default="reports/benchmarks/startup.md", help="output markdown file; default %(default)s")
+
+
+def _bench_startup(args) -> None:
+    from .bench.startup import startup_benchmark, write_startup_benchmark
+
+    table = startup_benchmark(runs=args.runs)
+    write_startup_benchmark(table, args.out)
     print(table.to_string(index=False))
 
 
-def _parser() -> argparse.ArgumentParser:
+# the command table ------------------------------------------------------------------------------
+
+class Command:
+    """A subcommand: its name, the one-line help of the command list, the function that declares its
+    options on its parser, and its handler (None for a group of subcommands such as bench)."""
+
+    __slots__ = ("name", "help", "arguments", "run")
+
+    def __init__(self, name: str, help: str, arguments, run=None) -> None:
+        self.name, self.help, self.arguments, self.run = name, help, arguments, run
+
+
+# In pipeline order; `rest2rest --help` lists them so.
+COMMANDS = (
+    Command("plant", "write a plant-parameter artefact from given values", _plant_args, _plant),
+    Command("excite", "write the identification torque profiles (data/README.md)", _excite_args, _excite),
+    Command("synth-logs", "simulate encoder logs of the excitation profiles (seeded)", _synth_logs_args, _synth_logs),
+    Command("identify", "identify J1, J2, k, fc, fs, beta from encoder logs", _identify_args, _identify),
+    Command("plot-identification", "figure of the identification's fit residuals",
+            _plot_identification_args, _plot_identification),
+    Command("design", "minimum-time LP design of one variant", _design_args, _design),
+    Command("plot-profiles", "figure of the LP input profiles (paper Fig. 4)", _plot_profiles_args, _plot_profiles),
+    Command("inspect", "print kind, schema version, provenance and scalar metadata", _inspect_args, _inspect),
+    Command("simulate", "one exact stick-slip simulation of a design profile", _simulate_args, _simulate),
+    Command("trials", "a batch of trials of one design (sim: the trial-spread model; rig: the test bed)",
+            _trials_args, _trials),
+    Command("rig-emulator", "serve an emulated motion controller and rig on a pty or TCP port",
+            _rig_emulator_args, _rig_emulator),
+    Command("statistics", "statistics of one trial batch (box stats, per trial, spring torque)",
+            _statistics_args, _statistics),
+    Command("compare", "robust vs nonrobust with bootstrap CIs, and the paper's claims", _compare_args, _compare),
+    Command("plot-extremes", "figure of the extreme trials of each disk (paper Figs. 5-6)",
+            _plot_extremes_args, _plot_extremes),
+    Command("plot-positions", "box plots of each disk's position over time (paper Figs. 7-8)",
+            _plot_positions_args, _plot_positions),
+    Command("plot-spring", "max and mean spring torque over time (paper Figs. 9-10)", _plot_spring_args, _plot_spring),
+    Command("report", "the run's report: one self-contained HTML page", _report_args, _report),
+    Command("bench", "benchmarks: design, sim, rig, identification, startup", _bench_args),
+)
+
+BENCHMARKS = (
+    Command("design", "the min-time LP search against the paper's dense baseline", _bench_design_args, _bench_design),
+    Command("sim", "the batched simulator's trial throughput", _bench_sim_args, _bench_sim),
+    Command("rig", "the rig loop's timing through the emulator on a pty", _bench_rig_args, _bench_rig),
+    Command("identification", "accuracy and interval coverage of the identification",
+            _bench_identification_args, _bench_identification),
+    Command("startup", "the CLI's start-up time against the bare interpreter", _bench_startup_args, _bench_startup),
+)
+
+
+class _LazyParser(argparse.ArgumentParser):
+    """A subcommand's parser whose options are declared only when it parses (or on declare()), so a
+    command's argument function, and what it imports, runs only when that command is chosen."""
+
+    def __init__(self, *args, command: Command | None = None, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self._command = command
+
+    def declare(self) -> None:
+        """Declare the command's options (once); a leaf command also records its handler and prog."""
+        command, self._command = self._command, None
+        if command is None:
+            return
+        command.arguments(self)
+        if command.run is not None:
+            self.set_defaults(run=command.run, prog=self.prog)
+
+    def parse_known_args(self, args=None, namespace=None):
+        self.declare()
+        return super().parse_known_args(args, namespace)
+
+
+def _add_commands(parser: argparse.ArgumentParser, table, dest: str, metavar: str, help: str) -> None:
+    """One lazily built subparser of `parser` per Command of `table`, in table order."""
+    sub = parser.add_subparsers(dest=dest, required=True, metavar=metavar, help=help, parser_class=_LazyParser)
+    for command in table:
+        sub.add_parser(command.name, help=command.help, command=command)
+
+
+class _Version(argparse.Action):
+    """--version: print the installed package's version and exit (importlib.metadata read only then)."""
+
+    def __init__(self, option_strings, dest=argparse.SUPPRESS, default=argparse.SUPPRESS, help=None) -> None:
+        super().__init__(option_strings, dest=dest, default=default, nargs=0, help=help)
+
+    def __call__(self, parser, namespace, values, option_string=None) -> None:
+        from importlib.metadata import version
+
+        print(f"{parser.prog} {version('rest2rest')}")
+        parser.exit()
+
+
+def build_parser(complete: bool = False) -> argparse.ArgumentParser:
+    """The rest2rest parser; its subcommands' options are declared when parsed, or all now if complete."""
     parser = argparse.ArgumentParser(
         prog="rest2rest",
         description="Rest-to-rest motion of a two-mass torsional oscillator with friction: "
         "LP pulse designs and their artefacts. SI units throughout (rad, s, N m).",
     )
-    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-
-    p = sub.add_parser("plant", help="write a plant-parameter artefact from given values",
-                       description="Write a 'plant' artefact (one row per parameter) from nominal values.")
-    for name, unit in (("J1", "kg m^2"), ("J2", "kg m^2"), ("k", "N m/rad"), ("fc", "N m"), ("fs", "N m"),
-                       ("beta", "N m s/rad")):
-        p.add_argument(f"--{name}", type=float, required=True, help=f"{name} ({unit})")
-    p.add_argument("--out", required=True, help="output .parquet")
-    p.set_defaults(run=_plant)
-
-    p = sub.add_parser("design", help="minimum-time LP design of one variant",
-                       description="Find the smallest N at period dt for which the LP of method.md is "
-                       "feasible, pick the profile by the secondary objective, and write a 'design' artefact.")
-    p.add_argument("--plant", required=True, help="PLANT.yaml (keys J1, J2, k, fc, fs, beta; SI) or a plant .parquet")
-    p.add_argument("--variant", required=True, choices=("nonrobust", "robust"))
-    p.add_argument("--dt", type=float, required=True, help="sample (hold) period, s")
-    p.add_argument("--umax", type=float, required=True, help="largest motor torque Umax, N m (must exceed fs + epsilon)")
-    p.add_argument("--xf", type=float, required=True, help="target rotation, rad")
-    p.add_argument("--epsilon", type=float, default=1e-3,
-                   help="margin of breakaway u(1) >= fs + eps (N m) and no reversal w1 >= eps (rad/s); default 1e-3")
-    p.add_argument("--objective", choices=("velocity_margin", "spring_torque"), default="velocity_margin",
-                   help="secondary objective at the minimal N: maximise min w1, or minimise max |k (th1 - th2)|")
-    p.add_argument("--max-tf", type=float, default=5.0, help="horizon cap, s: no feasible design up to it is an error")
-    p.add_argument("--out", required=True, help="output .parquet")
-    p.set_defaults(run=_design)
-
-    p = sub.add_parser("inspect", help="print kind, schema version, provenance and scalar metadata",
-                       description="Print kind, schema version, provenance and scalar metadata of any rest2rest artefact.")
-    p.add_argument("file", help="an artefact .parquet")
-    p.set_defaults(run=_inspect)
-
-    p = sub.add_parser("plot-profiles", help="figure of the LP input profiles (paper Fig. 4)",
-                       description="Plot the input profiles of design artefacts, one panel each.")
-    p.add_argument("--designs", nargs="+", required=True, help="design .parquet artefacts")
-    p.add_argument("--out", required=True, help="output image (.png)")
-    p.set_defaults(run=_plot_profiles)
-
-    p = sub.add_parser("bench", help="benchmark the min-time LP search against the paper's dense baseline",
-                       description="Time the full min-time search of both variants, ours against the condensed "
-                       "LP with scipy linprog and plain bisection, and write a markdown table (and .csv).")
-    p.add_argument("--dt", type=float, nargs="+", default=[0.005, 0.001, 0.0005], help="periods run by both, s")
-    p.add_argument("--fine-dt", type=float, nargs="*", default=[0.0001], help="periods run by ours only, s")
-    p.add_argument("--out", default="reports/benchmarks/design.md", help="output markdown file")
-    p.set_defaults(run=_bench)
-
-    p = sub.add_parser("simulate", help="one exact stick-slip simulation of a design profile",
-                       description="Simulate a design's input profile on a plant (no noise, from rest) with the "
-                       "exact event-driven simulator, through a settle window, and write a 'simulation' artefact.")
-    p.add_argument("--plant", required=True, help="PLANT.yaml (keys J1, J2, k, fc, fs, beta; SI) or a plant .parquet")
-    p.add_argument("--profile", required=True, help="a design .parquet (its u and dt are used)")
-    p.add_argument("--settle", type=float, required=True, help="seconds simulated after the profile ends (>= 0)")
-    p.add_argument("--out", required=True, help="output .parquet")
-    p.set_defaults(run=_simulate)
-
-    from .trials.spread import Spread
-
-    d = Spread()
-    p = sub.add_parser("trials", help="a batch of trials of one design (sim: the trial-spread model; rig: the test bed)",
-                       description="Run COUNT trials of a design profile and write a 'trials' artefact, one row per "
-                       "(trial, sample). With --backend sim each trial runs on its own drawn 'true' plant, friction "
-                       "ripple and sample clock, and positions are quantised as the encoders report them. "
-                       "Defaults of the spread options are those of config/config.yaml. With --backend rig the "
-                       "trials run on the test bed over the serial port of --rig port=URL; every finished trial is "
-                       "journalled under --journal, a fault ends the run with the motor off, and the next run "
-                       "resumes at the failed trial. The artefact is written once all COUNT trials are done.")
-    p.add_argument("--backend", required=True, choices=("sim", "rig"), help="sim: the simulator; rig: the test bed")
-    p.add_argument("--plant", required=True, help="the model plant the design used: PLANT.yaml or a plant .parquet")
-    p.add_argument("--profile", required=True, help="a design .parquet")
-    p.add_argument("--count", type=int, required=True, help="number of trials (>= 1)")
-    p.add_argument("--seed", type=int, help="seed of the spread draws (>= 0); sim only, required there")
-    p.add_argument("--settle", type=float, default=1.0, help="seconds after the profile ends; default 1")
-    p.add_argument("--model-error", nargs="*", default=[], metavar="NAME=STD",
-                   help="relative std of true J1, J2, k, fc, fs, beta about the model; default "
-                   + " ".join(f"{k}={v:g}" for k, v in d.model_error.items()))
-    p.add_argument("--friction-drift", type=float, default=d.friction_drift,
-                   help=f"relative change of fc, fs from first to last trial; default {d.friction_drift:g}")
-    p.add_argument("--ripple-amplitude", type=float, default=d.ripple_amplitude,
-                   help=f"relative once-per-revolution friction ripple; default {d.ripple_amplitude:g}")
-    p.add_argument("--ripple-sectors", type=int, default=d.ripple_sectors,
-                   help=f"constant-friction sectors per revolution; default {d.ripple_sectors}")
-    p.add_argument("--encoder-counts", type=int, default=d.encoder_counts,
-                   help=f"encoder counts per revolution; default {d.encoder_counts}")
-    p.add_argument("--clock-scale", type=float, default=d.clock_scale,
-                   help=f"relative std of the true sample period; default {d.clock_scale:g}")
-    p.add_argument("--clock-jitter", type=float, default=d.clock_jitter,
-                   help=f"std of each hold edge's latency, s; default {d.clock_jitter:g}")
-    p.add_argument("--rig", nargs="*", default=[], metavar="KEY=VALUE",
-                   help="rig only: link and limits, the keys of config trials.rig with torque's flattened "
-                   "(port, baud, node, timeout, reply_latency, status_every, late_tolerance, max_late_ticks, max_speed, "
-                   "between, kt, units_per_amp, max_current, home_current, velocity, pwm_limit) and counts_per_rev; "
-                   "port is required")
-    p.add_argument("--journal", help="rig only: directory of the per-trial journal and raw encoder logs "
-                   "(results/trials/rig/raw in the workflow)")
-    p.add_argument("--out", required=True, help="output .parquet")
-    p.set_defaults(run=_trials)
-
-    p = sub.add_parser("rig-emulator", help="serve an emulated motion controller and rig on a pty or TCP port",
-                       description="Emulate the MicroMo MVP 2001 controller and the two-disk rig behind it, backed by "
-                       "the exact simulator with the trial-spread model of the config, so the rig backend can run "
-                       "without hardware. Prints the device path (pty) or socket:// URL to use as trials.rig.port.")
-    from .trials.emulator import add_arguments
-
-    add_arguments(p)
-    p.set_defaults(run=_rig_emulator)
-
-    p = sub.add_parser("bench-rig", help="benchmark the rig loop's timing through the emulator on a pty",
-                       description="Run TRIALS real-time trials of a design through `rest2rest rig-emulator` on a "
-                       "pty (its own process) with the config's trials.rig settings; write tick lateness, reply "
-                       "round trips, the RS-232 wire time they are compared with, and the emulator's cost per tick.")
-    p.add_argument("--design", required=True, help="a design .parquet")
-    p.add_argument("--config", default="config/config.yaml", help="workflow config; default config/config.yaml")
-    p.add_argument("--trials", type=int, default=5, help="trials to run; default 5")
-    p.add_argument("--out", required=True, help="output .md (a .csv copy beside it)")
-    p.set_defaults(run=_bench_rig)
-
-    p = sub.add_parser("statistics", help="statistics of one trial batch (box stats, per trial, spring torque)",
-                       description="Compute the statistics of a 'trials' artefact (sim or rig) against its design and "
-                       "write four artefacts to OUT_DIR: positions.parquet (box-plot statistics of each disk's position "
-                       "per sample time), outliers.parquet, trials.parquet (one row per trial) and spring.parquet "
-                       "(max and mean |spring torque| per sample time). Uses only the encoder positions th1, th2.")
-    p.add_argument("--trials", required=True, help="a trials .parquet")
-    p.add_argument("--design", required=True, help="the design .parquet the batch ran (xf, tf, dt, nominal plant)")
-    p.add_argument("--rest-band", type=float, default=0.02,
-                   help="rad: a disk is at rest once it stays this close to its steady state; default 0.02")
-    p.add_argument("--out-dir", required=True, help="output directory")
-    p.set_defaults(run=_statistics)
-
-    p = sub.add_parser("compare", help="robust vs nonrobust with bootstrap CIs, and the paper's claims",
-                       description="From the trial statistics of both variants, write the comparison (robust minus "
-                       "nonrobust, bootstrap 95 %% CIs) and the paper-claims table.")
-    p.add_argument("--stats", nargs="+", required=True, help="trial statistics .parquet of each variant")
-    p.add_argument("--samples", type=int, default=10_000, help="bootstrap resamples (>= 100); default 10000")
-    p.add_argument("--seed", type=int, default=2010, help="seed of the bootstrap; default 2010")
-    p.add_argument("--out", required=True, help="output comparison .parquet")
-    p.add_argument("--paper", required=True, help="output paper-claims .parquet")
-    p.set_defaults(run=_compare)
-
-    p = sub.add_parser("plot-extremes", help="figure of the extreme trials of each disk (paper Figs. 5-6)",
-                       description="Plot, per variant and disk, the trials with the largest and smallest steady-state error.")
-    p.add_argument("--trials", nargs="+", required=True, help="trials .parquet of each variant")
-    p.add_argument("--stats", nargs="+", required=True, help="their trial statistics .parquet")
-    p.add_argument("--out", required=True, help="output image (.png)")
-    p.set_defaults(run=_plot_extremes)
-
-    p = sub.add_parser("plot-positions", help="box plots of each disk's position over time (paper Figs. 7-8)",
-                       description="Box plots of each disk's position across the trials over time, inset on the first 0.2 s.")
-    p.add_argument("--positions", required=True, help="position statistics .parquet")
-    p.add_argument("--outliers", required=True, help="outliers .parquet of the same batch")
-    p.add_argument("--out", required=True, help="output image (.png)")
-    p.set_defaults(run=_plot_positions)
-
-    p = sub.add_parser("plot-spring", help="max and mean spring torque over time (paper Figs. 9-10)",
-                       description="Max and mean |spring torque| across the trials over time, design tf marked.")
-    p.add_argument("--spring", nargs="+", required=True, help="spring statistics .parquet of each variant")
-    p.add_argument("--out", required=True, help="output image (.png)")
-    p.set_defaults(run=_plot_spring)
-
-    p = sub.add_parser("report", help="the run's report: one self-contained HTML page",
-                       description="Write one self-contained HTML page (figures embedded) with the run's provenance, "
-                       "the designs' key numbers, the statistics, the paper-vs-this-run table and the figures.")
-    p.add_argument("--artefacts", nargs="+", required=True, help="every artefact of the run (.parquet)")
-    p.add_argument("--figures", nargs="+", required=True, help="the figures (.png)")
-    p.add_argument("--out", required=True, help="output .html")
-    p.set_defaults(run=_report)
-
-    p = sub.add_parser("excite", help="write the identification torque profiles (data/README.md)",
-                       description="Write the torque profiles an operator runs on the rig to identify it, one CSV "
-                       "(time_s, torque_Nm; hold each value for one sample of 5 ms) per profile.")
-    p.add_argument("--out", required=True, help="output directory")
-    p.set_defaults(run=_excite)
-
-    p = sub.add_parser("synth-logs", help="simulate encoder logs of the excitation profiles (seeded)",
-                       description="Run every excitation profile on the exact simulator with a true plant and rig "
-                       "imperfections (friction ripple and drift, torque offset, quantised and wrapping encoder "
-                       "counters) and write the encoder logs, one CSV per profile (data/README.md).")
-    p.add_argument("--out", required=True, help="output directory")
-    p.add_argument("--plant", help="true plant: PLANT.yaml or a plant .parquet; default Table 1 with beta 0.001")
-    p.add_argument("--seed", type=int, default=2010, help="seed of the ripple phases and counter starts; default 2010")
-    p.add_argument("--ripple-amplitude", type=float, default=0.01, help="relative friction ripple; default 0.01")
-    p.add_argument("--ripple-sectors", type=int, default=16, help="ripple sectors per revolution; default 16")
-    p.add_argument("--friction-drift", type=float, default=-0.02,
-                   help="relative change of fc, fs over the session; default -0.02")
-    p.add_argument("--torque-offset", type=float, default=0.004, help="torque offset u0 of the amplifier, N m; default 0.004")
-    p.add_argument("--counts-per-rev", type=int, default=8192, help="encoder counts per revolution; default 8192")
-    p.set_defaults(run=_synth_logs)
-
-    p = sub.add_parser("identify", help="identify J1, J2, k, fc, fs, beta from encoder logs",
-                       description="Validate the encoder logs and estimate J1, J2, k, fc, fs and beta with standard "
-                       "errors and 95 %% intervals (output error through the exact simulator, fs from breakaway); "
-                       "write a 'plant' artefact that design and trials accept as --plant.")
-    p.add_argument("--logs", nargs="+", required=True, help="log files and/or directories of *.csv logs")
-    p.add_argument("--counts-per-rev", type=int, default=8192, help="encoder counts per revolution; default 8192")
-    p.add_argument("--out", required=True, help="output .parquet")
-    p.set_defaults(run=_identify)
-
-    p = sub.add_parser("plot-identification", help="figure of the identification's fit residuals",
-                       description="Simulate every log on the identified plant and plot the encoder residuals (counts).")
-    p.add_argument("--plant", required=True, help="the identified plant .parquet")
-    p.add_argument("--logs", nargs="+", required=True, help="the logs it was identified from (files or directories)")
-    p.add_argument("--out", required=True, help="output image (.png)")
-    p.set_defaults(run=_plot_identification)
-
-    p = sub.add_parser("bench-identification", help="accuracy and interval coverage of the identification",
-                       description="Identify synthetic logs of random truths (+-30 %% around Table 1) and write the "
-                       "errors and the coverage of the 95 %% intervals as markdown (and .csv).")
-    p.add_argument("--truths", type=int, default=20, help="number of random truths; default 20")
-    p.add_argument("--seed", type=int, default=2010, help="seed of the truths; default 2010")
-    p.add_argument("--out", default="reports/benchmarks/identification.md", help="output markdown file")
-    p.set_defaults(run=_bench_identification)
-
-    p = sub.add_parser("bench-sim", help="benchmark the batched simulator's trial throughput",
-                       description="Time a batch of trials (trial-spread model + batched exact simulator) of a "
-                       "design against the single-trial simulate() loop on a subset, and write a markdown table "
-                       "(and .csv).")
-    p.add_argument("--design", default="results/design/nonrobust.parquet", help="design .parquet whose profile is run")
-    p.add_argument("--trials", type=int, default=10_000, help="trials in the batch; default 10000")
-    p.add_argument("--baseline-trials", type=int, default=200, help="trials run one by one; default 200")
-    p.add_argument("--out", default="reports/benchmarks/simulation.md", help="output markdown file")
-    p.set_defaults(run=_bench_sim)
+    parser.add_argument("--version", action=_Version, help="print the version of rest2rest and exit")
+    _add_commands(parser, COMMANDS, dest="command", metavar="COMMAND", help="the pipeline stage to run")
+    if complete:
+        _declare_all(parser)
     return parser
 
 
+def _declare_all(parser: argparse.ArgumentParser) -> None:
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for sub in action.choices.values():
+                sub.declare()
+                _declare_all(sub)
+
+
 def main(argv: list[str] | None = None) -> int:
+    """Run one command; a Rest2restError or Ctrl-C ends it with one line on stderr (exit 2 or 130)."""
     signal.signal(signal.SIGPIPE, signal.SIG_DFL)  # `rest2rest inspect F | head` ends quietly
-    args = _parser().parse_args(argv)
+    prog = "rest2rest"
     try:
+        args = build_parser().parse_args(argv)
+        prog = args.prog
         args.run(args)
     except Rest2restError as exc:
-        print(f"rest2rest {args.command}: error: {exc}", file=sys.stderr)
+        print(f"{prog}: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print(f"{prog}: interrupted", file=sys.stderr)
+        return 130
     return 0
 
 

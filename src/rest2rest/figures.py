@@ -157,9 +157,9 @@ def identification_residuals(residuals: dict):
     (counts) of disk 1 and disk 2 against t (s)."""
     with plt.rc_context(STYLE):
         fig, axes = plt.subplots(len(residuals), 1, figsize=(8.0, 1.6 * len(residuals)), sharex=True, squeeze=False)
-        for ax, (name, (t, r1, r2)) in zip(axes[:, 0], residuals.items()):
-            ax.plot(t, r1, lw=0.8, label="disk 1")
-            ax.plot(t, r2, lw=0.8, label="disk 2")
+        for ax, (name, r) in zip(axes[:, 0], residuals.items()):
+            ax.plot(r.t, r.th1, lw=0.8, label="disk 1")
+            ax.plot(r.t, r.th2, lw=0.8, label="disk 2")
             ax.set_title(name, loc="left", fontsize=9)
             ax.set_ylabel("counts")
         axes[0, 0].legend(loc="upper right", ncol=2, fontsize=8)

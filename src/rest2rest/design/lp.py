@@ -392,7 +392,8 @@ def design(plant: Plant, spec: DesignSpec) -> Design:
     u = np.clip(np.asarray(h.getSolution().col_value)[: N * w : w] + plant.fc, 0.0, spec.umax)
     states = simulate_design_model(Ad, Bd, u, plant.fc)
     objective_value = float(h.getInfo().objective_function_value)
-    return Design(spec, plant, u, states, status, objective_value, trail, solves)
+    return Design(spec=spec, plant=plant, u=u, states=states, status=status, objective_value=objective_value,
+                  trail=trail, lp_solves=solves)
 
 
 def min_samples(plant: Plant, spec: DesignSpec) -> tuple[int, tuple[tuple[int, bool], ...], int]:

@@ -36,7 +36,7 @@ class DesignSpec:
     dt: float
     umax: float
     xf: float
-    epsilon: float
+    epsilon: float = 1e-3
     objective: str = "velocity_margin"
     max_tf: float = 5.0
 

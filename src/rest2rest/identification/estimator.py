@@ -49,6 +49,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 import pandas as pd
@@ -127,7 +128,48 @@ def _residuals(log: Log, values: list[dict], rad: float) -> np.ndarray:
     return np.hstack([(th1 - log.th1) / rad, (th2 - log.th2) / rad])
 
 
-def breakaway_fs(log: Log, values: dict) -> tuple[float, float]:
+class Breakaway(NamedTuple):
+    """fs (N m) found from one breakaway log, and the width (N m) of the interval it lies in."""
+
+    fs: float
+    width: float
+
+
+class FsEstimate(NamedTuple):
+    """fs (N m) over the breakaway logs, its standard error (N m) and each log's fs (N m)."""
+
+    fs: float
+    std_error: float
+    per_log: list
+
+
+class LogFit(NamedTuple):
+    """The output-error fit of one pulse log: the parameter values (fc the mean over the halves),
+    the covariance of SHARED, the Coulomb friction of each half (N m), scipy's least-squares result."""
+
+    values: dict
+    covariance: np.ndarray
+    fc_halves: np.ndarray
+    result: optimize.OptimizeResult
+
+
+class FrictionTrend(NamedTuple):
+    """The relative friction drift per log of the session, its variance, the session's mean index."""
+
+    slope: float
+    slope_var: float
+    mean_index: float
+
+
+class Residuals(NamedTuple):
+    """A log's fit residuals: t (s) and simulated minus measured th1, th2 (counts)."""
+
+    t: np.ndarray
+    th1: np.ndarray
+    th2: np.ndarray
+
+
+def breakaway_fs(log: Log, values: dict) -> Breakaway:
     """fs (N m) from one breakaway log, and the width (N m) of its interval (step 2)."""
     m = first_move(log.th1)
     s = np.sign(log.u[m - 1])
@@ -140,16 +182,16 @@ def breakaway_fs(log: Log, values: dict) -> tuple[float, float]:
     th1, th2 = _simulate(log, trials, n)
     sse = np.sum((th1 - log.th1[:n]) ** 2 + (th2 - log.th2[:n]) ** 2, axis=1)
     j = candidates[int(np.argmin(sse))]
-    return float(0.5 * (level[j - 1] + level[j])), float(level[j] - level[j - 1])
+    return Breakaway(fs=float(0.5 * (level[j - 1] + level[j])), width=float(level[j] - level[j - 1]))
 
 
-def _fs_estimate(breakaways: list[Log], values: dict) -> tuple[float, float, list[float]]:
-    """fs (N m), its standard error and the single breakaways."""
+def _fs_estimate(breakaways: list[Log], values: dict) -> FsEstimate:
+    """fs (N m) over the breakaway logs, from the scatter of the single breakaways and their steps."""
     found = [breakaway_fs(log, values) for log in breakaways]
-    fs = np.array([f for f, _ in found])
-    step2 = np.mean([w**2 for _, w in found]) / 12.0  # uniform within the breakaway interval
+    fs = np.array([b.fs for b in found])
+    step2 = np.mean([b.width**2 for b in found]) / 12.0  # uniform within the breakaway interval
     scatter = fs.var(ddof=1) / fs.size if fs.size > 1 else 0.0
-    return float(fs.mean()), float(math.sqrt(scatter + step2 / fs.size)), fs.tolist()
+    return FsEstimate(fs=float(fs.mean()), std_error=float(math.sqrt(scatter + step2 / fs.size)), per_log=fs.tolist())
 
 
 def halves(log: Log) -> list[Log]:
@@ -167,7 +209,7 @@ def halves(log: Log) -> list[Log]:
             Log(name=f"{log.name}:bwd", dt=log.dt, u=log.u[m:], th1=log.th1[m:], th2=log.th2[m:], x0=x0)]
 
 
-def output_error(logs: list[Log], start: dict, rad: float):
+def output_error(logs: list[Log], start: dict, rad: float) -> LogFit:
     """Least-squares refinement through the simulator (step 3): values, covariance of SHARED, per-log fc.
 
     The brake's friction differs between logs (pad wear, the warp under the angles a log covers),
@@ -220,7 +262,8 @@ def output_error(logs: list[Log], start: dict, rad: float):
     cov = _cluster_covariance(J, r, [log.u.size for log in logs]) * np.outer(scale, scale)
     shared = dict(zip(SHARED, fit.x[: len(SHARED)] * scale[: len(SHARED)]))
     fcs = fit.x[len(SHARED):] * scale[len(SHARED):]
-    return {**start, **shared, "fc": float(fcs.mean())}, cov[: len(SHARED), : len(SHARED)], fcs, fit
+    return LogFit(values={**start, **shared, "fc": float(fcs.mean())}, covariance=cov[: len(SHARED), : len(SHARED)],
+                  fc_halves=fcs, result=fit)
 
 
 def _cluster_covariance(J: np.ndarray, r: np.ndarray, lengths: list[int]) -> np.ndarray:
@@ -265,21 +308,23 @@ def identify(logs: list[Log], counts_per_rev: int) -> Identification:
         raise Rest2restError(f"identification: the logs have different sample periods {sorted(dts)} s")
     rad = rad_per_count(counts_per_rev)
     start = equation_error(pulses)
-    start["fs"] = _fs_estimate(breakaways, start)[0]
+    start["fs"] = _fs_estimate(breakaways, start).fs
     fits = [output_error(halves(log), start, rad) for log in pulses]
-    per_log = {p: np.array([f[0][p] for f in fits]) for p in (*SHARED, "fc")}
+    per_log = {p: np.array([f.values[p] for f in fits]) for p in (*SHARED, "fc")}
     values = {**start, **{p: float(np.median(v)) for p, v in per_log.items()}}
-    nfev = sum(f[3].nfev for f in fits)
+    nfev = sum(f.result.nfev for f in fits)
     # fc: the mean over the pulse logs whose fit did not go astray (cost within ASTRAY_COST x the median)
-    cost = np.array([f[3].cost for f in fits])
+    cost = np.array([f.result.cost for f in fits])
     good = cost <= ASTRAY_COST * np.median(cost)
     values["fc"] = float(per_log["fc"][good].mean())
-    fs, fs_se, fs_values = _fs_estimate(breakaways, values)
-    d, d_var, s_mean = friction_trend([log.name for log in pulses], per_log["fc"], good,
-                                      [log.name for log in breakaways], np.array(fs_values))
+    fs_found = _fs_estimate(breakaways, values)
+    fs_se = fs_found.std_error
+    trend = friction_trend([log.name for log in pulses], per_log["fc"], good,
+                           [log.name for log in breakaways], np.array(fs_found.per_log))
+    d, d_var, s_mean = trend.slope, trend.slope_var, trend.mean_index
     sp, sb = (np.array([session_index(log.name) or 0.0 for log in group]) for group in (pulses, breakaways))
     fc_l = per_log["fc"][good] * np.exp(d * (s_mean - sp[good]))  # each log's fc moved to the session mean
-    fs_b = np.array(fs_values) * np.exp(d * (s_mean - sb))
+    fs_b = np.array(fs_found.per_log) * np.exp(d * (s_mean - sb))
     values["fc"], values["fs"] = float(fc_l.mean()), float(fs_b.mean())
     fs_values = fs_b.tolist()
     fs_se = math.sqrt(fs_se**2 + (values["fs"] * (s_mean - sb.mean()))**2 * d_var)
@@ -292,20 +337,21 @@ def identify(logs: list[Log], counts_per_rev: int) -> Identification:
             se["fc"] = float(math.sqrt(fc_l.var(ddof=1) / Lg + (values["fc"] * (s_mean - sp[good].mean()))**2 * d_var))
             q["fc"] = stats.t.ppf(0.975, Lg - 1)
     else:  # one log: the cluster sandwich of its fit
-        cov = fits[0][1]
+        cov, halves_fc = fits[0].covariance, fits[0].fc_halves
         se = {p: float(math.sqrt(cov[i, i])) for i, p in enumerate(SHARED)}
-        se["fc"] = float(fits[0][2].std(ddof=1) / math.sqrt(fits[0][2].size))
+        se["fc"] = float(halves_fc.std(ddof=1) / math.sqrt(halves_fc.size))
         q = {p: Z95 for p in per_log}
     se["fs"] = fs_se
     q["fs"] = stats.t.ppf(0.975, len(fs_values) - 1) if len(fs_values) > 1 else Z95
     ci = {p: (values[p] - q[p] * se[p], values[p] + q[p] * se[p]) for p in (*PARAMETERS, "u0")}
     Plant(**{p: values[p] for p in PARAMETERS})  # refuses a non-physical result (fs < fc, ...)
     rms = {log.name: float(np.sqrt(np.mean(_residuals(log, [values], rad) ** 2))) for log in pulses}
-    return Identification({p: float(values[p]) for p in (*PARAMETERS, "u0")}, se, ci,
-                          dict(zip([log.name for log in breakaways], fs_values)), rms, int(nfev))
+    return Identification(estimate={p: float(values[p]) for p in (*PARAMETERS, "u0")}, std_error=se, ci=ci,
+                          breakaways=dict(zip([log.name for log in breakaways], fs_values)), rms_counts=rms,
+                          iterations=int(nfev))
 
 
-def friction_trend(pulse_names, fc_logs, good, breakaway_names, fs_logs) -> tuple[float, float, float]:
+def friction_trend(pulse_names, fc_logs, good, breakaway_names, fs_logs) -> FrictionTrend:
     """The relative friction drift per log of the session, its variance and the session's mean index.
 
     The brake's friction drifts over a session (pad temperature, wear) and fc, fs are one brake, so
@@ -316,19 +362,19 @@ def friction_trend(pulse_names, fc_logs, good, breakaway_names, fs_logs) -> tupl
     names = [n for n, g in zip(pulse_names, good) if g] + list(breakaway_names)
     idx = [session_index(n) for n in names]
     if any(i is None for i in [session_index(n) for n in (*pulse_names, *breakaway_names)]) or len(names) < 4:
-        return 0.0, 0.0, 0.0
+        return FrictionTrend(slope=0.0, slope_var=0.0, mean_index=0.0)
     npulse = int(np.sum(good))
     X = np.column_stack([np.r_[np.ones(npulse), np.zeros(len(fs_logs))], np.r_[np.zeros(npulse), np.ones(len(fs_logs))],
                          np.array(idx)])
     y = np.log(np.r_[np.asarray(fc_logs)[good], fs_logs])
     if np.linalg.matrix_rank(X) < 3:
-        return 0.0, 0.0, 0.0
+        return FrictionTrend(slope=0.0, slope_var=0.0, mean_index=0.0)
     theta, *_ = np.linalg.lstsq(X, y, rcond=None)
     dof = y.size - 3
     s2 = float(np.sum((y - X @ theta) ** 2) / dof) if dof > 0 else 0.0
     d_var = float(s2 * np.linalg.inv(X.T @ X)[2, 2])
     s_mean = float(np.mean([session_index(n) for n in (*pulse_names, *breakaway_names)]))
-    return float(theta[2]), d_var, s_mean
+    return FrictionTrend(slope=float(theta[2]), slope_var=d_var, mean_index=s_mean)
 
 
 def identification_frame(result: Identification) -> pd.DataFrame:
@@ -361,7 +407,7 @@ def run_identify(log_paths, counts_per_rev: int, out) -> Identification:
     return result
 
 
-def fit_residuals(plant_path, log_paths) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+def fit_residuals(plant_path, log_paths) -> dict[str, Residuals]:
     """Per pulse log: t (s) and the residuals of th1, th2 (counts) of the identified plant's simulation
     (a breakaway log is fitted only near its breakaway, so it is left out)."""
     art = artefacts.read(plant_path, "plant")
@@ -376,5 +422,5 @@ def fit_residuals(plant_path, log_paths) -> dict[str, tuple[np.ndarray, np.ndarr
         if log.breakaway:
             continue
         r = _residuals(log, [values], rad)[0]
-        out[log.name] = (np.arange(log.u.size) * log.dt, r[: log.u.size], r[log.u.size:])
+        out[log.name] = Residuals(t=np.arange(log.u.size) * log.dt, th1=r[: log.u.size], th2=r[log.u.size:])
     return out

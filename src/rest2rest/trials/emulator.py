@@ -128,7 +128,7 @@ def parse_fault(text: str) -> Fault:
     except ValueError:
         raise Rest2restError(f"fault {text!r}: value {value!r} is not a number") from None
     try:
-        return Fault(kind, int(trial), int(tick), number)
+        return Fault(kind=kind, trial=int(trial), tick=int(tick), value=number)
     except Rest2restError as exc:
         raise Rest2restError(f"fault {text!r}: {exc}") from None
 

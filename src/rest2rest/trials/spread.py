@@ -160,4 +160,5 @@ def draw(nominal: Plant, spread: Spread, count: int, seed: int, dt: float, n_ste
     intervals = None
     if spread.clock_scale > 0 or spread.clock_jitter > 0:
         intervals = dt * (1.0 + scale[:, None]) + np.diff(latency, axis=1)
-    return Draw(plants, ripples, intervals, friction_factor, phase, scale)
+    return Draw(plants=plants, ripples=ripples, intervals=intervals, friction_factor=friction_factor,
+                ripple_phase=phase, clock_scale=scale)
