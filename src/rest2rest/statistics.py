@@ -4,7 +4,7 @@ Works on any 'trials' artefact, simulated or from the rig: every figure is compu
 columns a rig batch also has, `trial, t, u, th1, th2` (encoder positions, rad, on the nominal
 tick grid t = j dt, s).  Velocities come from the encoder positions by central differences,
 w(t_j) = (th(t_{j+1}) - th(t_{j-1})) / (2 dt) (one-sided at the ends), so their resolution is
-one count / (2 dt): 0.077 rad/s at 8192 counts/rev and dt = 5 ms.  Where a batch also holds the
+one count / (2 dt): 0.077 rad/s at the rig's resolution (encoder.COUNTS_PER_REV) and dt = 5 ms.  Where a batch also holds the
 true states (the sim backend: `w1`, `energy`), the same figures from the true states are added
 as `*_true` columns, as a check of the encoder-derived ones; they are NaN for a rig batch.
 

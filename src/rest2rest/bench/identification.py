@@ -81,10 +81,12 @@ def write_study(table: pd.DataFrame, out) -> None:
     out = Path(out)
     summary = study_summary(table)
     n = table["truth"].nunique()
+    imp = Imperfections()
     text = ("# Identification accuracy on random truths\n\n"
-            f"`rest2rest bench-identification`: {n} truths, every parameter uniform within +-30 % of Table 1; "
-            "synthetic logs of the excitation protocol (data/README.md) with 8192 counts/rev quantisation, "
-            "counter wrap, 1 % friction ripple over 16 sectors, -2 % friction drift over the session, beta, "
+            f"`rest2rest bench identification`: {n} truths, every parameter uniform within +-30 % of Table 1; "
+            f"synthetic logs of the excitation protocol (data/README.md) with {imp.counts_per_rev} counts/rev "
+            f"quantisation, counter wrap, {100 * imp.ripple:g} % friction ripple over {imp.sectors} sectors, "
+            f"{100 * imp.drift:g} % friction drift over the session, beta, "
             "and a torque offset uniform in +-0.01 N m. Errors are estimate minus truth in % of the truth; "
             "coverage is the share of truths inside the stated 95 % interval.\n\n"
             + _verdict(summary, n) + "\n\n"

@@ -1,0 +1,99 @@
+"""The package's architecture: no import cycle, and each shared fact defined in one place."""
+
+from __future__ import annotations
+
+import ast
+import re
+from pathlib import Path
+
+import yaml
+
+from rest2rest.plant import TABLE1
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGE = ROOT / "src" / "rest2rest"
+
+
+def _module(path: Path) -> str:
+    parts = path.relative_to(PACKAGE.parent).with_suffix("").parts
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def _imports(path: Path, modules: set[str]) -> set[str]:
+    """The package modules `path` imports anywhere (top level or inside functions)."""
+    name = _module(path)
+    package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            targets = [alias.name for alias in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            base = package
+            for _ in range(node.level - 1):
+                base = base.rpartition(".")[0]
+            stem = f"{base}.{node.module}" if node.level and node.module else (node.module if not node.level else base)
+            # `from . import x` imports the submodule x when there is one
+            targets = [f"{stem}.{a.name}" if f"{stem}.{a.name}" in modules else stem for a in node.names]
+        else:
+            continue
+        found |= {t for t in targets if t in modules and t != name}
+    return found
+
+
+def import_graph() -> dict[str, set[str]]:
+    paths = sorted(PACKAGE.rglob("*.py"))
+    modules = {_module(p) for p in paths}
+    return {_module(p): _imports(p, modules) for p in paths}
+
+
+def test_the_graph_reader_sees_relative_and_nested_imports():
+    graph = import_graph()
+    assert "rest2rest.trials.batch" in graph["rest2rest.trials.rig"]  # from .batch import ...
+    assert "rest2rest.artefacts" in graph["rest2rest.trials.rig"]  # from .. import artefacts
+    assert "rest2rest.design.lp" in graph["rest2rest.cli"]  # inside a handler
+
+
+def test_no_import_cycle_in_the_package():
+    graph = import_graph()
+    state: dict[str, int] = {}  # 1: on the current path, 2: done
+
+    def visit(node: str, path: list[str]) -> None:
+        state[node] = 1
+        for nxt in sorted(graph[node]):
+            if state.get(nxt) == 1:
+                cycle = path[path.index(nxt):] + [nxt] if nxt in path else [node, nxt]
+                raise AssertionError("import cycle: " + " -> ".join(cycle))
+            if nxt not in state:
+                visit(nxt, path + [nxt])
+        state[node] = 2
+
+    for module in sorted(graph):
+        if module not in state:
+            visit(module, [module])
+
+
+def _source_lines(pattern: str) -> list[str]:
+    rx = re.compile(pattern)
+    return [f"{p.relative_to(PACKAGE)}:{i}" for p in sorted(PACKAGE.rglob("*.py"))
+            for i, line in enumerate(p.read_text().splitlines(), 1) if rx.search(line.split("#")[0])]
+
+
+def test_the_encoder_resolution_and_the_variants_are_written_once():
+    assert _source_lines(r"\b8192\b") == ["encoder.py:12"]
+    assert _source_lines(r"""["']nonrobust["'],\s*["']robust["']""") == ["design/spec.py:" + str(_line_of_variants())]
+
+
+def _line_of_variants() -> int:
+    lines = (PACKAGE / "design" / "spec.py").read_text().splitlines()
+    return next(i for i, line in enumerate(lines, 1) if line.startswith("VARIANTS = "))
+
+
+def test_table1_is_defined_once_and_the_shipped_config_uses_it():
+    assert _source_lines(r"0\.00214") == ["plant.py:" + str(_line_of("plant.py", "TABLE1 = "))]
+    config = yaml.safe_load((ROOT / "config" / "config.yaml").read_text())
+    assert config["plant"] == TABLE1.as_dict()
+
+
+def _line_of(name: str, start: str) -> int:
+    lines = (PACKAGE / name).read_text().splitlines()
+    return next(i for i, line in enumerate(lines, 1) if line.startswith(start))
