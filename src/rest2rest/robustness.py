@@ -1,0 +1,247 @@
+"""The sensitivity stage: how each design degrades as the true plant departs from the model.
+
+For a design made on the model plant P, the true plant is P with one parameter p scaled by
+(1 + e), e on a uniform grid over [-span, +span] (a curve), or two parameters on the same grid
+(a map).  Scaling fc scales fs with it (fs/fc kept); scaling fs alone below fc is refused.  Every
+grid point is one trial of the exact stick-slip simulator, all points of a design in one batch,
+from rest, the design's profile then u = 0 through the settle window.  From the true states:
+
+- th1_final_err_pct: 100 (th1(end) - xf) / xf, disk 1 at the end of the record;
+- th2_final_err_pct: the same for disk 2's mean over the record's last ringing period
+  2 pi sqrt(J2/k) (it rings about the stuck disk 1);
+- residual_vibration_energy (J): E = 1/2 J1 w1^2 + 1/2 J2 w2^2 + 1/2 k (th1 - th2)^2 at the end,
+  when disk 1 has stopped for good, else NaN.  Disk 1 stuck with the motor off has stopped for
+  good when sqrt(2 k E) <= fs: the spring torque can never again exceed fs, as E cannot grow;
+- residual_energy_tf (J): E at the design's tf (the paper's measure);
+- time_to_rest (s): when disk 1 stuck for the last time, NaN if it has not stopped for good;
+- stick_events: how often disk 1 went from sliding to stuck at the samples up to tf;
+- reverses: disk 1 slid backwards at any sample (w1 < 0).
+
+The insensitivity of a design to p is the widest interval of e containing 0 on the grid over
+which |th1_final_err_pct| <= the position tolerance (% of xf) and the residual vibration energy
+<= the energy tolerance (J): the designer's figure of merit beside tf.  An interval that reaches
+the edge of the grid may extend further (flagged).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from . import artefacts
+from .errors import Rest2restError
+from .plant import PARAMETERS, Plant
+from .plant_io import load_plant
+from .simulation import simulate_batch
+from .statistics import ringing_period
+from .trials.batch import read_profile
+
+CURVE_COLUMNS = ("design", "parameter", "rel_error", "th1_final_err_pct", "th2_final_err_pct",
+                 "residual_vibration_energy", "residual_energy_tf", "time_to_rest", "stick_events", "reverses")
+MAP_COLUMNS = ("design", "parameter_x", "rel_error_x", "parameter_y", "rel_error_y", *CURVE_COLUMNS[3:])
+INSENSITIVITY_COLUMNS = ("design", "parameter", "N", "tf", "width_low", "width_high", "low_at_edge", "high_at_edge")
+
+
+@dataclass(frozen=True)
+class Grid:
+    """The relative-error grid: `points` (odd, >= 3, so that e = 0 is on it) values over
+    [-span, +span], 0 < span < 1; the parameters varied (a subset of PARAMETERS)."""
+
+    parameters: tuple[str, ...]
+    span: float = 0.3
+    points: int = 61
+
+    def __post_init__(self) -> None:
+        unknown = [p for p in self.parameters if p not in PARAMETERS]
+        if not self.parameters or unknown:
+            raise Rest2restError(f"parameters: expected names among {', '.join(PARAMETERS)}, got "
+                                 f"{', '.join(unknown) or 'none'}")
+        if len(set(self.parameters)) != len(self.parameters):
+            raise Rest2restError(f"parameters: a parameter named twice in {', '.join(self.parameters)}")
+        if isinstance(self.span, bool) or not isinstance(self.span, (int, float)) or not 0 < self.span < 1:
+            raise Rest2restError(f"span: must be a number in (0, 1), got {self.span!r}")
+        if isinstance(self.points, bool) or not isinstance(self.points, int) or self.points < 3 or self.points % 2 == 0:
+            raise Rest2restError(f"points: must be an odd integer >= 3 (the grid holds e = 0), got {self.points!r}")
+
+    @property
+    def rel_errors(self) -> np.ndarray:
+        return np.linspace(-self.span, self.span, self.points)
+
+
+@dataclass(frozen=True)
+class Tolerance:
+    """The insensitivity tolerances: final position error of disk 1, % of xf; residual vibration energy, J."""
+
+    position_pct: float = 5.0
+    energy: float = 1e-3
+
+    def __post_init__(self) -> None:
+        for name in ("position_pct", "energy"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 < value < math.inf:
+                raise Rest2restError(f"tolerance.{name}: must be a finite number > 0, got {value!r}")
+
+
+def scaled_plants(model: Plant, factors: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """Plant parameter arrays (T,) with each named parameter times its factors (T,); fs scales with fc.
+
+    A point where fs would fall below fc (fs scaled alone) is refused, naming it."""
+    size = np.broadcast_shapes(*(np.shape(f) for f in factors.values()))
+    plants = {p: np.full(size, getattr(model, p), dtype=float) for p in PARAMETERS}
+    for name, factor in factors.items():
+        plants[name] = plants[name] * factor
+        if name == "fc":
+            plants["fs"] = plants["fs"] * factor
+    bad = np.flatnonzero(plants["fs"] < plants["fc"])
+    if bad.size:
+        raise Rest2restError(f"grid: at {', '.join(f'{p} x {np.broadcast_to(f, size)[bad[0]]:g}' for p, f in factors.items())} "
+                             f"fs = {plants['fs'][bad[0]]:.4g} N m falls below fc = {plants['fc'][bad[0]]:.4g} N m")
+    return plants
+
+
+def outcome(out: dict, plants: dict[str, np.ndarray], xf: float, N: int, dt: float) -> dict[str, np.ndarray]:
+    """The figures of the module docstring from simulate_batch output (T, n), one value per trial."""
+    t, th1, th2, w1, mode, E = out["t"], out["th1"], out["th2"], out["w1"], out["mode"], out["E"]
+    period = np.array([ringing_period({"J2": J2, "k": k}) for J2, k in zip(plants["J2"], plants["k"])])
+    in_last = t[None, :] >= t[-1] - period[:, None] - 1e-12
+    th2_mean = (th2 * in_last).sum(axis=1) / in_last.sum(axis=1)
+    stopped = (mode[:, -1] == 0) & (np.sqrt(2.0 * plants["k"] * E[:, -1]) <= plants["fs"])
+    moving = mode != 0
+    # last index at which disk 1 slid; it stuck for good at the next sample
+    last_slide = np.where(moving.any(axis=1), moving.shape[1] - 1 - np.argmax(moving[:, ::-1], axis=1), -1)
+    rest = t[np.minimum(last_slide + 1, t.size - 1)]
+    sticks = (moving[:, :-1] & ~moving[:, 1:])[:, : N - 1]  # stuck at a sample before tf
+    return {
+        "th1_final_err_pct": 100.0 * (th1[:, -1] - xf) / xf,
+        "th2_final_err_pct": 100.0 * (th2_mean - xf) / xf,
+        "residual_vibration_energy": np.where(stopped, E[:, -1], np.nan),
+        "residual_energy_tf": E[:, N],
+        "time_to_rest": np.where(stopped, rest, np.nan),
+        "stick_events": sticks.sum(axis=1).astype(np.int32),
+        "reverses": (w1 < 0).any(axis=1) | (mode < 0).any(axis=1),
+    }
+
+
+def insensitivity(curves: pd.DataFrame, tol: Tolerance) -> pd.DataFrame:
+    """Per (design, parameter): the widest grid interval [width_low, width_high] of e containing 0
+    within both tolerances (NaN if e = 0 itself is outside them), and whether it reaches the grid's edge."""
+    rows = []
+    for (design, parameter), g in curves.groupby(["design", "parameter"], sort=False):
+        g = g.sort_values("rel_error")
+        e = g["rel_error"].to_numpy()
+        ok = ((g["th1_final_err_pct"].abs() <= tol.position_pct)
+              & (g["residual_vibration_energy"] <= tol.energy)).to_numpy()  # NaN energy: not ok
+        i0 = int(np.argmin(np.abs(e)))
+        lo = hi = i0
+        while lo > 0 and ok[lo - 1]:
+            lo -= 1
+        while hi < e.size - 1 and ok[hi + 1]:
+            hi += 1
+        found = bool(ok[i0])
+        rows.append({"design": design, "parameter": parameter,
+                     "width_low": float(e[lo]) if found else math.nan, "width_high": float(e[hi]) if found else math.nan,
+                     "low_at_edge": found and lo == 0, "high_at_edge": found and hi == e.size - 1})
+    return pd.DataFrame(rows)
+
+
+# --------------------------------------------------------------------------- the stage
+
+
+@dataclass(frozen=True)
+class _Design:
+    name: str
+    path: Path
+    u: np.ndarray
+    meta: dict
+
+
+def _designs(model: Plant, paths) -> list[_Design]:
+    """The designs, refused unless all were made on `model` at one dt, with distinct variants."""
+    designs = []
+    for path in map(Path, paths):
+        u, meta = read_profile(path)
+        if meta.get("plant") != model.as_dict():
+            raise Rest2restError(f"{path}: made on another plant than the one given ({meta.get('plant')})")
+        designs.append(_Design(name=str(meta.get("variant")), path=path, u=u, meta=meta))
+    if len({d.meta["dt"] for d in designs}) > 1:
+        raise Rest2restError("designs: of different dt " + ", ".join(f"{d.path}: {d.meta['dt']} s" for d in designs))
+    names = [d.name for d in designs]
+    if len(set(names)) != len(names):
+        raise Rest2restError(f"designs: two of variant {sorted(n for n in names if names.count(n) > 1)[0]}")
+    return designs
+
+
+def _simulate(d: _Design, plants: dict, settle: float) -> dict[str, np.ndarray]:
+    dt = d.meta["dt"]
+    out = simulate_batch(plants, d.u, dt, settle)
+    return outcome(out, plants, d.meta["xf"], d.meta["N"], dt)
+
+
+def _check_settle(settle, model: Plant, span: float) -> None:
+    shortest = ringing_period({"J2": model.J2 * (1 - span), "k": model.k * (1 + span)})
+    if isinstance(settle, bool) or not isinstance(settle, (int, float)) or not shortest <= settle <= 60:
+        raise Rest2restError(f"settle: must be a number of seconds in [{shortest:.3f}, 60] (one ringing period of "
+                             f"disk 2 on the grid at least), got {settle!r}")
+
+
+def curves(model: Plant, designs: list[_Design], grid: Grid, settle: float) -> pd.DataFrame:
+    """One row per (design, parameter, rel_error): the outcome on the plant with that one error."""
+    e = grid.rel_errors
+    frames = []
+    for d in designs:
+        stacked = {p: np.ones(e.size * len(grid.parameters)) for p in grid.parameters}
+        for i, p in enumerate(grid.parameters):
+            stacked[p][i * e.size:(i + 1) * e.size] = 1.0 + e
+        result = _simulate(d, scaled_plants(model, stacked), settle)
+        frames.append(pd.DataFrame({"design": d.name, "parameter": np.repeat(grid.parameters, e.size),
+                                    "rel_error": np.tile(e, len(grid.parameters)), **result}))
+    return pd.concat(frames, ignore_index=True)[list(CURVE_COLUMNS)]
+
+
+def surface(model: Plant, designs: list[_Design], grid: Grid, settle: float) -> pd.DataFrame:
+    """One row per (design, e_x, e_y): the outcome with both parameters of the grid in error."""
+    if len(grid.parameters) != 2:
+        raise Rest2restError(f"grid: a map needs two parameters, got {', '.join(grid.parameters)}")
+    px, py = grid.parameters
+    ex, ey = (a.ravel() for a in np.meshgrid(grid.rel_errors, grid.rel_errors, indexing="ij"))
+    frames = []
+    for d in designs:
+        result = _simulate(d, scaled_plants(model, {px: 1.0 + ex, py: 1.0 + ey}), settle)
+        frames.append(pd.DataFrame({"design": d.name, "parameter_x": px, "rel_error_x": ex,
+                                    "parameter_y": py, "rel_error_y": ey, **result}))
+    return pd.concat(frames, ignore_index=True)[list(MAP_COLUMNS)]
+
+
+def run_sensitivity(plant_path, design_paths, grid: Grid, settle: float, tol: Tolerance, out, map_out=None,
+                    map_grid: tuple[str, str] | None = None, insensitivity_out=None) -> pd.DataFrame:
+    """`rest2rest sensitivity`: the curves artefact (insensitivity in its metadata and, with
+    insensitivity_out, as its own table) and, with map_grid, the map artefact of that pair."""
+    model = load_plant(plant_path)
+    _check_settle(settle, model, grid.span)
+    designs = _designs(model, design_paths)
+    inputs = {f"design:{d.name}": d.path for d in designs} | {"plant": plant_path}
+    config = {"grid": asdict(grid), "settle": settle, "tolerance": asdict(tol)}
+    table = curves(model, designs, grid, settle)
+    widths = insensitivity(table, tol)
+    timing = {d.name: (d.meta["N"], d.meta["tf"]) for d in designs}
+    widths.insert(2, "N", [timing[n][0] for n in widths["design"]])
+    widths.insert(3, "tf", [timing[n][1] for n in widths["design"]])
+    widths = widths[list(INSENSITIVITY_COLUMNS)]
+    meta = {"model_plant": model.as_dict(), "xf": designs[0].meta["xf"], "dt": designs[0].meta["dt"],
+            "designs": {d.name: {"N": d.meta["N"], "tf": d.meta["tf"]} for d in designs}, **config,
+            "insensitivity": widths.to_dict(orient="records")}
+    prov = artefacts.provenance({"sensitivity": config}, inputs)
+    artefacts.write(out, "sensitivity_curves", table, meta, prov)
+    if insensitivity_out is not None:
+        artefacts.write(insensitivity_out, "insensitivity", widths, {k: meta[k] for k in meta if k != "insensitivity"},
+                        prov)
+    if map_grid is not None:
+        pair = Grid(parameters=tuple(map_grid), span=grid.span, points=grid.points)
+        config_map = {**config, "grid": asdict(pair)}
+        artefacts.write(map_out, "sensitivity_map", surface(model, designs, pair, settle), {**meta, **config_map},
+                        artefacts.provenance({"sensitivity": config_map}, inputs))
+    return widths
