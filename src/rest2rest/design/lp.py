@@ -31,7 +31,9 @@ from scipy.linalg import block_diag
 
 from ..errors import Rest2restError
 from ..plant import Plant, design_matrices, state_names, zoh
-from .spec import DesignSpec
+from ..simulation import simulate
+from .shaping import shaped_design
+from .spec import BASELINES, DesignSpec
 
 # At fine dt the search is guided by the minimal tf at GUIDE_FACTOR times dt, recursively,
 # down to about _GUIDE_SAMPLES samples (Table 1: 0.5 ms <- 2.5 ms <- 12.5 ms).
@@ -40,6 +42,8 @@ _GUIDE_SAMPLES = 40
 # A dip of w1 below -(REVERSAL_TOL + |w1(tf)|), rad/s, counts as disk 1 reversing; smaller
 # dips are the LP's round-off.
 REVERSAL_TOL = 1e-9
+# Output points per sample on which a baseline's w1 is searched for its minimum.
+BASELINE_SUBSTEPS = 20
 # Relative size below which a transformed LP coefficient is round-off of an exact zero.
 _ROUND_OFF = 1e-13
 # Largest total terminal violation (scaled states, rad) of a phase-1 LP counted as feasible.
@@ -80,7 +84,7 @@ class Design:
         names = state_names(self.spec.variant == "robust")
         final = dict(zip(names, self.states[-1]))
         xf = self.spec.xf
-        w1_min, t_min = min_w1_between_samples(self.plant, self.u, self.states, self.spec.dt)
+        w1_min, t_min = self._min_w1_between()
         figures: dict[str, float | bool] = {
             "terminal_position_residual": max(abs(final["th1"] - xf), abs(final["th2"] - xf)),
             "terminal_velocity_residual": max(abs(final["w1"]), abs(final["w2"])),
@@ -95,6 +99,15 @@ class Design:
         if self.spec.variant == "robust":
             figures["terminal_sensitivity_residual"] = max(abs(final["s2"]), abs(final["s2d"]))
         return figures
+
+    def _min_w1_between(self) -> tuple[float, float]:
+        """Minimum of w1 (rad/s) over the profile and when: in closed form on the LP's sliding model;
+        for a baseline, whose states are the exact simulator's, on its output BASELINE_SUBSTEPS per sample."""
+        if self.spec.variant not in BASELINES:
+            return min_w1_between_samples(self.plant, self.u, self.states, self.spec.dt)
+        sim = simulate(replace(self.plant, beta=0.0), self.u, self.spec.dt, 0.0, substeps=BASELINE_SUBSTEPS)
+        i = int(sim["w1"].to_numpy().argmin())
+        return float(sim["w1"].iloc[i]), float(sim["t"].iloc[i])
 
 
 def rigid_body_min_time(plant: Plant, umax: float, xf: float) -> float:
@@ -366,8 +379,13 @@ def _cap(spec: DesignSpec) -> int:
 
 
 def design(plant: Plant, spec: DesignSpec) -> Design:
-    """The minimum-time design of spec.variant at spec.dt, with the secondary objective."""
+    """The minimum-time design of spec.variant at spec.dt, with the secondary objective (a
+    baseline: its closed-form pulse, design/shaping.py)."""
     spec.check(plant)
+    if spec.variant in BASELINES:
+        u, states, tau = shaped_design(plant, spec)
+        return Design(spec=spec, plant=plant, u=u, states=states, status=f"closed form (pulse {tau:.6f} s)",
+                      objective_value=math.nan, trail=(), lp_solves=0)
 
     def objective_lp(n: int) -> tuple[str, highspy.Highs]:
         return _solve(sparse_lp(plant, spec, n, objective=True))

@@ -15,7 +15,10 @@ from ..errors import Rest2restError
 if TYPE_CHECKING:
     from ..plant import Plant
 
-VARIANTS = ("nonrobust", "robust")
+# The LP designs of the paper, and the baselines an engineer would try first (design/shaping.py).
+LP_VARIANTS = ("nonrobust", "robust")
+BASELINES = ("rigid", "zv", "zvd")
+VARIANTS = LP_VARIANTS + BASELINES
 # Secondary objectives among the feasible profiles at the minimal N.  Least total impulse
 # is not offered: momentum balance fixes sum(u) dt = N dt fc for every feasible profile.
 OBJECTIVES = ("velocity_margin", "spring_torque")
@@ -25,7 +28,8 @@ OBJECTIVES = ("velocity_margin", "spring_torque")
 class DesignSpec:
     """What to design.
 
-    variant: "nonrobust" or "robust" (zero terminal sensitivity to the stiffness k).
+    variant: one of VARIANTS: "nonrobust", "robust" (zero terminal sensitivity to the stiffness k),
+        or a baseline "rigid", "zv", "zvd" (design/shaping.py).
     dt: sample (hold) period, s.  umax: largest motor torque Umax, N m.  xf: target, rad.
     epsilon: margin eps of the breakaway (N m) and no-reversal (rad/s) constraints.
     objective: secondary objective at the minimal N (see OBJECTIVES).
