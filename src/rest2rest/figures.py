@@ -24,7 +24,7 @@ STYLE = {
     "font.size": 10,
     "legend.frameon": False,
 }
-COLOURS = {"nonrobust": "tab:blue", "robust": "tab:orange"}
+COLOURS = {"nonrobust": "tab:blue", "robust": "tab:orange", "rigid": "tab:gray", "zv": "tab:green", "zvd": "tab:purple"}
 BOX_STRIDE = 0.05  # s between the boxes of the main box-plot axes (every sample in the inset)
 INSET_SPAN = 0.2  # s: the inset shows the first 0.2 s, where the trials have not yet spread
 
@@ -137,6 +137,64 @@ def spring_torque(stats: list[Artefact]):
         ax.set_title(f"across {stats[0].meta['count']} trials of each design", loc="left")
         ax.legend(loc="upper right", fontsize=8)
         fig.tight_layout()
+    return fig
+
+
+def sensitivity_curves(curves: Artefact):
+    """How each design degrades with one model error: per parameter (columns), disk 1's final
+    error (% of xf) and the residual vibration energy (J, log scale; gaps where disk 1 had not
+    stopped for good) against the relative error e, one line per design, the tolerances shaded."""
+    f, m = curves.frame, curves.meta
+    parameters = list(dict.fromkeys(f["parameter"]))
+    tol = m["tolerance"]
+    with plt.rc_context(STYLE):
+        fig, axes = plt.subplots(2, len(parameters), figsize=(3.2 * len(parameters), 5.6), sharex=True,
+                                 sharey="row", squeeze=False)
+        for j, p in enumerate(parameters):
+            top, bottom = axes[0, j], axes[1, j]
+            top.axhspan(-tol["position_pct"], tol["position_pct"], color="0.9", lw=0)
+            bottom.axhspan(1e-12, tol["energy"], color="0.9", lw=0)
+            for design, g in f[f["parameter"] == p].groupby("design", sort=False):
+                colour = COLOURS.get(design, "k")
+                top.plot(100 * g["rel_error"], g["th1_final_err_pct"], color=colour, lw=1.2, label=design)
+                bottom.plot(100 * g["rel_error"], g["residual_vibration_energy"], color=colour, lw=1.2)
+            top.set_title(f"true {p} = model {p} x (1 + e)", loc="left", fontsize=9)
+            bottom.set_xlabel(f"e, error in {p} (%)")
+            bottom.set_yscale("log")
+        axes[0, 0].set_ylabel("disk 1 final error (% of xf)")
+        axes[1, 0].set_ylabel("residual vibration energy (J)")
+        axes[0, 0].set_ylim(-max(30.0, 3 * tol["position_pct"]), max(30.0, 3 * tol["position_pct"]))
+        axes[1, 0].set_ylim(1e-9, 1.0)
+        handles, labels = axes[0, 0].get_legend_handles_labels()
+        fig.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize=8)
+        fig.tight_layout(rect=(0, 0.05, 1, 1))
+    return fig
+
+
+def sensitivity_map(surface: Artefact):
+    """Disk 1's final error (% of xf) with two model errors at once, one panel per design:
+    contours, the tolerance band bold."""
+    f, m = surface.frame, surface.meta
+    designs = list(dict.fromkeys(f["design"]))
+    px, py = f["parameter_x"].iloc[0], f["parameter_y"].iloc[0]
+    tol = m["tolerance"]["position_pct"]
+    levels = np.arange(-30.0, 30.0 + 1e-9, 5.0)
+    with plt.rc_context(STYLE):
+        fig, axes = plt.subplots(1, len(designs), figsize=(4.4 * len(designs), 4.2), sharey=True, squeeze=False,
+                                 layout="constrained")
+        for ax, design in zip(axes[0], designs):
+            g = f[f["design"] == design]
+            n = int(round(np.sqrt(len(g))))
+            ex = 100 * g["rel_error_x"].to_numpy().reshape(n, n)
+            ey = 100 * g["rel_error_y"].to_numpy().reshape(n, n)
+            err = np.clip(g["th1_final_err_pct"].to_numpy().reshape(n, n), levels[0], levels[-1])
+            filled = ax.contourf(ex, ey, err, levels=levels, cmap="RdBu_r")
+            ax.contour(ex, ey, err, levels=[-tol, tol], colors="k", linewidths=1.4, linestyles="solid")
+            ax.set_title(design, loc="left")
+            ax.set_xlabel(f"error in {px} (%)")
+        axes[0, 0].set_ylabel(f"error in {py} (%)")
+        fig.colorbar(filled, ax=axes[0].tolist(), label="disk 1 final error (% of xf, clipped at +-30)")
+        fig.suptitle(f"Within +-{tol:g} % of xf between the bold lines", x=0.02, ha="left", fontsize=10)
     return fig
 
 

@@ -22,7 +22,7 @@ import numpy as np
 import pandas as pd
 
 from . import artefacts
-from .design.spec import VARIANTS
+from .design.spec import LP_VARIANTS, VARIANTS
 from .errors import Rest2restError
 
 DISKS = (1, 2)
@@ -272,7 +272,7 @@ def comparison_table(trials: dict[str, pd.DataFrame], samples: int, seed: int) -
     rows = []
     streams = np.random.SeedSequence(seed).spawn(len(COMPARED))
     for (name, column, stat, unit, what), stream in zip(COMPARED, streams):
-        a, b = (trials[v][column].to_numpy(dtype=float) for v in VARIANTS)
+        a, b = (trials[v][column].to_numpy(dtype=float) for v in LP_VARIANTS)
         rows.append({"quantity": name, "unit": unit, "definition": what,
                      **bootstrap_difference(a, b, stat, samples, stream)})
     return pd.DataFrame(rows)
@@ -373,7 +373,7 @@ def read_trial_stats(paths) -> dict[str, tuple[artefacts.Artefact, Path]]:
         if variant in found:
             raise Rest2restError(f"{path}: a second {variant} batch (first: {found[variant][1]})")
         found[variant] = (art, Path(path))
-    missing = [v for v in VARIANTS if v not in found]
+    missing = [v for v in LP_VARIANTS if v not in found]
     if missing:
         raise Rest2restError(f"the comparison needs both variants; no trial statistics of {', '.join(missing)} given")
     return found
@@ -386,12 +386,12 @@ def run_comparison(stats_paths, samples: int, seed: int, out_comparison, out_pap
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise Rest2restError(f"--seed: must be an integer >= 0, got {seed!r}")
     found = read_trial_stats(stats_paths)
-    trials = {v: found[v][0].frame for v in VARIANTS}
+    trials = {v: found[v][0].frame for v in LP_VARIANTS}
     comparison = comparison_table(trials, samples, seed)
-    paper = paper_table(trials, comparison, {v: found[v][0].meta for v in VARIANTS})
+    paper = paper_table(trials, comparison, {v: found[v][0].meta for v in LP_VARIANTS})
     config = {"statistics": {"bootstrap": {"samples": samples, "seed": seed}}}
-    prov = artefacts.provenance(config, {v: found[v][1] for v in VARIANTS})
-    meta = {"samples": samples, "seed": seed, "count": {v: len(trials[v]) for v in VARIANTS}}
+    prov = artefacts.provenance(config, {v: found[v][1] for v in LP_VARIANTS})
+    meta = {"samples": samples, "seed": seed, "count": {v: len(trials[v]) for v in LP_VARIANTS}}
     artefacts.write(out_comparison, "comparison", comparison, meta, prov)
     artefacts.write(out_paper, "paper_claims", paper, {**meta, "about_pp": ABOUT_PP}, prov)
     return comparison, paper
