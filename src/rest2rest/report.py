@@ -21,7 +21,7 @@ from .plant import TABLE1
 
 # Order of the stages on the page, with the heading each kind gets in the provenance table.
 KIND_ORDER = ("plant", "design", "trials", "position_stats", "outliers", "trial_stats", "spring_stats",
-              "comparison", "paper_claims")
+              "comparison", "paper_claims", "sensitivity_curves", "sensitivity_map", "insensitivity")
 DESIGN_FIGURES = ("N", "dt", "tf", "rigid_body_tf", "umax", "xf", "epsilon", "objective", "status",
                   "terminal_position_residual", "terminal_velocity_residual", "terminal_sensitivity_residual",
                   "min_w1_samples", "min_w1_between", "reverses_between_samples", "max_spring_torque", "lp_solves")
@@ -41,7 +41,17 @@ CAPTIONS = {
                  "inset: every sample of the first 0.2 s.",
     "spring_torque": "Figs. 9-10 equivalent: max (solid) and mean (dashed) |spring torque| k |th1 - th2| across "
                      "the trials, N m, each design's tf marked.",
+    "sensitivity_curves": "How each design degrades with one model error (exact simulator, from rest): disk 1's "
+                          "final error (% of xf) and the residual vibration energy (J) against the relative error "
+                          "of one parameter; the tolerances shaded.",
+    "sensitivity_map": "Disk 1's final error (% of xf) with two model errors at once; the tolerance band bold.",
 }
+# Why friction error moves the stop point (stated when this run finds fc dominant).
+WHY_FRICTION = ("With positive pulses only, friction alone brings the structure to rest: by momentum balance "
+                "the impulse of any profile is fc tf, and while both disks coast the stopping distance scales "
+                "with 1/fc, so an error in fc moves the stop point nearly in proportion. No design here "
+                "constrains that: the robust LP zeroes the terminal sensitivity to k only, and an fc error "
+                "also changes when disk 1 sticks, which the designs' sliding model does not see.")
 # Sets data-figures on <body> once every image has decoded: the headless-browser test reads it.
 CHECK_SCRIPT = """<script>
 window.addEventListener('load', function () {
@@ -194,6 +204,56 @@ def statistics_section(trial_stats: dict[str, artefacts.Artefact], positions: di
     return "".join(parts)
 
 
+def _slopes(curves: pd.DataFrame) -> pd.DataFrame:
+    """Per (design, parameter): the final-error slope at e = 0, % of xf per % of error (central
+    difference over the grid's neighbours of e = 0)."""
+    rows = []
+    for (design, parameter), g in curves.groupby(["design", "parameter"], sort=False):
+        g = g.sort_values("rel_error")
+        i = int(g["rel_error"].abs().to_numpy().argmin())
+        e, f = g["rel_error"].to_numpy(), g["th1_final_err_pct"].to_numpy()
+        rows.append({"design": design, "parameter": parameter,
+                     "slope": (f[i + 1] - f[i - 1]) / (100.0 * (e[i + 1] - e[i - 1]))})
+    return pd.DataFrame(rows)
+
+
+def robustness_section(curves: dict[str, artefacts.Artefact], widths: dict[str, artefacts.Artefact]) -> str:
+    """Each design's tf beside its insensitivity widths, and which parameter dominates the spread."""
+    if not widths:
+        return ""
+    w = widths["insensitivity"].frame
+    tol = widths["insensitivity"].meta["tolerance"]
+    tf = w.drop_duplicates("design").set_index("design")[["N", "tf"]]
+    table = tf.copy()
+    if "nonrobust" in tf.index:
+        table["time penalty over nonrobust (%)"] = 100.0 * (tf["tf"] / tf.loc["nonrobust", "tf"] - 1.0)
+    for row in w.itertuples(index=False):
+        table.loc[row.design, f"{row.parameter} (%)"] = (
+            "n/a" if row.width_low != row.width_low else
+            f"{100 * row.width_low:+.0f}{'<' if row.low_at_edge else ''} .. {100 * row.width_high:+.0f}"
+            f"{'>' if row.high_at_edge else ''}")
+    html = ("<h2>Robustness to model error</h2>"
+            f"<p>Insensitivity: the widest interval of relative error in one parameter, containing 0, over which "
+            f"disk 1's final error stays within {tol['position_pct']:g} % of xf and the residual vibration energy "
+            f"within {tol['energy']:g} J (exact simulator, from rest, the model plant with that one parameter in "
+            f"error; fs scales with fc). n/a: already outside the tolerances at zero error; &lt; or &gt;: the interval "
+            "reaches the grid's edge and may extend further.</p>"
+            + html_table(table.reset_index(names="design")))
+    if curves:
+        slopes = _slopes(curves["sensitivity_curves"].frame)
+        pivot = slopes.pivot(index="parameter", columns="design", values="slope")
+        ranked = pivot.abs().mean(axis=1).sort_values(ascending=False)
+        top, second = ranked.index[0], ranked.index[1] if len(ranked) > 1 else None
+        per = ", ".join(f"{pivot.loc[top, d]:+.2f} ({_e(d)})" for d in pivot.columns)
+        html += (f"<p><b>{_e(top)} dominates the spread in this run</b>: a 1 % error in {_e(top)} moves disk 1's "
+                 f"final position by {per} % of xf"
+                 + (f", against {ranked.iloc[1]:.2f} % (mean over the designs) for {_e(second)}, the next" if second else "")
+                 + f". {WHY_FRICTION if top == 'fc' else ''}</p>"
+                 "<p>Final-error slope at zero error, % of xf per % of parameter error:</p>"
+                 + html_table(pivot.reset_index()))
+    return html
+
+
 def figure_html(path: Path) -> str:
     data = base64.b64encode(path.read_bytes()).decode()
     caption = next((c for key, c in CAPTIONS.items() if path.stem.startswith(key)), path.stem)
@@ -222,6 +282,7 @@ def render(artefact_paths, figure_paths) -> str:
     body.append(design_section(_one(loaded, "design")))
     body.append(batch_section(_one(loaded, "trials")))
     body.append(statistics_section(_one(loaded, "trial_stats"), _one(loaded, "position_stats")))
+    body.append(robustness_section(_one(loaded, "sensitivity_curves"), _one(loaded, "insensitivity")))
     body.append("<h2>Figures</h2>" + "".join(figure_html(p) for p in figures))
     body.append(provenance_section(loaded))
     return ("<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>rest2rest report</title>"
