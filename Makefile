@@ -31,10 +31,11 @@ test: $(STAMP) chromium
 	PATH="$(CURDIR)/$(BIN):$$PATH" $(BIN)/pytest -q
 
 bench: $(STAMP)
-	PATH="$(CURDIR)/$(BIN):$$PATH" $(BIN)/rest2rest bench --out reports/benchmarks/design.md
+	PATH="$(CURDIR)/$(BIN):$$PATH" $(BIN)/rest2rest bench design --out reports/benchmarks/design.md
 	PATH="$(CURDIR)/$(BIN):$$PATH" $(BIN)/snakemake --cores 2 results/design/nonrobust.parquet
-	PATH="$(CURDIR)/$(BIN):$$PATH" $(BIN)/rest2rest bench-sim --design results/design/nonrobust.parquet --out reports/benchmarks/simulation.md
-	PATH="$(CURDIR)/$(BIN):$$PATH" $(BIN)/rest2rest bench-rig --design results/design/nonrobust.parquet --out reports/benchmarks/rig.md
+	PATH="$(CURDIR)/$(BIN):$$PATH" $(BIN)/rest2rest bench sim --design results/design/nonrobust.parquet --out reports/benchmarks/simulation.md
+	PATH="$(CURDIR)/$(BIN):$$PATH" $(BIN)/rest2rest bench rig --design results/design/nonrobust.parquet --out reports/benchmarks/rig.md
+	PATH="$(CURDIR)/$(BIN):$$PATH" $(BIN)/rest2rest bench startup --out reports/benchmarks/startup.md
 
 lint: $(STAMP)
 	PATH="$(CURDIR)/$(BIN):$$PATH" $(BIN)/snakemake --lint

@@ -1,15 +1,18 @@
 """The rest2rest command: artefacts it writes, what inspect shows, and every bad input."""
 
+import argparse
 import subprocess
 import sys
+from importlib.metadata import version
 from pathlib import Path
 
+import pandas as pd
 import pyarrow.parquet as pq
 import pytest
 import yaml
 
 from rest2rest import artefacts
-from rest2rest.cli import main
+from rest2rest.cli import build_parser, main
 
 DESIGN = ["--variant", "nonrobust", "--dt", "0.005", "--umax", "0.6", "--xf", "1"]
 
@@ -149,12 +152,142 @@ def test_errors_reach_the_shell_as_one_line_without_traceback(tmp_path):
     assert proc.stderr.startswith("rest2rest design: error:") and "bad.yaml" in proc.stderr
 
 
-@pytest.mark.parametrize("command", ["plant", "design", "inspect", "plot-profiles", "bench", "simulate", "trials",
-                                     "bench-sim", "statistics", "compare", "plot-extremes", "plot-positions",
-                                     "plot-spring", "report", "excite", "synth-logs", "identify",
-                                     "plot-identification", "bench-identification", "rig-emulator", "bench-rig"])
+COMMANDS = ["plant", "excite", "synth-logs", "identify", "plot-identification", "design", "plot-profiles", "inspect",
+            "simulate", "trials", "rig-emulator", "statistics", "compare", "plot-extremes", "plot-positions",
+            "plot-spring", "report", "bench"]
+BENCHMARKS = ["design", "sim", "rig", "identification", "startup"]
+
+
+@pytest.mark.parametrize("command", [*COMMANDS, *(f"bench {b}" for b in BENCHMARKS)])
 def test_every_subcommand_has_help(command, capsys):
     with pytest.raises(SystemExit) as exit_:
-        main([command, "--help"])
+        main([*command.split(), "--help"])
     assert exit_.value.code == 0
     assert "usage: rest2rest " + command in capsys.readouterr().out
+
+
+def _listed(help_text: str, names) -> list[str]:
+    """The names of `names` in the order their lines start a help text's command list."""
+    return [word for line in help_text.splitlines() if (word := line.strip().split(" ")[0]) in names]
+
+
+def test_help_lists_the_commands_in_pipeline_order(capsys):
+    with pytest.raises(SystemExit):
+        main(["--help"])
+    assert _listed(capsys.readouterr().out, COMMANDS) == COMMANDS
+    with pytest.raises(SystemExit):
+        main(["bench", "--help"])
+    assert _listed(capsys.readouterr().out, BENCHMARKS) == BENCHMARKS
+
+
+@pytest.mark.parametrize("old", ["bench-sim", "bench-rig", "bench-identification"])
+def test_the_old_benchmark_commands_are_gone(old, capsys):
+    with pytest.raises(SystemExit) as exit_:
+        main([old, "--help"])
+    assert exit_.value.code == 2 and "invalid choice" in capsys.readouterr().err
+
+
+def test_bench_needs_a_benchmark(capsys):
+    with pytest.raises(SystemExit) as exit_:
+        main(["bench"])
+    assert exit_.value.code == 2 and "BENCHMARK" in capsys.readouterr().err
+
+
+def _parsers(parser: argparse.ArgumentParser):
+    """parser and every subparser below it, each with its options declared."""
+    yield parser
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for sub in action.choices.values():
+                sub.declare()
+                yield from _parsers(sub)
+
+
+def test_every_option_of_every_command_has_help():
+    parsers = list(_parsers(build_parser()))
+    assert len(parsers) == 1 + len(COMMANDS) + len(BENCHMARKS)
+    missing = []
+    for parser in parsers:
+        for action in parser._actions:
+            if isinstance(action, argparse._SubParsersAction):
+                missing += [f"{parser.prog} {a.dest}" for a in action._choices_actions if not a.help]
+            if not isinstance(action, argparse._HelpAction) and action.help in (None, "", argparse.SUPPRESS):
+                missing.append(f"{parser.prog} {'/'.join(action.option_strings) or action.dest}")
+    assert missing == []
+
+
+def test_version_is_the_installed_package_version(capsys):
+    with pytest.raises(SystemExit) as exit_:
+        main(["--version"])
+    assert exit_.value.code == 0
+    assert capsys.readouterr().out == f"rest2rest {version('rest2rest')}\n"
+
+
+@pytest.mark.parametrize("option", ["--help", "--version"])
+def test_help_and_version_import_neither_numpy_nor_pandas(option):
+    code = (f"import sys\nfrom rest2rest.cli import main\ntry:\n    main([{option!r}])\nexcept SystemExit as e:\n"
+            "    assert e.code == 0, e.code\nprint(sorted({'numpy', 'pandas'} & set(sys.modules)))\n")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.splitlines()[-1] == "[]"
+
+
+def _defaults(*argv) -> argparse.Namespace:
+    return build_parser().parse_args([str(a) for a in argv])
+
+
+def test_defaults_are_those_of_the_dataclasses_they_fill():
+    from dataclasses import fields
+
+    from rest2rest.design.spec import DesignSpec
+    from rest2rest.encoder import COUNTS_PER_REV
+    from rest2rest.identification.excitation import Imperfections
+    from rest2rest.trials.batch import SETTLE
+    from rest2rest.trials.rig import RigSettings
+    from rest2rest.trials.spread import Spread
+
+    spec = {f.name: f.default for f in fields(DesignSpec)}
+    args = _defaults("design", "--plant", "p.yaml", *DESIGN, "--out", "d.parquet")
+    assert (args.epsilon, args.objective, args.max_tf) == (spec["epsilon"], spec["objective"], spec["max_tf"])
+    spread = Spread()
+    args = _defaults("trials", "--backend", "sim", "--plant", "p", "--profile", "d", "--count", 1, "--out", "o")
+    assert args.settle == SETTLE
+    assert (args.friction_drift, args.ripple_amplitude, args.ripple_sectors, args.encoder_counts, args.clock_scale,
+            args.clock_jitter) == (spread.friction_drift, spread.ripple_amplitude, spread.ripple_sectors,
+                                   spread.encoder_counts, spread.clock_scale, spread.clock_jitter)
+    imp = Imperfections()
+    args = _defaults("synth-logs", "--out", "logs")
+    assert (args.ripple_amplitude, args.ripple_sectors, args.friction_drift, args.torque_offset,
+            args.counts_per_rev) == (imp.ripple, imp.sectors, imp.drift, imp.offset, imp.counts_per_rev)
+    assert _defaults("identify", "--logs", "logs", "--out", "p.parquet").counts_per_rev == COUNTS_PER_REV
+    parser = dict((p.prog, p) for p in _parsers(build_parser()))["rest2rest trials"]
+    rig_help = next(a.help for a in parser._actions if a.dest == "rig")
+    for f in fields(RigSettings):
+        assert (f.name if f.name == "port" else f"{f.name} (default {f.default})") in rig_help
+
+
+def test_ctrl_c_is_one_line_and_exit_130(plant_yaml, tmp_path, capsys, monkeypatch):
+    import rest2rest.design.lp
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(rest2rest.design.lp, "design", interrupted)
+    assert run_cli("design", "--plant", plant_yaml, *DESIGN, "--out", tmp_path / "d.parquet") == 130
+    assert capsys.readouterr().err == "rest2rest design: interrupted\n"
+    assert not (tmp_path / "d.parquet").exists()
+
+
+def test_errors_of_a_benchmark_name_it(capsys):
+    assert main(["bench", "startup", "--runs", "0"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("rest2rest bench startup: error:") and err.count("\n") == 1
+
+
+def test_startup_benchmark_writes_its_tables(tmp_path, capsys):
+    out = tmp_path / "startup.md"
+    assert main(["bench", "startup", "--runs", "1", "--out", str(out)]) == 0
+    table = pd.read_csv(tmp_path / "startup.csv")
+    assert table["command"].tolist()[0] == "python -c pass" and table["x_bare"].iloc[0] == pytest.approx(1)
+    assert (table["median_ms"] > 0).all() and len(table) == 5
+    assert "python -m rest2rest --help" in out.read_text()

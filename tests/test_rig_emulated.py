@@ -244,7 +244,7 @@ def test_the_snakemake_rig_rule_runs_the_batch_through_the_emulator(files, tmp_p
 
 def test_the_rig_timing_benchmark_writes_its_tables(files, tmp_path):
     plant, design = files
-    code = main(["bench-rig", "--design", str(design), "--config", str(ROOT / "config/config.yaml"), "--trials", "1",
+    code = main(["bench", "rig", "--design", str(design), "--config", str(ROOT / "config/config.yaml"), "--trials", "1",
                  "--out", str(tmp_path / "rig.md")])
     assert code == 0
     table = pd.read_csv(tmp_path / "rig.csv")

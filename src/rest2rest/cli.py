@@ -82,8 +82,10 @@ def _synth_logs_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--plant", help="true plant: PLANT.yaml or a plant .parquet; default Table 1 with beta 0.001")
     p.add_argument("--seed", type=int, default=2010,
                    help="seed of the ripple phases and counter starts (>= 0); default %(default)s")
-    p.add_argument("--ripple-amplitude", type=float, default=d.ripple, help="relative friction ripple; default %(default)g")
-    p.add_argument("--ripple-sectors", type=int, default=d.sectors, help="ripple sectors per revolution; default %(default)s")
+    p.add_argument("--ripple-amplitude", type=float, default=d.ripple,
+                   help="relative friction ripple; default %(default)g")
+    p.add_argument("--ripple-sectors", type=int, default=d.sectors,
+                   help="ripple sectors per revolution; default %(default)s")
     p.add_argument("--friction-drift", type=float, default=d.drift,
                    help="relative change of fc, fs over the session; default %(default)g")
     p.add_argument("--torque-offset", type=float, default=d.offset,
@@ -157,7 +159,8 @@ def _design_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--variant", required=True, choices=VARIANTS,
                    help="robust: zero terminal sensitivity to the stiffness k; nonrobust: without")
     p.add_argument("--dt", type=float, required=True, help="sample (hold) period, s")
-    p.add_argument("--umax", type=float, required=True, help="largest motor torque Umax, N m (must exceed fs + epsilon)")
+    p.add_argument("--umax", type=float, required=True,
+                   help="largest motor torque Umax, N m (must exceed fs + epsilon)")
     p.add_argument("--xf", type=float, required=True, help="target rotation, rad")
     p.add_argument("--epsilon", type=float, default=d["epsilon"],
                    help="margin of breakaway u(1) >= fs + eps (N m) and no reversal w1 >= eps (rad/s); "
@@ -485,10 +488,11 @@ def _bench_design_args(p: argparse.ArgumentParser) -> None:
 
     p.description = ("Time the full min-time search of both variants, ours against the condensed LP with "
                      "scipy linprog and plain bisection, and write a markdown table (and .csv).")
-    p.add_argument("--dt", type=float, nargs="+", default=_parameter_default(design_benchmark, "dts"),
-                   help="periods run by both, s; default %(default)s")
-    p.add_argument("--fine-dt", type=float, nargs="*", default=_parameter_default(design_benchmark, "fine_dts"),
-                   help="periods run by ours only, s; default %(default)s")
+    dts, fine_dts = (_parameter_default(design_benchmark, name) for name in ("dts", "fine_dts"))
+    p.add_argument("--dt", type=float, nargs="+", default=list(dts),
+                   help=f"periods run by both, s; default {' '.join(map(str, dts))}")
+    p.add_argument("--fine-dt", type=float, nargs="*", default=list(fine_dts),
+                   help=f"periods run by ours only, s; default {' '.join(map(str, fine_dts)) or 'none'}")
     p.add_argument("--out", default="reports/benchmarks/design.md", help="output markdown file; default %(default)s")
 
 
@@ -511,7 +515,8 @@ def _bench_sim_args(p: argparse.ArgumentParser) -> None:
                    help="trials in the batch; default %(default)s")
     p.add_argument("--baseline-trials", type=int, default=_parameter_default(simulation_benchmark, "n_baseline"),
                    help="trials run one by one; default %(default)s")
-    p.add_argument("--out", default="reports/benchmarks/simulation.md", help="output markdown file; default %(default)s")
+    p.add_argument("--out", default="reports/benchmarks/simulation.md",
+                   help="output markdown file; default %(default)s")
 
 
 def _bench_sim(args) -> None:

@@ -68,9 +68,9 @@ def startup_benchmark(runs: int = 7) -> pd.DataFrame:
 def write_startup_benchmark(table: pd.DataFrame, out: str | Path) -> None:
     runs = int(table["runs"].iloc[0])
     write_benchmark(table, out, "CLI start-up benchmark",
-                    f"Each command runs as a fresh process of the same interpreter (`python` below is "
-                    f"`{Path(sys.executable).name}`), timed from its start to its exit (wall time, "
-                    f"subprocess.run); median, min and max of {runs} runs after one untimed warm-up, the "
+                    "Each command runs as a fresh process of the interpreter running the benchmark (`python` "
+                    "below), timed from its start to its exit (wall time, subprocess.run); median, min and max "
+                    f"of {runs} run(s) after one untimed warm-up, the "
                     "commands interleaved run by run.  Baseline, measured in the same run: the bare interpreter "
                     f"`{BARE}`; x_bare = median / its median.  `import numpy, pandas` is what `--help` and "
                     "`--version` must not pay; the design run (Table 1 plant, umax 0.6 N m, xf 1 rad) pays it "
