@@ -153,9 +153,9 @@ def test_errors_reach_the_shell_as_one_line_without_traceback(tmp_path):
 
 
 COMMANDS = ["plant", "excite", "synth-logs", "identify", "plot-identification", "design", "plot-profiles", "inspect",
-            "simulate", "trials", "rig-emulator", "statistics", "compare", "plot-extremes", "plot-positions",
-            "plot-spring", "report", "bench"]
-BENCHMARKS = ["design", "sim", "rig", "identification", "startup"]
+            "simulate", "sensitivity", "plot-sensitivity", "trials", "rig-emulator", "statistics", "compare",
+            "plot-extremes", "plot-positions", "plot-spring", "report", "bench"]
+BENCHMARKS = ["design", "sim", "rig", "identification", "robustness", "startup"]
 
 
 @pytest.mark.parametrize("command", [*COMMANDS, *(f"bench {b}" for b in BENCHMARKS)])

@@ -132,3 +132,76 @@ def test_fs_scaled_below_fc_is_refused_not_clipped():
         scaled_plants(MODEL, {"fs": np.array([1.0, 0.4])})
     plants = scaled_plants(MODEL, {"fc": np.array([0.5, 1.5])})
     np.testing.assert_allclose(plants["fs"] / plants["fc"], MODEL.fs / MODEL.fc)
+
+
+# --------------------------------------------------------------------------- the command
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory):
+    import yaml
+
+    from rest2rest.cli import main
+
+    root = tmp_path_factory.mktemp("sensitivity")
+    plant, other = root / "plant.yaml", root / "other.yaml"
+    plant.write_text(yaml.safe_dump(MODEL.as_dict()))
+    other.write_text(yaml.safe_dump({**MODEL.as_dict(), "k": 1.7}))
+    made = {}
+    for name, source, variant, dt in (("nonrobust", plant, "nonrobust", 0.005), ("robust", plant, "robust", 0.005),
+                                      ("coarse", plant, "robust", 0.01), ("other", other, "robust", 0.005)):
+        made[name] = root / f"{name}.parquet"
+        assert main(["design", "--plant", str(source), "--variant", variant, "--dt", str(dt), "--umax", "0.6",
+                     "--xf", "1", "--out", str(made[name])]) == 0
+    return root, plant, made
+
+
+def _run(capsys, *args) -> tuple[int, str]:
+    from rest2rest.cli import main
+
+    code = main([str(a) for a in args])
+    return code, capsys.readouterr().err
+
+
+def test_the_command_writes_curves_insensitivity_and_a_map(files, capsys):
+    from rest2rest import artefacts
+
+    root, plant, made = files
+    out, ins, surface_out = root / "curves.parquet", root / "ins.parquet", root / "map.parquet"
+    code, err = _run(capsys, "sensitivity", "--plant", plant, "--designs", made["nonrobust"], made["robust"],
+                     "--parameters", "k", "fc", "--span", "0.2", "--points", "5", "--out", out,
+                     "--insensitivity", ins, "--grid", "k", "fc", "--map", surface_out)
+    assert code == 0, err
+    curves_art, ins_art, map_art = (artefacts.read(p) for p in (out, ins, surface_out))
+    assert (curves_art.kind, ins_art.kind, map_art.kind) == ("sensitivity_curves", "insensitivity", "sensitivity_map")
+    assert len(curves_art.frame) == 2 * 2 * 5 and len(map_art.frame) == 2 * 25
+    assert curves_art.meta["insensitivity"] == ins_art.frame.to_dict(orient="records")
+    assert set(ins_art.frame["design"]) == {"nonrobust", "robust"}
+    png, map_png = root / "curves.png", root / "map.png"
+    code, err = _run(capsys, "plot-sensitivity", "--curves", out, "--out", png, "--map", surface_out, "--map-out", map_png)
+    assert code == 0, err
+    assert png.read_bytes()[:4] == map_png.read_bytes()[:4] == b"\x89PNG"
+
+
+@pytest.mark.parametrize(("args", "message"), [
+    (("--parameters", "k", "mass"), "parameters: expected names among"),
+    (("--span", "0"), "span: must be a number in (0, 1)"),
+    (("--span", "1"), "span: must be a number in (0, 1)"),
+    (("--points", "2"), "points: must be an odd integer >= 3"),
+    (("--grid", "k", "k", "--map", "MAP"), "named twice"),
+    (("--grid", "k", "fc"), "--grid and --map: give both or neither"),
+    (("--designs", "nonrobust", "coarse"), "designs: of different dt"),
+    (("--designs", "nonrobust", "other"), "made on another plant"),
+    (("--designs", "robust", "robust"), "designs: two of variant robust"),
+    (("--settle", "0.1"), "settle: must be a number of seconds in"),
+])
+def test_bad_requests_end_in_one_line_and_no_artefact(files, capsys, args, message):
+    root, plant, made = files
+    out, surface_out = root / "bad.parquet", root / "bad_map.parquet"
+    args = [str(surface_out) if a == "MAP" else made.get(a, a) for a in args]
+    if "--designs" not in args:
+        args = ["--designs", made["nonrobust"], *args]
+    code, err = _run(capsys, "sensitivity", "--plant", plant, "--points", "5", *args, "--out", out)
+    assert code == 2
+    assert err.count("\n") == 1 and message in err and err.startswith("rest2rest sensitivity: error:")
+    assert not out.exists() and not surface_out.exists()

@@ -153,11 +153,13 @@ def _design_args(p: argparse.ArgumentParser) -> None:
     from .design.spec import OBJECTIVES, VARIANTS, DesignSpec
 
     d = _field_defaults(DesignSpec)
-    p.description = ("Find the smallest N at period dt for which the LP of method.md is feasible, pick the "
-                     "profile by the secondary objective, and write a 'design' artefact.")
+    p.description = ("Find the smallest N at period dt for which the LP of docs/method.md is feasible, pick the "
+                     "profile by the secondary objective, and write a 'design' artefact; for a baseline (rigid, "
+                     "zv, zvd) the rigid-body pulse, input-shaped for zv and zvd.")
     p.add_argument("--plant", required=True, help=PLANT_HELP)
     p.add_argument("--variant", required=True, choices=VARIANTS,
-                   help="robust: zero terminal sensitivity to the stiffness k; nonrobust: without")
+                   help="robust: zero terminal sensitivity to the stiffness k; nonrobust: without; rigid: the "
+                   "rigid-body pulse; zv, zvd: that pulse input-shaped for the flexible mode")
     p.add_argument("--dt", type=float, required=True, help="sample (hold) period, s")
     p.add_argument("--umax", type=float, required=True,
                    help="largest motor torque Umax, N m (must exceed fs + epsilon)")
@@ -246,6 +248,69 @@ def _simulate(args) -> None:
 
     frame = run_simulation(args.plant, args.profile, args.settle, args.out)
     print(f"simulated {len(frame)} samples: th1 = {frame['th1'].iloc[-1]:.4f} rad at t = {frame['t'].iloc[-1]:.3f} s")
+
+
+# sensitivity ------------------------------------------------------------------------------------
+
+def _sensitivity_args(p: argparse.ArgumentParser) -> None:
+    from .robustness import Grid, Tolerance
+    from .trials.batch import SETTLE
+
+    g, t = _field_defaults(Grid), _field_defaults(Tolerance)
+    p.description = ("Simulate each design on the model plant with one parameter (or, with --grid, two) scaled "
+                     "by (1 + e), e on a uniform grid over [-span, +span] (fs scales with fc), and write the "
+                     "final errors, residual energies, sticks and reversals per grid point, with each design's "
+                     "insensitivity widths (docs/method.md).")
+    p.add_argument("--plant", required=True, help="the model plant the designs were made on: " + PLANT_HELP)
+    p.add_argument("--designs", nargs="+", required=True, help="design .parquet artefacts (one per variant)")
+    p.add_argument("--parameters", nargs="+", default=["k", "fc", "J1", "J2"],
+                   help="parameters of the curves (of J1, J2, k, fc, fs, beta); default %(default)s")
+    p.add_argument("--span", type=float, default=g["span"], help="largest relative error, in (0, 1); default %(default)g")
+    p.add_argument("--points", type=int, default=g["points"], help="grid points, odd, >= 3; default %(default)s")
+    p.add_argument("--settle", type=float, default=SETTLE, help="seconds simulated after each profile; default %(default)g")
+    p.add_argument("--tolerance-pct", type=float, default=t["position_pct"],
+                   help="insensitivity: largest |final error| of disk 1, %% of xf; default %(default)g")
+    p.add_argument("--tolerance-energy", type=float, default=t["energy"],
+                   help="insensitivity: largest residual vibration energy, J; default %(default)g")
+    p.add_argument("--out", required=True, help="output curves .parquet")
+    p.add_argument("--insensitivity", help="also write the insensitivity table to this .parquet")
+    p.add_argument("--grid", nargs=2, metavar=("P", "Q"), help="also the map over two parameters at once, to --map")
+    p.add_argument("--map", help="output map .parquet (with --grid)")
+
+
+def _sensitivity(args) -> None:
+    from .robustness import Grid, Tolerance, run_sensitivity
+
+    if (args.grid is None) != (args.map is None):
+        raise Rest2restError("--grid and --map: give both or neither")
+    grid = Grid(parameters=tuple(args.parameters), span=args.span, points=args.points)
+    if args.grid is not None:
+        Grid(parameters=tuple(args.grid), span=args.span, points=args.points)  # refuses a pair naming one twice
+    tol = Tolerance(position_pct=args.tolerance_pct, energy=args.tolerance_energy)
+    widths = run_sensitivity(args.plant, args.designs, grid, args.settle, tol, args.out, map_out=args.map,
+                             map_grid=args.grid, insensitivity_out=args.insensitivity)
+    print(widths.to_string(index=False))
+
+
+# plot-sensitivity -------------------------------------------------------------------------------
+
+def _plot_sensitivity_args(p: argparse.ArgumentParser) -> None:
+    p.description = "Plot the sensitivity curves of the designs, and with --map the two-parameter map."
+    p.add_argument("--curves", required=True, help="a sensitivity curves .parquet")
+    p.add_argument("--out", required=True, help="output image of the curves (.png)")
+    p.add_argument("--map", help="a sensitivity map .parquet")
+    p.add_argument("--map-out", help="output image of the map (.png), with --map")
+
+
+def _plot_sensitivity(args) -> None:
+    from . import artefacts
+    from .figures import save, sensitivity_curves, sensitivity_map
+
+    if (args.map is None) != (args.map_out is None):
+        raise Rest2restError("--map and --map-out: give both or neither")
+    save(sensitivity_curves(artefacts.read(args.curves, "sensitivity_curves")), args.out)
+    if args.map is not None:
+        save(sensitivity_map(artefacts.read(args.map, "sensitivity_map")), args.map_out)
 
 
 # trials -----------------------------------------------------------------------------------------
@@ -585,6 +650,27 @@ def _bench_startup(args) -> None:
     print(table.to_string(index=False))
 
 
+def _bench_robustness_args(p: argparse.ArgumentParser) -> None:
+    from .bench.robustness import robustness_benchmark
+
+    p.description = ("Time the k x fc sensitivity map of a design (every grid point one trial, one batch) "
+                     "against simulate() once per point on a subset, and write a markdown table (and .csv).")
+    p.add_argument("--design", default="results/design/nonrobust.parquet", help="a design .parquet; default %(default)s")
+    p.add_argument("--points", type=int, default=_parameter_default(robustness_benchmark, "points"),
+                   help="grid points per axis; default %(default)s")
+    p.add_argument("--baseline-points", type=int, default=_parameter_default(robustness_benchmark, "baseline_points"),
+                   help="grid points simulated one by one; default %(default)s")
+    p.add_argument("--out", default="reports/benchmarks/robustness.md", help="output markdown file; default %(default)s")
+
+
+def _bench_robustness(args) -> None:
+    from .bench.robustness import robustness_benchmark, write_robustness_benchmark
+
+    table = robustness_benchmark(args.design, points=args.points, baseline_points=args.baseline_points)
+    write_robustness_benchmark(table, args.out)
+    print(table.to_string(index=False))
+
+
 # the command table ------------------------------------------------------------------------------
 
 class Command:
@@ -605,10 +691,13 @@ COMMANDS = (
     Command("identify", "identify J1, J2, k, fc, fs, beta from encoder logs", _identify_args, _identify),
     Command("plot-identification", "figure of the identification's fit residuals",
             _plot_identification_args, _plot_identification),
-    Command("design", "minimum-time LP design of one variant", _design_args, _design),
+    Command("design", "minimum-time design of one variant (LP or baseline)", _design_args, _design),
     Command("plot-profiles", "figure of the LP input profiles (paper Fig. 4)", _plot_profiles_args, _plot_profiles),
     Command("inspect", "print kind, schema version, provenance and scalar metadata", _inspect_args, _inspect),
     Command("simulate", "one exact stick-slip simulation of a design profile", _simulate_args, _simulate),
+    Command("sensitivity", "each design's outcome under model error: curves, maps, insensitivity",
+            _sensitivity_args, _sensitivity),
+    Command("plot-sensitivity", "figures of the sensitivity curves and map", _plot_sensitivity_args, _plot_sensitivity),
     Command("trials", "a batch of trials of one design (sim: the trial-spread model; rig: the test bed)",
             _trials_args, _trials),
     Command("rig-emulator", "serve an emulated motion controller and rig on a pty or TCP port",
@@ -622,7 +711,7 @@ COMMANDS = (
             _plot_positions_args, _plot_positions),
     Command("plot-spring", "max and mean spring torque over time (paper Figs. 9-10)", _plot_spring_args, _plot_spring),
     Command("report", "the run's report: one self-contained HTML page", _report_args, _report),
-    Command("bench", "benchmarks: design, sim, rig, identification, startup", _bench_args),
+    Command("bench", "benchmarks: design, sim, rig, identification, robustness, startup", _bench_args),
 )
 
 BENCHMARKS = (
@@ -631,6 +720,8 @@ BENCHMARKS = (
     Command("rig", "the rig loop's timing through the emulator on a pty", _bench_rig_args, _bench_rig),
     Command("identification", "accuracy and interval coverage of the identification",
             _bench_identification_args, _bench_identification),
+    Command("robustness", "the sensitivity map against one simulation per point", _bench_robustness_args,
+            _bench_robustness),
     Command("startup", "the CLI's start-up time against the bare interpreter", _bench_startup_args, _bench_startup),
 )
 
