@@ -1,4 +1,8 @@
-"""The Snakemake pipeline end to end on the default config, in a temporary copy."""
+"""The Snakemake pipeline end to end on the default config, in a temporary copy.
+
+Snakemake runs without the venv on PATH, and with a rest2rest, python and python3 first on PATH
+that fail: the rules call the package through the Python that runs Snakemake.
+"""
 
 import os
 import shutil
@@ -10,13 +14,28 @@ import pytest
 import yaml
 
 from rest2rest import artefacts
-from rest2rest.config import load_plant
+from rest2rest.plant_io import load_plant
+from rest2rest.statistics import TABLES as STATS_TABLES
 
 ROOT = Path(__file__).resolve().parents[1]
 # Everything downstream of a trial batch: statistics of each variant, the comparison, the figures, the report.
 STATS_JOBS = {"statistics": 2, "comparison": 1, "extreme_trials_figure": 1, "positions_figure": 2,
               "spring_torque_figure": 1, "report": 1}
-ENV = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}
+ENV = dict(os.environ)
+OVERRIDE_HINT = "put overrides in a second config file: --configfile config/config.yaml my.yaml"
+
+
+@pytest.fixture(scope="module", autouse=True)
+def path_without_the_venv(tmp_path_factory):
+    """PATH for every Snakemake call: the venv's bin left out, and failing stand-ins first."""
+    stubs = tmp_path_factory.mktemp("stubs")
+    for name in ("rest2rest", "python", "python3"):
+        stub = stubs / name
+        stub.write_text(f"#!/bin/sh\necho 'a rule ran {name} from PATH' >&2\nexit 97\n")
+        stub.chmod(0o755)
+    venv_bin = Path(sys.executable).parent.resolve()
+    kept = [d for d in os.environ["PATH"].split(os.pathsep) if d and Path(d).resolve() != venv_bin]
+    ENV["PATH"] = os.pathsep.join([str(stubs), *kept])
 
 
 def snakemake(workdir: Path, *args: str) -> subprocess.CompletedProcess:
@@ -102,9 +121,40 @@ def test_second_run_does_nothing(full_run):
     assert "Nothing to be done" in proc.stdout + proc.stderr
 
 
+# A deleted design: that design again, and everything downstream of it (its batch and statistics,
+# the comparison, the figures that show it, the report); nothing of the other variant or the plant.
+ROBUST_DESIGN_OUTPUTS = {
+    "results/design/robust.parquet", "results/trials/sim/robust.parquet",
+    *(f"results/stats/robust/{table}.parquet" for table in STATS_TABLES),
+    "results/stats/comparison.parquet", "results/stats/paper.parquet",
+    "reports/figures/input_profiles.png", "reports/figures/extreme_trials.png", "reports/figures/positions_robust.png",
+    "reports/figures/spring_torque.png", "reports/index.html",
+}
+
+
+def _job_outputs(text: str) -> set[str]:
+    """The output files of every job a Snakemake run (or dry run) lists."""
+    return {path for line in text.splitlines() if line.startswith("    output: ")
+            for path in line.removeprefix("    output: ").split(", ")}
+
+
+def test_a_deleted_design_is_rebuilt_with_its_downstream_only(full_run, tmp_path):
+    design = full_run / "results/design/robust.parquet"
+    kept = shutil.copy2(design, tmp_path / design.name)
+    design.unlink()
+    dry = snakemake(full_run, "-n")
+    assert dry.returncode == 0, dry.stderr[-3000:]
+    assert _job_outputs(dry.stdout + dry.stderr) == ROBUST_DESIGN_OUTPUTS
+    assert {line.split()[0]: int(line.split()[1]) for line in _job_table(dry.stdout + dry.stderr)} == {
+        "all": 1, "design": 1, "input_profiles_figure": 1, "trials_sim": 1, **STATS_JOBS, "statistics": 1,
+        "positions_figure": 1}
+    shutil.copy2(kept, design)  # the same file and time stamp back: nothing to do again
+    assert _nothing_to_do(full_run)
+
+
 # Everything downstream of the plant the designs use.
-PLANT_JOBS = {"all": 1, "design": 2, "input_profiles_figure": 1, "trials": 2, **STATS_JOBS}
-IDENTIFY_JOBS = {**PLANT_JOBS, "identify": 1, "identification_figure": 1}
+PLANT_JOBS = {"all": 1, "design": 2, "input_profiles_figure": 1, "trials_sim": 2, **STATS_JOBS}
+IDENTIFY_JOBS = {**PLANT_JOBS, "identify": 1, "identification_residuals_figure": 1}
 
 
 def _dry_jobs(workdir: Path, *args: str) -> dict[str, int]:
@@ -154,7 +204,7 @@ def test_changing_the_trial_seed_reruns_the_trials_only(full_run, tmp_path):
     dry = snakemake(full_run, "-n", "--configfile", "config/config.yaml", str(override))
     assert dry.returncode == 0, dry.stderr
     assert {line.split()[0]: int(line.split()[1]) for line in _job_table(dry.stdout + dry.stderr)} == {
-        "all": 1, "trials": 2, **STATS_JOBS}
+        "all": 1, "trials_sim": 2, **STATS_JOBS}
 
 
 def test_changing_umax_reruns_designs_and_dependents_only(full_run, tmp_path):
@@ -163,7 +213,7 @@ def test_changing_umax_reruns_designs_and_dependents_only(full_run, tmp_path):
     dry = snakemake(full_run, "-n", "--configfile", "config/config.yaml", str(override))
     assert dry.returncode == 0, dry.stderr
     jobs = {line.split()[0]: int(line.split()[1]) for line in _job_table(dry.stdout + dry.stderr)}
-    assert jobs == {"all": 1, "design": 2, "input_profiles_figure": 1, "trials": 2, **STATS_JOBS}
+    assert jobs == {"all": 1, "design": 2, "input_profiles_figure": 1, "trials_sim": 2, **STATS_JOBS}
     assert snakemake(full_run, "--cores", "2", "--configfile", "config/config.yaml", str(override)).returncode == 0
     assert artefacts.read(full_run / "results/design/nonrobust.parquet").meta["umax"] == 0.5
 
@@ -186,6 +236,51 @@ def test_bad_config_is_one_line_error_and_runs_nothing(workflow_copy, tmp_path):
     assert proc.returncode != 0
     assert proc.stderr.strip().splitlines()[-1] == "rest2rest: config: design.dt: -0.005 is less than or equal to the minimum of 0"
     assert "Traceback" not in proc.stderr
+
+
+def _config_error(workdir: Path, *args: str) -> str:
+    """The one-line error of a dry run that the config stops: its last line on stderr."""
+    proc = snakemake(workdir, "-n", *args)
+    assert proc.returncode != 0 and "Traceback" not in proc.stderr, proc.stderr[-3000:]
+    assert "Building DAG" not in proc.stdout + proc.stderr  # stopped while the workflow was read
+    return proc.stderr.strip().splitlines()[-1]
+
+
+@pytest.mark.parametrize("override, key", [
+    ("trials:\n  spread:\n    ripple:\n      amplitude: 0.9\n", "trials.spread.ripple.amplitude"),  # rest2rest.trials.spread's bound
+    ("design:\n  variants: [robust, fastest]\n", "design.variant"),  # rest2rest.design.spec.VARIANTS
+])
+def test_values_the_package_refuses_are_one_line_errors(workflow_copy, tmp_path, override, key):
+    path = tmp_path / "bad.yaml"
+    path.write_text(override)
+    line = _config_error(workflow_copy, "--configfile", "config/config.yaml", str(path))
+    assert line.startswith(f"rest2rest: config: {key}: ")
+    assert ("0.9" if "spread" in key else "'fastest'") in line
+
+
+@pytest.mark.parametrize("entry, error", [
+    # A whole section replaced by a number.
+    ("trials=5", "rest2rest: config: --config trials=5: this replaces the whole trials section; Snakemake's --config "
+                 f"replaces whole top-level keys, so {OVERRIDE_HINT}"),
+    # A section given as a mapping: merged, but its values arrive as text.
+    ("design={umax: 0.5}", "rest2rest: config: --config design={umax: '0.5'}: design.umax: '0.5' is not of type "
+                           f"'number'; Snakemake's --config reads every value of a mapping as text, so {OVERRIDE_HINT}"),
+    # A nested key's name at the top level.
+    ("umax=0.5", "rest2rest: config: --config umax=0.5: umax is not a top-level key (design.umax is nested); "
+                 f"Snakemake's --config sets top-level keys only, so {OVERRIDE_HINT}"),
+])
+def test_command_line_config_misuse_is_a_one_line_error(workflow_copy, entry, error):
+    assert _config_error(workflow_copy, "--config", entry) == error
+
+
+def test_a_dotted_command_line_config_key_is_refused(workflow_copy):
+    """Snakemake 9's CLI refuses `--config design.umax=0.5` itself, before the workflow is read
+    (with its own traceback); a Snakemake that passes it on gets the workflow's one-line error."""
+    proc = snakemake(workflow_copy, "-n", "--config", "design.umax=0.5")
+    assert proc.returncode != 0 and "Building DAG" not in proc.stdout + proc.stderr
+    ours = f"rest2rest: config: --config design.umax=0.5: Snakemake's --config cannot set a nested key, so {OVERRIDE_HINT}"
+    snakemakes = "ValueError: Invalid config definition: Config entry must start with a valid identifier."  # on stdout
+    assert proc.stderr.strip().splitlines()[-1] == ours or proc.stdout.strip().splitlines()[-1] == snakemakes
 
 
 def test_a_rig_link_too_slow_for_dt_is_refused_at_config_load(workflow_copy, tmp_path):

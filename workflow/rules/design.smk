@@ -1,10 +1,6 @@
-wildcard_constraints:
-    variant="nonrobust|robust",
-
-
 rule design:
     input:
-        plant=design_plant,
+        plant=plant_file(),
     output:
         design="results/design/{variant}.parquet",
     params:
@@ -21,14 +17,16 @@ rule design:
     conda:
         "../envs/rest2rest.yaml"
     shell:
-        "rest2rest design --plant {input.plant} --variant {wildcards.variant} --dt {params.dt}"
-        " --umax {params.umax} --xf {params.xf} --epsilon {params.epsilon}"
-        " --objective {params.objective} --max-tf {params.max_tf} --out {output.design} > {log} 2>&1"
+        r2r(
+            "design --plant {input.plant} --variant {wildcards.variant} --dt {params.dt}"
+            " --umax {params.umax} --xf {params.xf} --epsilon {params.epsilon}"
+            " --objective {params.objective} --max-tf {params.max_tf} --out {output.design} > {log} 2>&1"
+        )
 
 
 rule input_profiles_figure:
     input:
-        designs=expand("results/design/{variant}.parquet", variant=VARIANTS),
+        designs=expand(rules.design.output.design, variant=VARIANTS),
     output:
         figure=report(
             "reports/figures/input_profiles.png",
@@ -42,4 +40,6 @@ rule input_profiles_figure:
     conda:
         "../envs/rest2rest.yaml"
     shell:
-        "rest2rest plot-profiles --designs {input.designs} --out {output.figure} > {log} 2>&1"
+        r2r(
+            "plot-profiles --designs {input.designs} --out {output.figure} > {log} 2>&1"
+        )

@@ -17,14 +17,16 @@ rule identify:
     conda:
         "../envs/rest2rest.yaml"
     shell:
-        "rest2rest identify --logs {input.logs} --counts-per-rev {params.counts_per_rev}"
-        " --out {output.plant} > {log} 2>&1"
+        r2r(
+            "identify --logs {input.logs} --counts-per-rev {params.counts_per_rev}"
+            " --out {output.plant} > {log} 2>&1"
+        )
 
 
-rule identification_figure:
+rule identification_residuals_figure:
     input:
-        plant="results/identification/parameters.parquet",
-        logs=LOGS,
+        plant=rules.identify.output.plant,
+        logs=rules.identify.input.logs,
     output:
         figure=report(
             "reports/figures/identification_residuals.png",
@@ -38,4 +40,6 @@ rule identification_figure:
     conda:
         "../envs/rest2rest.yaml"
     shell:
-        "rest2rest plot-identification --plant {input.plant} --logs {input.logs} --out {output.figure} > {log} 2>&1"
+        r2r(
+            "plot-identification --plant {input.plant} --logs {input.logs} --out {output.figure} > {log} 2>&1"
+        )

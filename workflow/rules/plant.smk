@@ -15,5 +15,7 @@ rule nominal_plant:
     conda:
         "../envs/rest2rest.yaml"
     shell:
-        "rest2rest plant --J1 {params.J1} --J2 {params.J2} --k {params.k} --fc {params.fc}"
-        " --fs {params.fs} --beta {params.beta} --out {output.plant} > {log} 2>&1"
+        r2r(
+            "plant --J1 {params.J1} --J2 {params.J2} --k {params.k} --fc {params.fc}"
+            " --fs {params.fs} --beta {params.beta} --out {output.plant} > {log} 2>&1"
+        )

@@ -1,23 +1,18 @@
-# The comparison and its paper table need both variants; with one, the report shows that one alone.
-COMPARED = ["results/stats/comparison.parquet", "results/stats/paper.parquet"] if len(VARIANTS) == 2 else []
-IDENTIFIED = config["design"]["plant"] == "identified"
-
-
 rule report:
     input:
         artefacts=[
-            PLANT,
-            *expand("results/design/{variant}.parquet", variant=VARIANTS),
-            *expand("results/trials/{backend}/{variant}.parquet", backend=BACKEND, variant=VARIANTS),
-            *expand("results/stats/{variant}/{table}.parquet", variant=VARIANTS, table=STATS_TABLES),
-            *COMPARED,
+            plant_file(),
+            *expand(rules.design.output.design, variant=VARIANTS),
+            *expand(trials_file(), variant=VARIANTS),
+            *expand(list(rules.statistics.output), variant=VARIANTS),
+            *([rules.comparison.output.comparison, rules.comparison.output.paper] if COMPARED else []),
         ],
         figures=[
-            *(["reports/figures/identification_residuals.png"] if IDENTIFIED else []),
-            "reports/figures/input_profiles.png",
-            "reports/figures/extreme_trials.png",
-            *expand("reports/figures/positions_{variant}.png", variant=VARIANTS),
-            "reports/figures/spring_torque.png",
+            *([rules.identification_residuals_figure.output.figure] if IDENTIFIED else []),
+            rules.input_profiles_figure.output.figure,
+            rules.extreme_trials_figure.output.figure,
+            *expand(rules.positions_figure.output.figure, variant=VARIANTS),
+            rules.spring_torque_figure.output.figure,
         ],
     output:
         page="reports/index.html",
@@ -28,4 +23,6 @@ rule report:
     conda:
         "../envs/rest2rest.yaml"
     shell:
-        "rest2rest report --artefacts {input.artefacts} --figures {input.figures} --out {output.page} > {log} 2>&1"
+        r2r(
+            "report --artefacts {input.artefacts} --figures {input.figures} --out {output.page} > {log} 2>&1"
+        )

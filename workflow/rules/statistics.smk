@@ -1,15 +1,13 @@
-from rest2rest.statistics import TABLES as STATS_TABLES
-
-
 rule statistics:
     input:
-        trials=f"results/trials/{BACKEND}/{{variant}}.parquet",
-        design="results/design/{variant}.parquet",
+        trials=trials_file(),
+        design=rules.design.output.design,
     output:
-        tables=expand("results/stats/{{variant}}/{table}.parquet", table=STATS_TABLES),
+        # One named output per table of rest2rest.statistics.TABLES (positions, outliers, trials, spring).
+        **{table: f"results/stats/{{variant}}/{table}.parquet" for table in STATS_TABLES},
     params:
         rest_band=config["statistics"]["rest_band"],
-        out_dir=lambda wildcards: f"results/stats/{wildcards.variant}",
+        out_dir=lambda wildcards, output: os.path.dirname(output[0]),
     log:
         "logs/stats/{variant}.log",
     benchmark:
@@ -17,13 +15,15 @@ rule statistics:
     conda:
         "../envs/rest2rest.yaml"
     shell:
-        "rest2rest statistics --trials {input.trials} --design {input.design}"
-        " --rest-band {params.rest_band} --out-dir {params.out_dir} > {log} 2>&1"
+        r2r(
+            "statistics --trials {input.trials} --design {input.design}"
+            " --rest-band {params.rest_band} --out-dir {params.out_dir} > {log} 2>&1"
+        )
 
 
 rule comparison:
     input:
-        stats=expand("results/stats/{variant}/trials.parquet", variant=VARIANTS),
+        stats=expand(rules.statistics.output.trials, variant=VARIANTS),
     output:
         comparison="results/stats/comparison.parquet",
         paper="results/stats/paper.parquet",
@@ -37,14 +37,16 @@ rule comparison:
     conda:
         "../envs/rest2rest.yaml"
     shell:
-        "rest2rest compare --stats {input.stats} --samples {params.samples} --seed {params.seed}"
-        " --out {output.comparison} --paper {output.paper} > {log} 2>&1"
+        r2r(
+            "compare --stats {input.stats} --samples {params.samples} --seed {params.seed}"
+            " --out {output.comparison} --paper {output.paper} > {log} 2>&1"
+        )
 
 
 rule extreme_trials_figure:
     input:
-        trials=expand("results/trials/{backend}/{variant}.parquet", backend=BACKEND, variant=VARIANTS),
-        stats=expand("results/stats/{variant}/trials.parquet", variant=VARIANTS),
+        trials=expand(trials_file(), variant=VARIANTS),
+        stats=expand(rules.statistics.output.trials, variant=VARIANTS),
     output:
         figure=report(
             "reports/figures/extreme_trials.png",
@@ -58,13 +60,15 @@ rule extreme_trials_figure:
     conda:
         "../envs/rest2rest.yaml"
     shell:
-        "rest2rest plot-extremes --trials {input.trials} --stats {input.stats} --out {output.figure} > {log} 2>&1"
+        r2r(
+            "plot-extremes --trials {input.trials} --stats {input.stats} --out {output.figure} > {log} 2>&1"
+        )
 
 
 rule positions_figure:
     input:
-        positions="results/stats/{variant}/positions.parquet",
-        outliers="results/stats/{variant}/outliers.parquet",
+        positions=rules.statistics.output.positions,
+        outliers=rules.statistics.output.outliers,
     output:
         figure=report(
             "reports/figures/positions_{variant}.png",
@@ -79,13 +83,15 @@ rule positions_figure:
     conda:
         "../envs/rest2rest.yaml"
     shell:
-        "rest2rest plot-positions --positions {input.positions} --outliers {input.outliers}"
-        " --out {output.figure} > {log} 2>&1"
+        r2r(
+            "plot-positions --positions {input.positions} --outliers {input.outliers}"
+            " --out {output.figure} > {log} 2>&1"
+        )
 
 
 rule spring_torque_figure:
     input:
-        spring=expand("results/stats/{variant}/spring.parquet", variant=VARIANTS),
+        spring=expand(rules.statistics.output.spring, variant=VARIANTS),
     output:
         figure=report(
             "reports/figures/spring_torque.png",
@@ -99,4 +105,6 @@ rule spring_torque_figure:
     conda:
         "../envs/rest2rest.yaml"
     shell:
-        "rest2rest plot-spring --spring {input.spring} --out {output.figure} > {log} 2>&1"
+        r2r(
+            "plot-spring --spring {input.spring} --out {output.figure} > {log} 2>&1"
+        )

@@ -1,7 +1,8 @@
-rule trials:
+# The sim batch: the trial-spread model of trials.spread on the simulator.
+rule trials_sim:
     input:
-        plant=design_plant,
-        design="results/design/{variant}.parquet",
+        plant=plant_file(),
+        design=rules.design.output.design,
     output:
         trials="results/trials/sim/{variant}.parquet",
     params:
@@ -22,12 +23,14 @@ rule trials:
     conda:
         "../envs/rest2rest.yaml"
     shell:
-        "rest2rest trials --backend sim --plant {input.plant} --profile {input.design}"
-        " --count {params.n_trials} --seed {params.seed} --settle {params.settle}"
-        " --model-error {params.model_error} --friction-drift {params.friction_drift}"
-        " --ripple-amplitude {params.ripple_amplitude} --ripple-sectors {params.ripple_sectors}"
-        " --encoder-counts {params.encoder_counts} --clock-scale {params.clock_scale}"
-        " --clock-jitter {params.clock_jitter} --out {output.trials} > {log} 2>&1"
+        r2r(
+            "trials --backend sim --plant {input.plant} --profile {input.design}"
+            " --count {params.n_trials} --seed {params.seed} --settle {params.settle}"
+            " --model-error {params.model_error} --friction-drift {params.friction_drift}"
+            " --ripple-amplitude {params.ripple_amplitude} --ripple-sectors {params.ripple_sectors}"
+            " --encoder-counts {params.encoder_counts} --clock-scale {params.clock_scale}"
+            " --clock-jitter {params.clock_jitter} --out {output.trials} > {log} 2>&1"
+        )
 
 
 # The rig batch talks to the test bed: it runs on this machine (localrule), one batch per serial port
@@ -42,8 +45,8 @@ localrules:
 
 rule trials_rig:
     input:
-        plant=design_plant,
-        design="results/design/{variant}.parquet",
+        plant=plant_file(),
+        design=rules.design.output.design,
     output:
         trials="results/trials/rig/{variant}.parquet",
     params:
@@ -61,6 +64,8 @@ rule trials_rig:
     conda:
         "../envs/rest2rest.yaml"
     shell:
-        "rest2rest trials --backend rig --plant {input.plant} --profile {input.design}"
-        " --count {params.n_trials} --settle {params.settle} --rig {params.rig}"
-        " --journal {params.journal} --out {output.trials} 2>&1 | tee -i {log}"
+        r2r(
+            "trials --backend rig --plant {input.plant} --profile {input.design}"
+            " --count {params.n_trials} --settle {params.settle} --rig {params.rig}"
+            " --journal {params.journal} --out {output.trials} 2>&1 | tee -i {log}"
+        )

@@ -33,12 +33,12 @@ properties:
         type: array
         minItems: 1
         uniqueItems: true
-        items: {enum: [nonrobust, robust]}
+        items: {type: string, description: "a design variant: one of rest2rest.design.spec.VARIANTS (checked at load)"}
       dt: {type: number, exclusiveMinimum: 0, maximum: 1, description: "sample period, s"}
       umax: {type: number, exclusiveMinimum: 0, description: "largest motor torque, N m (> fs + epsilon)"}
       xf: {type: number, exclusiveMinimum: 0, description: "target rotation, rad"}
       epsilon: {type: number, exclusiveMinimum: 0, description: "constraint margin, N m and rad/s"}
-      objective: {enum: [velocity_margin, spring_torque]}
+      objective: {type: string, description: "secondary objective: one of rest2rest.design.spec.OBJECTIVES (checked at load)"}
       max_tf: {type: number, exclusiveMinimum: 0, description: "horizon cap, s"}
   trials:
     type: object
@@ -50,6 +50,9 @@ properties:
       seed: {type: integer, minimum: 0, description: "seed of the spread draws"}
       settle: {type: number, minimum: 0, maximum: 60, description: "window after the profile, s"}
       spread:
+        description: >-
+          magnitudes of the sim backend's trial spread; their bounds are defined once, in
+          rest2rest.trials.spread, and checked at load
         type: object
         additionalProperties: false
         required: [model_error, friction_drift, ripple, encoder_counts, clock]
@@ -60,28 +63,28 @@ properties:
             additionalProperties: false
             required: [J1, J2, k, fc, fs, beta]
             properties:
-              J1: {type: number, minimum: 0, maximum: 0.3}
-              J2: {type: number, minimum: 0, maximum: 0.3}
-              k: {type: number, minimum: 0, maximum: 0.3}
-              fc: {type: number, minimum: 0, maximum: 0.3}
-              fs: {type: number, minimum: 0, maximum: 0.3}
-              beta: {type: number, minimum: 0, maximum: 0.3}
-          friction_drift: {type: number, minimum: -0.5, maximum: 0.5, description: "relative, first to last trial"}
+              J1: {type: number}
+              J2: {type: number}
+              k: {type: number}
+              fc: {type: number}
+              fs: {type: number}
+              beta: {type: number}
+          friction_drift: {type: number, description: "relative, first to last trial"}
           ripple:
             type: object
             additionalProperties: false
             required: [amplitude, sectors]
             properties:
-              amplitude: {type: number, minimum: 0, maximum: 0.5, description: "relative"}
-              sectors: {type: integer, minimum: 2, maximum: 4096}
-          encoder_counts: {type: integer, minimum: 1, description: "counts per revolution"}
+              amplitude: {type: number, description: "relative"}
+              sectors: {type: integer}
+          encoder_counts: {type: integer, description: "counts per revolution"}
           clock:
             type: object
             additionalProperties: false
             required: [scale, jitter]
             properties:
-              scale: {type: number, minimum: 0, maximum: 0.01, description: "relative std of the period"}
-              jitter: {type: number, minimum: 0, description: "std of the edge latency, s (< dt/6)"}
+              scale: {type: number, description: "relative std of the period"}
+              jitter: {type: number, description: "std of the edge latency, s (< dt/6)"}
       rig:
         type: object
         additionalProperties: false
