@@ -19,6 +19,7 @@ include: "workflow/rules/plant.smk"
 include: "workflow/rules/design.smk"
 include: "workflow/rules/trials.smk"
 include: "workflow/rules/statistics.smk"
+include: "workflow/rules/robustness.smk"
 include: "workflow/rules/report.smk"
 
 

@@ -17,7 +17,7 @@ identification:
 
 design:
   plant: identified   # identified (results/identification/parameters.parquet) or nominal (plant: above)
-  variants: [nonrobust, robust]
+  variants: [nonrobust, robust, rigid, zv, zvd]   # the paper's LPs and the baselines (config/README.md)
   dt: 0.005           # s, sample (hold) period of the rig's real-time loop
   umax: 0.6           # N m, largest motor torque (derivation in config/README.md)
   xf: 1.0             # rad, target rotation
@@ -65,6 +65,20 @@ trials:
       home_current: 2.0     # A, current limit of the homing move (between: home)
       velocity: 10000       # rpm, the saturating velocity command (never reached)
       pwm_limit: 1000       # SM value set before each trial
+
+# Robustness to model error (issue 11, config/README.md): every design on the model plant with one
+# parameter (or a pair, for the map) scaled by (1 + e), e on a grid over [-span, span]; exact simulator.
+robustness:
+  parameters: [k, fc, J1, J2]   # the curves (of J1, J2, k, fc, fs, beta; fs scales with fc)
+  span: 0.3           # largest relative error, in (0, 1)
+  points: 61          # grid points, odd (the grid holds e = 0)
+  settle: 1.0         # s simulated after each profile
+  map:
+    parameters: [k, fc]           # the two errors of the map
+    variants: [nonrobust, robust] # the designs mapped
+  tolerance:          # the insensitivity widths: final error and residual vibration energy within these
+    position_pct: 5.0 # % of xf, disk 1's final error
+    energy: 1.0e-3    # J, residual vibration energy once disk 1 has stopped for good
 
 # Statistics of each batch and the robust-vs-nonrobust comparison (issue 4, config/README.md).
 statistics:

@@ -253,17 +253,17 @@ def _simulate(args) -> None:
 # sensitivity ------------------------------------------------------------------------------------
 
 def _sensitivity_args(p: argparse.ArgumentParser) -> None:
-    from .robustness import Grid, Tolerance
+    from .robustness import CURVE_PARAMETERS, Grid, Tolerance
     from .trials.batch import SETTLE
 
     g, t = _field_defaults(Grid), _field_defaults(Tolerance)
-    p.description = ("Simulate each design on the model plant with one parameter (or, with --grid, two) scaled "
+    p.description = ("Simulate each design on the model plant with one parameter (with --grid: two at once) scaled "
                      "by (1 + e), e on a uniform grid over [-span, +span] (fs scales with fc), and write the "
                      "final errors, residual energies, sticks and reversals per grid point, with each design's "
                      "insensitivity widths (docs/method.md).")
     p.add_argument("--plant", required=True, help="the model plant the designs were made on: " + PLANT_HELP)
     p.add_argument("--designs", nargs="+", required=True, help="design .parquet artefacts (one per variant)")
-    p.add_argument("--parameters", nargs="+", default=["k", "fc", "J1", "J2"],
+    p.add_argument("--parameters", nargs="+", default=list(CURVE_PARAMETERS),
                    help="parameters of the curves (of J1, J2, k, fc, fs, beta); default %(default)s")
     p.add_argument("--span", type=float, default=g["span"], help="largest relative error, in (0, 1); default %(default)g")
     p.add_argument("--points", type=int, default=g["points"], help="grid points, odd, >= 3; default %(default)s")
@@ -272,24 +272,21 @@ def _sensitivity_args(p: argparse.ArgumentParser) -> None:
                    help="insensitivity: largest |final error| of disk 1, %% of xf; default %(default)g")
     p.add_argument("--tolerance-energy", type=float, default=t["energy"],
                    help="insensitivity: largest residual vibration energy, J; default %(default)g")
-    p.add_argument("--out", required=True, help="output curves .parquet")
-    p.add_argument("--insensitivity", help="also write the insensitivity table to this .parquet")
-    p.add_argument("--grid", nargs=2, metavar=("P", "Q"), help="also the map over two parameters at once, to --map")
-    p.add_argument("--map", help="output map .parquet (with --grid)")
+    p.add_argument("--grid", nargs=2, metavar=("P", "Q"),
+                   help="the map over two parameters at once (the same grid on each) instead of the curves")
+    p.add_argument("--out", required=True, help="output .parquet: the curves, or with --grid the map")
+    p.add_argument("--insensitivity", help="curves only: also write the insensitivity widths to this .parquet")
 
 
 def _sensitivity(args) -> None:
     from .robustness import Grid, Tolerance, run_sensitivity
 
-    if (args.grid is None) != (args.map is None):
-        raise Rest2restError("--grid and --map: give both or neither")
-    grid = Grid(parameters=tuple(args.parameters), span=args.span, points=args.points)
-    if args.grid is not None:
-        Grid(parameters=tuple(args.grid), span=args.span, points=args.points)  # refuses a pair naming one twice
+    parameters = tuple(args.grid) if args.grid else tuple(args.parameters)
+    grid = Grid(parameters=parameters, span=args.span, points=args.points)
     tol = Tolerance(position_pct=args.tolerance_pct, energy=args.tolerance_energy)
-    widths = run_sensitivity(args.plant, args.designs, grid, args.settle, tol, args.out, map_out=args.map,
-                             map_grid=args.grid, insensitivity_out=args.insensitivity)
-    print(widths.to_string(index=False))
+    result = run_sensitivity(args.plant, args.designs, grid, args.settle, tol, args.out, pair=args.grid is not None,
+                             insensitivity_out=args.insensitivity)
+    print(f"{len(result)} grid points of {args.out}" if args.grid else result.to_string(index=False))
 
 
 # plot-sensitivity -------------------------------------------------------------------------------

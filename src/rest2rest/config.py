@@ -11,6 +11,7 @@ import yaml
 from .design.spec import DesignSpec
 from .errors import Rest2restError
 from .plant import Plant
+from .robustness import Grid, Tolerance
 from .trials.rig import RigSettings, check_budget
 from .trials.spread import check_config as check_spread
 
@@ -56,9 +57,30 @@ def check_relations(config: dict) -> None:
     check_spread(trials["spread"], design["dt"])
     if trials["backend"] == "rig":
         check_budget(RigSettings.from_config(trials["rig"], config["identification"]["counts_per_rev"]), design["dt"])
+    check_robustness(config)
     period = 2.0 * math.pi * math.sqrt(plant.J2 / plant.k)
     if trials["settle"] < period:
         raise Rest2restError(
             f"trials.settle: {trials['settle']} s is shorter than one ringing period of disk 2, "
             f"2 pi sqrt(J2/k) = {period:.3f} s, which the steady-state statistics need"
         )
+
+
+def check_robustness(config: dict) -> None:
+    """The robustness section's grids and tolerances (bounds defined in rest2rest.robustness), and
+    the mapped variants among design.variants."""
+    r = config["robustness"]
+    for where, parameters in (("robustness", r["parameters"]), ("robustness.map", r["map"]["parameters"])):
+        try:
+            Grid(parameters=tuple(parameters), span=r["span"], points=r["points"])
+        except Rest2restError as exc:
+            key = str(exc).split(":")[0]
+            raise Rest2restError(str(exc).replace(key, f"{where}.{key}" if key == "parameters" else f"robustness.{key}", 1)) \
+                from None
+    try:
+        Tolerance(**r["tolerance"])
+    except Rest2restError as exc:
+        raise Rest2restError(f"robustness.{exc}") from None
+    missing = sorted(set(r["map"]["variants"]) - set(config["design"]["variants"]))
+    if missing:
+        raise Rest2restError(f"robustness.map.variants: {', '.join(missing)} not among design.variants")

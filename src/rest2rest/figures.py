@@ -147,6 +147,8 @@ def sensitivity_curves(curves: Artefact):
     f, m = curves.frame, curves.meta
     parameters = list(dict.fromkeys(f["parameter"]))
     tol = m["tolerance"]
+    limit = max(30.0, 3 * tol["position_pct"])  # % of xf: the top row's scale
+    off_scale = {d for d, g in f.groupby("design") if (g["th1_final_err_pct"].abs() > limit).all()}
     with plt.rc_context(STYLE):
         fig, axes = plt.subplots(2, len(parameters), figsize=(3.2 * len(parameters), 5.6), sharex=True,
                                  sharey="row", squeeze=False)
@@ -156,14 +158,15 @@ def sensitivity_curves(curves: Artefact):
             bottom.axhspan(1e-12, tol["energy"], color="0.9", lw=0)
             for design, g in f[f["parameter"] == p].groupby("design", sort=False):
                 colour = COLOURS.get(design, "k")
-                top.plot(100 * g["rel_error"], g["th1_final_err_pct"], color=colour, lw=1.2, label=design)
+                label = f"{design} (final error off the scale)" if design in off_scale else design
+                top.plot(100 * g["rel_error"], g["th1_final_err_pct"], color=colour, lw=1.2, label=label)
                 bottom.plot(100 * g["rel_error"], g["residual_vibration_energy"], color=colour, lw=1.2)
             top.set_title(f"true {p} = model {p} x (1 + e)", loc="left", fontsize=9)
             bottom.set_xlabel(f"e, error in {p} (%)")
             bottom.set_yscale("log")
         axes[0, 0].set_ylabel("disk 1 final error (% of xf)")
         axes[1, 0].set_ylabel("residual vibration energy (J)")
-        axes[0, 0].set_ylim(-max(30.0, 3 * tol["position_pct"]), max(30.0, 3 * tol["position_pct"]))
+        axes[0, 0].set_ylim(-limit, limit)
         axes[1, 0].set_ylim(1e-9, 1.0)
         handles, labels = axes[0, 0].get_legend_handles_labels()
         fig.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize=8)

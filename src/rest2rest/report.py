@@ -17,6 +17,7 @@ import yaml
 
 from . import artefacts
 from .errors import Rest2restError
+from .design.spec import VARIANTS
 from .plant import TABLE1
 
 # Order of the stages on the page, with the heading each kind gets in the provenance table.
@@ -224,7 +225,13 @@ def robustness_section(curves: dict[str, artefacts.Artefact], widths: dict[str, 
     w = widths["insensitivity"].frame
     tol = widths["insensitivity"].meta["tolerance"]
     tf = w.drop_duplicates("design").set_index("design")[["N", "tf"]]
+    tf = tf.loc[sorted(tf.index, key=lambda v: VARIANTS.index(v) if v in VARIANTS else len(VARIANTS))]
     table = tf.copy()
+    if curves:
+        c = curves["sensitivity_curves"].frame
+        at_zero = c[c["rel_error"] == 0.0].drop_duplicates("design").set_index("design")
+        table["final error at zero error (% of xf)"] = at_zero["th1_final_err_pct"]
+        table["residual vibration energy at zero error (J)"] = at_zero["residual_vibration_energy"]
     if "nonrobust" in tf.index:
         table["time penalty over nonrobust (%)"] = 100.0 * (tf["tf"] / tf.loc["nonrobust", "tf"] - 1.0)
     for row in w.itertuples(index=False):
@@ -236,7 +243,9 @@ def robustness_section(curves: dict[str, artefacts.Artefact], widths: dict[str, 
             f"<p>Insensitivity: the widest interval of relative error in one parameter, containing 0, over which "
             f"disk 1's final error stays within {tol['position_pct']:g} % of xf and the residual vibration energy "
             f"within {tol['energy']:g} J (exact simulator, from rest, the model plant with that one parameter in "
-            f"error; fs scales with fc). n/a: already outside the tolerances at zero error; &lt; or &gt;: the interval "
+            f"error; fs scales with fc). n/a: already outside the tolerances at zero error, on the model plant itself: "
+            "the columns at zero error say by how much (the LP designs' model has no damping beta; the baselines' "
+            "rigid body has no spring); &lt; or &gt;: the interval "
             "reaches the grid's edge and may extend further.</p>"
             + html_table(table.reset_index(names="design")))
     if curves:

@@ -40,6 +40,7 @@ from .simulation import simulate_batch
 from .statistics import ringing_period
 from .trials.batch import read_profile
 
+CURVE_PARAMETERS = ("k", "fc", "J1", "J2")  # the curves' parameters unless told otherwise
 CURVE_COLUMNS = ("design", "parameter", "rel_error", "th1_final_err_pct", "th2_final_err_pct",
                  "residual_vibration_energy", "residual_energy_tf", "time_to_rest", "stick_events", "reverses")
 MAP_COLUMNS = ("design", "parameter_x", "rel_error_x", "parameter_y", "rel_error_y", *CURVE_COLUMNS[3:])
@@ -216,32 +217,32 @@ def surface(model: Plant, designs: list[_Design], grid: Grid, settle: float) -> 
     return pd.concat(frames, ignore_index=True)[list(MAP_COLUMNS)]
 
 
-def run_sensitivity(plant_path, design_paths, grid: Grid, settle: float, tol: Tolerance, out, map_out=None,
-                    map_grid: tuple[str, str] | None = None, insensitivity_out=None) -> pd.DataFrame:
-    """`rest2rest sensitivity`: the curves artefact (insensitivity in its metadata and, with
-    insensitivity_out, as its own table) and, with map_grid, the map artefact of that pair."""
+def run_sensitivity(plant_path, design_paths, grid: Grid, settle: float, tol: Tolerance, out, pair: bool = False,
+                    insensitivity_out=None) -> pd.DataFrame:
+    """`rest2rest sensitivity`: the curves artefact over grid.parameters (the insensitivity widths
+    in its metadata and, with insensitivity_out, as their own table), or with pair the map artefact
+    over the two parameters of the grid.  Returns the widths (curves) or the map's table."""
     model = load_plant(plant_path)
     _check_settle(settle, model, grid.span)
     designs = _designs(model, design_paths)
     inputs = {f"design:{d.name}": d.path for d in designs} | {"plant": plant_path}
     config = {"grid": asdict(grid), "settle": settle, "tolerance": asdict(tol)}
+    meta = {"model_plant": model.as_dict(), "xf": designs[0].meta["xf"], "dt": designs[0].meta["dt"],
+            "designs": {d.name: {"N": d.meta["N"], "tf": d.meta["tf"]} for d in designs}, **config}
+    prov = artefacts.provenance({"sensitivity": config}, inputs)
+    if pair:
+        if insensitivity_out is not None:
+            raise Rest2restError("--insensitivity: the widths come from the curves, not from a map (--grid)")
+        table = surface(model, designs, grid, settle)
+        artefacts.write(out, "sensitivity_map", table, meta, prov)
+        return table
     table = curves(model, designs, grid, settle)
     widths = insensitivity(table, tol)
-    timing = {d.name: (d.meta["N"], d.meta["tf"]) for d in designs}
-    widths.insert(2, "N", [timing[n][0] for n in widths["design"]])
-    widths.insert(3, "tf", [timing[n][1] for n in widths["design"]])
+    widths.insert(2, "N", [meta["designs"][n]["N"] for n in widths["design"]])
+    widths.insert(3, "tf", [meta["designs"][n]["tf"] for n in widths["design"]])
     widths = widths[list(INSENSITIVITY_COLUMNS)]
-    meta = {"model_plant": model.as_dict(), "xf": designs[0].meta["xf"], "dt": designs[0].meta["dt"],
-            "designs": {d.name: {"N": d.meta["N"], "tf": d.meta["tf"]} for d in designs}, **config,
-            "insensitivity": widths.to_dict(orient="records")}
-    prov = artefacts.provenance({"sensitivity": config}, inputs)
-    artefacts.write(out, "sensitivity_curves", table, meta, prov)
+    artefacts.write(out, "sensitivity_curves", table, {**meta, "insensitivity": widths.to_dict(orient="records")},
+                    prov)
     if insensitivity_out is not None:
-        artefacts.write(insensitivity_out, "insensitivity", widths, {k: meta[k] for k in meta if k != "insensitivity"},
-                        prov)
-    if map_grid is not None:
-        pair = Grid(parameters=tuple(map_grid), span=grid.span, points=grid.points)
-        config_map = {**config, "grid": asdict(pair)}
-        artefacts.write(map_out, "sensitivity_map", surface(model, designs, pair, settle), {**meta, **config_map},
-                        artefacts.provenance({"sensitivity": config_map}, inputs))
+        artefacts.write(insensitivity_out, "insensitivity", widths, meta, prov)
     return widths

@@ -120,8 +120,10 @@ def r2r(command):
 VARIANTS = sorted(config["design"]["variants"])  # the configured variants, in a fixed order
 BACKEND = config["trials"]["backend"]  # sim or rig: which rule makes the trial batches
 IDENTIFIED = config["design"]["plant"] == "identified"
-# The comparison and its paper table need both variants; with one, the report shows that one alone.
-COMPARED = len(VARIANTS) == 2
+# The comparison and its paper table are the paper's: robust vs nonrobust, when both are configured.
+COMPARED = set(spec.LP_VARIANTS) <= set(VARIANTS)
+MAPPED = sorted(config["robustness"]["map"]["variants"])  # the designs of the sensitivity map
+MAP_X, MAP_Y = config["robustness"]["map"]["parameters"]
 
 
 wildcard_constraints:

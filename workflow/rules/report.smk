@@ -6,6 +6,9 @@ rule report:
             *expand(trials_file(), variant=VARIANTS),
             *expand(list(rules.statistics.output), variant=VARIANTS),
             *([rules.comparison.output.comparison, rules.comparison.output.paper] if COMPARED else []),
+            rules.sensitivity_curves.output.curves,
+            rules.sensitivity_curves.output.insensitivity,
+            rules.sensitivity_map.output.surface,
         ],
         figures=[
             *([rules.identification_residuals_figure.output.figure] if IDENTIFIED else []),
@@ -13,6 +16,8 @@ rule report:
             rules.extreme_trials_figure.output.figure,
             *expand(rules.positions_figure.output.figure, variant=VARIANTS),
             rules.spring_torque_figure.output.figure,
+            rules.sensitivity_figures.output.curves,
+            rules.sensitivity_figures.output.surface,
         ],
     output:
         page="reports/index.html",

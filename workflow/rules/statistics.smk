@@ -23,7 +23,7 @@ rule statistics:
 
 rule comparison:
     input:
-        stats=expand(rules.statistics.output.trials, variant=VARIANTS),
+        stats=expand(rules.statistics.output.trials, variant=spec.LP_VARIANTS),
     output:
         comparison="results/stats/comparison.parquet",
         paper="results/stats/paper.parquet",

@@ -2,7 +2,7 @@ $schema: "https://json-schema.org/draft/2020-12/schema"
 description: rest2rest workflow configuration (config/README.md explains every key)
 type: object
 additionalProperties: false
-required: [plant, identification, design, trials, statistics]
+required: [plant, identification, design, trials, robustness, statistics]
 properties:
   plant:
     description: nominal plant parameters, SI units
@@ -112,6 +112,30 @@ properties:
               home_current: {type: number, exclusiveMinimum: 0, description: "A, homing move"}
               velocity: {type: integer, minimum: 1, description: "rpm"}
               pwm_limit: {type: integer, minimum: 0}
+  robustness:
+    description: the sensitivity stage (bounds checked at load by rest2rest.robustness)
+    type: object
+    additionalProperties: false
+    required: [parameters, span, points, settle, map, tolerance]
+    properties:
+      parameters: {type: array, minItems: 1, uniqueItems: true, items: {type: string}, description: "plant parameters of the curves"}
+      span: {type: number, description: "largest relative error, in (0, 1)"}
+      points: {type: integer, description: "grid points, odd, >= 3"}
+      settle: {type: number, description: "s simulated after each profile"}
+      map:
+        type: object
+        additionalProperties: false
+        required: [parameters, variants]
+        properties:
+          parameters: {type: array, minItems: 2, maxItems: 2, items: {type: string}, description: "the map's two parameters"}
+          variants: {type: array, minItems: 1, uniqueItems: true, items: {type: string}, description: "the designs mapped (among design.variants)"}
+      tolerance:
+        type: object
+        additionalProperties: false
+        required: [position_pct, energy]
+        properties:
+          position_pct: {type: number, description: "% of xf"}
+          energy: {type: number, description: "J"}
   statistics:
     type: object
     additionalProperties: false

@@ -1,0 +1,82 @@
+# Robustness to model error: every design on the model plant with one parameter in error (curves
+# and insensitivity widths), and the mapped designs with two at once; then their figures.
+
+
+rule sensitivity_curves:
+    input:
+        plant=plant_file(),
+        designs=expand(rules.design.output.design, variant=VARIANTS),
+    output:
+        curves="results/robustness/curves.parquet",
+        insensitivity="results/robustness/insensitivity.parquet",
+    params:
+        parameters=" ".join(sorted(config["robustness"]["parameters"])),
+        span=config["robustness"]["span"],
+        points=config["robustness"]["points"],
+        settle=config["robustness"]["settle"],
+        position_pct=config["robustness"]["tolerance"]["position_pct"],
+        energy=config["robustness"]["tolerance"]["energy"],
+    log:
+        "logs/robustness/curves.log",
+    benchmark:
+        "benchmarks/robustness/curves.tsv"
+    conda:
+        "../envs/rest2rest.yaml"
+    shell:
+        r2r(
+            "sensitivity --plant {input.plant} --designs {input.designs} --parameters {params.parameters}"
+            " --span {params.span} --points {params.points} --settle {params.settle}"
+            " --tolerance-pct {params.position_pct} --tolerance-energy {params.energy}"
+            " --out {output.curves} --insensitivity {output.insensitivity} > {log} 2>&1"
+        )
+
+
+rule sensitivity_map:
+    input:
+        plant=plant_file(),
+        designs=expand(rules.design.output.design, variant=MAPPED),
+    output:
+        surface=f"results/robustness/map_{MAP_X}_{MAP_Y}.parquet",
+    params:
+        span=config["robustness"]["span"],
+        points=config["robustness"]["points"],
+        settle=config["robustness"]["settle"],
+    log:
+        "logs/robustness/map.log",
+    benchmark:
+        "benchmarks/robustness/map.tsv"
+    conda:
+        "../envs/rest2rest.yaml"
+    shell:
+        r2r(
+            f"sensitivity --plant {{input.plant}} --designs {{input.designs}} --grid {MAP_X} {MAP_Y}"
+            " --span {params.span} --points {params.points} --settle {params.settle} --out {output.surface} > {log} 2>&1"
+        )
+
+
+rule sensitivity_figures:
+    input:
+        curves=rules.sensitivity_curves.output.curves,
+        surface=rules.sensitivity_map.output.surface,
+    output:
+        curves=report(
+            "reports/figures/sensitivity_curves.png",
+            caption="../report/sensitivity_curves.rst",
+            category="Robustness",
+        ),
+        surface=report(
+            "reports/figures/sensitivity_map.png",
+            caption="../report/sensitivity_map.rst",
+            category="Robustness",
+        ),
+    log:
+        "logs/figures/sensitivity.log",
+    benchmark:
+        "benchmarks/figures/sensitivity.tsv"
+    conda:
+        "../envs/rest2rest.yaml"
+    shell:
+        r2r(
+            "plot-sensitivity --curves {input.curves} --out {output.curves} --map {input.surface}"
+            " --map-out {output.surface} > {log} 2>&1"
+        )
