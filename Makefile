@@ -2,7 +2,8 @@
 #   make run    the full simulation-branch reproduction (snakemake --cores 2)
 #   make test   the test suite
 # Both create .venv and install the pinned dependencies (requirements.lock) on first use;
-# `make test` also installs Debian's chromium if it is missing (as root).
+# `make test` also installs Debian's chromium if it is missing (as root).  Nothing here needs
+# the venv on PATH: the rules call the package through Snakemake's own Python.
 
 PYTHON ?= python3.11
 VENV := .venv
@@ -20,7 +21,7 @@ $(STAMP): requirements.lock pyproject.toml
 	touch $@
 
 run: $(STAMP)
-	PATH="$(CURDIR)/$(BIN):$$PATH" $(BIN)/snakemake --cores 2
+	$(BIN)/snakemake --cores 2
 
 # The report test renders reports/index.html in headless Chromium (Debian package).
 chromium:
@@ -28,17 +29,18 @@ chromium:
 	  || { echo "make: install Chromium (Debian: apt-get install chromium) for the report test" >&2; exit 1; }
 
 test: $(STAMP) chromium
-	PATH="$(CURDIR)/$(BIN):$$PATH" $(BIN)/pytest -q
+	$(BIN)/pytest -q
 
 bench: $(STAMP)
-	PATH="$(CURDIR)/$(BIN):$$PATH" $(BIN)/rest2rest bench design --out reports/benchmarks/design.md
-	PATH="$(CURDIR)/$(BIN):$$PATH" $(BIN)/snakemake --cores 2 results/design/nonrobust.parquet
-	PATH="$(CURDIR)/$(BIN):$$PATH" $(BIN)/rest2rest bench sim --design results/design/nonrobust.parquet --out reports/benchmarks/simulation.md
-	PATH="$(CURDIR)/$(BIN):$$PATH" $(BIN)/rest2rest bench rig --design results/design/nonrobust.parquet --out reports/benchmarks/rig.md
-	PATH="$(CURDIR)/$(BIN):$$PATH" $(BIN)/rest2rest bench startup --out reports/benchmarks/startup.md
+	$(BIN)/rest2rest bench design --out reports/benchmarks/design.md
+	$(BIN)/snakemake --cores 2 results/design/nonrobust.parquet
+	$(BIN)/rest2rest bench sim --design results/design/nonrobust.parquet --out reports/benchmarks/simulation.md
+	$(BIN)/rest2rest bench rig --design results/design/nonrobust.parquet --out reports/benchmarks/rig.md
+	$(BIN)/rest2rest bench robustness --design results/design/nonrobust.parquet --out reports/benchmarks/robustness.md
+	$(BIN)/rest2rest bench startup --out reports/benchmarks/startup.md
 
 lint: $(STAMP)
-	PATH="$(CURDIR)/$(BIN):$$PATH" $(BIN)/snakemake --lint
+	$(BIN)/snakemake --lint
 
 clean:
 	rm -rf results logs benchmarks reports/figures reports/index.html reports/report.html .snakemake

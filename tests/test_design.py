@@ -16,7 +16,7 @@ import pytest
 from scipy.integrate import quad_vec, solve_ivp
 from scipy.linalg import expm
 
-from rest2rest.design.baseline import condensed_feasible, plain_bisection
+from rest2rest.design.condensed import condensed_feasible, plain_bisection
 from rest2rest.design.lp import (
     _solve,
     bracket_search,

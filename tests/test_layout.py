@@ -80,20 +80,31 @@ def _source_lines(pattern: str) -> list[str]:
 
 def test_the_encoder_resolution_and_the_variants_are_written_once():
     assert _source_lines(r"\b8192\b") == ["encoder.py:12"]
-    assert _source_lines(r"""["']nonrobust["'],\s*["']robust["']""") == ["design/spec.py:" + str(_line_of_variants())]
+    assert _variant_lists() == ["design/spec.py:" + str(_line_of("design/spec.py", "LP_VARIANTS = ")),
+                                "design/spec.py:" + str(_line_of("design/spec.py", "BASELINES = "))]
 
 
-def _line_of_variants() -> int:
-    lines = (PACKAGE / "design" / "spec.py").read_text().splitlines()
-    return next(i for i, line in enumerate(lines, 1) if line.startswith("VARIANTS = "))
+def _variant_lists() -> list[str]:
+    """Where a tuple, list or set literal names two or more design variants."""
+    from rest2rest.design.spec import VARIANTS
+
+    found = []
+    for path in sorted(PACKAGE.rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, (ast.Tuple, ast.List, ast.Set)):
+                names = [e.value for e in node.elts if isinstance(e, ast.Constant) and e.value in VARIANTS]
+                if len(names) >= 2:
+                    found.append(f"{path.relative_to(PACKAGE)}:{node.lineno}")
+    return found
+
+
+def _line_of(name: str, text: str) -> int:
+    """The line of file `name` (in the package) where `text` first stands in code."""
+    lines = (PACKAGE / name).read_text().splitlines()
+    return next(i for i, line in enumerate(lines, 1) if text in line.split("#")[0] and not line.lstrip().startswith('"'))
 
 
 def test_table1_is_defined_once_and_the_shipped_config_uses_it():
     assert _source_lines(r"0\.00214") == ["plant.py:" + str(_line_of("plant.py", "TABLE1 = "))]
     config = yaml.safe_load((ROOT / "config" / "config.yaml").read_text())
     assert config["plant"] == TABLE1.as_dict()
-
-
-def _line_of(name: str, start: str) -> int:
-    lines = (PACKAGE / name).read_text().splitlines()
-    return next(i for i, line in enumerate(lines, 1) if line.startswith(start))

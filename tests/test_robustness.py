@@ -168,9 +168,11 @@ def test_the_command_writes_curves_insensitivity_and_a_map(files, capsys):
 
     root, plant, made = files
     out, ins, surface_out = root / "curves.parquet", root / "ins.parquet", root / "map.parquet"
-    code, err = _run(capsys, "sensitivity", "--plant", plant, "--designs", made["nonrobust"], made["robust"],
-                     "--parameters", "k", "fc", "--span", "0.2", "--points", "5", "--out", out,
-                     "--insensitivity", ins, "--grid", "k", "fc", "--map", surface_out)
+    designs = ("--designs", made["nonrobust"], made["robust"], "--span", "0.2", "--points", "5")
+    code, err = _run(capsys, "sensitivity", "--plant", plant, *designs, "--parameters", "k", "fc", "--out", out,
+                     "--insensitivity", ins)
+    assert code == 0, err
+    code, err = _run(capsys, "sensitivity", "--plant", plant, *designs, "--grid", "k", "fc", "--out", surface_out)
     assert code == 0, err
     curves_art, ins_art, map_art = (artefacts.read(p) for p in (out, ins, surface_out))
     assert (curves_art.kind, ins_art.kind, map_art.kind) == ("sensitivity_curves", "insensitivity", "sensitivity_map")
@@ -188,8 +190,8 @@ def test_the_command_writes_curves_insensitivity_and_a_map(files, capsys):
     (("--span", "0"), "span: must be a number in (0, 1)"),
     (("--span", "1"), "span: must be a number in (0, 1)"),
     (("--points", "2"), "points: must be an odd integer >= 3"),
-    (("--grid", "k", "k", "--map", "MAP"), "named twice"),
-    (("--grid", "k", "fc"), "--grid and --map: give both or neither"),
+    (("--grid", "k", "k"), "named twice"),
+    (("--grid", "k", "fc", "--insensitivity", "MAP"), "--insensitivity: the widths come from the curves"),
     (("--designs", "nonrobust", "coarse"), "designs: of different dt"),
     (("--designs", "nonrobust", "other"), "made on another plant"),
     (("--designs", "robust", "robust"), "designs: two of variant robust"),

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from ..design.baseline import condensed_feasible, plain_bisection
+from ..design.condensed import condensed_feasible, plain_bisection
 from ..design.lp import design, lower_bound_samples
 from ..design.spec import VARIANTS, DesignSpec
 from ..plant import TABLE1, Plant

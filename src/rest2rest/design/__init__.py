@@ -2,5 +2,6 @@
 
 spec: variants, objectives and the design specification (light, no solver);
 lp: the sparse LP, the min-time search and the design artefact's table;
-baseline: the paper's condensed LP and plain bisection, the benchmark's baseline.
+condensed: the paper's condensed LP and plain bisection, the benchmark's baseline;
+shaping: the baselines an engineer tries first (rigid, zv, zvd).
 """

@@ -11,7 +11,7 @@ The LP keeps the states as variables ("sparse" form), in modal coordinates: its
 constraint matrix is banded and block sparse and scales to fine dt.  Feasibility of an N
 is decided by a phase-1 LP; the minimal N by a guided search (`min_samples`); the profile
 at that N by a secondary objective.  The paper's "condensed" form (states eliminated,
-dense rows of Markov parameters) is kept in `rest2rest.design.baseline` as the benchmark baseline.
+dense rows of Markov parameters) is kept in `rest2rest.design.condensed` as the benchmark baseline.
 """
 
 
