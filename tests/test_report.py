@@ -30,18 +30,18 @@ def run(tmp_path_factory):
         stats[variant] = out
         files += [design, trials, *(out / f"{t}.parquet" for t in ("positions", "outliers", "trials", "spring"))]
     files += [root / "comparison.parquet", root / "paper.parquet"]
-    assert run_cli("compare", "--stats", *(stats[v] / "trials.parquet" for v in statistics.VARIANTS),
+    assert run_cli("compare", "--stats", *(stats[v] / "trials.parquet" for v in statistics.LP_VARIANTS),
                    "--samples", 500, "--out", files[-2], "--paper", files[-1]) == 0
     fig = root / "figures"
-    assert run_cli("plot-profiles", "--designs", *(batches[v][0] for v in statistics.VARIANTS),
+    assert run_cli("plot-profiles", "--designs", *(batches[v][0] for v in statistics.LP_VARIANTS),
                    "--out", fig / "input_profiles.png") == 0
-    assert run_cli("plot-extremes", "--trials", *(batches[v][1] for v in statistics.VARIANTS),
-                   "--stats", *(stats[v] / "trials.parquet" for v in statistics.VARIANTS),
+    assert run_cli("plot-extremes", "--trials", *(batches[v][1] for v in statistics.LP_VARIANTS),
+                   "--stats", *(stats[v] / "trials.parquet" for v in statistics.LP_VARIANTS),
                    "--out", fig / "extreme_trials.png") == 0
-    for v in statistics.VARIANTS:
+    for v in statistics.LP_VARIANTS:
         assert run_cli("plot-positions", "--positions", stats[v] / "positions.parquet", "--outliers",
                        stats[v] / "outliers.parquet", "--out", fig / f"positions_{v}.png") == 0
-    assert run_cli("plot-spring", "--spring", *(stats[v] / "spring.parquet" for v in statistics.VARIANTS),
+    assert run_cli("plot-spring", "--spring", *(stats[v] / "spring.parquet" for v in statistics.LP_VARIANTS),
                    "--out", fig / "spring_torque.png") == 0
     figures = sorted(fig.glob("*.png"))
     page = root / "index.html"

@@ -180,8 +180,9 @@ def test_the_command_writes_curves_insensitivity_and_a_map(files, capsys):
     assert curves_art.meta["insensitivity"] == ins_art.frame.to_dict(orient="records")
     assert set(ins_art.frame["design"]) == {"nonrobust", "robust"}
     png, map_png = root / "curves.png", root / "map.png"
-    code, err = _run(capsys, "plot-sensitivity", "--curves", out, "--out", png, "--map", surface_out, "--map-out", map_png)
-    assert code == 0, err
+    for source, target in ((("--curves", out), png), (("--map", surface_out), map_png)):
+        code, err = _run(capsys, "plot-sensitivity", *source, "--out", target)
+        assert code == 0, err
     assert png.read_bytes()[:4] == map_png.read_bytes()[:4] == b"\x89PNG"
 
 

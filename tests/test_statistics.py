@@ -22,7 +22,7 @@ def make_batches(root, count=8) -> dict[str, tuple]:
     plant = root / "plant.yaml"
     plant.write_text(yaml.safe_dump(PLANT))
     out = {}
-    for variant in statistics.VARIANTS:
+    for variant in statistics.LP_VARIANTS:
         design, trials = root / f"design_{variant}.parquet", root / f"trials_{variant}.parquet"
         assert run_cli("design", "--plant", plant, "--variant", variant, "--dt", DT, "--umax", 0.6, "--xf", 1,
                        "--out", design) == 0
@@ -160,7 +160,7 @@ def test_statistics_artefacts_of_a_simulated_batch(batches, tmp_path):
 
 
 def test_comparison_and_paper_table(batches, tmp_path):
-    stats = [_stats(tmp_path, batches, v) / "trials.parquet" for v in statistics.VARIANTS]
+    stats = [_stats(tmp_path, batches, v) / "trials.parquet" for v in statistics.LP_VARIANTS]
     cmp_path, paper_path = tmp_path / "c.parquet", tmp_path / "p.parquet"
     assert run_cli("compare", "--stats", *stats[::-1], "--samples", 500, "--seed", 1, "--out", cmp_path,
                    "--paper", paper_path) == 0

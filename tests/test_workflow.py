@@ -18,9 +18,14 @@ from rest2rest.plant_io import load_plant
 from rest2rest.statistics import TABLES as STATS_TABLES
 
 ROOT = Path(__file__).resolve().parents[1]
-# Everything downstream of a trial batch: statistics of each variant, the comparison, the figures, the report.
-STATS_JOBS = {"statistics": 2, "comparison": 1, "extreme_trials_figure": 1, "positions_figure": 2,
+CONFIG = yaml.safe_load((ROOT / "config/config.yaml").read_text())
+VARIANTS = len(CONFIG["design"]["variants"])  # the shipped config: the two LPs and three baselines
+# Everything downstream of every trial batch: statistics of each variant, the comparison, the figures, the report.
+STATS_JOBS = {"statistics": VARIANTS, "comparison": 1, "extreme_trials_figure": 1, "positions_figure": VARIANTS,
               "spring_torque_figure": 1, "report": 1}
+# Downstream of every design but not of the trials: the sensitivity stage and its figures.
+SENSITIVITY_JOBS = {"sensitivity_curves": 1, "sensitivity_map": 1, "sensitivity_curves_figure": 1,
+                    "sensitivity_map_figure": 1}
 ENV = dict(os.environ)
 OVERRIDE_HINT = "put overrides in a second config file: --configfile config/config.yaml my.yaml"
 
@@ -65,15 +70,18 @@ def full_run(workflow_copy) -> Path:
     return workflow_copy
 
 
-def test_full_run_gives_both_designs_and_the_figure(full_run):
+def test_full_run_gives_every_design_and_the_figure(full_run):
     config = yaml.safe_load((full_run / "config/config.yaml").read_text())
     for variant in config["design"]["variants"]:
         art = artefacts.read(full_run / f"results/design/{variant}.parquet", "design")
-        assert art.meta["variant"] == variant and art.meta["status"] == "Optimal"
+        assert art.meta["variant"] == variant
         assert art.meta["umax"] == config["design"]["umax"] and art.meta["dt"] == config["design"]["dt"]
         assert art.meta["plant"] == load_plant(full_run / "results/identification/parameters.parquet").as_dict()
-        assert art.meta["terminal_position_residual"] < 1e-7
-        assert [n - 1 for n, ok in art.meta["search_trail"] if not ok].count(art.meta["N"] - 2) == 1
+        if variant in ("nonrobust", "robust"):
+            assert art.meta["status"] == "Optimal" and art.meta["terminal_position_residual"] < 1e-7
+            assert [n - 1 for n, ok in art.meta["search_trail"] if not ok].count(art.meta["N"] - 2) == 1
+        else:  # a baseline: closed form, no LP
+            assert art.meta["status"].startswith("closed form") and art.meta["lp_solves"] == 0
     assert (full_run / "reports/figures/input_profiles.png").stat().st_size > 10_000
     assert not (full_run / "results/plant/nominal.parquet").exists()  # design.plant: identified
     for log in ("logs/identification/identify.log", "logs/design/robust.log", "benchmarks/design/robust.tsv",
@@ -100,7 +108,12 @@ def test_full_run_ends_with_the_report_of_statistics_and_figures(full_run):
         stats = artefacts.read(full_run / f"results/stats/{variant}/trials.parquet", "trial_stats")
         assert len(stats.frame) == 25 and stats.meta["rest_band"] == 0.02
     page = (full_run / "reports/index.html").read_text()
-    assert page.count("<img ") == 6 and "Plant (identified)" in page and "The paper against this run" in page
+    # identification residuals, input profiles, extreme trials, positions of each variant, spring torque,
+    # sensitivity curves and map
+    assert page.count("<img ") == 6 + VARIANTS and "Plant (identified)" in page and "The paper against this run" in page
+    assert "<h2>Robustness to model error</h2>" in page and "dominates the spread in this run" in page
+    widths = artefacts.read(full_run / "results/robustness/insensitivity.parquet", "insensitivity").frame
+    assert set(widths["design"]) == set(CONFIG["design"]["variants"]) and set(widths["parameter"]) == {"k", "fc", "J1", "J2"}
     for log in ("logs/stats/robust.log", "logs/stats/comparison.log", "logs/report/index.log",
                 "benchmarks/report/index.tsv", "reports/figures/spring_torque.png"):
         assert (full_run / log).exists()
@@ -110,8 +123,8 @@ def test_snakemake_report_has_every_flagged_figure(full_run):
     proc = snakemake(full_run, "--report", "reports/report.html")
     assert proc.returncode == 0, proc.stderr[-3000:]
     page = (full_run / "reports/report.html").read_text()
-    for name in ("identification_residuals.png", "input_profiles.png", "extreme_trials.png", "positions_nonrobust.png", "positions_robust.png",
-                 "spring_torque.png"):
+    for name in ("identification_residuals.png", "input_profiles.png", "extreme_trials.png", "positions_nonrobust.png",
+                 "positions_robust.png", "spring_torque.png", "sensitivity_curves.png", "sensitivity_map.png"):
         assert name in page
 
 
@@ -129,6 +142,8 @@ ROBUST_DESIGN_OUTPUTS = {
     "results/stats/comparison.parquet", "results/stats/paper.parquet",
     "reports/figures/input_profiles.png", "reports/figures/extreme_trials.png", "reports/figures/positions_robust.png",
     "reports/figures/spring_torque.png", "reports/index.html",
+    "results/robustness/curves.parquet", "results/robustness/insensitivity.parquet", "results/robustness/map_k_fc.parquet",
+    "reports/figures/sensitivity_curves.png", "reports/figures/sensitivity_map.png",
 }
 
 
@@ -147,13 +162,14 @@ def test_a_deleted_design_is_rebuilt_with_its_downstream_only(full_run, tmp_path
     assert _job_outputs(dry.stdout + dry.stderr) == ROBUST_DESIGN_OUTPUTS
     assert {line.split()[0]: int(line.split()[1]) for line in _job_table(dry.stdout + dry.stderr)} == {
         "all": 1, "design": 1, "input_profiles_figure": 1, "trials_sim": 1, **STATS_JOBS, "statistics": 1,
-        "positions_figure": 1}
+        "positions_figure": 1, **SENSITIVITY_JOBS}
     shutil.copy2(kept, design)  # the same file and time stamp back: nothing to do again
     assert _nothing_to_do(full_run)
 
 
 # Everything downstream of the plant the designs use.
-PLANT_JOBS = {"all": 1, "design": 2, "input_profiles_figure": 1, "trials_sim": 2, **STATS_JOBS}
+PLANT_JOBS = {"all": 1, "design": VARIANTS, "input_profiles_figure": 1, "trials_sim": VARIANTS, **STATS_JOBS,
+              **SENSITIVITY_JOBS}
 IDENTIFY_JOBS = {**PLANT_JOBS, "identify": 1, "identification_residuals_figure": 1}
 
 
@@ -204,7 +220,7 @@ def test_changing_the_trial_seed_reruns_the_trials_only(full_run, tmp_path):
     dry = snakemake(full_run, "-n", "--configfile", "config/config.yaml", str(override))
     assert dry.returncode == 0, dry.stderr
     assert {line.split()[0]: int(line.split()[1]) for line in _job_table(dry.stdout + dry.stderr)} == {
-        "all": 1, "trials_sim": 2, **STATS_JOBS}
+        "all": 1, "trials_sim": VARIANTS, **STATS_JOBS}
 
 
 def test_changing_umax_reruns_designs_and_dependents_only(full_run, tmp_path):
@@ -213,7 +229,7 @@ def test_changing_umax_reruns_designs_and_dependents_only(full_run, tmp_path):
     dry = snakemake(full_run, "-n", "--configfile", "config/config.yaml", str(override))
     assert dry.returncode == 0, dry.stderr
     jobs = {line.split()[0]: int(line.split()[1]) for line in _job_table(dry.stdout + dry.stderr)}
-    assert jobs == {"all": 1, "design": 2, "input_profiles_figure": 1, "trials_sim": 2, **STATS_JOBS}
+    assert jobs == PLANT_JOBS
     assert snakemake(full_run, "--cores", "2", "--configfile", "config/config.yaml", str(override)).returncode == 0
     assert artefacts.read(full_run / "results/design/nonrobust.parquet").meta["umax"] == 0.5
 

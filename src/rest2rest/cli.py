@@ -292,22 +292,21 @@ def _sensitivity(args) -> None:
 # plot-sensitivity -------------------------------------------------------------------------------
 
 def _plot_sensitivity_args(p: argparse.ArgumentParser) -> None:
-    p.description = "Plot the sensitivity curves of the designs, and with --map the two-parameter map."
-    p.add_argument("--curves", required=True, help="a sensitivity curves .parquet")
-    p.add_argument("--out", required=True, help="output image of the curves (.png)")
-    p.add_argument("--map", help="a sensitivity map .parquet")
-    p.add_argument("--map-out", help="output image of the map (.png), with --map")
+    p.description = "Plot the sensitivity curves of the designs (--curves) or the two-parameter map (--map)."
+    source = p.add_mutually_exclusive_group(required=True)
+    source.add_argument("--curves", help="a sensitivity curves .parquet")
+    source.add_argument("--map", help="a sensitivity map .parquet")
+    p.add_argument("--out", required=True, help="output image (.png)")
 
 
 def _plot_sensitivity(args) -> None:
     from . import artefacts
     from .figures import save, sensitivity_curves, sensitivity_map
 
-    if (args.map is None) != (args.map_out is None):
-        raise Rest2restError("--map and --map-out: give both or neither")
-    save(sensitivity_curves(artefacts.read(args.curves, "sensitivity_curves")), args.out)
-    if args.map is not None:
-        save(sensitivity_map(artefacts.read(args.map, "sensitivity_map")), args.map_out)
+    if args.curves is not None:
+        save(sensitivity_curves(artefacts.read(args.curves, "sensitivity_curves")), args.out)
+    else:
+        save(sensitivity_map(artefacts.read(args.map, "sensitivity_map")), args.out)
 
 
 # trials -----------------------------------------------------------------------------------------

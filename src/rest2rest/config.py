@@ -67,8 +67,8 @@ def check_relations(config: dict) -> None:
 
 
 def check_robustness(config: dict) -> None:
-    """The robustness section's grids and tolerances (bounds defined in rest2rest.robustness), and
-    the mapped variants among design.variants."""
+    """The robustness section's grids and tolerances (bounds defined in rest2rest.robustness).
+    robustness.map.variants may name variants not configured: the map takes those that are."""
     r = config["robustness"]
     for where, parameters in (("robustness", r["parameters"]), ("robustness.map", r["map"]["parameters"])):
         try:
@@ -81,6 +81,3 @@ def check_robustness(config: dict) -> None:
         Tolerance(**r["tolerance"])
     except Rest2restError as exc:
         raise Rest2restError(f"robustness.{exc}") from None
-    missing = sorted(set(r["map"]["variants"]) - set(config["design"]["variants"]))
-    if missing:
-        raise Rest2restError(f"robustness.map.variants: {', '.join(missing)} not among design.variants")

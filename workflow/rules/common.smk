@@ -122,7 +122,8 @@ BACKEND = config["trials"]["backend"]  # sim or rig: which rule makes the trial 
 IDENTIFIED = config["design"]["plant"] == "identified"
 # The comparison and its paper table are the paper's: robust vs nonrobust, when both are configured.
 COMPARED = set(spec.LP_VARIANTS) <= set(VARIANTS)
-MAPPED = sorted(config["robustness"]["map"]["variants"])  # the designs of the sensitivity map
+# The designs of the sensitivity map: those of robustness.map.variants that are configured (none: no map).
+MAPPED = sorted(set(config["robustness"]["map"]["variants"]) & set(VARIANTS))
 MAP_X, MAP_Y = config["robustness"]["map"]["parameters"]
 
 

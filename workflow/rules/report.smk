@@ -8,7 +8,7 @@ rule report:
             *([rules.comparison.output.comparison, rules.comparison.output.paper] if COMPARED else []),
             rules.sensitivity_curves.output.curves,
             rules.sensitivity_curves.output.insensitivity,
-            rules.sensitivity_map.output.surface,
+            *([rules.sensitivity_map.output.surface] if MAPPED else []),
         ],
         figures=[
             *([rules.identification_residuals_figure.output.figure] if IDENTIFIED else []),
@@ -16,8 +16,8 @@ rule report:
             rules.extreme_trials_figure.output.figure,
             *expand(rules.positions_figure.output.figure, variant=VARIANTS),
             rules.spring_torque_figure.output.figure,
-            rules.sensitivity_figures.output.curves,
-            rules.sensitivity_figures.output.surface,
+            rules.sensitivity_curves_figure.output.figure,
+            *([rules.sensitivity_map_figure.output.figure] if MAPPED else []),
         ],
     output:
         page="reports/index.html",

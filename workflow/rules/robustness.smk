@@ -54,29 +54,43 @@ rule sensitivity_map:
         )
 
 
-rule sensitivity_figures:
+rule sensitivity_curves_figure:
     input:
         curves=rules.sensitivity_curves.output.curves,
-        surface=rules.sensitivity_map.output.surface,
     output:
-        curves=report(
+        figure=report(
             "reports/figures/sensitivity_curves.png",
             caption="../report/sensitivity_curves.rst",
             category="Robustness",
         ),
-        surface=report(
+    log:
+        "logs/figures/sensitivity_curves.log",
+    benchmark:
+        "benchmarks/figures/sensitivity_curves.tsv"
+    conda:
+        "../envs/rest2rest.yaml"
+    shell:
+        r2r(
+            "plot-sensitivity --curves {input.curves} --out {output.figure} > {log} 2>&1"
+        )
+
+
+rule sensitivity_map_figure:
+    input:
+        surface=rules.sensitivity_map.output.surface,
+    output:
+        figure=report(
             "reports/figures/sensitivity_map.png",
             caption="../report/sensitivity_map.rst",
             category="Robustness",
         ),
     log:
-        "logs/figures/sensitivity.log",
+        "logs/figures/sensitivity_map.log",
     benchmark:
-        "benchmarks/figures/sensitivity.tsv"
+        "benchmarks/figures/sensitivity_map.tsv"
     conda:
         "../envs/rest2rest.yaml"
     shell:
         r2r(
-            "plot-sensitivity --curves {input.curves} --out {output.curves} --map {input.surface}"
-            " --map-out {output.surface} > {log} 2>&1"
+            "plot-sensitivity --map {input.surface} --out {output.figure} > {log} 2>&1"
         )
