@@ -17,13 +17,21 @@ identification:
 
 design:
   plant: identified   # identified (results/identification/parameters.parquet) or nominal (plant: above)
-  variants: [nonrobust, robust, rigid, zv, zvd]   # the paper's LPs and the baselines (config/README.md)
+  variants: [nonrobust, robust, minimax, rigid, zv, zvd]   # the paper's LPs, minimax and the baselines (config/README.md)
   dt: 0.005           # s, sample (hold) period of the rig's real-time loop
   umax: 0.6           # N m, largest motor torque (derivation in config/README.md)
   xf: 1.0             # rad, target rotation
   epsilon: 0.001      # breakaway margin (N m) and no-reversal margin (rad/s)
   objective: velocity_margin   # or spring_torque
   max_tf: 5.0         # s, horizon cap of the minimum-time search
+  minimax:            # the minimax design over a box of model errors (config/README.md, docs/method.md)
+    box: {k: 0.1, fc: 0.05}   # largest relative error of each boxed parameter (of k, fc, J1, J2; fs scales with fc)
+    scenarios: grid           # grid (points per boxed parameter) or vertices (the box's corners and the nominal)
+    points: 3                 # grid points per boxed parameter, odd
+    tf_factor: 1.1            # N = ceil(tf_factor x the nonrobust design's minimal N)
+    pareto:                   # the time-robustness trade-off (rest2rest pareto)
+      factors: [1.0, 1.05, 1.1, 1.2, 1.3, 1.5]
+      check_points: 9         # dense grid per boxed parameter on which the simulator measures the worst case
 
 # Trial batch (issue 3): count trials of each design on the simulated rig (config/README.md).
 trials:

@@ -12,8 +12,8 @@ import pytest
 from rest2rest.design.lp import design, design_table
 from rest2rest.design.spec import DesignSpec
 from rest2rest.errors import Rest2restError
-from rest2rest.plant import TABLE1, design_matrices, zoh
-from rest2rest.robustness import Grid, Tolerance, _Design, curves, insensitivity, scaled_plants, surface
+from rest2rest.plant import TABLE1, design_matrices, scaled_plants, zoh
+from rest2rest.robustness import Grid, Tolerance, _Design, curves, insensitivity, surface
 from rest2rest.simulation import simulate
 
 MODEL = replace(TABLE1, beta=0.0)

@@ -4,6 +4,7 @@ Snakemake runs without the venv on PATH, and with a rest2rest, python and python
 that fail: the rules call the package through the Python that runs Snakemake.
 """
 
+import math
 import os
 import shutil
 import subprocess
@@ -25,7 +26,7 @@ STATS_JOBS = {"statistics": VARIANTS, "comparison": 1, "extreme_trials_figure": 
               "spring_torque_figure": 1, "report": 1}
 # Downstream of every design but not of the trials: the sensitivity stage and its figures.
 SENSITIVITY_JOBS = {"sensitivity_curves": 1, "sensitivity_map": 1, "sensitivity_curves_figure": 1,
-                    "sensitivity_map_figure": 1}
+                    "sensitivity_map_figure": 1, "pareto": 1}
 ENV = dict(os.environ)
 OVERRIDE_HINT = "put overrides in a second config file: --configfile config/config.yaml my.yaml"
 
@@ -80,6 +81,10 @@ def test_full_run_gives_every_design_and_the_figure(full_run):
         if variant in ("nonrobust", "robust"):
             assert art.meta["status"] == "Optimal" and art.meta["terminal_position_residual"] < 1e-7
             assert [n - 1 for n, ok in art.meta["search_trail"] if not ok].count(art.meta["N"] - 2) == 1
+        elif variant == "minimax":  # its N from the nonrobust minimum and the config's tf_factor
+            mm = art.meta["minimax"]
+            assert art.meta["N"] == math.ceil(mm["tf_factor"] * mm["nonrobust_N"] - 1e-9)
+            assert mm["box"] == config["design"]["minimax"]["box"] and art.meta["status"] == "Optimal"
         else:  # a baseline: closed form, no LP
             assert art.meta["status"].startswith("closed form") and art.meta["lp_solves"] == 0
     assert (full_run / "reports/figures/input_profiles.png").stat().st_size > 10_000
@@ -143,6 +148,7 @@ ROBUST_DESIGN_OUTPUTS = {
     "reports/figures/input_profiles.png", "reports/figures/extreme_trials.png", "reports/figures/positions_robust.png",
     "reports/figures/spring_torque.png", "reports/index.html",
     "results/robustness/curves.parquet", "results/robustness/insensitivity.parquet", "results/robustness/map_k_fc.parquet",
+    "results/robustness/pareto.parquet",
     "reports/figures/sensitivity_curves.png", "reports/figures/sensitivity_map.png",
 }
 

@@ -172,7 +172,40 @@ def _design_args(p: argparse.ArgumentParser) -> None:
                    "default %(default)s")
     p.add_argument("--max-tf", type=float, default=d["max_tf"],
                    help="horizon cap, s: no feasible design up to it is an error; default %(default)g")
+    _minimax_args(p)
     p.add_argument("--out", required=True, help="output .parquet")
+
+
+def _minimax_args(p: argparse.ArgumentParser) -> None:
+    """The minimax design's box, scenarios and time factor (design --variant minimax, pareto)."""
+    from .design.minimax import BOX_PARAMETERS, SCENARIOS, Minimax
+
+    m = _field_defaults(Minimax)
+    p.add_argument("--box", nargs="+", default=[f"{k}={v:g}" for k, v in sorted(m["box"].items())], metavar="NAME=ERR",
+                   help=f"minimax: largest relative error of each boxed parameter (of {', '.join(BOX_PARAMETERS)}; fs "
+                   "scales with fc); default %(default)s")
+    p.add_argument("--scenarios", choices=SCENARIOS, default=m["scenarios"],
+                   help="minimax: the box's vertices and the nominal, or a grid; default %(default)s")
+    p.add_argument("--scenario-points", type=int, default=m["points"],
+                   help="minimax: grid points per boxed parameter (odd); default %(default)s")
+    p.add_argument("--tf-factor", type=float, default=m["tf_factor"],
+                   help="minimax: N = ceil(factor x the nonrobust design's minimal N), >= 1; default %(default)g")
+
+
+def _minimax(args):
+    """The Minimax of the parsed --box, --scenarios, --scenario-points, --tf-factor."""
+    from .design.minimax import Minimax
+
+    box = {}
+    for item in args.box:
+        name, sep, value = item.partition("=")
+        try:
+            box[name] = float(value) if sep else None
+        except ValueError:
+            raise Rest2restError(f"--box: {name}: not a number: {value!r}") from None
+        if not sep:
+            raise Rest2restError(f"--box: expected NAME=ERR, got {item!r}")
+    return Minimax(box=box, scenarios=args.scenarios, points=args.scenario_points, tf_factor=args.tf_factor)
 
 
 def _design(args) -> None:
@@ -180,15 +213,17 @@ def _design(args) -> None:
 
     from . import artefacts
     from .design.lp import design, design_table
-    from .design.spec import DesignSpec
+    from .design.spec import MINIMAX, DesignSpec
     from .plant_io import load_plant
 
     plant = load_plant(args.plant)
     spec = DesignSpec(variant=args.variant, dt=args.dt, umax=args.umax, xf=args.xf, epsilon=args.epsilon,
                       objective=args.objective, max_tf=args.max_tf)
-    result = design(plant, spec)
+    minimax = _minimax(args) if spec.variant == MINIMAX else None
+    result = design(plant, spec, minimax)
     frame, meta = design_table(result)
-    prov = artefacts.provenance({"design": asdict(spec)}, {"plant": args.plant})
+    config = {"design": asdict(spec)} | ({"minimax": asdict(minimax)} if minimax else {})
+    prov = artefacts.provenance(config, {"plant": args.plant})
     artefacts.write(args.out, "design", frame, meta, prov)
     print(f"{spec.variant}: N = {result.N}, tf = {result.tf:.4f} s, status {result.status}")
 
@@ -287,6 +322,40 @@ def _sensitivity(args) -> None:
     result = run_sensitivity(args.plant, args.designs, grid, args.settle, tol, args.out, pair=args.grid is not None,
                              insensitivity_out=args.insensitivity)
     print(f"{len(result)} grid points of {args.out}" if args.grid else result.to_string(index=False))
+
+
+# pareto -----------------------------------------------------------------------------------------
+
+def _pareto_args(p: argparse.ArgumentParser) -> None:
+    from .design.spec import DesignSpec
+    from .trials.batch import SETTLE
+
+    d = _field_defaults(DesignSpec)
+    p.description = ("The time-robustness trade-off of the minimax design: per tf factor, its LP bound and the worst "
+                     "final error and residual vibration energy the exact simulator measures on a dense grid over "
+                     "the box; the given designs (e.g. nonrobust, robust) measured on the same grid.")
+    p.add_argument("--plant", required=True, help="the model plant: " + PLANT_HELP)
+    p.add_argument("--dt", type=float, required=True, help="sample (hold) period, s")
+    p.add_argument("--umax", type=float, required=True, help="largest motor torque Umax, N m")
+    p.add_argument("--xf", type=float, required=True, help="target rotation, rad")
+    p.add_argument("--epsilon", type=float, default=d["epsilon"], help="constraint margin (N m, rad/s); default %(default)g")
+    p.add_argument("--max-tf", type=float, default=d["max_tf"], help="horizon cap, s; default %(default)g")
+    _minimax_args(p)
+    p.add_argument("--factors", type=float, nargs="+", required=True, help="the tf factors (>= 1) to design at")
+    p.add_argument("--check-points", type=int, default=9, help="grid points per boxed parameter of the check; default %(default)s")
+    p.add_argument("--settle", type=float, default=SETTLE, help="seconds simulated after each profile; default %(default)g")
+    p.add_argument("--designs", nargs="*", default=[], help="design .parquet artefacts measured alike (made on --plant)")
+    p.add_argument("--out", required=True, help="output .parquet")
+
+
+def _pareto(args) -> None:
+    from .design.spec import DesignSpec
+    from .robustness import run_pareto
+
+    spec = DesignSpec(variant="minimax", dt=args.dt, umax=args.umax, xf=args.xf, epsilon=args.epsilon, max_tf=args.max_tf)
+    table = run_pareto(args.plant, spec, _minimax(args), args.factors, args.check_points, args.settle, args.designs,
+                       args.out)
+    print(table.to_string(index=False))
 
 
 # plot-sensitivity -------------------------------------------------------------------------------
@@ -694,6 +763,7 @@ COMMANDS = (
     Command("sensitivity", "each design's outcome under model error: curves, maps, insensitivity",
             _sensitivity_args, _sensitivity),
     Command("plot-sensitivity", "figures of the sensitivity curves and map", _plot_sensitivity_args, _plot_sensitivity),
+    Command("pareto", "the minimax design's time-robustness trade-off over its box", _pareto_args, _pareto),
     Command("trials", "a batch of trials of one design (sim: the trial-spread model; rig: the test bed)",
             _trials_args, _trials),
     Command("rig-emulator", "serve an emulated motion controller and rig on a pty or TCP port",

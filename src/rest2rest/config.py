@@ -8,6 +8,7 @@ from pathlib import Path
 import jsonschema
 import yaml
 
+from .design.minimax import Minimax
 from .design.spec import DesignSpec
 from .errors import Rest2restError
 from .plant import Plant
@@ -53,6 +54,7 @@ def check_relations(config: dict) -> None:
     for variant in design["variants"]:
         DesignSpec(variant=variant, dt=design["dt"], umax=design["umax"], xf=design["xf"], epsilon=design["epsilon"],
                    objective=design["objective"], max_tf=design["max_tf"]).check(plant)
+    minimax(design["minimax"])
     trials = config["trials"]
     check_spread(trials["spread"], design["dt"])
     if trials["backend"] == "rig":
@@ -81,3 +83,15 @@ def check_robustness(config: dict) -> None:
         Tolerance(**r["tolerance"])
     except Rest2restError as exc:
         raise Rest2restError(f"robustness.{exc}") from None
+
+
+def minimax(section: dict) -> Minimax:
+    """design.minimax as a Minimax (its bounds defined there), its pareto factors each one too."""
+    values = {k: (dict(v) if k == "box" else v) for k, v in section.items() if k != "pareto"}
+    mm = Minimax(**values)
+    for factor in section["pareto"]["factors"]:
+        try:
+            Minimax(**{**values, "tf_factor": factor})
+        except Rest2restError as exc:
+            raise Rest2restError(str(exc).replace("design.minimax.tf_factor", "design.minimax.pareto.factors")) from None
+    return mm

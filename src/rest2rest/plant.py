@@ -82,6 +82,23 @@ class Plant:
 TABLE1 = Plant(J1=0.00214, J2=0.01129, k=1.585, fc=0.1190, fs=0.25, beta=0.001)
 
 
+def scaled_plants(model: Plant, factors: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """Plant parameter arrays (T,) with each named parameter times its factors (T,); fs scales with fc.
+
+    A point where fs would fall below fc (fs scaled alone) is refused, naming it."""
+    size = np.broadcast_shapes(*(np.shape(f) for f in factors.values()))
+    plants = {p: np.full(size, getattr(model, p), dtype=float) for p in PARAMETERS}
+    for name, factor in factors.items():
+        plants[name] = plants[name] * factor
+        if name == "fc":
+            plants["fs"] = plants["fs"] * factor
+    bad = np.flatnonzero(plants["fs"] < plants["fc"])
+    if bad.size:
+        raise Rest2restError(f"grid: at {', '.join(f'{p} x {np.broadcast_to(f, size)[bad[0]]:g}' for p, f in factors.items())} "
+                             f"fs = {plants['fs'][bad[0]]:.4g} N m falls below fc = {plants['fc'][bad[0]]:.4g} N m")
+    return plants
+
+
 def design_matrices(plant: Plant, robust: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """Continuous (A, B) of the design model (beta = 0, disk 1 sliding forward).
 

@@ -22,7 +22,7 @@ from .plant import TABLE1
 
 # Order of the stages on the page, with the heading each kind gets in the provenance table.
 KIND_ORDER = ("plant", "design", "trials", "position_stats", "outliers", "trial_stats", "spring_stats",
-              "comparison", "paper_claims", "sensitivity_curves", "sensitivity_map", "insensitivity")
+              "comparison", "paper_claims", "sensitivity_curves", "sensitivity_map", "insensitivity", "pareto")
 DESIGN_FIGURES = ("N", "dt", "tf", "rigid_body_tf", "umax", "xf", "epsilon", "objective", "status",
                   "terminal_position_residual", "terminal_velocity_residual", "terminal_sensitivity_residual",
                   "min_w1_samples", "min_w1_between", "reverses_between_samples", "max_spring_torque", "lp_solves")

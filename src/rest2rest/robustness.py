@@ -33,8 +33,10 @@ import numpy as np
 import pandas as pd
 
 from . import artefacts
+from .design.lp import design
+from .design.minimax import Minimax
 from .errors import Rest2restError
-from .plant import PARAMETERS, Plant
+from .plant import PARAMETERS, Plant, scaled_plants
 from .plant_io import load_plant
 from .simulation import simulate_batch
 from .statistics import ringing_period
@@ -85,23 +87,6 @@ class Tolerance:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 < value < math.inf:
                 raise Rest2restError(f"tolerance.{name}: must be a finite number > 0, got {value!r}")
-
-
-def scaled_plants(model: Plant, factors: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-    """Plant parameter arrays (T,) with each named parameter times its factors (T,); fs scales with fc.
-
-    A point where fs would fall below fc (fs scaled alone) is refused, naming it."""
-    size = np.broadcast_shapes(*(np.shape(f) for f in factors.values()))
-    plants = {p: np.full(size, getattr(model, p), dtype=float) for p in PARAMETERS}
-    for name, factor in factors.items():
-        plants[name] = plants[name] * factor
-        if name == "fc":
-            plants["fs"] = plants["fs"] * factor
-    bad = np.flatnonzero(plants["fs"] < plants["fc"])
-    if bad.size:
-        raise Rest2restError(f"grid: at {', '.join(f'{p} x {np.broadcast_to(f, size)[bad[0]]:g}' for p, f in factors.items())} "
-                             f"fs = {plants['fs'][bad[0]]:.4g} N m falls below fc = {plants['fc'][bad[0]]:.4g} N m")
-    return plants
 
 
 def outcome(out: dict, plants: dict[str, np.ndarray], xf: float, N: int, dt: float) -> dict[str, np.ndarray]:
@@ -246,3 +231,49 @@ def run_sensitivity(plant_path, design_paths, grid: Grid, settle: float, tol: To
     if insensitivity_out is not None:
         artefacts.write(insensitivity_out, "insensitivity", widths, meta, prov)
     return widths
+
+
+# --------------------------------------------------------------------------- the time-robustness trade-off
+
+
+PARETO_COLUMNS = ("design", "tf_factor", "N", "tf", "bound_rad", "worst_th1_err_pct", "worst_residual_energy",
+                  "not_stopped", "check_points")
+
+
+def box_outcome(model: Plant, u: np.ndarray, meta: dict, box: dict, points: int, settle: float) -> dict:
+    """The worst of a design's outcome over a dense grid (points per axis) of the box: the largest
+    |final error of disk 1| (% of xf), the largest residual vibration energy (J) among the points
+    where disk 1 stopped for good, and how many points it did not."""
+    axes = [np.linspace(-box[p], box[p], points) for p in sorted(box)]
+    grid = np.array(np.meshgrid(*axes, indexing="ij")).reshape(len(box), -1)
+    plants = scaled_plants(model, {p: 1.0 + grid[i] for i, p in enumerate(sorted(box))})
+    result = outcome(simulate_batch(plants, u, meta["dt"], settle), plants, meta["xf"], meta["N"], meta["dt"])
+    energy = result["residual_vibration_energy"]
+    return {"worst_th1_err_pct": float(np.abs(result["th1_final_err_pct"]).max()),
+            "worst_residual_energy": float(np.nanmax(energy)) if np.isfinite(energy).any() else math.nan,
+            "not_stopped": int(np.isnan(energy).sum()), "check_points": int(grid.shape[1])}
+
+
+def run_pareto(plant_path, spec, mm, factors, points: int, settle: float, design_paths, out) -> pd.DataFrame:
+    """`rest2rest pareto`: per tf_factor the minimax design's LP bound and its worst case measured
+    by the exact simulator on a dense grid over the box; the given designs measured alike."""
+    model = load_plant(plant_path)
+    _check_settle(settle, model, max(mm.box.values()))
+    if isinstance(points, bool) or not isinstance(points, int) or points < 2:
+        raise Rest2restError(f"--check-points: must be an integer >= 2, got {points!r}")
+    factors = sorted({float(f) for f in factors})
+    given = _designs(model, design_paths)
+    rows = []
+    for d in given:
+        rows.append({"design": d.name, "tf_factor": math.nan, "N": d.meta["N"], "tf": d.meta["tf"], "bound_rad": math.nan,
+                     **box_outcome(model, d.u, d.meta, mm.box, points, settle)})
+    for factor in factors:
+        made = design(model, spec, Minimax(box=mm.box, scenarios=mm.scenarios, points=mm.points, tf_factor=factor))
+        meta = {"dt": spec.dt, "xf": spec.xf, "N": made.N}
+        rows.append({"design": "minimax", "tf_factor": factor, "N": made.N, "tf": made.tf,
+                     "bound_rad": made.objective_value, **box_outcome(model, made.u, meta, mm.box, points, settle)})
+    table = pd.DataFrame(rows)[list(PARETO_COLUMNS)]
+    config = {"spec": asdict(spec), "minimax": asdict(mm), "factors": factors, "check_points": points, "settle": settle}
+    artefacts.write(out, "pareto", table, {"model_plant": model.as_dict(), **config},
+                    artefacts.provenance({"pareto": config}, {f"design:{d.name}": d.path for d in given} | {"plant": plant_path}))
+    return table

@@ -29,6 +29,8 @@ DISKS = (1, 2)
 WHISKER = 1.5  # whiskers reach the most extreme sample within 1.5 IQR of the box (matplotlib, the paper)
 GRID_TOL = 1e-9  # s: tolerance of the tick grid t = j dt
 RIG_COLUMNS = ("trial", "t", "u", "th1", "th2")
+# The simulator's true states that the sim-only `*_true` figures use (absent or NaN in a rig batch).
+TRUE_COLUMNS = ("w1", "energy", "th1_true", "th2_true")
 # The artefacts of one batch's statistics, results/stats/{variant}/{table}.parquet.
 TABLES = ("positions", "outliers", "trials", "spring")
 # "About" in the paper's claims, in percentage points of xf (or of the compared figure).
@@ -39,7 +41,8 @@ ABOUT_PP = 2.0
 
 
 def batch_matrices(art: artefacts.Artefact, path, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict]:
-    """Check a trials batch and return t (n,) s, th1 and th2 (T, n) rad, and optional true arrays.
+    """Check a trials batch and return t (n,) s, th1 and th2 (T, n) rad, and the true arrays (T, n)
+    of TRUE_COLUMNS that the batch holds, all finite (a sim batch; none for a rig batch).
 
     Refuses, naming the file and what is wrong: missing columns or non-finite values, trial
     ids that are not 0..T-1, a trial count that differs from the metadata, unequal sample
@@ -70,7 +73,7 @@ def batch_matrices(art: artefacts.Artefact, path, dt: float) -> tuple[np.ndarray
     if n < 3 or abs(t[0]) > GRID_TOL or np.abs(np.diff(t) - dt).max() > GRID_TOL:
         raise Rest2restError(f"{path}: time grid t is not uniform from 0 at the design dt = {dt:g} s")
     # The true states exist only in a simulated batch; a rig batch has the columns, all NaN.
-    true = {c: f[c].to_numpy(dtype=float).reshape(T, n) for c in ("w1", "energy")
+    true = {c: f[c].to_numpy(dtype=float).reshape(T, n) for c in TRUE_COLUMNS
             if c in f.columns and np.isfinite(f[c].to_numpy(dtype=float)).all()}
     return t, f["th1"].to_numpy(dtype=float).reshape(T, n), f["th2"].to_numpy(dtype=float).reshape(T, n), true
 
@@ -183,6 +186,12 @@ def trial_table(t, th1, th2, true: dict, ctx: dict, rest_band: float) -> pd.Data
       within the record).
     - w1_sign_changes: reversals of disk 1, sign changes of its nonzero encoder steps.
     - max_spring_torque (N m): max over the record of k |th1 - th2|.
+    - disk1_last_step (s): the time of disk 1's last encoder step (0 if it never moved), and
+      ringing_at_end (rad): max |th2 - th2_ss| over the record's last ringing period; they say why
+      a trial is not at rest (disk 1 still moving, or disk 2 still ringing beyond rest_band).
+    - Sim only (NaN for a rig batch), the same figures from the simulator's true states:
+      residual_energy_true, w1_sign_changes_true (true velocity), th1_ss_true, th2_ss_true,
+      err1_pct_true, err2_pct_true, residual_vibration_true, max_spring_torque_true.
     """
     p, dt, xf, tf = ctx["plant"], ctx["dt"], ctx["xf"], ctx["tf"]
     window = t >= t[-1] - ringing_period(p) + GRID_TOL
@@ -197,6 +206,19 @@ def trial_table(t, th1, th2, true: dict, ctx: dict, rest_band: float) -> pd.Data
     rest = np.maximum.reduce([time_stopped(t, th1, hold), time_to_rest(t, th1, ss1, rest_band, hold),
                               time_to_rest(t, th2, ss2, rest_band, hold)])  # NaN (not at rest) stays NaN
     T = th1.shape[0]
+    moved = np.diff(th1, axis=1) != 0
+    last_step = np.where(moved.any(axis=1), t[moved.shape[1] - np.argmax(moved[:, ::-1], axis=1)], 0.0)
+    nan = np.full(T, np.nan)
+    if "th1_true" in true and "th2_true" in true:
+        tt1, tt2 = true["th1_true"], true["th2_true"]
+        tss1, tss2 = tt1[:, window].mean(axis=1), tt2[:, window].mean(axis=1)
+        true_figures = {"th1_ss_true": tss1, "th2_ss_true": tss2,
+                        "err1_pct_true": 100.0 * (tss1 - xf) / xf, "err2_pct_true": 100.0 * (tss2 - xf) / xf,
+                        "residual_vibration_true": np.abs(tt2[:, j:] - tss2[:, None]).max(axis=1),
+                        "max_spring_torque_true": spring_torque(tt1, tt2, p["k"]).max(axis=1)}
+    else:
+        true_figures = {c: nan for c in ("th1_ss_true", "th2_ss_true", "err1_pct_true", "err2_pct_true",
+                                         "residual_vibration_true", "max_spring_torque_true")}
     return pd.DataFrame({
         "trial": np.arange(T, dtype=np.int32),
         "th1_ss": ss1, "th2_ss": ss2,
@@ -208,6 +230,9 @@ def trial_table(t, th1, th2, true: dict, ctx: dict, rest_band: float) -> pd.Data
         "w1_sign_changes": sign_changes(np.diff(th1, axis=1)),
         "w1_sign_changes_true": sign_changes(true["w1"]).astype(float) if "w1" in true else np.full(T, np.nan),
         "max_spring_torque": spring_torque(th1, th2, p["k"]).max(axis=1),
+        "disk1_last_step": last_step,
+        "ringing_at_end": np.abs(th2[:, window] - ss2[:, None]).max(axis=1),
+        **true_figures,
     })
 
 
@@ -267,14 +292,32 @@ COMPARED = (
 )
 
 
+ENCODER, TRUE_STATES, DESIGN = "encoder", "true states", "design"  # what a figure is measured on
+
+
+def has_true_states(trials: pd.DataFrame) -> bool:
+    """Whether a trial table holds the simulator's true-state figures (a sim batch, not a rig batch)."""
+    return all(c in trials.columns and trials[c].notna().all() for c in ("w1_sign_changes_true", "err1_pct_true"))
+
+
 def comparison_table(trials: dict[str, pd.DataFrame], samples: int, seed: int) -> pd.DataFrame:
-    """Robust minus nonrobust for each COMPARED figure, with bootstrap 95 % CIs (each row its own stream)."""
+    """Robust minus nonrobust for each COMPARED figure, with bootstrap 95 % CIs (each quantity its own stream).
+
+    Every quantity is measured on the encoders (`measured_on` "encoder", what a rig batch has); when
+    both batches are simulated it is also measured on the true states ("true states", from the
+    `*_true` columns), with the same resamples of the trials, so the two rows differ only in what
+    they are measured on.
+    """
     rows = []
     streams = np.random.SeedSequence(seed).spawn(len(COMPARED))
+    sim = all(has_true_states(trials[v]) for v in LP_VARIANTS)
     for (name, column, stat, unit, what), stream in zip(COMPARED, streams):
-        a, b = (trials[v][column].to_numpy(dtype=float) for v in LP_VARIANTS)
-        rows.append({"quantity": name, "unit": unit, "definition": what,
-                     **bootstrap_difference(a, b, stat, samples, stream)})
+        for basis, col in ((ENCODER, column), (TRUE_STATES, f"{column}_true")):
+            if basis == TRUE_STATES and not (sim and all(col in trials[v].columns for v in LP_VARIANTS)):
+                continue
+            a, b = (trials[v][col].to_numpy(dtype=float) for v in LP_VARIANTS)
+            rows.append({"quantity": name, "measured_on": basis, "unit": unit, "definition": what,
+                         **bootstrap_difference(a, b, stat, samples, stream)})
     return pd.DataFrame(rows)
 
 
@@ -285,44 +328,81 @@ def _range(trials: pd.DataFrame, column: str) -> tuple[float, float]:
     return float(trials[column].min()), float(trials[column].max())
 
 
-def paper_table(trials: dict[str, pd.DataFrame], comparison: pd.DataFrame, designs: dict[str, dict]) -> pd.DataFrame:
-    """Each claim of method.md ("What the paper reports", and the nonrobust tf) next to this run's figure.
+def _ci(row, relative: bool) -> str:
+    """A compared figure's difference and its 95 % CI, relative (%) or absolute (pp of xf)."""
+    if relative:
+        return f"{row['relative_pct']:+.1f} % [{row['relative_ci_low']:+.1f}, {row['relative_ci_high']:+.1f}]"
+    return f"{row['difference']:+.1f} pp [{row['ci_low']:+.1f}, {row['ci_high']:+.1f}]"
 
-    `holds` applies the stated criterion; "about" allows ABOUT_PP percentage points.
+
+def paper_table(trials: dict[str, pd.DataFrame], comparison: pd.DataFrame, designs: dict[str, dict]) -> pd.DataFrame:
+    """Each claim of method.md (section 8, "Numbers the paper reports") next to this run's figure.
+
+    A claim is decided on what its `measured_on` says: in a simulated batch on the simulator's true
+    states (the `*_true` figures and the comparison's "true states" rows), with the encoder's
+    figure, what a rig would see, beside it in `encoder`; in a rig batch on the encoders alone
+    (`encoder` empty); the final time on the design. `holds` applies the stated criterion;
+    "about" allows ABOUT_PP percentage points.
     """
     nr, rb = trials["nonrobust"], trials["robust"]
-    cmp = comparison.set_index("quantity")
-    lo, hi = _range(nr, "err1_pct")
-    rlo, rhi = _range(rb, "err1_pct")
-    reversing = int((nr["w1_sign_changes"] > 0).sum())
-    vib_nr = float(nr["residual_vibration"].median())
-    xf = designs["nonrobust"]["xf"]
-    spread, torque, vib = cmp.loc["steady_state_error_spread"], cmp.loc["max_spring_torque"], cmp.loc["residual_vibration"]
-    dt, tf = designs["nonrobust"]["dt"], designs["nonrobust"]["tf"]
+    sim = has_true_states(nr) and has_true_states(rb)
+    basis, decide = (TRUE_STATES, "_true") if sim else (ENCODER, "")
+    cmp = comparison.set_index(["quantity", "measured_on"])
+    xf, dt, tf = designs["nonrobust"]["xf"], designs["nonrobust"]["dt"], designs["nonrobust"]["tf"]
     a = ABOUT_PP
+
+    def shown(figure):
+        """figure(suffix) on the deciding basis, and on the encoders beside it (sim batches only)."""
+        return figure(decide), figure("") if sim else ""
+
+    def end_range(frame):
+        def figure(suffix):
+            lo, hi = _range(frame, f"err1_pct{suffix}")
+            return f"{xf * (1 + lo / 100):.3f} to {xf * (1 + hi / 100):.3f} rad ({lo:+.1f} % to {hi:+.1f} %)"
+        return figure
+
+    def reversing(suffix):
+        return int((nr[f"w1_sign_changes{suffix}"] > 0).sum())
+
+    def vibration(suffix):
+        v = float(nr[f"residual_vibration{suffix}"].median())
+        return f"median amplitude {v * 1e3:.1f} mrad ({100 * v / xf:.1f} % of xf)"
+
+    def compared(name, relative):
+        def figure(suffix):
+            row = cmp.loc[(name, TRUE_STATES if suffix else ENCODER)]
+            if relative:
+                return _ci(row, True)
+            return f"std of err1 {row['robust']:.1f} vs {row['nonrobust']:.1f} pp, difference {_ci(row, False)}"
+        return figure
+
+    lo, hi = _range(nr, f"err1_pct{decide}")
+    rlo, rhi = _range(rb, f"err1_pct{decide}")
+    vib_nr = float(nr[f"residual_vibration{decide}"].median())
+    spread = cmp.loc[("steady_state_error_spread", basis)]
+    torque = cmp.loc[("max_spring_torque", basis)]
+    vib = cmp.loc[("residual_vibration", basis)]
     rows = [
-        ("nonrobust design final time tf = 0.572 s", f"tf = {tf:.3f} s", "within one sample dt of 0.572 s",
-         abs(tf - 0.572) <= dt),
-        ("nonrobust: steady-state th1 from 0.9 to 1.2 rad (-10 % to +20 %)",
-         f"{xf * (1 + lo / 100):.3f} to {xf * (1 + hi / 100):.3f} rad ({lo:+.1f} % to {hi:+.1f} %)",
+        ("nonrobust design final time tf = 0.572 s", DESIGN, f"tf = {tf:.3f} s", "",
+         "within one sample dt of 0.572 s", abs(tf - 0.572) <= dt),
+        ("nonrobust: steady-state th1 from 0.9 to 1.2 rad (-10 % to +20 %)", basis, *shown(end_range(nr)),
          f"every trial within -10 % to +20 % (+-{a:g} pp)", lo >= -10 - a and hi <= 20 + a),
-        ("nonrobust: occasional sign changes of w1", f"{reversing} of {len(nr)} trials reverse (encoder)",
-         "at least one trial, at most half", 1 <= reversing <= len(nr) / 2),
-        ("nonrobust: visible residual vibration after tf", f"median amplitude {vib_nr * 1e3:.1f} mrad "
-         f"({100 * vib_nr / xf:.1f} % of xf)", "median amplitude >= 1 % of xf", vib_nr >= 0.01 * xf),
-        ("robust: steady-state error within about +-10 %", f"{rlo:+.1f} % to {rhi:+.1f} %",
+        ("nonrobust: occasional sign changes of w1", basis,
+         *shown(lambda suffix: f"{reversing(suffix)} of {len(nr)} trials reverse"),
+         "at least one trial, at most half", 1 <= reversing(decide) <= len(nr) / 2),
+        ("nonrobust: visible residual vibration after tf", basis, *shown(vibration),
+         "median amplitude >= 1 % of xf", vib_nr >= 0.01 * xf),
+        ("robust: steady-state error within about +-10 %", basis,
+         *shown(lambda suffix: "{:+.1f} % to {:+.1f} %".format(*_range(rb, f"err1_pct{suffix}"))),
          f"every trial within +-10 % (+-{a:g} pp)", max(-rlo, rhi) <= 10 + a),
-        ("robust: trajectories closer together", f"spread of err1 {spread['robust']:.1f} vs {spread['nonrobust']:.1f} pp, "
-         f"difference {spread['difference']:+.1f} pp [{spread['ci_low']:+.1f}, {spread['ci_high']:+.1f}]",
+        ("robust: trajectories closer together", basis, *shown(compared("steady_state_error_spread", False)),
          "95 % CI of the spread difference below 0", spread["ci_high"] < 0),
-        ("robust: maximum spring torque about 20 % lower", f"{torque['relative_pct']:+.1f} % "
-         f"[{torque['relative_ci_low']:+.1f}, {torque['relative_ci_high']:+.1f}]",
+        ("robust: maximum spring torque about 20 % lower", basis, *shown(compared("max_spring_torque", True)),
          f"-20 % +- {5 * a:g} pp", abs(torque["relative_pct"] + 20) <= 5 * a),
-        ("robust: less residual vibration after tf", f"{vib['relative_pct']:+.1f} % "
-         f"[{vib['relative_ci_low']:+.1f}, {vib['relative_ci_high']:+.1f}]", "95 % CI of the difference below 0",
-         vib["ci_high"] < 0),
+        ("robust: less residual vibration after tf", basis, *shown(compared("residual_vibration", True)),
+         "95 % CI of the difference below 0", vib["ci_high"] < 0),
     ]
-    return pd.DataFrame(rows, columns=["claim", "this_run", "criterion", "holds"])
+    return pd.DataFrame(rows, columns=["claim", "measured_on", "this_run", "encoder", "criterion", "holds"])
 
 
 # --------------------------------------------------------------------------- stages

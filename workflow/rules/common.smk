@@ -150,3 +150,15 @@ def rig_settings(wildcards):
 
     s = RigSettings.from_config(config["trials"]["rig"], config["identification"]["counts_per_rev"])
     return " ".join(shlex.quote(f"{k}={v}") for k, v in sorted(asdict(s).items()))
+
+
+def minimax_args():
+    """design.minimax as the options of `rest2rest design --variant minimax` and `pareto` (box sorted)."""
+    m = config["design"]["minimax"]
+    box = " ".join(f"{k}={v}" for k, v in sorted(m["box"].items()))
+    return f"--box {box} --scenarios {m['scenarios']} --scenario-points {m['points']} --tf-factor {m['tf_factor']}"
+
+
+def minimax_options(wildcards):
+    """The design rule's minimax options: for the minimax variant only, so no other design's command changes."""
+    return f" {minimax_args()}" if wildcards.variant == spec.MINIMAX else ""

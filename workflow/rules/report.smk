@@ -9,6 +9,7 @@ rule report:
             rules.sensitivity_curves.output.curves,
             rules.sensitivity_curves.output.insensitivity,
             *([rules.sensitivity_map.output.surface] if MAPPED else []),
+            *([rules.pareto.output.pareto] if spec.MINIMAX in VARIANTS else []),
         ],
         figures=[
             *([rules.identification_residuals_figure.output.figure] if IDENTIFIED else []),

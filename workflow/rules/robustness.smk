@@ -54,6 +54,37 @@ rule sensitivity_map:
         )
 
 
+rule pareto:
+    input:
+        plant=plant_file(),
+        designs=expand(rules.design.output.design, variant=[v for v in spec.LP_VARIANTS if v in VARIANTS]),
+    output:
+        pareto="results/robustness/pareto.parquet",
+    params:
+        dt=config["design"]["dt"],
+        umax=config["design"]["umax"],
+        xf=config["design"]["xf"],
+        epsilon=config["design"]["epsilon"],
+        max_tf=config["design"]["max_tf"],
+        minimax=minimax_args(),
+        factors=" ".join(map(str, sorted(config["design"]["minimax"]["pareto"]["factors"]))),
+        check_points=config["design"]["minimax"]["pareto"]["check_points"],
+        settle=config["robustness"]["settle"],
+    log:
+        "logs/robustness/pareto.log",
+    benchmark:
+        "benchmarks/robustness/pareto.tsv"
+    conda:
+        "../envs/rest2rest.yaml"
+    shell:
+        r2r(
+            "pareto --plant {input.plant} --dt {params.dt} --umax {params.umax} --xf {params.xf}"
+            " --epsilon {params.epsilon} --max-tf {params.max_tf} {params.minimax} --factors {params.factors}"
+            " --check-points {params.check_points} --settle {params.settle} --designs {input.designs}"
+            " --out {output.pareto} > {log} 2>&1"
+        )
+
+
 rule sensitivity_curves_figure:
     input:
         curves=rules.sensitivity_curves.output.curves,

@@ -26,7 +26,7 @@ properties:
   design:
     type: object
     additionalProperties: false
-    required: [plant, variants, dt, umax, xf, epsilon, objective, max_tf]
+    required: [plant, variants, dt, umax, xf, epsilon, objective, max_tf, minimax]
     properties:
       plant: {enum: [identified, nominal], description: "the plant the designs use"}
       variants:
@@ -40,6 +40,23 @@ properties:
       epsilon: {type: number, exclusiveMinimum: 0, description: "constraint margin, N m and rad/s"}
       objective: {type: string, description: "secondary objective: one of rest2rest.design.spec.OBJECTIVES (checked at load)"}
       max_tf: {type: number, exclusiveMinimum: 0, description: "horizon cap, s"}
+      minimax:
+        description: the minimax design (bounds checked at load by rest2rest.design.minimax)
+        type: object
+        additionalProperties: false
+        required: [box, scenarios, points, tf_factor, pareto]
+        properties:
+          box: {type: object, minProperties: 1, additionalProperties: {type: number}, description: "parameter: largest relative error"}
+          scenarios: {type: string, description: "grid or vertices"}
+          points: {type: integer, description: "grid points per boxed parameter, odd"}
+          tf_factor: {type: number, description: "N = ceil(tf_factor x N_min(nonrobust))"}
+          pareto:
+            type: object
+            additionalProperties: false
+            required: [factors, check_points]
+            properties:
+              factors: {type: array, minItems: 1, items: {type: number}, description: "tf factors of the trade-off"}
+              check_points: {type: integer, minimum: 2, description: "dense check grid per boxed parameter"}
   trials:
     type: object
     additionalProperties: false

@@ -10,8 +10,8 @@ import numpy as np
 import pandas as pd
 
 from ..errors import Rest2restError
-from ..plant import Plant
-from ..robustness import Grid, _Design, scaled_plants, surface
+from ..plant import Plant, scaled_plants
+from ..robustness import Grid, _Design, surface
 from ..simulation import simulate
 from ..trials.batch import SETTLE, read_profile
 from . import timed, write_benchmark

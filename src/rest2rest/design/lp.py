@@ -20,7 +20,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass, field, replace
 from importlib.metadata import version
 
 import highspy
@@ -32,8 +32,9 @@ from scipy.linalg import block_diag
 from ..errors import Rest2restError
 from ..plant import Plant, design_matrices, state_names, zoh
 from ..simulation import simulate
+from .minimax import Minimax, minimax_design, nonrobust_spec
 from .shaping import shaped_design
-from .spec import BASELINES, DesignSpec
+from .spec import BASELINES, MINIMAX, DesignSpec
 
 # At fine dt the search is guided by the minimal tf at GUIDE_FACTOR times dt, recursively,
 # down to about _GUIDE_SAMPLES samples (Table 1: 0.5 ms <- 2.5 ms <- 12.5 ms).
@@ -70,6 +71,7 @@ class Design:
     objective_value: float
     trail: tuple[tuple[int, bool], ...]
     lp_solves: int
+    extra: dict = field(default_factory=dict)  # the variant's own metadata (minimax: box, bound)
 
     @property
     def N(self) -> int:
@@ -378,14 +380,17 @@ def _cap(spec: DesignSpec) -> int:
     return int(math.floor(spec.max_tf / spec.dt + 1e-9))
 
 
-def design(plant: Plant, spec: DesignSpec) -> Design:
+def design(plant: Plant, spec: DesignSpec, minimax: Minimax | None = None) -> Design:
     """The minimum-time design of spec.variant at spec.dt, with the secondary objective (a
-    baseline: its closed-form pulse, design/shaping.py)."""
+    baseline: its closed-form pulse, design/shaping.py; minimax: its scenario LP over the box of
+    `minimax`, default Minimax(), design/minimax.py)."""
     spec.check(plant)
     if spec.variant in BASELINES:
         u, states, tau = shaped_design(plant, spec)
         return Design(spec=spec, plant=plant, u=u, states=states, status=f"closed form (pulse {tau:.6f} s)",
                       objective_value=math.nan, trail=(), lp_solves=0)
+    if spec.variant == MINIMAX:
+        return _minimax(plant, spec, minimax or Minimax())
 
     def objective_lp(n: int) -> tuple[str, highspy.Highs]:
         return _solve(sparse_lp(plant, spec, n, objective=True))
@@ -412,6 +417,19 @@ def design(plant: Plant, spec: DesignSpec) -> Design:
     objective_value = float(h.getInfo().objective_function_value)
     return Design(spec=spec, plant=plant, u=u, states=states, status=status, objective_value=objective_value,
                   trail=trail, lp_solves=solves)
+
+
+def _minimax(plant: Plant, spec: DesignSpec, mm: Minimax) -> Design:
+    """The minimax design at N = ceil(tf_factor N_min(nonrobust)); its states are the nominal
+    plant's sliding design model under u."""
+    n_min, trail, solves = min_samples(plant, nonrobust_spec(spec))
+    u, bound, N = minimax_design(plant, spec, mm, n_min, _solve)
+    Ad, Bd, _ = sampled_model(plant, nonrobust_spec(spec))
+    states = simulate_design_model(Ad, Bd, u, plant.fc)
+    extra = {"minimax": {**asdict(mm), "scenario_count": len(mm.factors()["k" if "k" in mm.box else next(iter(mm.box))]),
+                         "nonrobust_N": n_min, "bound_rad": bound}}
+    return Design(spec=spec, plant=plant, u=u, states=states, status="Optimal", objective_value=bound, trail=trail,
+                  lp_solves=solves + 1, extra=extra)
 
 
 def min_samples(plant: Plant, spec: DesignSpec) -> tuple[int, tuple[tuple[int, bool], ...], int]:
@@ -514,5 +532,6 @@ def design_table(d: Design) -> tuple[pd.DataFrame, dict]:
         "lp_solves": d.lp_solves,
         "plant": d.plant.as_dict(),
         **d.validation(),
+        **d.extra,
     }
     return frame, meta

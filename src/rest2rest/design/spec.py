@@ -15,10 +15,12 @@ from ..errors import Rest2restError
 if TYPE_CHECKING:
     from ..plant import Plant
 
-# The LP designs of the paper, and the baselines an engineer would try first (design/shaping.py).
+# The LP designs of the paper (compared as the paper does), the minimax design over a box of
+# model errors (design/minimax.py), and the baselines an engineer would try first (design/shaping.py).
 LP_VARIANTS = ("nonrobust", "robust")
+MINIMAX = "minimax"
 BASELINES = ("rigid", "zv", "zvd")
-VARIANTS = LP_VARIANTS + BASELINES
+VARIANTS = (*LP_VARIANTS, MINIMAX, *BASELINES)
 # Secondary objectives among the feasible profiles at the minimal N.  Least total impulse
 # is not offered: momentum balance fixes sum(u) dt = N dt fc for every feasible profile.
 OBJECTIVES = ("velocity_margin", "spring_torque")
@@ -29,6 +31,7 @@ class DesignSpec:
     """What to design.
 
     variant: one of VARIANTS: "nonrobust", "robust" (zero terminal sensitivity to the stiffness k),
+        "minimax" (the least worst terminal error over a box of model errors, design/minimax.py),
         or a baseline "rigid", "zv", "zvd" (design/shaping.py).
     dt: sample (hold) period, s.  umax: largest motor torque Umax, N m.  xf: target, rad.
     epsilon: margin eps of the breakaway (N m) and no-reversal (rad/s) constraints.
