@@ -1,0 +1,120 @@
+"""The minimax design (rest2rest.design.minimax): its scenarios, its LP against an own recursion of
+every scenario, the worst case the simulator measures over the box, and bad requests."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import yaml
+
+from rest2rest.cli import main
+from rest2rest.design import minimax as mx
+from rest2rest.design.lp import _solve, design
+from rest2rest.design.spec import DesignSpec
+from rest2rest.errors import Rest2restError
+from rest2rest.plant import TABLE1, design_matrices, zoh
+from rest2rest.robustness import box_outcome
+from rest2rest.simulation import simulate
+
+SPEC = DesignSpec(variant="minimax", dt=0.005, umax=0.6, xf=1.0)
+
+
+def test_scenarios_are_the_nominal_then_the_vertices_or_the_grid():
+    vertices = mx.Minimax(box={"k": 0.1, "fc": 0.05}, scenarios="vertices").factors()
+    assert vertices["fc"] == pytest.approx([1.0, 0.95, 0.95, 1.05, 1.05])  # names sorted: the last varies fastest
+    assert vertices["k"] == pytest.approx([1.0, 0.9, 1.1, 0.9, 1.1])
+    grid = mx.Minimax(box={"k": 0.1, "fc": 0.05, "J2": 0.02}, scenarios="grid", points=3).factors()
+    assert len(grid["k"]) == 27 and (grid["k"][0], grid["fc"][0], grid["J2"][0]) == (1.0, 1.0, 1.0)
+    assert len({(a, b, c) for a, b, c in zip(grid["k"], grid["fc"], grid["J2"])}) == 27
+    plants = mx.scenario_plants(TABLE1, mx.Minimax(box={"fc": 0.05}, scenarios="vertices"))
+    assert [p.fs / p.fc for p in plants] == pytest.approx([TABLE1.fs / TABLE1.fc] * 3)  # fs scales with fc
+
+
+def test_the_sliding_model_with_damping_is_the_simulator_while_disk_1_slides():
+    """A constant torque well above fs keeps disk 1 sliding: the exact ZOH of sliding_matrices
+    (beta included) gives the simulator's states at the samples."""
+    plant = replace(TABLE1, beta=0.01)
+    A, B = mx.sliding_matrices(plant)
+    np.testing.assert_array_equal(mx.sliding_matrices(replace(plant, beta=0.0))[0], design_matrices(plant)[0])
+    dt, u = 0.005, np.full(30, 0.5)
+    Ad, Bd = zoh(A, B, dt)
+    x = np.zeros(4)
+    sim = simulate(plant, u, dt, 0.0)
+    assert (sim["mode"].iloc[1:-1] == 1).all()
+    for j, uj in enumerate(u):
+        x = Ad @ x + Bd * (uj - plant.fc)
+        np.testing.assert_allclose(x, sim[["th1", "th2", "w1", "w2"]].iloc[j + 1], rtol=1e-9, atol=1e-12)
+
+
+@pytest.fixture(scope="module")
+def made():
+    mm = mx.Minimax()
+    return mm, design(TABLE1, SPEC, mm)
+
+
+def test_the_lp_bound_is_the_worst_weighted_terminal_error_of_its_scenarios(made):
+    """Recompute every scenario's sliding model from u: the largest of |th - xf| and |w| / omega at
+    N + 1 over the scenarios is the LP's t, and no scenario reverses at the samples."""
+    mm, d = made
+    worst = 0.0
+    for plant in mx.scenario_plants(TABLE1, mm):
+        Ad, Bd = zoh(*mx.sliding_matrices(plant), SPEC.dt)
+        x, w1 = np.zeros(4), []
+        for uj in d.u:
+            x = Ad @ x + Bd * (uj - plant.fc)
+            w1.append(x[2])
+        err = np.abs(x - [SPEC.xf, SPEC.xf, 0.0, 0.0]) * [1, 1, 1 / TABLE1.omega, 1 / TABLE1.omega]
+        worst = max(worst, err.max())
+        assert min(w1[:-1]) >= SPEC.epsilon - 1e-7
+    assert d.objective_value == pytest.approx(worst, rel=1e-5)
+    assert d.u[0] >= max(p.fs for p in mx.scenario_plants(TABLE1, mm)) + SPEC.epsilon - 1e-9
+    assert d.N == math.ceil(mm.tf_factor * d.extra["minimax"]["nonrobust_N"] - 1e-9)
+
+
+def test_over_its_box_the_minimax_design_ends_closer_than_the_papers_designs(made):
+    """The finding of issue 12, measured by the exact simulator on a 9 x 9 grid over the default box
+    (k +-10 %, fc +-5 %, Table 1 with damping): the worst final error of disk 1."""
+    mm, d = made
+    worst = {"minimax": box_outcome(TABLE1, d.u, {"dt": SPEC.dt, "xf": SPEC.xf, "N": d.N}, mm.box, 9, 1.0)}
+    for variant in ("nonrobust", "robust"):
+        other = design(TABLE1, replace(SPEC, variant=variant))
+        worst[variant] = box_outcome(TABLE1, other.u, {"dt": SPEC.dt, "xf": SPEC.xf, "N": other.N}, mm.box, 9, 1.0)
+    errors = {v: w["worst_th1_err_pct"] for v, w in worst.items()}
+    assert errors["minimax"] < min(errors["nonrobust"], errors["robust"]), errors
+
+
+def test_an_infeasible_lp_names_the_constraint_family():
+    calls = []
+
+    def solve(lp):
+        calls.append(lp.num_row_)
+        return ("Infeasible", None) if len(calls) == 1 else ("Optimal", None)
+
+    with pytest.raises(Rest2restError, match=r"minimax LP at N = 100 \(9 scenarios\) is infeasible: no reversal"):
+        mx.minimax_design(TABLE1, SPEC, mx.Minimax(tf_factor=1.0), 100, solve)
+    assert calls[1] < calls[0]  # the second LP: the no-reversal rows dropped
+    status, _ = _solve(mx.minimax_lp(TABLE1, mx.scenario_plants(TABLE1, mx.Minimax()), SPEC, 120))
+    assert status == "Optimal"
+
+
+@pytest.mark.parametrize(("args", "message"), [
+    (["--box", "mass=0.1"], "design.minimax.box: 'mass' is not one of k, fc, J1, J2"),
+    (["--box", "k=0"], "design.minimax.box.k: must be a relative error in (0, 1)"),
+    (["--box", "fc=1"], "design.minimax.box.fc: must be a relative error in (0, 1)"),
+    (["--box", "k"], "--box: expected NAME=ERR"),
+    (["--tf-factor", "0.9"], "design.minimax.tf_factor: must be a number in [1, 10]"),
+    (["--scenario-points", "4"], "design.minimax.points: must be an odd integer >= 3"),
+    (["--box", "fc=0.9", "--umax", "0.45"], "leaves no breakaway below umax"),
+])
+def test_bad_minimax_requests_end_in_one_line_and_no_artefact(tmp_path, capsys, args, message):
+    plant = tmp_path / "plant.yaml"
+    plant.write_text(yaml.safe_dump(TABLE1.as_dict()))
+    out = tmp_path / "minimax.parquet"
+    code = main(["design", "--plant", str(plant), "--variant", "minimax", "--dt", "0.005", "--umax", "0.6", "--xf", "1",
+                 *args, "--out", str(out)])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1 and message in err, err
+    assert not out.exists()
