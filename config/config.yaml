@@ -24,6 +24,7 @@ design:
   epsilon: 0.001      # breakaway margin (N m) and no-reversal margin (rad/s)
   objective: velocity_margin   # or spring_torque
   max_tf: 5.0         # s, horizon cap of the minimum-time search
+  robust_to: [k]      # robust: parameters (of k, J1, J2) whose terminal sensitivity it zeroes; [k] is the paper's
   minimax:            # the minimax design over a box of model errors (config/README.md, docs/method.md)
     box: {k: 0.1, fc: 0.05}   # largest relative error of each boxed parameter (of k, fc, J1, J2; fs scales with fc)
     scenarios: grid           # grid (points per boxed parameter) or vertices (the box's corners and the nominal)

@@ -131,7 +131,7 @@ def designs():
 
 @pytest.mark.parametrize("robust", [False, True])
 def test_design_matrices_match_method_md(robust):
-    A, B = design_matrices(TABLE1, robust)
+    A, B = design_matrices(TABLE1, ("k",) if robust else ())
     A0, B0 = own_matrices(TABLE1, robust)
     np.testing.assert_allclose(A, A0, rtol=1e-15, atol=0)
     np.testing.assert_allclose(B, B0, rtol=1e-15, atol=0)
@@ -171,7 +171,7 @@ def test_sensitivity_states_match_finite_differences_in_k(designs):
     minus = own_states(replace(TABLE1, k=k - h), u, DT, robust=False)
     fd = (plus - minus) / (2 * h)  # d[th1, th2, w1, w2]/dk
     # The package's own 6-state model (design_matrices + zoh) run forward on the same u.
-    Ad, Bd = zoh(*design_matrices(TABLE1, robust=True), DT)
+    Ad, Bd = zoh(*design_matrices(TABLE1, ("k",)), DT)
     x = np.zeros((len(u) + 1, 6))
     for j, uj in enumerate(u):
         x[j + 1] = Ad @ x[j] + Bd * (uj - TABLE1.fc)
@@ -603,3 +603,66 @@ def test_plain_bisection_synthetic():
         N, solves = plain_bisection(lambda n: n >= t, 0, 256)
         assert N == t
         assert solves <= 8
+
+
+# --------------------------------------------------------------------------- robust to k, J1, J2
+
+
+@pytest.mark.parametrize("parameter", ["J1", "J2", "k"])
+def test_sensitivity_states_are_central_differences_of_the_sampled_model(parameter):
+    """Each sensitivity of design_matrices(plant, (p,)), run on an input, is the central difference
+    of the nonrobust sampled model's state in p: d th2/d k for k, d (th1 - th2)/d J for J1, J2."""
+    rng = np.random.default_rng(3)
+    u = rng.uniform(0.0, UMAX, 60)
+    Ad, Bd = zoh(*design_matrices(TABLE1, (parameter,)), DT)
+    x = np.zeros((len(u) + 1, 6))
+    for j, uj in enumerate(u):
+        x[j + 1] = Ad @ x[j] + Bd * (uj - TABLE1.fc)
+    h = 1e-5 * getattr(TABLE1, parameter)
+    states = []
+    for sign in (1, -1):
+        plant = replace(TABLE1, **{parameter: getattr(TABLE1, parameter) + sign * h})
+        A4, B4 = zoh(*design_matrices(plant), DT)
+        y = np.zeros((len(u) + 1, 4))
+        for j, uj in enumerate(u):
+            y[j + 1] = A4 @ y[j] + B4 * (uj - plant.fc)
+        states.append(y)
+    fd = (states[0] - states[1]) / (2 * h)
+    position = fd[:, 1] if parameter == "k" else fd[:, 0] - fd[:, 1]
+    rate = fd[:, 3] if parameter == "k" else fd[:, 2] - fd[:, 3]
+    np.testing.assert_allclose(x[:, 2], position, rtol=0, atol=1e-6 * np.abs(position).max())
+    np.testing.assert_allclose(x[:, 5], rate, rtol=0, atol=1e-6 * np.abs(rate).max())
+
+
+def test_zeroing_the_twist_sensitivity_to_one_of_k_j1_j2_zeroes_it_to_all():
+    """k, J1 and J2 move the flexible mode's frequency (and J1 its gain, which a zero terminal twist
+    makes harmless): a design robust to J1 alone has zero terminal sensitivity to k and J2 too, and
+    what is left of an inertia error is the rigid body's offset, d thc/d ln J = -xf J / Jt."""
+    d = design(TABLE1, spec("robust", robust_to=("J1",)))
+    assert d.N == design(TABLE1, spec("robust")).N
+    Ad, Bd = zoh(*design_matrices(TABLE1, ("k", "J1", "J2")), DT)
+    x = np.zeros(10)
+    for uj in d.u:
+        x = Ad @ x + Bd * (uj - TABLE1.fc)
+    sens = x[[2, 3, 4, 7, 8, 9]] * np.array([TABLE1.k, TABLE1.J1, TABLE1.J2] * 2)  # d . / d ln p
+    assert np.abs(sens).max() < 1e-6 * XF
+    Jt = TABLE1.J1 + TABLE1.J2
+    thc = lambda J1, J2: (J1 * x_of(d.u, J1, J2)[0] + J2 * x_of(d.u, J1, J2)[1]) / (J1 + J2)  # noqa: E731
+    h = 1e-6
+    slope = (thc(TABLE1.J1 * (1 + h), TABLE1.J2) - thc(TABLE1.J1 * (1 - h), TABLE1.J2)) / (2 * h)
+    assert slope == pytest.approx(-XF * TABLE1.J1 / Jt, rel=1e-4)
+
+
+def x_of(u, J1, J2) -> np.ndarray:
+    plant = replace(TABLE1, J1=J1, J2=J2)
+    Ad, Bd = zoh(*design_matrices(plant), DT)
+    x = np.zeros(4)
+    for uj in u:
+        x = Ad @ x + Bd * (uj - plant.fc)
+    return x
+
+
+@pytest.mark.parametrize("robust_to", [(), ("fc",), ("k", "k")])
+def test_robust_to_must_name_distinct_stiffness_or_inertias(robust_to):
+    with pytest.raises(Rest2restError, match=r"design.robust_to: must name distinct parameters of k, J1, J2"):
+        spec("robust", robust_to=robust_to).check(TABLE1)

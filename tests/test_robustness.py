@@ -73,7 +73,7 @@ def test_robust_final_error_is_flat_in_k_where_the_nonrobust_follows_its_sensiti
         f = g.sort_values("rel_error")["th1_final_err_pct"].to_numpy()
         slope[name] = (f[2] - f[0]) / (2 * h)
     nonrobust = designs[0]
-    Ad, Bd = zoh(*design_matrices(MODEL, robust=True), nonrobust.meta["dt"])
+    Ad, Bd = zoh(*design_matrices(MODEL, ("k",)), nonrobust.meta["dt"])
     x = np.zeros(6)
     for u in nonrobust.u:
         x = Ad @ x + Bd * (u - MODEL.fc)

@@ -172,6 +172,8 @@ def _design_args(p: argparse.ArgumentParser) -> None:
                    "default %(default)s")
     p.add_argument("--max-tf", type=float, default=d["max_tf"],
                    help="horizon cap, s: no feasible design up to it is an error; default %(default)g")
+    p.add_argument("--robust-to", nargs="+", default=list(d["robust_to"]), metavar="P",
+                   help="robust: the parameters (of k, J1, J2) whose terminal sensitivity it zeroes; default %(default)s")
     _minimax_args(p)
     p.add_argument("--out", required=True, help="output .parquet")
 
@@ -218,7 +220,7 @@ def _design(args) -> None:
 
     plant = load_plant(args.plant)
     spec = DesignSpec(variant=args.variant, dt=args.dt, umax=args.umax, xf=args.xf, epsilon=args.epsilon,
-                      objective=args.objective, max_tf=args.max_tf)
+                      objective=args.objective, max_tf=args.max_tf, robust_to=tuple(args.robust_to))
     minimax = _minimax(args) if spec.variant == MINIMAX else None
     result = design(plant, spec, minimax)
     frame, meta = design_table(result)
@@ -605,6 +607,61 @@ def _report(args) -> None:
     write_report(args.artefacts, args.figures, args.out)
 
 
+# sweep-summary ----------------------------------------------------------------------------------
+
+def _sweep_summary_args(p: argparse.ArgumentParser) -> None:
+    p.description = ("Gather the combinations of a parameter sweep (each a directory of design, trial statistics, "
+                     "comparison and sensitivity artefacts, laid out as rest2rest.sweeps.LAYOUT) into one "
+                     "'sweep_summary' artefact: per combination and design its parameters, N, tf, the trials' "
+                     "figures, the robust-vs-nonrobust comparison and the insensitivity widths.")
+    p.add_argument("--sweep", required=True, help="the sweep's name (its table's file name without .tsv)")
+    p.add_argument("--combination", nargs="+", action="append", required=True, metavar=("DIR", "KEY=VALUE"),
+                   help="a combination's directory and its parameters (dotted config keys, JSON values), "
+                   "e.g. --combination results/sweeps/s/umax~0.4 design.umax=0.4; once per combination")
+    p.add_argument("--out", required=True, help="output .parquet")
+
+
+def _sweep_summary(args) -> None:
+    from pathlib import Path
+
+    from .sweeps import parse_parameter, run_summary
+
+    combinations = [(Path(directory), dict(map(parse_parameter, words))) for directory, *words in args.combination]
+    frame = run_summary(args.sweep, combinations, args.out)
+    print(f"{args.sweep}: {len(combinations)} combinations, {len(frame)} designs in {args.out}")
+
+
+# plot-sweep -------------------------------------------------------------------------------------
+
+def _plot_sweep_args(p: argparse.ArgumentParser) -> None:
+    p.description = ("Plot a sweep summary: tf of every design against the swept keys, and the time-robustness "
+                     "trade-off (tf against the trials' spread and the insensitivity widths).")
+    p.add_argument("--summary", required=True, help="a sweep_summary .parquet")
+    p.add_argument("--tf", required=True, help="output image of tf (.png)")
+    p.add_argument("--tradeoff", required=True, help="output image of the trade-off (.png)")
+
+
+def _plot_sweep(args) -> None:
+    from .sweeps import run_plots
+
+    run_plots(args.summary, args.tf, args.tradeoff)
+
+
+# sweep-report -----------------------------------------------------------------------------------
+
+def _sweep_report_args(p: argparse.ArgumentParser) -> None:
+    p.description = "Write a sweep's self-contained HTML page: its combinations, the summary's main figures, the plots."
+    p.add_argument("--summary", required=True, help="a sweep_summary .parquet")
+    p.add_argument("--figures", nargs="+", required=True, help="its figures (.png)")
+    p.add_argument("--out", required=True, help="output .html")
+
+
+def _sweep_report(args) -> None:
+    from .sweeps import write_page
+
+    write_page(args.summary, args.figures, args.out)
+
+
 # bench: one sub-benchmark each, named after what it measures ------------------------------------
 
 def _bench_args(p: argparse.ArgumentParser) -> None:
@@ -777,6 +834,10 @@ COMMANDS = (
             _plot_positions_args, _plot_positions),
     Command("plot-spring", "max and mean spring torque over time (paper Figs. 9-10)", _plot_spring_args, _plot_spring),
     Command("report", "the run's report: one self-contained HTML page", _report_args, _report),
+    Command("sweep-summary", "gather a parameter sweep's combinations into one summary", _sweep_summary_args,
+            _sweep_summary),
+    Command("plot-sweep", "figures of a sweep: tf and the time-robustness trade-off", _plot_sweep_args, _plot_sweep),
+    Command("sweep-report", "a sweep's page: one self-contained HTML page", _sweep_report_args, _sweep_report),
     Command("bench", "benchmarks: design, sim, rig, identification, robustness, startup", _bench_args),
 )
 

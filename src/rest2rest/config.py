@@ -53,7 +53,8 @@ def check_relations(config: dict) -> None:
     design = config["design"]
     for variant in design["variants"]:
         DesignSpec(variant=variant, dt=design["dt"], umax=design["umax"], xf=design["xf"], epsilon=design["epsilon"],
-                   objective=design["objective"], max_tf=design["max_tf"]).check(plant)
+                   objective=design["objective"], max_tf=design["max_tf"],
+                   robust_to=tuple(design["robust_to"])).check(plant)
     minimax(design["minimax"])
     trials = config["trials"]
     check_spread(trials["spread"], design["dt"])

@@ -1,8 +1,10 @@
 """The two-mass torsional oscillator: parameters, linear models and their exact ZOH sampling.
 
 State order for the design model: x = [th1, th2, w1, w2] (rad, rad, rad/s, rad/s).
-The robust (sensitivity-augmented) model uses [th1, th2, s2, w1, w2, s2'] with
-s2 = d th2 / d k (rad per N m/rad) and s1 = -(J2/J1) s2 (method.md).
+A model robust to parameters p (SENSITIVE: k, J1, J2) appends one sensitivity per p to the
+positions and its rate to the rates: [th1, th2, s..., w1, w2, s'...].  For k it is the paper's
+s2 = d th2 / d k (rad per N m/rad; s1 = -(J2/J1) s2); for J1, J2 the sensitivity of the twist,
+q = d (th1 - th2) / d J (rad per kg m^2): docs/method.md derives both.
 """
 
 from __future__ import annotations
@@ -99,31 +101,42 @@ def scaled_plants(model: Plant, factors: dict[str, np.ndarray]) -> dict[str, np.
     return plants
 
 
-def design_matrices(plant: Plant, robust: bool = False) -> tuple[np.ndarray, np.ndarray]:
-    """Continuous (A, B) of the design model (beta = 0, disk 1 sliding forward).
+SENSITIVE = ("k", "J1", "J2")  # the parameters a design can be made robust to, in state order
 
-    x' = A x + B (u - fc); u and fc in N m.  With robust=True the state is augmented with
-    the stiffness sensitivity s2 and its rate: s2'' = (th1 - th2)/J2 - k (1/J1 + 1/J2) s2.
+
+def design_matrices(plant: Plant, robust_to: tuple[str, ...] = ()) -> tuple[np.ndarray, np.ndarray]:
+    """Continuous (A, B) of the design model (beta = 0, disk 1 sliding forward), x' = A x + B (u - fc),
+    u and fc in N m, augmented with the sensitivities to robust_to (a subset of SENSITIVE, any order;
+    the states follow SENSITIVE's order).  With r = th1 - th2 and mu = 1/J1 + 1/J2:
+
+        k:  s2'' = r/J2 - k mu s2                       (s2 = d th2/d k)
+        J1: q''  = -k mu q + (k/J1^2) r - (u - fc)/J1^2  (q = d r/d J1)
+        J2: q''  = -k mu q + (k/J2^2) r                  (q = d r/d J2)
     """
     J1, J2, k = plant.J1, plant.J2, plant.k
-    if not robust:
-        A = np.array(
-            [
-                [0.0, 0.0, 1.0, 0.0],
-                [0.0, 0.0, 0.0, 1.0],
-                [-k / J1, k / J1, 0.0, 0.0],
-                [k / J2, -k / J2, 0.0, 0.0],
-            ]
-        )
-        B = np.array([0.0, 0.0, 1.0 / J1, 0.0])
-        return A, B
-    A = np.zeros((6, 6))
-    A[0, 3] = A[1, 4] = A[2, 5] = 1.0
-    A[3, :2] = [-k / J1, k / J1]
-    A[4, :2] = [k / J2, -k / J2]
-    A[5, :3] = [1.0 / J2, -1.0 / J2, -k * (1.0 / J1 + 1.0 / J2)]
-    B = np.zeros(6)
-    B[3] = 1.0 / J1
+    mu = 1.0 / J1 + 1.0 / J2
+    sens = [p for p in SENSITIVE if p in robust_to]
+    m = len(sens)
+    half = 2 + m
+    A = np.zeros((2 * half, 2 * half))
+    B = np.zeros(2 * half)
+    w1, w2 = half, half + 1
+    for i in range(half):
+        A[i, half + i] = 1.0  # positions' rates
+    A[w1, :2] = [-k / J1, k / J1]
+    A[w2, :2] = [k / J2, -k / J2]
+    B[w1] = 1.0 / J1
+    twist = np.array([1.0, -1.0])
+    for i, p in enumerate(sens):
+        rate = half + 2 + i
+        A[rate, 2 + i] = -k * mu
+        if p == "k":
+            A[rate, :2] = twist / J2
+        elif p == "J1":
+            A[rate, :2] = twist * k / J1**2
+            B[rate] = -1.0 / J1**2
+        else:
+            A[rate, :2] = twist * k / J2**2
     return A, B
 
 
@@ -140,5 +153,12 @@ def zoh(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray
     return E[:n, :n], E[:n, n]
 
 
-def state_names(robust: bool) -> tuple[str, ...]:
-    return ("th1", "th2", "s2", "w1", "w2", "s2d") if robust else ("th1", "th2", "w1", "w2")
+def sensitivity_names(robust_to: tuple[str, ...]) -> tuple[str, ...]:
+    """The sensitivity states of a model robust to robust_to: s2 for k, q_J1 / q_J2 for the inertias."""
+    return tuple("s2" if p == "k" else f"q_{p}" for p in SENSITIVE if p in robust_to)
+
+
+def state_names(robust_to: tuple[str, ...] = ()) -> tuple[str, ...]:
+    """[th1, th2, sensitivities, w1, w2, their rates (name + "d")] of design_matrices(plant, robust_to)."""
+    sens = sensitivity_names(robust_to)
+    return ("th1", "th2", *sens, "w1", "w2", *(f"{s}d" for s in sens))

@@ -33,7 +33,7 @@ import numpy as np
 import pandas as pd
 
 from . import artefacts
-from .design.lp import design
+from .design import lp
 from .design.minimax import Minimax
 from .errors import Rest2restError
 from .plant import PARAMETERS, Plant, scaled_plants
@@ -268,7 +268,7 @@ def run_pareto(plant_path, spec, mm, factors, points: int, settle: float, design
         rows.append({"design": d.name, "tf_factor": math.nan, "N": d.meta["N"], "tf": d.meta["tf"], "bound_rad": math.nan,
                      **box_outcome(model, d.u, d.meta, mm.box, points, settle)})
     for factor in factors:
-        made = design(model, spec, Minimax(box=mm.box, scenarios=mm.scenarios, points=mm.points, tf_factor=factor))
+        made = lp.design(model, spec, Minimax(box=mm.box, scenarios=mm.scenarios, points=mm.points, tf_factor=factor))
         meta = {"dt": spec.dt, "xf": spec.xf, "N": made.N}
         rows.append({"design": "minimax", "tf_factor": factor, "N": made.N, "tf": made.tf,
                      "bound_rad": made.objective_value, **box_outcome(model, made.u, meta, mm.box, points, settle)})

@@ -159,6 +159,128 @@ def minimax_args():
     return f"--box {box} --scenarios {m['scenarios']} --scenario-points {m['points']} --tf-factor {m['tf_factor']}"
 
 
-def minimax_options(wildcards):
-    """The design rule's minimax options: for the minimax variant only, so no other design's command changes."""
+def variant_options(wildcards):
+    """The design rule's options of one variant only (robust: robust_to; minimax: its box), so that
+    no other design's command changes with them."""
+    if wildcards.variant == "robust":
+        return " --robust-to " + " ".join(sorted(config["design"]["robust_to"], key=spec.ROBUST_TO.index))
     return f" {minimax_args()}" if wildcards.variant == spec.MINIMAX else ""
+
+
+# Sweeps (sweeps.smk, rest2rest.sweeps): every config/sweeps/*.tsv is a table of config combinations.
+# Each combination is checked here like the config (a bad table: one line naming the file, row and
+# column; nothing runs), expanded with Paramspace into one directory per combination, and run with
+# its own config: the sweep rules take their params from sweep_config(wildcards), not from config.
+import re
+
+from snakemake.utils import Paramspace
+
+from rest2rest.plant import PARAMETERS as PLANT_PARAMETERS
+from rest2rest.sweeps import LAYOUT as SWEEP_LAYOUT, load_sweeps, parameter_args
+
+SWEEP_TABLES = "config/sweeps"
+SWEEP_DIR = "results/sweeps/{sweep}/{combination}"
+
+
+def _sweep_combinations():
+    """sweep -> {combination directory name: (its config, its parameters)}; exits in one line on a bad table."""
+    try:
+        found = load_sweeps(SWEEP_TABLES, config, workflow.source_path("../schemas/config.schema.yaml"))
+    except Rest2restError as error:
+        sys.exit(f"rest2rest: {error}")  # one line, no traceback
+    combinations = {}
+    for sweep in found:
+        space = Paramspace(sweep.frame, filename_params="*", single_wildcard="combination")
+        combinations[sweep.name] = {
+            name: (cfg, sweep.parameters(i)) for i, (name, cfg) in enumerate(zip(space.instance_patterns, sweep.configs))
+        }
+    return combinations
+
+
+SWEEPS = _sweep_combinations()
+
+
+def _one_of(names):
+    """A wildcard constraint matching exactly these names (nothing when there are none)."""
+    return "|".join(re.escape(n) for n in sorted(names)) or "(?!)"
+
+
+def sweep_path(what, prefix=SWEEP_DIR, **names):
+    """The pattern of a combination's artefact `what` (rest2rest.sweeps.LAYOUT); names fill its {variant}, {table}."""
+    return f"{prefix}/{SWEEP_LAYOUT[what].format(**{'variant': '{variant}', **names})}"
+
+
+def sweep_config(wildcards):
+    """The config of the {sweep} {combination}."""
+    return SWEEPS[wildcards.sweep][wildcards.combination][0]
+
+
+def sweep_value(*keys):
+    """A params function: the combination's config value at keys, e.g. sweep_value("design", "dt")."""
+
+    def value(wildcards):
+        node = sweep_config(wildcards)
+        for key in keys:
+            node = node[key]
+        return node
+
+    return value
+
+
+def sweep_variants(wildcards):
+    """The combination's design variants, in a fixed order."""
+    return sorted(sweep_config(wildcards)["design"]["variants"])
+
+
+def sweep_compared(wildcards):
+    """Whether the combination compares robust with nonrobust (both configured), as COMPARED for the main run."""
+    return set(spec.LP_VARIANTS) <= set(sweep_variants(wildcards))
+
+
+def sweep_files(pattern, variants=None):
+    """An input function: pattern filled for the combination (and each of its variants, or those given)."""
+
+    def files(wildcards):
+        chosen = sweep_variants(wildcards) if variants is None else variants
+        return expand(pattern, sweep=wildcards.sweep, combination=wildcards.combination, variant=chosen)
+
+    return files
+
+
+def sweep_plant_file(wildcards):
+    """The combination's plant (its design.plant): the run's identified plant, or its own nominal plant."""
+    if sweep_config(wildcards)["design"]["plant"] == "identified":
+        return rules.identify.output.plant
+    return expand(rules.sweep_plant.output.plant, sweep=wildcards.sweep, combination=wildcards.combination)
+
+
+def sweep_minimax_options(wildcards):
+    """minimax_options for a combination: the minimax design's options from the combination's design.minimax."""
+    if wildcards.variant != spec.MINIMAX:
+        return ""
+    m = sweep_config(wildcards)["design"]["minimax"]
+    box = " ".join(f"{k}={v}" for k, v in sorted(m["box"].items()))
+    return f" --box {box} --scenarios {m['scenarios']} --scenario-points {m['points']} --tf-factor {m['tf_factor']}"
+
+
+def sweep_summary_inputs(wildcards):
+    """Every artefact the summary of {sweep} reads, combination by combination."""
+    files = []
+    for combination, (cfg, _) in SWEEPS[wildcards.sweep].items():
+        names = {"sweep": wildcards.sweep, "combination": combination}
+        variants = sorted(cfg["design"]["variants"])
+        files += expand(rules.sweep_sensitivity.output.insensitivity, **names)
+        files += expand(rules.sweep_design.output.design, **names, variant=variants)
+        files += expand(rules.sweep_statistics.output.trials, **names, variant=variants)
+        if set(spec.LP_VARIANTS) <= set(variants):
+            files += expand(rules.sweep_comparison.output.comparison, **names)
+    return files
+
+
+def sweep_summary_args(wildcards):
+    """The --combination DIR KEY=VALUE... options of `rest2rest sweep-summary` for every combination of {sweep}."""
+    words = []
+    for combination, (_, parameters) in SWEEPS[wildcards.sweep].items():
+        directory = SWEEP_DIR.format(sweep=wildcards.sweep, combination=combination)
+        words += ["--combination", directory, *parameter_args(parameters)]
+    return " ".join(map(shlex.quote, words))

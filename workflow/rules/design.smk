@@ -10,7 +10,7 @@ rule design:
         epsilon=config["design"]["epsilon"],
         objective=config["design"]["objective"],
         max_tf=config["design"]["max_tf"],
-        minimax=minimax_options,
+        variant=variant_options,
     log:
         "logs/design/{variant}.log",
     benchmark:
@@ -21,7 +21,7 @@ rule design:
         r2r(
             "design --plant {input.plant} --variant {wildcards.variant} --dt {params.dt}"
             " --umax {params.umax} --xf {params.xf} --epsilon {params.epsilon}"
-            " --objective {params.objective} --max-tf {params.max_tf}{params.minimax} --out {output.design} > {log} 2>&1"
+            " --objective {params.objective} --max-tf {params.max_tf}{params.variant} --out {output.design} > {log} 2>&1"
         )
 
 

@@ -26,7 +26,7 @@ properties:
   design:
     type: object
     additionalProperties: false
-    required: [plant, variants, dt, umax, xf, epsilon, objective, max_tf, minimax]
+    required: [plant, variants, dt, umax, xf, epsilon, objective, max_tf, robust_to, minimax]
     properties:
       plant: {enum: [identified, nominal], description: "the plant the designs use"}
       variants:
@@ -40,6 +40,7 @@ properties:
       epsilon: {type: number, exclusiveMinimum: 0, description: "constraint margin, N m and rad/s"}
       objective: {type: string, description: "secondary objective: one of rest2rest.design.spec.OBJECTIVES (checked at load)"}
       max_tf: {type: number, exclusiveMinimum: 0, description: "horizon cap, s"}
+      robust_to: {type: array, minItems: 1, items: {type: string}, description: "robust: parameters of zero terminal sensitivity (checked at load)"}
       minimax:
         description: the minimax design (bounds checked at load by rest2rest.design.minimax)
         type: object

@@ -30,7 +30,7 @@ import scipy.sparse as sp
 from scipy.linalg import block_diag
 
 from ..errors import Rest2restError
-from ..plant import Plant, design_matrices, state_names, zoh
+from ..plant import SENSITIVE, Plant, design_matrices, sensitivity_names, state_names, zoh
 from ..simulation import simulate
 from .minimax import Minimax, minimax_design, nonrobust_spec
 from .shaping import shaped_design
@@ -83,7 +83,7 @@ class Design:
 
     def validation(self) -> dict[str, float | bool]:
         """Terminal residuals, velocity margins at and between samples, peak spring torque."""
-        names = state_names(self.spec.variant == "robust")
+        names = state_names(self.spec.sensitive)
         final = dict(zip(names, self.states[-1]))
         xf = self.spec.xf
         w1_min, t_min = self._min_w1_between()
@@ -98,8 +98,9 @@ class Design:
                 self.plant.k * np.abs(self.states[:, 0] - self.states[:, 1]).max()
             ),
         }
-        if self.spec.variant == "robust":
-            figures["terminal_sensitivity_residual"] = max(abs(final["s2"]), abs(final["s2d"]))
+        sens = sensitivity_names(self.spec.sensitive)
+        if sens:
+            figures["terminal_sensitivity_residual"] = max(max(abs(final[s]), abs(final[f"{s}d"])) for s in sens)
         return figures
 
     def _min_w1_between(self) -> tuple[float, float]:
@@ -127,8 +128,7 @@ def rigid_body_min_time(plant: Plant, umax: float, xf: float) -> float:
 
 def sampled_model(plant: Plant, spec: DesignSpec) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(Ad, Bd, target) of the variant's design model at period spec.dt."""
-    robust = spec.variant == "robust"
-    Ad, Bd = zoh(*design_matrices(plant, robust), spec.dt)
+    Ad, Bd = zoh(*design_matrices(plant, spec.sensitive), spec.dt)
     target = np.zeros(Ad.shape[0])
     target[:2] = spec.xf
     return Ad, Bd, target
@@ -183,8 +183,8 @@ def min_w1_between_samples(plant: Plant, u: np.ndarray, states: np.ndarray, dt: 
 
 
 def state_index(n: int, name: str) -> int:
-    """Column of a state in a design-model state vector of size n (4, or 6 for robust)."""
-    return state_names(n == 6).index(name)
+    """Column of th1, th2, w1 or w2 in a design-model state vector of size n (positions, then rates)."""
+    return {"th1": 0, "th2": 1, "w1": n // 2, "w2": n // 2 + 1}[name]
 
 
 # --------------------------------------------------------------------------- sparse LP
@@ -194,16 +194,15 @@ def lp_coordinates(plant: Plant, spec: DesignSpec) -> np.ndarray:
     """M of the LP's states z = M x: modal, then scaled.
 
     The centre-of-mass angle thc = (J1 th1 + J2 th2)/Jt and the spring twist r = th1 - th2
-    split the design model into a double integrator and an oscillator (plus, for robust,
-    the sensitivity driven by r), so the sampled transition matrix is block sparse.  Rates
-    are scaled by dt (increments per sample) and s2 by k (d th2 / d ln k): every state is
-    O(1) rad and HiGHS's interior point stays accurate near the minimal N.
+    split the design model into a double integrator and an oscillator (plus, for robust, the
+    sensitivities driven by r), so the sampled transition matrix is block sparse.  Rates are
+    scaled by dt (increments per sample) and each sensitivity by its parameter (d . / d ln p):
+    every state is O(1) rad and HiGHS's interior point stays accurate near the minimal N.
     """
     Jt = plant.J1 + plant.J2
     modal = np.array([[plant.J1 / Jt, plant.J2 / Jt], [1.0, -1.0]])
-    if spec.variant == "robust":
-        return block_diag(modal, [[plant.k]], modal * spec.dt, [[plant.k * spec.dt]])
-    return block_diag(modal, modal * spec.dt)
+    scale = np.diag([getattr(plant, p) for p in SENSITIVE if p in spec.sensitive])  # d . / d ln p
+    return block_diag(modal, scale, modal * spec.dt, scale * spec.dt)
 
 
 def sparse_lp(plant: Plant, spec: DesignSpec, N: int, objective: bool) -> highspy.HighsLp:
@@ -513,7 +512,7 @@ def design_table(d: Design) -> tuple[pd.DataFrame, dict]:
     Row j holds u(j) (N m, held over [t, t + dt)) and the design model's predicted states
     at t; row N is the terminal state with the motor off (u = 0).
     """
-    names = state_names(d.spec.variant == "robust")
+    names = state_names(d.spec.sensitive)
     frame = pd.DataFrame(d.states, columns=list(names))
     frame.insert(0, "u", np.append(d.u, 0.0))
     frame.insert(0, "t", np.arange(d.N + 1) * d.spec.dt)

@@ -21,6 +21,7 @@ LP_VARIANTS = ("nonrobust", "robust")
 MINIMAX = "minimax"
 BASELINES = ("rigid", "zv", "zvd")
 VARIANTS = (*LP_VARIANTS, MINIMAX, *BASELINES)
+ROBUST_TO = ("k", "J1", "J2")  # as rest2rest.plant.SENSITIVE (not imported: this module stays light)
 # Secondary objectives among the feasible profiles at the minimal N.  Least total impulse
 # is not offered: momentum balance fixes sum(u) dt = N dt fc for every feasible profile.
 OBJECTIVES = ("velocity_margin", "spring_torque")
@@ -37,6 +38,8 @@ class DesignSpec:
     epsilon: margin eps of the breakaway (N m) and no-reversal (rad/s) constraints.
     objective: secondary objective at the minimal N (see OBJECTIVES).
     max_tf: horizon cap, s; no feasible design with tf <= max_tf is an error.
+    robust_to: for robust, the parameters (of k, J1, J2) whose terminal sensitivity it zeroes;
+        the paper's robust design is ("k",) (docs/method.md, section 3).
     """
 
     variant: str
@@ -46,11 +49,21 @@ class DesignSpec:
     epsilon: float = 1e-3
     objective: str = "velocity_margin"
     max_tf: float = 5.0
+    robust_to: tuple = ("k",)
+
+    @property
+    def sensitive(self) -> tuple[str, ...]:
+        """The parameters whose terminal sensitivity the design zeroes: robust_to for robust, else none."""
+        return tuple(self.robust_to) if self.variant == "robust" else ()
 
     def check(self, plant: Plant) -> None:
         """Refuse specifications that cannot give a design, naming the field."""
         if self.variant not in VARIANTS:
             raise Rest2restError(f"design.variant: must be one of {', '.join(VARIANTS)}, got {self.variant!r}")
+        if not self.robust_to or any(p not in ROBUST_TO for p in self.robust_to) or \
+                len(set(self.robust_to)) != len(self.robust_to):
+            raise Rest2restError(f"design.robust_to: must name distinct parameters of {', '.join(ROBUST_TO)}, "
+                                 f"got {list(self.robust_to)!r}")
         if self.objective not in OBJECTIVES:
             raise Rest2restError(
                 f"design.objective: must be one of {', '.join(OBJECTIVES)}, got {self.objective!r}"
