@@ -772,6 +772,24 @@ def _bench_startup(args) -> None:
     print(table.to_string(index=False))
 
 
+def _bench_minimax_args(p: argparse.ArgumentParser) -> None:
+    from .bench.minimax import minimax_benchmark
+
+    dts = _parameter_default(minimax_benchmark, "dts")
+    p.description = ("Size and solve time of the minimax scenario LP for 5, 9 and 17 scenarios at the nonrobust "
+                     "minimal N, against the nonrobust LP at that N, and write a markdown table (and .csv).")
+    p.add_argument("--dt", type=float, nargs="+", default=list(dts), help=f"periods, s; default {' '.join(map(str, dts))}")
+    p.add_argument("--out", default="reports/benchmarks/minimax.md", help="output markdown file; default %(default)s")
+
+
+def _bench_minimax(args) -> None:
+    from .bench.minimax import minimax_benchmark, write_minimax_benchmark
+
+    table = minimax_benchmark(dts=tuple(args.dt))
+    write_minimax_benchmark(table, args.out)
+    print(table.to_string(index=False))
+
+
 def _bench_robustness_args(p: argparse.ArgumentParser) -> None:
     from .bench.robustness import robustness_benchmark
 
@@ -838,7 +856,7 @@ COMMANDS = (
             _sweep_summary),
     Command("plot-sweep", "figures of a sweep: tf and the time-robustness trade-off", _plot_sweep_args, _plot_sweep),
     Command("sweep-report", "a sweep's page: one self-contained HTML page", _sweep_report_args, _sweep_report),
-    Command("bench", "benchmarks: design, sim, rig, identification, robustness, startup", _bench_args),
+    Command("bench", "benchmarks: design, sim, rig, identification, minimax, robustness, startup", _bench_args),
 )
 
 BENCHMARKS = (
@@ -847,6 +865,8 @@ BENCHMARKS = (
     Command("rig", "the rig loop's timing through the emulator on a pty", _bench_rig_args, _bench_rig),
     Command("identification", "accuracy and interval coverage of the identification",
             _bench_identification_args, _bench_identification),
+    Command("minimax", "the minimax LP's size and solve time against the nonrobust LP", _bench_minimax_args,
+            _bench_minimax),
     Command("robustness", "the sensitivity map against one simulation per point", _bench_robustness_args,
             _bench_robustness),
     Command("startup", "the CLI's start-up time against the bare interpreter", _bench_startup_args, _bench_startup),
