@@ -44,3 +44,94 @@ def test_written_files_are_readable_by_others(tmp_path):
     artefacts.write(path, "plant", pd.DataFrame({"x": [1.0]}), {}, {})
     assert path.stat().st_mode & 0o044 == 0o044  # not mkstemp's private 0600
     assert isinstance(pq.read_table(path), pa.Table)
+
+
+# --------------------------------------------------------------------------- every write goes through atomic_path
+
+
+def _frame():
+    return pd.DataFrame({"x": [1.0, 2.0]})
+
+
+@pytest.mark.parametrize(("target", "message"), [
+    (lambda d: d, "exists and is not a regular file"),  # an existing directory
+    (lambda d: d / "file.txt" / "a.parquet", "cannot write here"),  # parent is a file
+    (lambda d: "/proc/rest2rest.parquet", "cannot write"),
+    (lambda d: "/sys/rest2rest.parquet", "cannot write"),
+    (lambda d: "", "not a file path"),
+])
+def test_bad_output_paths_are_one_line_errors_and_leave_nothing(tmp_path, target, message):
+    (tmp_path / "file.txt").write_text("a file")
+    before = sorted(tmp_path.rglob("*"))
+    with pytest.raises(Rest2restError, match=message):
+        artefacts.write(target(tmp_path), "plant", _frame(), {}, {"inputs": {}})
+    assert sorted(tmp_path.rglob("*")) == before
+
+
+def test_a_device_at_the_output_is_never_replaced():
+    with pytest.raises(Rest2restError, match="/dev/full: exists and is not a regular file"):
+        artefacts.write("/dev/full", "plant", _frame(), {}, {"inputs": {}})
+    assert not __import__("pathlib").Path("/dev/full").is_file()
+
+
+def test_a_full_disk_is_one_line_and_leaves_no_temporary_file(tmp_path):
+    import subprocess
+
+    disk = tmp_path / "disk"
+    disk.mkdir()
+    subprocess.run(["mount", "-t", "tmpfs", "-o", "size=16k", "tmpfs", str(disk)], check=True)
+    try:
+        big = pd.DataFrame({"x": __import__("numpy").random.default_rng(0).standard_normal(100_000)})
+        with pytest.raises(Rest2restError, match=r"a.parquet: cannot write \(.*No space left on device"):
+            artefacts.write(disk / "a.parquet", "plant", big, {}, {"inputs": {}})
+        assert list(disk.iterdir()) == []
+    finally:
+        subprocess.run(["umount", str(disk)], check=True)
+
+
+def test_an_interrupted_write_leaves_the_old_file_and_no_temporary(tmp_path, monkeypatch):
+    """A reader never sees a partial file: interrupted after some bytes, the old artefact is intact."""
+    path = tmp_path / "a.parquet"
+    artefacts.write(path, "plant", _frame(), {"old": True}, {"inputs": {}})
+    real = pq.write_table
+
+    def partial(table, where, **kw):
+        real(table, where, **kw)
+        with open(where, "r+b") as handle:
+            handle.truncate(100)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(pq, "write_table", partial)
+    with pytest.raises(KeyboardInterrupt):
+        artefacts.write(path, "plant", _frame(), {"old": False}, {"inputs": {}})
+    assert artefacts.read(path).meta == {"old": True}
+    assert [p.name for p in tmp_path.iterdir()] == ["a.parquet"]
+
+
+def test_temporary_files_a_killed_writer_left_are_removed_by_the_next_write(tmp_path):
+    stale = tmp_path / ".robust.r2r-abc123.parquet"
+    stale.write_bytes(b"half")
+    other = tmp_path / ".nonrobust.r2r-abc123.parquet"  # another path's: left alone
+    other.write_bytes(b"half")
+    artefacts.write(tmp_path / "robust.parquet", "plant", _frame(), {}, {"inputs": {}})
+    assert not stale.exists() and other.exists()
+
+
+def test_sigterm_during_a_command_ends_in_one_line(tmp_path):
+    """The CLI turns SIGTERM into one line and exit 143 (a write in progress cleans up)."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    code = ("import signal, time, sys\nfrom rest2rest import cli\n"
+            "def slow(args):\n    time.sleep(30)\n"
+            "cli.COMMANDS[0].run = slow\n"
+            "sys.exit(cli.main(['plant', '--J1', '1', '--J2', '1', '--k', '1', '--fc', '0.1', '--fs', '0.2', "
+            "'--beta', '0', '--out', 'x.parquet']))\n")
+    proc = subprocess.Popen([sys.executable, "-c", code], cwd=tmp_path, stderr=subprocess.PIPE, text=True)
+    time.sleep(1.5)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=20)
+    assert proc.returncode == 143 and err.strip() == "rest2rest plant: terminated" and "Traceback" not in err
+    assert list(tmp_path.iterdir()) == []

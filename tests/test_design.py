@@ -666,3 +666,20 @@ def x_of(u, J1, J2) -> np.ndarray:
 def test_robust_to_must_name_distinct_stiffness_or_inertias(robust_to):
     with pytest.raises(Rest2restError, match=r"design.robust_to: must name distinct parameters of k, J1, J2"):
         spec("robust", robust_to=robust_to).check(TABLE1)
+
+
+@pytest.mark.parametrize(("changes", "message"), [
+    ({"k": 1e300}, "cannot resolve the flexible mode"),
+    ({"J1": 1e-300}, "cannot resolve the flexible mode"),
+    ({"dt": 1e-9}, "samples at dt = 1e-09 s exceed the 100000"),
+])
+def test_meaningless_magnitudes_are_refused_before_any_search_or_simulation(changes, message):
+    """What used to hang for minutes: refused at once, naming design.dt or the simulation."""
+    plant = replace(TABLE1, **{k: v for k, v in changes.items() if k != "dt"})
+    s = spec("nonrobust", dt=changes.get("dt", DT))
+    with pytest.raises(Rest2restError, match=f"design.dt: .*{message}"):
+        s.check(plant)
+    from rest2rest.simulation import simulate_batch
+
+    with pytest.raises(Rest2restError, match=f"simulation: .*{message}"):
+        simulate_batch([plant], np.full(10, 0.3), s.dt, 1.0 if "dt" not in changes else 1e-3)

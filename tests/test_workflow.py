@@ -284,8 +284,8 @@ def test_values_the_package_refuses_are_one_line_errors(workflow_copy, tmp_path,
     # A whole section replaced by a number.
     ("trials=5", "rest2rest: config: --config trials=5: this replaces the whole trials section; Snakemake's --config "
                  f"replaces whole top-level keys, so {OVERRIDE_HINT}"),
-    # A section given as a mapping: merged, but its values arrive as text.
-    ("design={umax: 0.5}", "rest2rest: config: --config design={umax: '0.5'}: design.umax: '0.5' is not of type "
+    # A section given as a mapping: merged, its values read as YAML reads them; a wrong one refused.
+    ("design={umax: abc}", "rest2rest: config: --config design={umax: abc}: design.umax: 'abc' is not of type "
                            f"'number'; Snakemake's --config reads every value of a mapping as text, so {OVERRIDE_HINT}"),
     # A nested key's name at the top level.
     ("umax=0.5", "rest2rest: config: --config umax=0.5: umax is not a top-level key (design.umax is nested); "
@@ -293,6 +293,24 @@ def test_values_the_package_refuses_are_one_line_errors(workflow_copy, tmp_path,
 ])
 def test_command_line_config_misuse_is_a_one_line_error(workflow_copy, entry, error):
     assert _config_error(workflow_copy, "--config", entry) == error
+
+
+def test_a_valid_mapping_through_command_line_config_is_accepted(workflow_copy):
+    """`--config 'design={umax: 0.7}'`: Snakemake hands 0.7 over as text; the workflow reads it as the number."""
+    proc = snakemake(workflow_copy, "-n", "--config", "design={umax: 0.7}")
+    assert proc.returncode == 0, proc.stderr[-2000:]
+
+
+def test_yaml_numbers_and_duplicate_keys_in_a_config_file(workflow_copy, tmp_path):
+    """1e-3 (text to a YAML 1.1 reader) is a number; a key given twice is a one-line error."""
+    sci = tmp_path / "sci.yaml"
+    sci.write_text("design:\n  epsilon: 1e-3\n")
+    proc = snakemake(workflow_copy, "-n", "--configfile", "config/config.yaml", str(sci))
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    dup = tmp_path / "dup.yaml"
+    dup.write_text("design:\n  umax: 0.6\n  umax: 0.7\n")
+    assert _config_error(workflow_copy, "--configfile", "config/config.yaml", str(dup)) == (
+        f"rest2rest: {dup}: not valid YAML (line 3): key 'umax' given twice (lines 2 and 3)")
 
 
 def test_a_dotted_command_line_config_key_is_refused(workflow_copy):

@@ -82,14 +82,33 @@ def provenance(config: dict, inputs: dict[str, str | Path]) -> dict:
     }
 
 
+def _temporary_prefix(path: Path) -> str:
+    return f".{path.stem}.r2r-"
+
+
 @contextmanager
 def atomic_path(path: str | Path):
     """A temporary path beside `path`, renamed onto it when the block succeeds and removed
-    when it fails, so readers never see a partial file.  The file gets the usual mode
-    (0666 less the umask), not mkstemp's private 0600."""
+    when it fails or is interrupted, so readers never see a partial file.  The file gets the
+    usual mode (0666 less the umask), not mkstemp's private 0600.
+
+    Every write of the project goes through here, so this is where bad output paths are refused
+    in one line naming the path (an empty path, a directory, anything but a regular file at the
+    path, which is never replaced: /dev/full stays a device; a parent that is a file; no
+    permission; a full disk).  Temporary files of this naming that a killed writer left beside
+    the path are removed first: only a write to that path makes them."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=path.parent)
+    if not str(path) or path.name in ("", ".", ".."):
+        raise Rest2restError(f"{str(path)!r}: not a file path")
+    if os.path.lexists(path) and not path.is_file():
+        raise Rest2restError(f"{path}: exists and is not a regular file; refusing to replace it")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        for stale in path.parent.glob(_temporary_prefix(path) + "*" + path.suffix):
+            stale.unlink(missing_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=_temporary_prefix(path), suffix=path.suffix, dir=path.parent)
+    except OSError as exc:
+        raise Rest2restError(f"{path}: cannot write here ({exc.strerror or exc})") from None
     os.close(fd)
     try:
         yield tmp
@@ -97,10 +116,11 @@ def atomic_path(path: str | Path):
         os.umask(umask)
         os.chmod(tmp, 0o666 & ~umask)
         os.replace(tmp, path)
-    except BaseException:
+    except OSError as exc:
+        raise Rest2restError(f"{path}: cannot write ({exc.strerror or exc})") from None
+    finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
-        raise
 
 
 def write(path: str | Path, kind: str, frame: pd.DataFrame, meta: dict, prov: dict) -> None:
@@ -139,6 +159,8 @@ def read(path: str | Path, kind: str | None = None) -> Artefact:
         meta, prov = json.loads(raw[_PREFIX + "meta"]), json.loads(raw[_PREFIX + "provenance"])
     except (KeyError, ValueError) as exc:
         raise Rest2restError(f"{path}: damaged rest2rest metadata ({type(exc).__name__}: {exc})") from None
+    if not isinstance(meta, dict) or not isinstance(prov, dict):
+        raise Rest2restError(f"{path}: damaged rest2rest metadata (meta and provenance must be JSON objects)")
     expected = SCHEMA_VERSIONS[found]
     if found_version != expected:
         raise Rest2restError(
@@ -147,12 +169,27 @@ def read(path: str | Path, kind: str | None = None) -> Artefact:
     return Artefact(kind=found, schema_version=found_version, frame=table.to_pandas(), meta=meta, provenance=prov)
 
 
+def require_meta(art: Artefact, path: str | Path, keys: dict[str, type]) -> None:
+    """Refuse an artefact whose metadata lacks a key the reader relies on, or holds a value of another
+    type there (int or float: a finite number; int: a whole one), naming the key."""
+    for key, kind in keys.items():
+        value = art.meta.get(key)
+        number = isinstance(value, (int, float)) and not isinstance(value, bool)
+        ok = (number and np.isfinite(value) and (kind is float or isinstance(value, int))) if kind in (int, float) \
+            else isinstance(value, kind)
+        if not ok:
+            what = {int: "an integer", float: "a finite number", str: "text"}.get(kind, kind.__name__)
+            raise Rest2restError(f"{path}: {art.kind!r} metadata {key} must be {what}, got {value!r}")
+
+
 def require_columns(art: Artefact, path: str | Path, columns: tuple[str, ...]) -> None:
-    """Refuse an artefact missing columns or holding non-finite values in them."""
+    """Refuse an artefact missing columns or holding non-numeric or non-finite values in them."""
     missing = [c for c in columns if c not in art.frame.columns]
     if missing:
         raise Rest2restError(f"{path}: {art.kind!r} artefact lacks column(s) {', '.join(missing)}")
     for column in columns:
+        if not pd.api.types.is_numeric_dtype(art.frame[column]) or pd.api.types.is_bool_dtype(art.frame[column]):
+            raise Rest2restError(f"{path}: column {column!r} is not numeric ({art.frame[column].dtype})")
         values = art.frame[column].to_numpy(dtype=float)
         bad = np.flatnonzero(~np.isfinite(values))
         if bad.size:

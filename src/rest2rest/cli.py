@@ -718,19 +718,25 @@ def _bench_rig_args(p: argparse.ArgumentParser) -> None:
     from .bench.rig import rig_benchmark
 
     p.description = ("Run TRIALS real-time trials of a design through `rest2rest rig-emulator` on a pty (its "
-                     "own process) with the config's trials.rig settings; write tick lateness, reply round trips, "
-                     "the RS-232 wire time they are compared with, and the emulator's cost per tick.")
+                     "own process) with stock scheduling and under SCHED_FIFO, CPU hogs beside; write tick lateness, "
+                     "reply round trips, the RS-232 wire time they are compared with and the emulator's cost per "
+                     "tick; then probe an emulated 19200 baud link with a 33 ms reply delay (encoders through the "
+                     "controller, then from a counter) and write what the bandwidth budget says.")
     p.add_argument("--design", required=True, help="a design .parquet")
     p.add_argument("--config", default="config/config.yaml", help="workflow config; default %(default)s")
     p.add_argument("--trials", type=int, default=_parameter_default(rig_benchmark, "trials"),
-                   help="trials to run; default %(default)s")
+                   help="trials per timing case; default %(default)s")
+    p.add_argument("--hogs", type=int, default=_parameter_default(rig_benchmark, "hogs"),
+                   help="CPU-bound processes run beside the timing cases; default %(default)s")
+    p.add_argument("--probe-rounds", type=int, default=_parameter_default(rig_benchmark, "probe_rounds"),
+                   help="rounds of POS, EP and ST round trips of each link probe; default %(default)s")
     p.add_argument("--out", required=True, help="output .md (a .csv copy beside it)")
 
 
 def _bench_rig(args) -> None:
     from .bench.rig import rig_benchmark, write_rig_benchmark
 
-    table = rig_benchmark(args.design, args.config, args.trials)
+    table = rig_benchmark(args.design, args.config, args.trials, args.hogs, args.probe_rounds)
     write_rig_benchmark(table, args.out)
     print(table.to_string(index=False))
 
@@ -937,9 +943,19 @@ def _declare_all(parser: argparse.ArgumentParser) -> None:
                 _declare_all(sub)
 
 
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM as an exception, so that a write in progress removes its temporary file."""
+
+
+def _terminate(signum, frame) -> None:
+    raise _Terminated()
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Run one command; a Rest2restError or Ctrl-C ends it with one line on stderr (exit 2 or 130)."""
+    """Run one command; a Rest2restError, Ctrl-C or SIGTERM ends it with one line on stderr
+    (exit 2, 130 or 143), and no partial file (the writes clean up as the exception passes)."""
     signal.signal(signal.SIGPIPE, signal.SIG_DFL)  # `rest2rest inspect F | head` ends quietly
+    previous = signal.signal(signal.SIGTERM, _terminate)
     prog = "rest2rest"
     try:
         args = build_parser().parse_args(argv)
@@ -948,9 +964,14 @@ def main(argv: list[str] | None = None) -> int:
     except Rest2restError as exc:
         print(f"{prog}: error: {exc}", file=sys.stderr)
         return 2
+    except _Terminated:
+        print(f"{prog}: terminated", file=sys.stderr)
+        return 143
     except KeyboardInterrupt:
         print(f"{prog}: interrupted", file=sys.stderr)
         return 130
+    finally:
+        signal.signal(signal.SIGTERM, previous)
     return 0
 
 

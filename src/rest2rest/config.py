@@ -6,14 +6,14 @@ import math
 from pathlib import Path
 
 import jsonschema
-import yaml
 
+from . import yamlio
 from .design.minimax import Minimax
 from .design.spec import DesignSpec
 from .errors import Rest2restError
 from .plant import Plant
 from .robustness import Grid, Tolerance
-from .trials.rig import RigSettings, check_budget
+from .trials.rig import check_config as check_rig
 from .trials.spread import check_config as check_spread
 
 
@@ -23,7 +23,7 @@ def validate_config(config: dict, schema_path: str | Path) -> None:
     The first problem becomes a one-line error naming the key as a dotted path, e.g.
     "config: design.dt: ...".
     """
-    schema = yaml.safe_load(Path(schema_path).read_text())
+    schema = yamlio.load(Path(schema_path).read_text(), str(schema_path))
     validator = jsonschema.Draft202012Validator(schema)
     errors = sorted(validator.iter_errors(config), key=lambda e: (list(map(str, e.path)), e.message))
     if errors:
@@ -59,7 +59,7 @@ def check_relations(config: dict) -> None:
     trials = config["trials"]
     check_spread(trials["spread"], design["dt"])
     if trials["backend"] == "rig":
-        check_budget(RigSettings.from_config(trials["rig"], config["identification"]["counts_per_rev"]), design["dt"])
+        check_rig(trials["rig"], config["identification"]["counts_per_rev"], design["dt"], design["umax"])
     check_robustness(config)
     period = 2.0 * math.pi * math.sqrt(plant.J2 / plant.k)
     if trials["settle"] < period:

@@ -78,6 +78,27 @@ class Plant:
         """Natural frequency of the flexible mode with disk 1 free, rad/s."""
         return math.sqrt(self.k * (1.0 / self.J1 + 1.0 / self.J2))
 
+    def check_sampling(self, dt: float, samples: int, where: str) -> None:
+        """Refuse a period dt (s) and a sample count that no design or simulation can mean (check_sampling)."""
+        check_sampling(self.omega, dt, samples, where)
+
+
+# The most samples a design or a simulated record may have: 100 s at 1 ms, or 1 s at 10 us.
+MAX_SAMPLES = 100_000
+
+
+def check_sampling(omega: float, dt: float, samples: int, where: str) -> None:
+    """Refuse what cannot be meant, before a search or a simulation that could not finish: a flexible
+    mode omega (rad/s) at or beyond the Nyquist frequency pi/dt of the hold period dt (s) (the
+    samples cannot resolve it, and a plant such as k = 1e300 lands here), or more than MAX_SAMPLES
+    samples (dt = 1e-9 s over a manoeuvre)."""
+    if not omega * dt < math.pi:
+        raise Rest2restError(f"{where}: dt = {dt:g} s cannot resolve the flexible mode omega = {omega:.4g} rad/s "
+                             f"(needs omega dt < pi: dt < {math.pi / omega:.3g} s)")
+    if samples > MAX_SAMPLES:
+        raise Rest2restError(f"{where}: {samples} samples at dt = {dt:g} s exceed the {MAX_SAMPLES} a profile "
+                             "or record may have")
+
 
 # Table 1 of Kased & Singh (2010).  beta is not in Table 1: 0.001 N m s/rad is this project's
 # value for the simulator (config/README.md); the design model has no damping.

@@ -6,9 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-import yaml
-
-from . import artefacts
+from . import artefacts, yamlio
 from .errors import Rest2restError
 from .plant import PARAMETERS, UNITS, Plant
 
@@ -24,12 +22,12 @@ def load_plant(path: str | Path) -> Plant:
     if path.suffix not in (".yaml", ".yml"):
         raise Rest2restError(f"{path}: a plant is a .yaml file or a plant .parquet artefact")
     try:
-        values = yaml.safe_load(path.read_text())
+        text = path.read_text()
     except FileNotFoundError:
         raise Rest2restError(f"{path}: no such file") from None
-    except yaml.YAMLError as exc:
-        raise Rest2restError(f"{path}: not valid YAML ({str(exc).splitlines()[0]})") from None
-    return Plant.from_mapping(values, source=str(path))
+    except (OSError, UnicodeDecodeError) as exc:
+        raise Rest2restError(f"{path}: cannot read ({exc})") from None
+    return Plant.from_mapping(yamlio.load(text, str(path)), source=str(path))
 
 
 def plant_frame(plant: Plant) -> pd.DataFrame:

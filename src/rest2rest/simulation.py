@@ -38,7 +38,7 @@ import numpy as np
 import pandas as pd
 
 from .errors import Rest2restError
-from .plant import PARAMETERS, Plant
+from .plant import PARAMETERS, Plant, check_sampling
 
 COLUMNS = ("t", "th1", "th2", "w1", "w2", "mode", "f", "spring", "E", "W_in", "W_friction", "W_damping")
 _TOL_T = 1e-14  # s, root-polishing tolerance
@@ -540,6 +540,8 @@ def _check_intervals(intervals, n_trials: int, n_steps: int) -> np.ndarray | Non
 
 def _simulate(cols, u, dt, settle, ripples, x0, substeps, intervals=None) -> dict[str, np.ndarray]:
     u, dt, n_settle = _check_profile(u, dt, settle, substeps)
+    omega = float(np.max(np.sqrt(cols["k"] * (1.0 / cols["J1"] + 1.0 / cols["J2"]))))
+    check_sampling(omega, dt, (u.size + n_settle) * substeps, "simulation")
     n_trials = cols["J1"].size
     tr = _Trials(cols, _check_ripples(ripples, n_trials))
     x0 = _check_x0(x0, n_trials)

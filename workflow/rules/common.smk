@@ -11,6 +11,7 @@ from pathlib import Path
 import yaml
 from snakemake.settings.types import DeploymentMethod
 
+from rest2rest import yamlio
 from rest2rest.config import validate_config
 from rest2rest.design import spec
 from rest2rest.errors import Rest2restError
@@ -72,7 +73,11 @@ def check_config():
     schema_path = workflow.source_path("../schemas/config.schema.yaml")
     overrides = dict(workflow.config_settings.config)
     try:
-        check_command_line_config(overrides, yaml.safe_load(Path(schema_path).read_text()))
+        for path in workflow.configfiles:  # a key given twice, which Snakemake's reader keeps silently
+            yamlio.load(Path(path).read_text(), str(path))
+        check_command_line_config(overrides, yamlio.load(Path(schema_path).read_text(), schema_path))
+        # Numbers as YAML 1.2 reads them: 1e-3 in a file, and the text Snakemake makes of --config values.
+        config.update(yamlio.numbers(config))
         try:
             validate_config(config, schema_path)
         except Rest2restError as error:
@@ -145,11 +150,9 @@ def trials_file():
 
 def rig_settings(wildcards):
     """trials.rig (and identification.counts_per_rev) as the sorted, shell-quoted KEY=VALUE pairs
-    of `rest2rest trials --rig`."""
-    from dataclasses import asdict
-
+    of `rest2rest trials --rig` (RigSettings.as_pairs: tuples as comma-separated numbers)."""
     s = RigSettings.from_config(config["trials"]["rig"], config["identification"]["counts_per_rev"])
-    return " ".join(shlex.quote(f"{k}={v}") for k, v in sorted(asdict(s).items()))
+    return " ".join(shlex.quote(pair) for pair in s.as_pairs())
 
 
 def minimax_args():

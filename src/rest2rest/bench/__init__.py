@@ -12,6 +12,8 @@ from pathlib import Path
 
 import pandas as pd
 
+from ..artefacts import atomic_path
+
 
 def timed(fn):
     """(fn(), seconds it took on the performance counter)."""
@@ -23,8 +25,9 @@ def timed(fn):
 def write_benchmark(table: pd.DataFrame, out: str | Path, title: str, text: str) -> None:
     """A benchmark's markdown file `out`: title, the machine it ran on, text, the table; a CSV copy beside it."""
     out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    table.to_csv(out.with_suffix(".csv"), index=False, float_format="%.6g")
     machine = (f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
                f"Python {platform.python_version()}.")
-    out.write_text(f"# {title}\n\n{machine}  {text}\n\n" + table.to_markdown(index=False, floatfmt=".4g") + "\n")
+    with atomic_path(out.with_suffix(".csv")) as tmp:
+        table.to_csv(tmp, index=False, float_format="%.6g")
+    with atomic_path(out) as tmp:
+        Path(tmp).write_text(f"# {title}\n\n{machine}  {text}\n\n" + table.to_markdown(index=False, floatfmt=".4g") + "\n")

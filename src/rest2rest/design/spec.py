@@ -81,6 +81,7 @@ class DesignSpec:
                 f"design.umax: {self.umax} N m cannot break disk 1 away: it must exceed "
                 f"fs + epsilon = {plant.fs + self.epsilon:g} N m"
             )
+        plant.check_sampling(self.dt, math.ceil(self.max_tf / self.dt - 1e-9), "design.dt")
         if self.max_tf < 2 * self.dt:
             raise Rest2restError(f"design.max_tf: {self.max_tf} s leaves fewer than two samples of dt = {self.dt} s")
 

@@ -24,10 +24,17 @@ def read_profile(path: str | Path) -> tuple[np.ndarray, dict]:
     """The input profile u (N,) N m of a design artefact, and its metadata (dt s, N, tf s, variant)."""
     art = artefacts.read(path, "design")
     artefacts.require_columns(art, path, ("t", "u"))
-    N = art.meta.get("N")
-    if not isinstance(N, int) or N < 1 or len(art.frame) != N + 1:
+    artefacts.require_meta(art, path, {"N": int, "dt": float, "tf": float, "xf": float, "umax": float, "plant": dict})
+    m = art.meta
+    N = m["N"]
+    if N < 1 or len(art.frame) != N + 1:
         raise Rest2restError(f"{path}: design metadata N = {N!r} does not match its {len(art.frame)} rows")
-    return art.frame["u"].to_numpy(dtype=float)[:N], art.meta
+    if not (m["dt"] > 0 and abs(m["tf"] - N * m["dt"]) <= 1e-9 * m["tf"]):
+        raise Rest2restError(f"{path}: design metadata tf = {m['tf']!r} s is not N dt = {N} x {m['dt']!r} s")
+    u = art.frame["u"].to_numpy(dtype=float)[:N]
+    if u.min() < 0 or u.max() > m["umax"] * (1 + 1e-9):
+        raise Rest2restError(f"{path}: column 'u' leaves [0, umax = {m['umax']:g}] N m (from {u.min():.4g} to {u.max():.4g})")
+    return u, m
 
 
 def check_integer(name: str, value, lo: int, hi: int | None = None) -> None:
