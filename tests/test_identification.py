@@ -159,3 +159,9 @@ def test_friction_trend_is_read_from_the_protocol_order_and_recovered():
     slope, var, mean = estimator.friction_trend(pulses, fc, np.ones(3, bool), breaks, fs)
     assert slope == pytest.approx(d) and var == pytest.approx(0, abs=1e-20) and mean == 3
     assert estimator.friction_trend(["my_run"], fc[:1], np.ones(1, bool), breaks, fs) == (0.0, 0.0, 0.0)
+
+
+def test_a_count_beyond_any_counter_is_one_line(tmp_path):
+    path = _log(tmp_path, GOOD.replace(",11,20", "," + "9" * 400 + ",20"))
+    with pytest.raises(Rest2restError, match=r"line 4: encoder1_counts: 9{20}\.\.\. is beyond any hardware counter"):
+        log_io.read_log(path, 8192)

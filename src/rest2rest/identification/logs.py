@@ -23,6 +23,7 @@ LOG_COLUMNS = ("time_s", "torque_Nm", "encoder1_counts", "encoder2_counts")
 PROFILE_COLUMNS = ("time_s", "torque_Nm")
 COUNTER_MODULI = (2**16, 2**32)  # 16- and 32-bit hardware counters
 MAX_STEP_REV = 0.25  # rev per sample: a larger step is impossible for the rig (> 300 rad/s at 5 ms)
+MAX_COUNT = 2**53  # counts held exactly in a float; hardware counters have 16 or 32 bits
 TIME_TOLERANCE = 0.01  # relative: every time step within 1 % of the mean step
 
 
@@ -93,6 +94,10 @@ def _table(path: Path, columns: tuple[str, ...], integer: tuple[str, ...] = ()) 
             except ValueError:
                 kind = "an integer count" if columns[c] in integer else "a number"
                 raise Rest2restError(f"{path}: line {line}: {columns[c]}: expected {kind}, got {text.strip()!r}") from None
+            if columns[c] in integer and not abs(v) <= MAX_COUNT:
+                shown = text.strip() if len(text.strip()) <= 20 else text.strip()[:20] + "..."
+                raise Rest2restError(f"{path}: line {line}: {columns[c]}: {shown} is beyond any hardware counter "
+                                     "(|count| <= 2^53)")
             if not math.isfinite(v):
                 raise Rest2restError(f"{path}: line {line}: {columns[c]}: not finite ({text.strip()})")
             values[r, c] = v
