@@ -425,8 +425,8 @@ def _minimax(plant: Plant, spec: DesignSpec, mm: Minimax) -> Design:
     u, bound, N = minimax_design(plant, spec, mm, n_min, _solve)
     Ad, Bd, _ = sampled_model(plant, nonrobust_spec(spec))
     states = simulate_design_model(Ad, Bd, u, plant.fc)
-    extra = {"minimax": {**asdict(mm), "scenario_count": len(mm.factors()["k" if "k" in mm.box else next(iter(mm.box))]),
-                         "nonrobust_N": n_min, "bound_rad": bound}}
+    scenarios = len(next(iter(mm.factors().values())))
+    extra = {"minimax": {**asdict(mm), "scenario_count": scenarios, "nonrobust_N": n_min, "bound_rad": bound}}
     return Design(spec=spec, plant=plant, u=u, states=states, status="Optimal", objective_value=bound, trail=trail,
                   lp_solves=solves + 1, extra=extra)
 
