@@ -1,6 +1,7 @@
 """Statistics of a trial batch: hand-computed cases, the comparison, the paper table and bad batches."""
 
 import numpy as np
+import pandas as pd
 import pytest
 import yaml
 from matplotlib import cbook
@@ -164,12 +165,84 @@ def test_comparison_and_paper_table(batches, tmp_path):
     cmp_path, paper_path = tmp_path / "c.parquet", tmp_path / "p.parquet"
     assert run_cli("compare", "--stats", *stats[::-1], "--samples", 500, "--seed", 1, "--out", cmp_path,
                    "--paper", paper_path) == 0
-    comparison = artefacts.read(cmp_path, "comparison").frame.set_index("quantity")
-    assert list(comparison.index) == [c[0] for c in statistics.COMPARED]
+    frame = artefacts.read(cmp_path, "comparison").frame
+    # A sim batch: every quantity on the encoders and on the true states, from the same resamples.
+    assert list(zip(frame["quantity"], frame["measured_on"])) == [
+        (c[0], basis) for c in statistics.COMPARED for basis in ("encoder", "true states")]
+    comparison = frame.set_index(["quantity", "measured_on"])
     assert (comparison["ci_low"] <= comparison["difference"]).all() and (comparison["difference"] <= comparison["ci_high"]).all()
-    assert comparison.loc["max_spring_torque", "relative_pct"] < 0  # robust gentler on the spring
+    assert comparison.loc[("max_spring_torque", "encoder"), "relative_pct"] < 0  # robust gentler on the spring
+    enc, true = comparison.xs("encoder", level=1), comparison.xs("true states", level=1)
+    # One count is fine enough for the positions (the energy from velocities at a stop is rougher).
+    figures = ["steady_state_error_spread", "max_spring_torque", "residual_vibration"]
+    np.testing.assert_allclose(enc.loc[figures, ["nonrobust", "robust"]], true.loc[figures, ["nonrobust", "robust"]], rtol=0.02)
     paper = artefacts.read(paper_path, "paper_claims").frame
     assert len(paper) == 8 and paper["holds"].dtype == bool and paper["claim"].str.len().min() > 10
+    assert paper["measured_on"].tolist() == ["design"] + ["true states"] * 7
+    assert (paper["encoder"].iloc[1:] != "").all() and paper["encoder"].iloc[0] == ""
+
+
+def _claims(nr_true_reversals: int, nr_encoder_reversals: int, true: bool = True):
+    """The paper table of two hand-made 10-trial batches: err1 within the paper's bands, and disk 1 of the
+    nonrobust batch reversing in the given numbers of trials (true velocity / encoder steps)."""
+    def trials(err, reversals_true, reversals_encoder, vib):
+        n = len(err)
+        frame = pd.DataFrame({"trial": np.arange(n), "err1_pct": err, "residual_vibration": vib,
+                              "max_spring_torque": np.full(n, 0.4), "residual_energy": np.full(n, 1e-3),
+                              "w1_sign_changes": (np.arange(n) < reversals_encoder) * 2})
+        for c in ("err1_pct", "residual_vibration", "max_spring_torque", "residual_energy"):
+            frame[f"{c}_true"] = frame[c] if true else np.nan
+        frame["w1_sign_changes_true"] = (np.arange(n) < reversals_true) * 2.0 if true else np.nan
+        return frame
+    nr = trials(np.linspace(-8, 17, 10), nr_true_reversals, nr_encoder_reversals, np.full(10, 0.03))
+    rb = trials(np.linspace(-4, 4, 10), 0, 0, np.full(10, 0.01))
+    rb["max_spring_torque"] = 0.32  # 20 % below the nonrobust 0.4
+    rb["max_spring_torque_true"] = 0.32 if true else np.nan
+    table = {"nonrobust": nr, "robust": rb}
+    comparison = statistics.comparison_table(table, 200, 0)
+    designs = {"nonrobust": {"xf": 1.0, "dt": 0.005, "tf": 0.575}}
+    return statistics.paper_table(table, comparison, designs).set_index("claim")
+
+
+def test_in_a_sim_batch_the_true_states_decide_a_claim_and_the_encoder_stands_beside():
+    reversals = "nonrobust: occasional sign changes of w1"
+    # The encoder sees 2 reversing trials of 10 ("occasional"), the true velocity 7: the claim fails.
+    paper = _claims(nr_true_reversals=7, nr_encoder_reversals=2)
+    row = paper.loc[reversals]
+    assert (row["measured_on"], row["this_run"], row["encoder"], bool(row["holds"])) == (
+        "true states", "7 of 10 trials reverse", "2 of 10 trials reverse", False)
+    assert paper.loc["robust: maximum spring torque about 20 % lower", "this_run"].startswith("-20.0 %")
+    assert bool(_claims(nr_true_reversals=3, nr_encoder_reversals=0).loc[reversals, "holds"])
+
+
+def test_in_a_rig_batch_the_encoders_decide_alone():
+    paper = _claims(nr_true_reversals=0, nr_encoder_reversals=2, true=False)
+    row = paper.loc["nonrobust: occasional sign changes of w1"]
+    assert (row["measured_on"], row["this_run"], row["encoder"], bool(row["holds"])) == (
+        "encoder", "2 of 10 trials reverse", "", True)
+    assert (paper["measured_on"].iloc[1:] == "encoder").all() and (paper["encoder"] == "").all()
+    comparison = statistics.comparison_table({"nonrobust": pd.DataFrame({"err1_pct": [1.0, 2.0]}).assign(
+        max_spring_torque=1.0, residual_energy=1.0, residual_vibration=1.0, err1_pct_true=np.nan,
+        w1_sign_changes_true=np.nan), "robust": pd.DataFrame({"err1_pct": [1.0, 3.0]}).assign(
+        max_spring_torque=1.0, residual_energy=1.0, residual_vibration=1.0, err1_pct_true=np.nan,
+        w1_sign_changes_true=np.nan)}, 200, 0)
+    assert set(comparison["measured_on"]) == {"encoder"}
+
+
+def test_true_state_figures_and_rest_diagnosis_of_a_simulated_batch(batches, tmp_path):
+    out = _stats(tmp_path, batches)
+    trials = artefacts.read(out / "trials.parquet", "trial_stats").frame
+    batch = artefacts.read(batches["nonrobust"][1], "trials").frame
+    # The true steady state is the same window's mean of the true positions; the encoder's is within a count.
+    np.testing.assert_allclose(trials["err1_pct_true"], trials["err1_pct"], atol=100 * 2 * np.pi / 8192)
+    assert (trials["w1_sign_changes_true"] >= 0).all() and trials["max_spring_torque_true"].notna().all()
+    # Disk 1's last encoder step and disk 2's ringing over the last ringing period, from the encoder record.
+    for i in (0, 3):
+        th1 = batch[batch["trial"] == i]["th1"].to_numpy()
+        t = batch[batch["trial"] == i]["t"].to_numpy()
+        steps = np.flatnonzero(np.diff(th1) != 0)
+        assert trials["disk1_last_step"][i] == pytest.approx(t[steps[-1] + 1] if steps.size else 0.0)
+    assert (trials["ringing_at_end"] <= trials["residual_vibration"] + 1e-12).all()
 
 
 def _rewrite(tmp_path, trials_path, change):

@@ -124,6 +124,22 @@ def test_full_run_ends_with_the_report_of_statistics_and_figures(full_run):
         assert (full_run / log).exists()
 
 
+def test_docs_quote_the_default_run(full_run):
+    """The numbers README.md, config/README.md and docs/method.md quote are this run's (tests/test_docs.py)."""
+    from test_docs import check_docs
+
+    problems = check_docs(full_run)
+    assert not problems, "\n".join(problems)
+
+
+def test_the_default_report_fits_1400_px_with_captions_and_table_headers(full_run, tmp_path):
+    """The page of every default variant in headless Chromium: no horizontal overflow at 1400 px (every
+    <details> open), every figure captioned at a readable size, every table with a header row."""
+    from test_report import check_layout
+
+    check_layout(full_run / "reports/index.html", tmp_path, figures=6 + VARIANTS)
+
+
 def test_snakemake_report_has_every_flagged_figure(full_run):
     proc = snakemake(full_run, "--report", "reports/report.html")
     assert proc.returncode == 0, proc.stderr[-3000:]
@@ -131,6 +147,16 @@ def test_snakemake_report_has_every_flagged_figure(full_run):
     for name in ("identification_residuals.png", "input_profiles.png", "extreme_trials.png", "positions_nonrobust.png",
                  "positions_robust.png", "spring_torque.png", "sensitivity_curves.png", "sensitivity_map.png"):
         assert name in page
+
+
+def test_snakemake_report_captions_build_without_docutils_errors(full_run):
+    """The RST captions of workflow/report/ render cleanly: no docutils error block in the report."""
+    proc = snakemake(full_run, "--report", "reports/report_captions.html")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    page = (full_run / "reports/report_captions.html").read_text()
+    assert "System Message" not in page and "ERROR/" not in page
+    assert not [line for line in (proc.stdout + proc.stderr).splitlines() if "(ERROR/" in line or "(WARNING/" in line]
+    (full_run / "reports/report_captions.html").unlink()
 
 
 def test_second_run_does_nothing(full_run):
@@ -337,3 +363,16 @@ def test_a_rig_link_too_slow_for_dt_is_refused_at_config_load(workflow_copy, tmp
 def test_lint_is_clean(workflow_copy):
     proc = snakemake(workflow_copy, "--lint")
     assert "Congratulations, your workflow is in a good condition!" in proc.stdout + proc.stderr
+
+
+def test_the_stated_suite_duration_is_measured(request):
+    """The README's "It takes about N minutes on 2 cores" against this session, when it runs the whole
+    suite: this is the last test of the last module, so the session's age is the suite's duration."""
+    from test_docs import duration_problem, process_age, runs_whole_suite, stated_suite_minutes
+
+    stated = stated_suite_minutes()
+    if not runs_whole_suite(request.session):
+        pytest.skip("measures the suite's duration only when the whole suite runs (make test)")
+    assert request.session.items[-1] is request.node, "keep this the last test of the last test module"
+    problem = duration_problem(stated, process_age())
+    assert not problem, problem

@@ -1,4 +1,14 @@
-"""Figures of the run, in one consistent style (the paper's figure numbers in docstrings)."""
+"""Figures of the run, in one consistent style (the paper's figure numbers in docstrings).
+
+Conventions, so that a figure reads the same wherever it appears:
+- no legend or annotation inside the axes: legends sit above the panels (figure legends) or to
+  the right of them, and per-panel numbers go in the panel titles;
+- numbers in labels with 3 significant digits (times in ms steps: 3 decimals of s);
+- each design has one colour in every figure (COLOURS); the paper's pair, nonrobust and robust,
+  comes first and is drawn heavier than the other designs;
+- positions share fixed y-limits in units of xf (POSITION_RANGE, STEADY_RANGE), widened only for
+  a design whose trials leave them, so the figures of different designs compare at a glance.
+"""
 
 from __future__ import annotations
 
@@ -8,11 +18,15 @@ import matplotlib
 
 matplotlib.use("Agg")  # files only; no display on CI or the rig's PC
 import matplotlib.pyplot as plt  # noqa: E402
+from matplotlib.lines import Line2D  # noqa: E402
+from matplotlib.patches import Patch  # noqa: E402
 
 import numpy as np  # noqa: E402
 
 from .artefacts import Artefact, atomic_path  # noqa: E402
+from .design.spec import LP_VARIANTS, VARIANTS  # noqa: E402
 from .errors import Rest2restError  # noqa: E402
+from .report import PARAMETER_ORDER  # noqa: E402
 
 STYLE = {
     "figure.dpi": 110,
@@ -22,60 +36,156 @@ STYLE = {
     "axes.spines.top": False,
     "axes.spines.right": False,
     "font.size": 10,
+    "axes.titlesize": 10,
+    "axes.labelsize": 10,
+    "legend.fontsize": 9,
+    "xtick.labelsize": 9,
+    "ytick.labelsize": 9,
     "legend.frameon": False,
 }
-COLOURS = {"nonrobust": "tab:blue", "robust": "tab:orange", "rigid": "tab:gray", "zv": "tab:green", "zvd": "tab:purple"}
-BOX_STRIDE = 0.05  # s between the boxes of the main box-plot axes (every sample in the inset)
-INSET_SPAN = 0.2  # s: the inset shows the first 0.2 s, where the trials have not yet spread
+COLOURS = {"nonrobust": "tab:blue", "robust": "tab:orange", "minimax": "tab:brown", "rigid": "tab:gray",
+           "zv": "tab:green", "zvd": "tab:purple"}
+BOX_STRIDE = 0.05  # s between the boxes of the whole-record and steady-state panels
+START_SPAN, START_STRIDE = 0.2, 0.01  # s: the start panel shows the first 0.2 s, a box every 10 ms
+# y-limits of the position panels, as fractions of xf: the whole move, and the steady state (the
+# paper's nonrobust band 0.9 to 1.2 xf with a margin). Widened only where a design's trials leave them.
+POSITION_RANGE = (-0.05, 1.25)
+STEADY_RANGE = (0.85, 1.25)
+STEADY_LEAD = 0.1  # s shown before tf in the steady-state panels
+LINE = {"xf": {"color": "0.35", "ls": ":", "lw": 1.2}, "fs": {"color": "0.35", "ls": "--", "lw": 1.0},
+        "umax": {"color": "0.35", "ls": (0, (1, 3)), "lw": 1.2}, "tf": {"ls": "-.", "lw": 1.1}}
+
+
+def colour(variant: str) -> str:
+    return COLOURS.get(variant, "k")
+
+
+def _order(variants) -> list[str]:
+    """Variants in the order of design.spec.VARIANTS (the paper's pair first), unknown ones last."""
+    rank = {v: i for i, v in enumerate(VARIANTS)}
+    return sorted(variants, key=lambda v: (rank.get(v, len(rank)), v))
+
+
+def _weight(variant: str) -> float:
+    return 1.6 if variant in LP_VARIANTS else 1.0
+
+
+def _g(x: float) -> str:
+    """A number with 3 significant digits, as in the labels."""
+    return f"{x:.3g}"
+
+
+def _widen(limits: tuple[float, float], lo: float, hi: float) -> tuple[float, float]:
+    """Fixed limits widened, with a 3 % margin, where the data [lo, hi] leave them."""
+    a, b = limits
+    margin = 0.03 * (max(b, hi) - min(a, lo))
+    return (a if lo >= a else lo - margin), (b if hi <= b else hi + margin)
+
+
+def _percent_axis(ax, xf: float) -> None:
+    """A right-hand axis in % of xf beside an axis of positions in rad."""
+    ax.secondary_yaxis("right", functions=(lambda y: 100.0 * (y / xf - 1.0), lambda e: xf * (1.0 + e / 100.0))) \
+        .set_ylabel("error (% of xf)")
 
 
 def input_profiles(designs: list[Artefact]):
-    """Fig. 4: the LP input profiles u(t), one panel per design, Umax, fs and tf marked."""
+    """Fig. 4: the input profiles u(t), one panel per design (shared axes), Umax, fs and tf marked."""
+    designs = sorted(designs, key=lambda a: _order([d.meta["variant"] for d in designs]).index(a.meta["variant"]))
+    fs = {round(a.meta["plant"]["fs"], 12) for a in designs}
+    umax = {a.meta["umax"] for a in designs}
+    end = max(a.meta["tf"] for a in designs)
     with plt.rc_context(STYLE):
-        fig, axes = plt.subplots(len(designs), 1, figsize=(7.0, 2.4 * len(designs)), sharex=True, squeeze=False)
+        fig, axes = plt.subplots(len(designs), 1, figsize=(9.0, 1.9 * len(designs) + 0.8), sharex=True, sharey=True,
+                                 squeeze=False, layout="constrained")
         for ax, art in zip(axes[:, 0], designs):
             m, f = art.meta, art.frame
-            variant = m["variant"]
-            ax.step(f["t"], f["u"], where="post", color=COLOURS.get(variant, "k"), lw=1.2, label="u(t)")
-            ax.axhline(m["umax"], color="0.4", ls=":", lw=1, label=f"Umax = {m['umax']:g} N m")
-            ax.axhline(m["plant"]["fs"], color="0.4", ls="--", lw=1, label=f"fs = {m['plant']['fs']:g} N m")
-            ax.axvline(m["tf"], color="k", ls="-.", lw=1, label=f"tf = {m['tf']:.3f} s")
-            ax.set_ylabel("torque u (N m)")
-            ax.set_title(f"{variant}: N = {m['N']}, dt = {m['dt'] * 1e3:g} ms", loc="left")
-            ax.set_ylim(-0.05 * m["umax"], 1.1 * m["umax"])
-            ax.legend(loc="center right", ncol=2, fontsize=8)
+            v = m["variant"]
+            ax.step(f["t"], f["u"], where="post", color=colour(v), lw=1.4)
+            ax.axhline(m["umax"], **LINE["umax"])
+            ax.axhline(m["plant"]["fs"], **LINE["fs"])
+            ax.axvline(m["tf"], color="k", **LINE["tf"])
+            ax.set_title(f"{v}: N = {m['N']} samples of {m['dt'] * 1e3:g} ms, tf = {m['tf']:.3f} s", loc="left")
+            ax.set_ylabel("u (N m)")
+            ax.set_ylim(-0.05 * max(umax), 1.12 * max(umax))
+        axes[-1, 0].set_xlim(-0.01, end + 0.03)
         axes[-1, 0].set_xlabel("time t (s)")
-        fig.tight_layout()
+        handles = [Line2D([], [], color="0.2", lw=1.4, label="motor torque u(t), held over each sample"),
+                   Line2D([], [], **LINE["umax"], label=f"Umax = {_g(next(iter(umax)))} N m" if len(umax) == 1 else "Umax"),
+                   Line2D([], [], **LINE["fs"], label=f"fs = {_g(next(iter(fs)))} N m" if len(fs) == 1 else "fs of each design's plant"),
+                   Line2D([], [], color="k", **LINE["tf"], label="design final time tf")]
+        fig.legend(handles=handles, loc="outside upper center", ncol=4)
     return fig
 
 
-def _mark_tf(ax, tf: float, colour="k", label=True) -> None:
-    ax.axvline(tf, color=colour, ls="-.", lw=1, label=f"design tf = {tf:.3f} s" if label else None)
+def _extreme_panel(ax, batch: Artefact, st: Artefact, disk: int, lw: float) -> str:
+    """The worst (solid) and best (dashed) trial of one disk; returns their description for the title."""
+    table = st.frame.set_index("trial")
+    v = st.meta["variant"]
+    parts = []
+    for which, ls in (("worst", "-"), ("best", "--")):
+        i = st.meta["extreme_trials"][f"disk{disk}"][which]
+        trial = batch.frame[batch.frame["trial"] == i]
+        ax.plot(trial["t"], trial[f"th{disk}"], ls=ls, color=colour(v), lw=lw)
+        parts.append(f"{which} #{i} ({table.loc[i, f'err{disk}_pct']:+.1f} %)")
+    return ", ".join(parts)
 
 
 def extreme_trials(batches: list[Artefact], stats: list[Artefact]):
-    """Figs. 5-6: per variant (rows) and disk (columns), the trials with the largest and smallest
-    |steady-state error|, th (rad) from the encoders against t (s), xf and tf marked."""
+    """Figs. 5-6: per design and disk, the trials with the largest and smallest |steady-state error|,
+    th (rad) from the encoders against t (s), xf and tf marked. The paper's pair (nonrobust, robust)
+    share their y-limits and are overlaid once more in a steady-state zoom; every other design has
+    its own row and scale."""
     by_variant = {s.meta["variant"]: s for s in stats}
+    batch_of = {b.meta["variant"]: b for b in batches}
+    order = _order(batch_of)
+    paired = [v for v in order if v in LP_VARIANTS]
+    rows = [*paired, *(["zoom"] if paired else []), *(v for v in order if v not in LP_VARIANTS)]
+    xf = by_variant[order[0]].meta["xf"]
+    count = by_variant[order[0]].meta["count"]
     with plt.rc_context(STYLE):
-        fig, axes = plt.subplots(len(batches), 2, figsize=(9.0, 2.8 * len(batches)), sharex=True, squeeze=False)
-        for row, batch in zip(axes, batches):
-            st = by_variant[batch.meta["variant"]]
-            table = st.frame.set_index("trial")
-            for d, ax in zip((1, 2), row):
-                for which, ls in (("worst", "-"), ("best", "--")):
-                    i = st.meta["extreme_trials"][f"disk{d}"][which]
-                    trial = batch.frame[batch.frame["trial"] == i]
-                    ax.plot(trial["t"], trial[f"th{d}"], ls=ls, color=COLOURS.get(st.meta["variant"], "k"), lw=1.3,
-                            label=f"{which}: trial {i} ({table.loc[i, f'err{d}_pct']:+.1f} %)")
-                ax.axhline(st.meta["xf"], color="0.4", ls=":", lw=1, label=f"xf = {st.meta['xf']:g} rad")
-                _mark_tf(ax, st.meta["tf"])
-                ax.set_title(f"{st.meta['variant']}: disk {d}", loc="left")
+        fig, axes = plt.subplots(len(rows), 2, figsize=(10.0, 2.5 * len(rows) + 0.7), squeeze=False,
+                                 layout="constrained")
+        end = max(b.frame["t"].max() for b in batches)
+        for r, (row, pair) in enumerate(zip(rows, axes)):
+            for d, ax in zip((1, 2), pair):
+                if row == "zoom":
+                    tf0 = min(by_variant[v].meta["tf"] for v in paired)
+                    for v in paired:
+                        _extreme_panel(ax, batch_of[v], by_variant[v], d, _weight(v))
+                        ax.axvline(by_variant[v].meta["tf"], color=colour(v), **LINE["tf"])
+                    late = [batch_of[v].frame.loc[batch_of[v].frame["t"] >= tf0 - STEADY_LEAD, f"th{d}"] for v in paired]
+                    ax.set_xlim(tf0 - STEADY_LEAD, end)
+                    ax.set_ylim(*_widen(tuple(xf * np.array(STEADY_RANGE)), min(x.min() for x in late),
+                                        max(x.max() for x in late)))
+                    _percent_axis(ax, xf)
+                    ax.set_title(f"{' and '.join(paired)}, disk {d}: steady state (zoom)", loc="left")
+                else:
+                    st, batch = by_variant[row], batch_of[row]
+                    text = _extreme_panel(ax, batch, st, d, _weight(row))
+                    ax.axvline(st.meta["tf"], color="k", **LINE["tf"])
+                    ax.set_xlim(-0.02, end)
+                    th = batch.frame[f"th{d}"]
+                    ax.set_ylim(*_widen(tuple(xf * np.array(POSITION_RANGE)), th.min(), th.max()))
+                    fixed = tuple(xf * np.array(POSITION_RANGE))
+                    scale = " (wider scale)" if ax.get_ylim() != fixed else ""
+                    ax.set_title(f"{row}, disk {d}{scale}: {text}", loc="left", fontsize=9)
+                ax.axhline(xf, **LINE["xf"])
                 ax.set_ylabel(f"th{d} (rad)")
-                ax.legend(loc="lower right", fontsize=8)
-        for ax in axes[-1]:
-            ax.set_xlabel("time t (s)")
-        fig.tight_layout()
+            if r == len(rows) - 1:
+                for ax in pair:
+                    ax.set_xlabel("time t (s)")
+        if len(paired) > 1:
+            for d in (0, 1):
+                lims = [axes[i, d].get_ylim() for i in range(len(paired))]
+                for i in range(len(paired)):
+                    axes[i, d].set_ylim(min(a for a, _ in lims), max(b for _, b in lims))
+        handles = [Line2D([], [], color="0.2", ls="-", lw=1.4, label="worst trial #i: largest |steady-state error|"),
+                   Line2D([], [], color="0.2", ls="--", lw=1.4, label="best trial: smallest"),
+                   Line2D([], [], **LINE["xf"], label=f"target xf = {_g(xf)} rad"),
+                   Line2D([], [], color="k", **LINE["tf"], label="design final time tf"),
+                   *(Line2D([], [], color=colour(v), lw=3, label=v) for v in order)]
+        fig.legend(handles=handles, loc="outside lower center", ncol=4)
+        fig.suptitle(f"Encoder positions of the extreme trials among the {count} of each design", x=0.01, ha="left")
     return fig
 
 
@@ -85,59 +195,104 @@ def _boxes(frame, stride: int) -> list[dict]:
              "fliers": r.fliers} for r in rows.itertuples()]
 
 
+def _box_panel(ax, f, stride: int, width: float, c: str) -> None:
+    ax.bxp(_boxes(f, stride), positions=f["t"].iloc[::stride], widths=width, manage_ticks=False,
+           boxprops={"color": c}, medianprops={"color": "k", "lw": 1.4}, whiskerprops={"color": c},
+           capprops={"color": c}, flierprops={"marker": ".", "markersize": 4, "markerfacecolor": "tab:red",
+                                              "markeredgecolor": "tab:red"})
+    ax.plot(f["t"], f["mean"], color="k", lw=1.0)
+    ax.plot(f["t"], f["max"], color="0.55", lw=0.9)
+    ax.plot(f["t"], f["min"], color="0.55", lw=0.9)
+
+
+def _extent(f) -> tuple[float, float]:
+    """Lowest and highest position of the panel's data: min and max curves and the outliers."""
+    values = np.concatenate([f["min"].to_numpy(), f["max"].to_numpy(), *f["fliers"]])
+    return float(values.min()), float(values.max())
+
+
 def positions(stats: Artefact, outliers: Artefact):
-    """Figs. 7-8: box plots of each disk's position (rad) across the trials at the sample times,
-    mean, min and max curves, outliers as dots; an inset shows every sample of the first 0.2 s."""
+    """Figs. 7-8: box plots of each disk's position (rad) across the trials over time, with the
+    mean, min and max curves and the outliers as dots. Per disk: the first 0.2 s (a box every
+    10 ms), the whole record (every 50 ms) and the steady state from just before tf, zoomed."""
     m = stats.meta
-    colour = COLOURS.get(m["variant"], "k")
-    dt = m["dt"]
+    c, dt, xf, tf = colour(m["variant"]), m["dt"], m["xf"], m["tf"]
+    step = max(1, round(BOX_STRIDE / dt))
     with plt.rc_context(STYLE):
-        fig, axes = plt.subplots(2, 1, figsize=(8.0, 7.0), sharex=True)
-        for d, ax in zip((1, 2), axes):
+        fig, axes = plt.subplots(2, 3, figsize=(11.0, 7.2), width_ratios=(1.0, 2.0, 1.5), layout="constrained")
+        for d, (start, whole, steady) in zip((1, 2), axes):
             f = stats.frame[stats.frame["disk"] == d].reset_index(drop=True)
             out = outliers.frame[outliers.frame["disk"] == d]
             f["fliers"] = [out.loc[np.isclose(out["t"], t), "th"].to_numpy() for t in f["t"]]
-            for target, stride, width in ((ax, max(1, round(BOX_STRIDE / dt)), 0.6 * BOX_STRIDE), (None, 1, 0.6 * dt)):
-                if target is None:
-                    target = ax.inset_axes([0.58, 0.07, 0.4, 0.42])
-                    f = f[f["t"] <= INSET_SPAN + 1e-9]
-                target.bxp(_boxes(f, stride), positions=f["t"].iloc[::stride], widths=width, manage_ticks=False,
-                           boxprops={"color": colour}, medianprops={"color": "k"}, whiskerprops={"color": colour},
-                           capprops={"color": colour}, flierprops={"marker": ".", "markersize": 4, "markerfacecolor": "tab:red",
-                                       "markeredgecolor": "tab:red"})
-                target.plot(f["t"], f["mean"], color="k", lw=1, label="mean")
-                target.plot(f["t"], f["max"], color="0.5", lw=0.8, ls="--", label="max / min")
-                target.plot(f["t"], f["min"], color="0.5", lw=0.8, ls="--")
-            target.set_xlim(-dt, INSET_SPAN + dt)
-            target.set_xticks(np.linspace(0.0, INSET_SPAN, 5))
-            target.set_title(f"first {INSET_SPAN:g} s", fontsize=8)
-            target.tick_params(labelsize=7)
-            _mark_tf(ax, m["tf"])
-            ax.axhline(m["xf"], color="0.4", ls=":", lw=1, label=f"xf = {m['xf']:g} rad")
-            ax.set_ylabel(f"th{d} (rad)")
-            ax.set_title(f"{m['variant']}: disk {d}, {m['count']} trials (boxes every {BOX_STRIDE * 1e3:g} ms)", loc="left")
-            ax.legend(loc="upper left", fontsize=8)
-        axes[-1].set_xlabel("time t (s)")
-        fig.tight_layout()
+            first = f[f["t"] <= START_SPAN + 1e-9]
+            _box_panel(start, first, max(1, round(START_STRIDE / dt)), 0.6 * START_STRIDE, c)
+            start.set_xlim(-dt, START_SPAN + dt)
+            start.set_xticks(np.linspace(0.0, START_SPAN, 5))
+            start.set_title(f"disk {d}: first {START_SPAN:g} s", loc="left")
+            _box_panel(whole, f, step, 0.6 * BOX_STRIDE, c)
+            whole.set_ylim(*_widen(tuple(xf * np.array(POSITION_RANGE)), *_extent(f)))
+            whole.set_xlim(-0.02, f["t"].max() + 0.02)
+            whole.set_title(f"disk {d}: whole record", loc="left")
+            late = f[f["t"] >= tf - STEADY_LEAD - 1e-9]
+            _box_panel(steady, late, step, 0.6 * BOX_STRIDE, c)
+            steady.set_xlim(tf - STEADY_LEAD - 0.02, f["t"].max() + 0.02)
+            steady.set_ylim(*_widen(tuple(xf * np.array(STEADY_RANGE)), *_extent(late)))
+            _percent_axis(steady, xf)
+            steady.set_title(f"disk {d}: steady state (zoom)", loc="left")
+            for ax in (start, whole, steady):
+                ax.set_ylabel(f"th{d} (rad)")
+                if ax is not start or tf <= START_SPAN:
+                    ax.axvline(tf, color="k", **LINE["tf"])
+                if ax is not start:
+                    ax.axhline(xf, **LINE["xf"])
+        for ax in axes[-1]:
+            ax.set_xlabel("time t (s)")
+        handles = [Patch(facecolor="none", edgecolor=c, label="quartiles (box) and whiskers (1.5 IQR)"),
+                   Line2D([], [], color="k", lw=1.4, label="median (bar in the box)"),
+                   Line2D([], [], color="k", lw=1.0, label="mean"),
+                   Line2D([], [], color="0.55", lw=0.9, label="max and min"),
+                   Line2D([], [], ls="none", marker=".", color="tab:red", label="outliers"),
+                   Line2D([], [], **LINE["xf"], label=f"target xf = {_g(xf)} rad"),
+                   Line2D([], [], color="k", **LINE["tf"], label=f"design tf = {tf:.3f} s")]
+        fig.legend(handles=handles, loc="outside lower center", ncol=4)
+        fig.suptitle(f"{m['variant']}: each disk's encoder position across {m['count']} trials", x=0.01, ha="left")
     return fig
 
 
 def spring_torque(stats: list[Artefact]):
-    """Figs. 9-10: max and mean |spring torque| k |th1 - th2| (N m) across the trials over time,
-    each variant's design tf marked."""
+    """Figs. 9-10: the max and mean spring torque magnitude |k (th1 - th2)| (N m) across the trials
+    at each sample, each design's tf marked: the paper's pair in one panel, the other designs below
+    (with their own y-scale when they reach higher)."""
+    by_variant = {s.meta["variant"]: s for s in stats}
+    order = _order(by_variant)
+    groups = [g for g in ([v for v in order if v in LP_VARIANTS], [v for v in order if v not in LP_VARIANTS]) if g]
+    tf_styles = ["-.", ":", (0, (5, 2, 1, 2, 1, 2)), (0, (8, 3))]
+    count = by_variant[order[0]].meta["count"]
+    top = 1.05 * max(by_variant[v].frame["max"].max() for v in groups[0])
     with plt.rc_context(STYLE):
-        fig, ax = plt.subplots(figsize=(8.0, 3.6))
-        for st in stats:
-            v, colour = st.meta["variant"], COLOURS.get(st.meta["variant"], "k")
-            ax.plot(st.frame["t"], st.frame["max"], color=colour, lw=1.4, label=f"{v}: max")
-            ax.plot(st.frame["t"], st.frame["mean"], color=colour, lw=1.0, ls="--", label=f"{v}: mean")
-            ax.axvline(st.meta["tf"], color=colour, ls="-.", lw=1, label=f"{v}: design tf = {st.meta['tf']:.3f} s")
-        ax.set_xlabel("time t (s)")
-        ax.set_ylabel("|spring torque| k |th1 - th2| (N m)")
-        ax.set_title(f"across {stats[0].meta['count']} trials of each design", loc="left")
-        ax.legend(loc="upper right", fontsize=8)
-        fig.tight_layout()
+        fig, axes = plt.subplots(len(groups), 1, figsize=(10.0, 3.3 * len(groups) + 0.9), sharex=True,
+                                 squeeze=False, layout="constrained")
+        for ax, group in zip(axes[:, 0], groups):
+            for i, v in enumerate(group):
+                st = by_variant[v]
+                f, c = st.frame, colour(v)
+                ax.plot(f["t"], f["max"], color=c, lw=_weight(v), label=f"{v}: max (peak {f['max'].max():.3f} N m)")
+                ax.plot(f["t"], f["mean"], color=c, lw=0.6 * _weight(v) + 0.3, ls="--", label=f"{v}: mean")
+                ax.axvline(st.meta["tf"], color=c, ls=tf_styles[i % len(tf_styles)], lw=1.3,
+                           label=f"{v}: tf = {st.meta['tf']:.3f} s")
+            high = 1.05 * max(by_variant[v].frame["max"].max() for v in group)
+            ax.set_ylim(0.0, max(top, high))
+            ax.set_ylabel("|k (th1 - th2)| (N m)")
+            ax.set_title("the paper's comparison" if group[0] in LP_VARIANTS else
+                         "the other designs" + (" (wider y-scale)" if high > top else " (same y-scale)"), loc="left")
+            ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0))
+        axes[-1, 0].set_xlabel("time t (s)")
+        fig.suptitle(f"Spring torque |k (th1 - th2)| from the encoders, across the {count} trials of each design:\n"
+                     "maximum (solid) and mean (dashed) at each sample, each design's final time tf marked",
+                     x=0.01, ha="left")
     return fig
+
+
 
 
 def sensitivity_curves(curves: Artefact):
@@ -145,59 +300,67 @@ def sensitivity_curves(curves: Artefact):
     error (% of xf) and the residual vibration energy (J, log scale; gaps where disk 1 had not
     stopped for good) against the relative error e, one line per design, the tolerances shaded."""
     f, m = curves.frame, curves.meta
-    parameters = list(dict.fromkeys(f["parameter"]))
+    present = set(f["parameter"])
+    parameters = [p for p in PARAMETER_ORDER if p in present] + sorted(present - set(PARAMETER_ORDER))
+    designs = _order(set(f["design"]))
     tol = m["tolerance"]
     limit = max(30.0, 3 * tol["position_pct"])  # % of xf: the top row's scale
     off_scale = {d for d, g in f.groupby("design") if (g["th1_final_err_pct"].abs() > limit).all()}
     with plt.rc_context(STYLE):
-        fig, axes = plt.subplots(2, len(parameters), figsize=(3.2 * len(parameters), 5.6), sharex=True,
-                                 sharey="row", squeeze=False)
+        fig, axes = plt.subplots(2, len(parameters), figsize=(2.7 * len(parameters) + 0.6, 6.0), sharex=True,
+                                 sharey="row", squeeze=False, layout="constrained")
         for j, p in enumerate(parameters):
             top, bottom = axes[0, j], axes[1, j]
-            top.axhspan(-tol["position_pct"], tol["position_pct"], color="0.9", lw=0)
-            bottom.axhspan(1e-12, tol["energy"], color="0.9", lw=0)
-            for design, g in f[f["parameter"] == p].groupby("design", sort=False):
-                colour = COLOURS.get(design, "k")
-                label = f"{design} (final error off the scale)" if design in off_scale else design
-                top.plot(100 * g["rel_error"], g["th1_final_err_pct"], color=colour, lw=1.2, label=label)
-                bottom.plot(100 * g["rel_error"], g["residual_vibration_energy"], color=colour, lw=1.2)
-            top.set_title(f"true {p} = model {p} x (1 + e)", loc="left", fontsize=9)
+            top.axhspan(-tol["position_pct"], tol["position_pct"], color="0.88", lw=0)
+            bottom.axhspan(1e-12, tol["energy"], color="0.88", lw=0)
+            for ax in (top, bottom):
+                ax.axvline(0.0, color="0.5", lw=0.8)
+            for design in designs:
+                g = f[(f["parameter"] == p) & (f["design"] == design)].sort_values("rel_error")
+                top.plot(100 * g["rel_error"], g["th1_final_err_pct"], color=colour(design), lw=_weight(design))
+                bottom.plot(100 * g["rel_error"], g["residual_vibration_energy"], color=colour(design), lw=_weight(design))
+            top.set_title(f"true {p} = model {p} x (1 + e)", loc="left")
             bottom.set_xlabel(f"e, error in {p} (%)")
             bottom.set_yscale("log")
         axes[0, 0].set_ylabel("disk 1 final error (% of xf)")
         axes[1, 0].set_ylabel("residual vibration energy (J)")
         axes[0, 0].set_ylim(-limit, limit)
         axes[1, 0].set_ylim(1e-9, 1.0)
-        handles, labels = axes[0, 0].get_legend_handles_labels()
-        fig.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize=8)
-        fig.tight_layout(rect=(0, 0.05, 1, 1))
+        handles = [Line2D([], [], color=colour(d), lw=_weight(d),
+                          label=f"{d} (final error off the scale)" if d in off_scale else d) for d in designs]
+        handles.append(Patch(color="0.88", label=f"tolerance: ±{_g(tol['position_pct'])} % of xf, "
+                                                 f"{_g(tol['energy'] * 1e3)} mJ"))
+        fig.legend(handles=handles, loc="outside upper center", ncol=min(len(handles), 7))
     return fig
 
 
 def sensitivity_map(surface: Artefact):
     """Disk 1's final error (% of xf) with two model errors at once, one panel per design:
-    contours, the tolerance band bold."""
+    contours, the tolerance band bold, the model plant (no error) marked."""
     f, m = surface.frame, surface.meta
-    designs = list(dict.fromkeys(f["design"]))
+    designs = _order(set(f["design"]))
     px, py = f["parameter_x"].iloc[0], f["parameter_y"].iloc[0]
     tol = m["tolerance"]["position_pct"]
     levels = np.arange(-30.0, 30.0 + 1e-9, 5.0)
     with plt.rc_context(STYLE):
-        fig, axes = plt.subplots(1, len(designs), figsize=(4.4 * len(designs), 4.2), sharey=True, squeeze=False,
+        fig, axes = plt.subplots(1, len(designs), figsize=(4.3 * len(designs) + 1.2, 4.6), sharey=True, squeeze=False,
                                  layout="constrained")
         for ax, design in zip(axes[0], designs):
-            g = f[f["design"] == design]
+            g = f[f["design"] == design].sort_values(["rel_error_x", "rel_error_y"])
             n = int(round(np.sqrt(len(g))))
             ex = 100 * g["rel_error_x"].to_numpy().reshape(n, n)
             ey = 100 * g["rel_error_y"].to_numpy().reshape(n, n)
             err = np.clip(g["th1_final_err_pct"].to_numpy().reshape(n, n), levels[0], levels[-1])
             filled = ax.contourf(ex, ey, err, levels=levels, cmap="RdBu_r")
-            ax.contour(ex, ey, err, levels=[-tol, tol], colors="k", linewidths=1.4, linestyles="solid")
+            ax.contour(ex, ey, err, levels=[-tol, tol], colors="k", linewidths=1.6, linestyles="solid")
+            ax.plot([0], [0], marker="+", color="k", markersize=10, mew=1.6)
             ax.set_title(design, loc="left")
             ax.set_xlabel(f"error in {px} (%)")
+            ax.set_aspect("equal")
         axes[0, 0].set_ylabel(f"error in {py} (%)")
-        fig.colorbar(filled, ax=axes[0].tolist(), label="disk 1 final error (% of xf, clipped at +-30)")
-        fig.suptitle(f"Within +-{tol:g} % of xf between the bold lines", x=0.02, ha="left", fontsize=10)
+        fig.colorbar(filled, ax=axes[0].tolist(), label="disk 1 final error (% of xf; beyond ±30 shown as ±30)")
+        fig.suptitle(f"Within ±{_g(tol)} % of xf between the bold lines; +: the model plant (no error)", x=0.01,
+                     ha="left")
     return fig
 
 
@@ -214,16 +377,23 @@ def save(fig, path: str | Path) -> None:
 
 
 def identification_residuals(residuals: dict):
-    """Fit residuals of the identification: per pulse log, simulated minus measured encoder angle
-    (counts) of disk 1 and disk 2 against t (s)."""
+    """Fit residuals of the identification: per pulse log, the encoder angle simulated on the
+    identified plant minus the measured one (counts) of disk 1 and disk 2 against t (s), with the
+    rms of each in the panel's title."""
+    disks = (("th1", "disk 1", "tab:blue"), ("th2", "disk 2", "tab:orange"))
     with plt.rc_context(STYLE):
-        fig, axes = plt.subplots(len(residuals), 1, figsize=(8.0, 1.6 * len(residuals)), sharex=True, squeeze=False)
+        fig, axes = plt.subplots(len(residuals), 1, figsize=(9.0, 2.0 * len(residuals) + 0.8), sharex=True,
+                                 squeeze=False, layout="constrained")
         for ax, (name, r) in zip(axes[:, 0], residuals.items()):
-            ax.plot(r.t, r.th1, lw=0.8, label="disk 1")
-            ax.plot(r.t, r.th2, lw=0.8, label="disk 2")
-            ax.set_title(name, loc="left", fontsize=9)
-            ax.set_ylabel("counts")
-        axes[0, 0].legend(loc="upper right", ncol=2, fontsize=8)
+            rms = []
+            for attr, label, c in disks:
+                x = np.asarray(getattr(r, attr), dtype=float)
+                ax.plot(r.t, x, lw=0.9, color=c)
+                rms.append(f"{label} {np.sqrt(np.mean(x ** 2)):.1f}")
+            ax.axhline(0.0, color="0.4", lw=0.8)
+            ax.set_title(f"{name}: rms {', '.join(rms)} counts", loc="left")
         axes[-1, 0].set_xlabel("time t (s)")
-        fig.tight_layout()
+        fig.supylabel("simulated minus measured encoder angle (counts)")
+        fig.legend(handles=[Line2D([], [], color=c, lw=1.2, label=label) for _, label, c in disks],
+                   loc="outside upper center", ncol=2)
     return fig

@@ -5,8 +5,10 @@ columns a rig batch also has, `trial, t, u, th1, th2` (encoder positions, rad, o
 tick grid t = j dt, s).  Velocities come from the encoder positions by central differences,
 w(t_j) = (th(t_{j+1}) - th(t_{j-1})) / (2 dt) (one-sided at the ends), so their resolution is
 one count / (2 dt): 0.077 rad/s at the rig's resolution (encoder.COUNTS_PER_REV) and dt = 5 ms.  Where a batch also holds the
-true states (the sim backend: `w1`, `energy`), the same figures from the true states are added
-as `*_true` columns, as a check of the encoder-derived ones; they are NaN for a rig batch.
+true states (the sim backend: TRUE_COLUMNS), the same figures from the true states are added as
+`*_true` columns (NaN for a rig batch).  In a simulated batch they decide the paper's claims, with
+the encoder figure, what the rig would see, beside them (paper_table); a rig batch is judged on
+its encoders alone.
 
 Symbols (method.md): J1, J2 (kg m^2) and k (N m/rad) of the nominal plant the design used; xf
 (rad) the target; tf = N dt (s) the design's final time.  Spring torque k |th1 - th2| (N m).
@@ -386,19 +388,19 @@ def paper_table(trials: dict[str, pd.DataFrame], comparison: pd.DataFrame, desig
         ("nonrobust design final time tf = 0.572 s", DESIGN, f"tf = {tf:.3f} s", "",
          "within one sample dt of 0.572 s", abs(tf - 0.572) <= dt),
         ("nonrobust: steady-state th1 from 0.9 to 1.2 rad (-10 % to +20 %)", basis, *shown(end_range(nr)),
-         f"every trial within -10 % to +20 % (+-{a:g} pp)", lo >= -10 - a and hi <= 20 + a),
+         f"every trial within -10 % to +20 % (±{a:g} pp)", lo >= -10 - a and hi <= 20 + a),
         ("nonrobust: occasional sign changes of w1", basis,
          *shown(lambda suffix: f"{reversing(suffix)} of {len(nr)} trials reverse"),
          "at least one trial, at most half", 1 <= reversing(decide) <= len(nr) / 2),
         ("nonrobust: visible residual vibration after tf", basis, *shown(vibration),
          "median amplitude >= 1 % of xf", vib_nr >= 0.01 * xf),
-        ("robust: steady-state error within about +-10 %", basis,
+        ("robust: steady-state error within about ±10 %", basis,
          *shown(lambda suffix: "{:+.1f} % to {:+.1f} %".format(*_range(rb, f"err1_pct{suffix}"))),
-         f"every trial within +-10 % (+-{a:g} pp)", max(-rlo, rhi) <= 10 + a),
+         f"every trial within ±10 % (±{a:g} pp)", max(-rlo, rhi) <= 10 + a),
         ("robust: trajectories closer together", basis, *shown(compared("steady_state_error_spread", False)),
          "95 % CI of the spread difference below 0", spread["ci_high"] < 0),
         ("robust: maximum spring torque about 20 % lower", basis, *shown(compared("max_spring_torque", True)),
-         f"-20 % +- {5 * a:g} pp", abs(torque["relative_pct"] + 20) <= 5 * a),
+         f"-20 % ± {5 * a:g} pp", abs(torque["relative_pct"] + 20) <= 5 * a),
         ("robust: less residual vibration after tf", basis, *shown(compared("residual_vibration", True)),
          "95 % CI of the difference below 0", vib["ci_high"] < 0),
     ]

@@ -1,0 +1,292 @@
+"""The numbers the docs quote are the default run's, and the test suite's stated duration is measured.
+
+`check_docs(run)` computes, from the artefacts of a run of the default config, every sentence of
+the docs that quotes one of its numbers, and lists each that the docs do not hold word for word
+(the docs drifted from the run), every number of a checked paragraph that no such sentence
+covers (a number nobody checks), and every statement whose condition the run no longer meets.
+tests/test_workflow.py calls it on its end-to-end run (`test_docs_quote_the_default_run`), and
+measures the whole suite against `stated_suite_minutes` (`test_the_stated_suite_duration_is_measured`,
+the suite's last test). The tests here check the checker itself; they need no run.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+import time
+from pathlib import Path
+
+import pytest
+
+from rest2rest import artefacts
+from rest2rest.design.spec import BASELINES
+from rest2rest.plant_io import load_plant
+from rest2rest.report import _slopes, rest_reasons
+
+ROOT = Path(__file__).resolve().parents[1]
+DOCS = ("README.md", "config/README.md", "docs/method.md")
+# The paragraphs whose every number must be checked, by the text they start with.
+COVERED = {("README.md", "With the default config"), ("README.md", "Friction error, not stiffness error")}
+DURATION = re.compile(r"`make test` runs pytest on `tests/` and prints its summary\. It takes about (\d+) minutes on "
+                      r"2 cores\.")
+# How far the measured duration of a full suite may be from the stated one (machines differ).
+DURATION_FACTOR = 1.5
+NUMBER = re.compile(r"(?<![\w.])[-+]?\d+(?:[ .]\d+)*(?![\w])")
+
+
+def normal(text: str) -> str:
+    return " ".join(text.split())
+
+
+def block(text: str, start: str) -> str:
+    """The paragraph (up to a blank line; a table row alone) of text that begins with start."""
+    lines = text.splitlines()
+    hits = [i for i, line in enumerate(lines) if normal(line).startswith(start)]
+    if len(hits) != 1:
+        return ""
+    i = hits[0]
+    if lines[i].lstrip().startswith("|"):
+        return normal(lines[i])
+    end = next((j for j in range(i, len(lines)) if not lines[j].strip()), len(lines))
+    return normal(" ".join(lines[i:end]))
+
+
+def numbers(text: str) -> set[str]:
+    """The numbers of a text, not those inside names (J2, th1) or code (`...`)."""
+    text = re.sub(r"`[^`]*`", " ", text)
+    return {m.group().lstrip("+-").replace(" ", "") for m in NUMBER.finditer(text)}
+
+
+def _read(run: Path, path: str):
+    return artefacts.read(run / path)
+
+
+def _range(row) -> str:
+    if row.width_low != row.width_low:
+        return "n/a"
+    return f"{100 * row.width_low:+.0f} .. {100 * row.width_high:+.0f} %"
+
+
+def expected(run: Path) -> tuple[dict[tuple[str, str], list[str]], list[str]]:
+    """From the artefacts of a default run: per (doc, paragraph start) the sentences it must hold,
+    and the statements the run contradicts."""
+    wrong: list[str] = []
+    comparison = _read(run, "results/stats/comparison.parquet")
+    cmp = comparison.frame.set_index(["quantity", "measured_on"])
+    paper = _read(run, "results/stats/paper.parquet").frame.set_index("claim")
+    stats = {v: _read(run, f"results/stats/{v}/trials.parquet") for v in ("nonrobust", "robust")}
+    batch = _read(run, "results/trials/sim/nonrobust.parquet").meta
+    design = {v: _read(run, f"results/design/{v}.parquet").meta for v in ("nonrobust", "robust")}
+    count, seed, samples = batch["count"], batch["seed"], comparison.meta["samples"]
+    if any(d["plant"] != load_plant(run / "results/identification/parameters.parquet").as_dict() for d in design.values()):
+        wrong.append("the designs do not use the identified plant")
+
+    # ---- README: the headline numbers.
+    true = {q: cmp.loc[(q, "true states")] for q in ("max_spring_torque", "residual_energy", "residual_vibration",
+                                                     "steady_state_error_spread")}
+    enc = {q: cmp.loc[(q, "encoder")] for q in true}
+    torque, energy, vib, spread = (true[q] for q in true)
+    holds = int(paper["holds"].sum())
+    rev = paper.loc["nonrobust: occasional sign changes of w1"]
+    rev_true, rev_enc = (int(rev[c].split(" of ")[0]) for c in ("this_run", "encoder"))
+    left = {v: len(s.meta["not_at_rest"]) for v, s in stats.items()}
+    ends = {v: (_read(run, f"results/trials/sim/{v}.parquet").meta["samples_per_trial"] - 1) * design[v]["dt"]
+            for v in stats}
+    reasons = {v: rest_reasons(s, ends[v]) for v, s in stats.items()}
+    headline = [
+        f"With the default config (the identified plant, seed {seed}, {count} trials of each design, "
+        f"{format(samples, ',').replace(',', ' ')} bootstrap resamples), on the simulator's true states,",
+        f"the robust design has a {-torque['relative_pct']:.1f} % lower max spring torque than the nonrobust one "
+        f"(95 % CI {-torque['relative_ci_high']:.1f} to {-torque['relative_ci_low']:.1f} % lower),",
+        f"{-energy['relative_pct']:.1f} % less residual energy at tf and {-vib['relative_pct']:.1f} % less residual "
+        f"vibration (CI {-vib['relative_ci_high']:.1f} to {-vib['relative_ci_low']:.1f} % less);",
+        f"its steady-state error spread is {-spread['difference']:.1f} pp lower, but with {count} trials that "
+        f"difference is not significant (CI {spread['ci_low']:+.1f} to {spread['ci_high']:+.1f} pp).",
+        "On the encoders, as a rig batch would measure them, the same figures are "
+        f"{enc['max_spring_torque']['relative_pct']:+.1f} %, {enc['residual_energy']['relative_pct']:+.1f} %, "
+        f"{enc['residual_vibration']['relative_pct']:+.1f} % and {enc['steady_state_error_spread']['difference']:+.1f} pp.",
+        f"{holds} of the paper's {len(paper)} claims hold (`results/stats/paper.parquet`):",
+        f"the true velocity of disk 1 reverses in {rev_true} of the {count} nonrobust trials, more than half (the "
+        f"encoders, which miss a reversal of less than one count, see it in {rev_enc}).",
+        f"{left['nonrobust']} of the {count} nonrobust trials and {left['robust']} of the robust ones are not at rest "
+        "within the record, all because disk 2 still rings.",
+    ]
+    failing = set(paper.index[~paper["holds"]])
+    if failing != {"robust: trajectories closer together", "nonrobust: occasional sign changes of w1"}:
+        wrong.append(f"the claims that do not hold are {sorted(failing)}")
+    if not spread["difference"] < 0 < spread["ci_high"] or not spread["ci_low"] < 0:
+        wrong.append("the spread difference is not negative with a CI around 0")
+    if not rev_true > count / 2:
+        wrong.append("the true reversals are not more than half the nonrobust trials")
+    if any(reason != "disk 2 still rings about its steady state by more than the rest band"
+           for v in reasons for reason, _, _ in reasons[v]):
+        wrong.append(f"not every LP trial that is not at rest is so because disk 2 rings: {reasons}")
+
+    # ---- README: how the statistics are computed (resolution, ringing period, ringing decay).
+    counts = batch["spread"]["encoder_counts"]
+    plant = design["nonrobust"]["plant"]
+    step = 2 * math.pi / counts
+    period = stats["nonrobust"].meta["steady_window"]
+    tau = 2 * plant["J2"] / plant["beta"]
+    band = stats["nonrobust"].meta["rest_band"]
+    worst = max(float(s.frame.loc[s.frame["time_to_rest"].isna(), "ringing_at_end"].max()) for s in stats.values())
+    method = [
+        f"so their resolution is one count / (2 dt) = {step / (2 * design['nonrobust']['dt']):.3f} rad/s.",
+        f"so a reversal smaller than one count ({1e3 * step:.2f} mrad) is not seen;",
+        f"last ringing period 2 pi sqrt(J2/k) = {period:.2f} s,",
+        f"with the time constant 2 J2/beta = {tau:.0f} s on the identified plant:",
+        f"the largest ringing of the nonrobust and robust trials would need about {tau * math.log(worst / band):.0f} s "
+        "more to enter the band,",
+    ]
+
+    # ---- README: robustness to model error.
+    curves = _read(run, "results/robustness/curves.parquet").frame
+    widths = _read(run, "results/robustness/insensitivity.parquet")
+    tol = widths.meta["tolerance"]
+    w = widths.frame.set_index(["design", "parameter"])
+    slopes = _slopes(curves).pivot(index="parameter", columns="design", values="slope")
+    ranked = slopes.abs().mean(axis=1).sort_values(ascending=False)
+    top, second = ranked.index[0], ranked.index[1]
+    zero = curves[curves["rel_error"] == 0.0].drop_duplicates("design").set_index("design")
+    tf = widths.frame.drop_duplicates("design").set_index("design")["tf"]
+    penalty = 100 * (tf / tf["nonrobust"] - 1)
+    pos, mj = tol["position_pct"], 1e3 * tol["energy"]
+    ranges = [f"{_range(w.loc[('robust', p)])} of {p}" for p in ("k", "fc", "J1", "J2")]
+    robust_ranges = ", ".join(ranges[:-1]) + " and " + ranges[-1]
+    rigid, zv, zvd = (zero.loc[d] for d in ("rigid", "zv", "zvd"))
+    robustness = [
+        "Friction error, not stiffness error, dominates the spread.",
+        f"a 1 % error in fc moves disk 1's final position by {slopes.loc['fc', 'nonrobust']:.1f} % of xf for the "
+        f"nonrobust design and {slopes.loc['fc', 'robust']:.1f} % for the robust one;",
+        f"the next parameter is {second} ({slopes.loc[second, 'robust']:.1f} % robust, "
+        f"{slopes.loc[second, 'nonrobust']:.1f} % nonrobust per %),",
+        f"the robust design's slope in k is {slopes.loc['k', 'robust']:.2f} % per %",
+        f"The robust design stays within {pos:g} % of xf and {mj:g} mJ of residual vibration over {robust_ranges}, "
+        f"for {penalty['robust']:.1f} % more time than the nonrobust one.",
+        f"The nonrobust design already misses the tolerance on its own model plant "
+        f"({zero.loc['nonrobust', 'th1_final_err_pct']:.1f} %:",
+        f"none lands within {pos:g} % and {mj:g} mJ:",
+        f"`rigid` (tf {-penalty['rigid']:.0f} % shorter) overshoots by {rigid['th1_final_err_pct']:.0f} % with disk 1 "
+        f"reversing, `zv` ({penalty['zv']:+.0f} %) ends at {zv['th1_final_err_pct']:.1f} %, `zvd` "
+        f"({penalty['zvd']:+.0f} %) at {zvd['th1_final_err_pct']:.1f} % with "
+        f"{1e3 * zvd['residual_vibration_energy']:.1f} mJ of ringing.",
+        "docs/method.md (section 9) explains why friction error moves the stop point.",
+    ]
+    if top != "fc":
+        wrong.append(f"{top}, not fc, dominates the spread")
+    if not bool(rigid["reverses"]) or not penalty["rigid"] < 0:
+        wrong.append("rigid does not reverse, or is not faster than nonrobust")
+    within = [d for d in BASELINES if d in zero.index and abs(zero.loc[d, "th1_final_err_pct"]) <= pos
+              and zero.loc[d, "residual_vibration_energy"] <= tol["energy"]]
+    if within:
+        wrong.append(f"the baselines {within} land within the tolerances")
+
+    # ---- config/README.md: the trials not at rest; docs/method.md: the LP designs' N and tf.
+    rest_row = [f"With seed {seed} and the default identified plant, {left['nonrobust']} of the {count} nonrobust "
+                f"trials and {left['robust']} of the robust ones are not at rest by the end of the record;",
+                f"(each time disk 2 still ringing by more than the band: with disk 1 stuck only beta damps it, time "
+                f"constant 2 J2/beta, about {tau:.0f} s)"]
+    lp = [f"project's nonrobust design has $N = {design['nonrobust']['N']}$, $t_f = {design['nonrobust']['tf']:.3f}$ s; "
+          f"the robust design has $N = {design['robust']['N']}$, $t_f = {design['robust']['tf']:.3f}$ s."]
+    return ({("README.md", "With the default config"): headline,
+             ("README.md", "- Velocities are central differences"): method,
+             ("README.md", "Friction error, not stiffness error"): robustness,
+             ("config/README.md", "| `statistics.rest_band`"): rest_row,
+             ("docs/method.md", "- **$t_f = 0.572$ s is not a multiple of $\\Delta t$.**"): lp}, wrong)
+
+
+def check(texts: dict[str, str], sentences: dict[tuple[str, str], list[str]]) -> list[str]:
+    """Every sentence missing from its paragraph, every paragraph not found, every uncovered number."""
+    problems = []
+    for (doc, start), wanted in sentences.items():
+        paragraph = block(texts[doc], start)
+        if not paragraph:
+            problems.append(f"{doc}: no single paragraph starting {start!r}")
+            continue
+        problems += [f"{doc}, paragraph {start!r}: expected {normal(s)!r}" for s in wanted if normal(s) not in paragraph]
+        if (doc, start) in COVERED:
+            loose = numbers(paragraph) - numbers(" ".join(wanted))
+            if loose:
+                problems.append(f"{doc}, paragraph {start!r}: numbers no check covers: {sorted(loose)}")
+    return problems
+
+
+def check_docs(run: Path) -> list[str]:
+    """What the docs quote that the default run in `run` does not give (empty: the docs match)."""
+    sentences, wrong = expected(run)
+    return check({doc: (ROOT / doc).read_text() for doc in DOCS}, sentences) + [f"the run: {w}" for w in wrong]
+
+
+# --------------------------------------------------------------------------- the suite's duration
+
+
+def stated_suite_minutes() -> int:
+    found = DURATION.findall((ROOT / "README.md").read_text())
+    assert len(found) == 1, "README.md must state the suite's duration once: " + DURATION.pattern
+    return int(found[0])
+
+
+def process_age() -> float:
+    """Seconds since this process (pytest) started, from /proc (Linux)."""
+    stat = Path("/proc/self/stat").read_text()
+    start_ticks = int(stat.rsplit(")", 1)[1].split()[19])
+    boot = next(int(line.split()[1]) for line in Path("/proc/stat").read_text().splitlines() if line.startswith("btime"))
+    return time.time() - (boot + start_ticks / os.sysconf("SC_CLK_TCK"))
+
+
+def runs_whole_suite(session) -> bool:
+    """Whether this session runs every test of tests/ (no module left out, nothing deselected)."""
+    modules = {Path(item.path).resolve() for item in session.items}
+    every = {p.resolve() for p in (ROOT / "tests").glob("test_*.py")}
+    option = session.config.option
+    return (modules == every and not getattr(option, "keyword", "") and not getattr(option, "markexpr", "")
+            and not getattr(option, "deselect", None) and session.testscollected == len(session.items))
+
+
+def duration_problem(stated_min: int, measured_s: float) -> str:
+    low, high = stated_min * 60 / DURATION_FACTOR, stated_min * 60 * DURATION_FACTOR
+    if low <= measured_s <= high:
+        return ""
+    return (f"README.md says the suite takes about {stated_min} minutes, this whole run took "
+            f"{measured_s / 60:.1f} min: state about {max(1, round(measured_s / 60))} minutes")
+
+
+# --------------------------------------------------------------------------- the checker itself
+
+
+def test_block_finds_one_paragraph_or_table_row():
+    text = "a\n\nWith the default config x,\ny 1.5 %.\n\n| `statistics.rest_band` | 0.02 | 3 of 25 |\n| next | 1 |\n"
+    assert block(text, "With the default config") == "With the default config x, y 1.5 %."
+    assert block(text, "| `statistics.rest_band`") == "| `statistics.rest_band` | 0.02 | 3 of 25 |"
+    assert block(text + "\nWith the default config again\n", "With the default config") == ""
+
+
+def test_numbers_skip_names_and_code():
+    assert numbers("J2 and th1 at -19.8 % (CI 18.3 to 21.2), 10 000 resamples, `0.5 s`, 2 J2/beta") == {
+        "19.8", "18.3", "21.2", "10000", "2"}
+
+
+def test_check_reports_a_drifted_number_and_an_uncovered_one():
+    texts = {"README.md": "With the default config the torque is -19.7 % lower and 7 of 8 hold.\n"}
+    wanted = {("README.md", "With the default config"): ["the torque is -19.8 % lower"]}
+    problems = check(texts, wanted)
+    assert problems[0] == ("README.md, paragraph 'With the default config': expected 'the torque is -19.8 % lower'")
+    assert problems[1].endswith("numbers no check covers: ['19.7', '7', '8']")
+    assert check(texts, {("README.md", "With the default config"): ["-19.7 % lower and 7 of 8 hold"]}) == []
+    assert check(texts, {("README.md", "Nowhere"): []}) == ["README.md: no single paragraph starting 'Nowhere'"]
+
+
+def test_the_readme_states_the_suite_duration_once():
+    assert stated_suite_minutes() >= 1
+
+
+def test_duration_check_tolerates_machines_but_not_drift():
+    assert duration_problem(4, 4 * 60) == "" and duration_problem(4, 5.5 * 60) == ""
+    assert duration_problem(4, 9 * 60).startswith("README.md says the suite takes about 4 minutes, this whole run "
+                                                  "took 9.0 min: state about 9 minutes")
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="process start time from /proc (Linux)")
+def test_process_age_is_this_sessions():
+    assert 0 < process_age() < 24 * 3600
