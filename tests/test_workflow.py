@@ -26,7 +26,7 @@ STATS_JOBS = {"statistics": VARIANTS, "comparison": 1, "extreme_trials_figure": 
               "spring_torque_figure": 1, "report": 1}
 # Downstream of every design but not of the trials: the sensitivity stage and its figures.
 SENSITIVITY_JOBS = {"sensitivity_curves": 1, "sensitivity_map": 1, "sensitivity_curves_figure": 1,
-                    "sensitivity_map_figure": 1, "pareto": 1}
+                    "sensitivity_map_figure": 1, "pareto": 1, "pareto_figure": 1}
 ENV = dict(os.environ)
 OVERRIDE_HINT = "put overrides in a second config file: --configfile config/config.yaml my.yaml"
 
@@ -115,7 +115,7 @@ def test_full_run_ends_with_the_report_of_statistics_and_figures(full_run):
     page = (full_run / "reports/index.html").read_text()
     # identification residuals, input profiles, extreme trials, positions of each variant, spring torque,
     # sensitivity curves and map
-    assert page.count("<img ") == 6 + VARIANTS and "Plant (identified)" in page and "The paper against this run" in page
+    assert page.count("<img ") == 7 + VARIANTS and "Plant (identified)" in page and "The paper against this run" in page
     assert "<h2>Robustness to model error</h2>" in page and "dominates the spread in this run" in page
     widths = artefacts.read(full_run / "results/robustness/insensitivity.parquet", "insensitivity").frame
     assert set(widths["design"]) == set(CONFIG["design"]["variants"]) and set(widths["parameter"]) == {"k", "fc", "J1", "J2"}
@@ -174,7 +174,7 @@ ROBUST_DESIGN_OUTPUTS = {
     "reports/figures/input_profiles.png", "reports/figures/extreme_trials.png", "reports/figures/positions_robust.png",
     "reports/figures/spring_torque.png", "reports/index.html",
     "results/robustness/curves.parquet", "results/robustness/insensitivity.parquet", "results/robustness/map_k_fc.parquet",
-    "results/robustness/pareto.parquet",
+    "results/robustness/pareto.parquet", "reports/figures/pareto.png",
     "reports/figures/sensitivity_curves.png", "reports/figures/sensitivity_map.png",
 }
 

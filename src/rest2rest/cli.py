@@ -363,21 +363,24 @@ def _pareto(args) -> None:
 # plot-sensitivity -------------------------------------------------------------------------------
 
 def _plot_sensitivity_args(p: argparse.ArgumentParser) -> None:
-    p.description = "Plot the sensitivity curves of the designs (--curves) or the two-parameter map (--map)."
+    p.description = ("Plot the sensitivity curves of the designs (--curves), the two-parameter map (--map) or the "
+                     "minimax design's time-robustness trade-off (--pareto).")
     source = p.add_mutually_exclusive_group(required=True)
     source.add_argument("--curves", help="a sensitivity curves .parquet")
     source.add_argument("--map", help="a sensitivity map .parquet")
+    source.add_argument("--pareto", help="a pareto .parquet")
     p.add_argument("--out", required=True, help="output image (.png)")
 
 
 def _plot_sensitivity(args) -> None:
     from . import artefacts
-    from .figures import save, sensitivity_curves, sensitivity_map
+    from .figures import pareto, save, sensitivity_curves, sensitivity_map
 
-    if args.curves is not None:
-        save(sensitivity_curves(artefacts.read(args.curves, "sensitivity_curves")), args.out)
-    else:
-        save(sensitivity_map(artefacts.read(args.map, "sensitivity_map")), args.out)
+    kinds = {"curves": ("sensitivity_curves", sensitivity_curves), "map": ("sensitivity_map", sensitivity_map),
+             "pareto": ("pareto", pareto)}
+    source = next(name for name in kinds if getattr(args, name) is not None)
+    kind, figure = kinds[source]
+    save(figure(artefacts.read(getattr(args, source), kind)), args.out)
 
 
 # trials -----------------------------------------------------------------------------------------

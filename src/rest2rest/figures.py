@@ -364,6 +364,34 @@ def sensitivity_map(surface: Artefact):
     return fig
 
 
+def pareto(front: Artefact):
+    """The time-robustness trade-off over the minimax box: each design's worst final error of disk 1
+    (% of xf) and worst residual vibration energy (mJ) on the check grid, against its tf (s); the
+    minimax designs as one line over their tf factors."""
+    f, m = front.frame, front.meta
+    box = ", ".join(f"{p} ±{100 * e:g} %" for p, e in sorted(m["minimax"]["box"].items()))
+    with plt.rc_context(STYLE):
+        fig, axes = plt.subplots(1, 2, figsize=(10.0, 4.2), sharex=True, layout="constrained")
+        for ax, column, scale, label in ((axes[0], "worst_th1_err_pct", 1.0, "worst |final error| of disk 1 (% of xf)"),
+                                         (axes[1], "worst_residual_energy", 1e3, "worst residual vibration energy (mJ)")):
+            mm = f[f["design"] == "minimax"].sort_values("tf")
+            ax.plot(mm["tf"], scale * mm[column], color=colour("minimax"), marker="o", lw=1.4, label="minimax")
+            for row in mm.itertuples(index=False):
+                ax.annotate(f"×{row.tf_factor:g}", (row.tf, scale * getattr(row, column)), textcoords="offset points",
+                            xytext=(-4, 8), ha="right", fontsize=8, color=colour("minimax"))
+            for design, g in f[f["design"] != "minimax"].groupby("design"):
+                ax.plot(g["tf"], scale * g[column], color=colour(design), marker="s", ls="none", markersize=7,
+                        label=design)
+            ax.set_xlabel("design tf (s)")
+            ax.set_ylabel(label)
+            ax.set_ylim(bottom=0)
+        handles, labels = axes[0].get_legend_handles_labels()
+        fig.legend(handles, labels, loc="outside lower center", ncol=len(labels))
+        fig.suptitle(f"Worst case on a {m['check_points']} x {m['check_points']} grid over {box} (exact simulator); "
+                     "×: the minimax tf factor", x=0.01, ha="left")
+    return fig
+
+
 def save(fig, path: str | Path) -> None:
     """Save a figure atomically (temporary file + rename), without timestamps inside."""
     if Path(path).suffix != ".png":

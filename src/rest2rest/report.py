@@ -103,6 +103,10 @@ CAPTIONS = {
     "sensitivity_map": (
         "Disk 1's final error, % of xf, with two model errors at once (exact simulator, from rest); within the "
         "position tolerance between the bold lines; +: the model plant itself."),
+    "pareto": (
+        "The minimax design's time-robustness trade-off: for each tf factor (×), the worst |final error| of disk 1 "
+        "and the worst residual vibration energy the exact simulator finds on a dense grid over the design's box of "
+        "model errors, against tf; nonrobust and robust measured on the same grid."),
 }
 # Why friction error moves the stop point (stated when this run finds fc dominant).
 WHY_FRICTION = ("With positive pulses only, friction alone brings the structure to rest: by momentum balance "
@@ -543,6 +547,37 @@ def robustness_section(curves: dict[str, artefacts.Artefact], widths: dict[str, 
     return out
 
 
+def pareto_section(fronts: dict[str, artefacts.Artefact]) -> str:
+    """The minimax design's front against the paper's designs, measured by the simulator over its box."""
+    if not fronts:
+        return ""
+    art = fronts["pareto"]
+    f, m = art.frame, art.meta
+    box = ", ".join(f"{p} ±{plain(100 * e)} %" for p, e in sorted(m["minimax"]["box"].items()))
+    mm = f[f["design"] == "minimax"]
+    best = mm.loc[mm["worst_th1_err_pct"].idxmin()]
+    others = {r.design: r.worst_th1_err_pct for r in f[f["design"] != "minimax"].itertuples(index=False)}
+    nonrobust_tf = f.loc[f["design"] == "nonrobust", "tf"]
+    longer = (f", {plain(100 * (best['tf'] / nonrobust_tf.iloc[0] - 1))} % longer than nonrobust's"
+              if len(nonrobust_tf) else "")
+    table = pd.DataFrame({
+        "design": f["design"], "tf factor": f["tf_factor"], "N": f["N"], "tf, s": f["tf"],
+        "LP bound, mrad": 1e3 * f["bound_rad"], "worst |final error|, % of xf": f["worst_th1_err_pct"],
+        "worst residual vibration energy, mJ": 1e3 * f["worst_residual_energy"],
+        "grid points not stopped": f["not_stopped"]})
+    against = ", ".join(f"{plain(e)} % ({_e(d)})" for d, e in others.items())
+    verdict = ("lower than" if others and best["worst_th1_err_pct"] < min(others.values()) else "not lower than")
+    return ("<h2>Designs robust to more than stiffness</h2>"
+            f"<p class=\"note\">The minimax design minimises the worst terminal error of its scenario plants over the box "
+            f"{_e(box)} (docs/method.md, section 10). Measured by the exact simulator on a {m['check_points']} x "
+            f"{m['check_points']} grid over that box, its worst final error of disk 1 is {plain(best['worst_th1_err_pct'])} % "
+            f"of xf at tf factor {plain(best['tf_factor'])} (tf {plain(best['tf'])} s{longer}), {verdict} "
+            f"{against}. The LP's bound is the sliding model's; the simulator sees perturbed plants stick, so the "
+            "bound is not the worst case, and beyond some tf the worst case grows again (a longer manoeuvre gives the "
+            "friction error longer to act).</p>"
+            + html_table(table))
+
+
 def caption(path: Path) -> str:
     """The caption of a figure file, by its name; a per-design figure names its design."""
     stem = path.stem
@@ -620,6 +655,7 @@ def render(artefact_paths, figure_paths) -> str:
     body.append(batch_section(batches))
     body.append(statistics_section(_one(loaded, "trial_stats"), _one(loaded, "position_stats"), batches))
     body.append(robustness_section(_one(loaded, "sensitivity_curves"), _one(loaded, "insensitivity")))
+    body.append(pareto_section(_one(loaded, "pareto")))
     body.append("<h2>Figures</h2>" + "".join(figure_html(p) for p in figures))
     body.append(provenance_section(loaded, figures))
     return ("<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>rest2rest report</title>"

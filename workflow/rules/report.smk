@@ -19,6 +19,7 @@ rule report:
             rules.spring_torque_figure.output.figure,
             rules.sensitivity_curves_figure.output.figure,
             *([rules.sensitivity_map_figure.output.figure] if MAPPED else []),
+            *([rules.pareto_figure.output.figure] if spec.MINIMAX in VARIANTS else []),
         ],
     output:
         page="reports/index.html",

@@ -125,3 +125,24 @@ rule sensitivity_map_figure:
         r2r(
             "plot-sensitivity --map {input.surface} --out {output.figure} > {log} 2>&1"
         )
+
+
+rule pareto_figure:
+    input:
+        pareto=rules.pareto.output.pareto,
+    output:
+        figure=report(
+            "reports/figures/pareto.png",
+            caption="../report/pareto.rst",
+            category="Robustness",
+        ),
+    log:
+        "logs/figures/pareto.log",
+    benchmark:
+        "benchmarks/figures/pareto.tsv"
+    conda:
+        "../envs/rest2rest.yaml"
+    shell:
+        r2r(
+            "plot-sensitivity --pareto {input.pareto} --out {output.figure} > {log} 2>&1"
+        )
