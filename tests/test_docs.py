@@ -27,7 +27,8 @@ from rest2rest.report import _slopes, rest_reasons
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = ("README.md", "config/README.md", "docs/method.md")
 # The paragraphs whose every number must be checked, by the text they start with.
-COVERED = {("README.md", "With the default config"), ("README.md", "Friction error, not stiffness error")}
+COVERED = {("README.md", "With the default config"), ("README.md", "Friction error, not stiffness error"),
+           ("README.md", "The `minimax` design answers it"), ("docs/method.md", "With the identified plant, the default box")}
 DURATION = re.compile(r"`make test` runs pytest on `tests/` and prints its summary\. It takes about (\d+) minutes on "
                       r"2 cores\.")
 # How far the measured duration of a full suite may be from the stated one (machines differ).
@@ -182,6 +183,46 @@ def expected(run: Path) -> tuple[dict[tuple[str, str], list[str]], list[str]]:
     if within:
         wrong.append(f"the baselines {within} land within the tolerances")
 
+    # ---- README: the minimax design against the paper's, measured over its box.
+    front = _read(run, "results/robustness/pareto.parquet")
+    mm = _read(run, "results/design/minimax.parquet").meta["minimax"]
+    pf = front.frame.set_index("design")
+    ours = front.frame[front.frame["design"] == "minimax"].set_index("tf_factor")
+    at = ours.loc[mm["tf_factor"]]
+    near = ours[ours.index <= 1.2 + 1e-9]["worst_th1_err_pct"]
+    cp = front.meta["check_points"]
+    minimax = [
+        "The `minimax` design answers it within what open loop allows (docs/method.md, section 10):",
+        f"over k +-{100 * mm['box']['k']:g} % and fc +-{100 * mm['box']['fc']:g} % (a {mm['points']} x {mm['points']} "
+        "grid of scenario plants)",
+        f"on a {cp} x {cp} grid over that box, its worst final error of disk 1 is {at['worst_th1_err_pct']:.1f} % at tf "
+        f"{100 * (at['tf'] / design['nonrobust']['tf'] - 1):.0f} % longer than nonrobust, against "
+        f"{pf.loc['nonrobust', 'worst_th1_err_pct']:.1f} % (nonrobust) and {pf.loc['robust', 'worst_th1_err_pct']:.1f} % (robust);",
+        f"has the whole front ({near.min():.1f} to {near.max():.1f} % up to 20 % more time, worse beyond).",
+    ]
+    energy = 1e3 * ours[ours.index <= 1.2 + 1e-9]["worst_residual_energy"]
+    worst = ours["worst_th1_err_pct"]
+    best = worst.idxmin()
+    method_front = [
+        f"With the identified plant, the default box and a {mm['points']} x {mm['points']} scenario grid, the worst "
+        f"final error of disk 1 over the box is {worst[best]:.1f} % at tf_factor {best:g} ($t_f$ "
+        f"{100 * (ours.loc[best, 'tf'] / design['nonrobust']['tf'] - 1):.0f} % longer than nonrobust).",
+        f"Nonrobust gives {pf.loc['nonrobust', 'worst_th1_err_pct']:.1f} % and robust "
+        f"{pf.loc['robust', 'worst_th1_err_pct']:.1f} %.",
+        f"The minimax design stays between {near.min():.1f} % and {near.max():.1f} % from tf_factor 1.0 to 1.2, with "
+        f"{energy.min():.1f} to {energy.max():.1f} mJ of worst residual energy against robust's "
+        f"{1e3 * pf.loc['robust', 'worst_residual_energy']:.1f} mJ.",
+        f"It degrades beyond 1.2 ({worst[1.3]:.1f} % at 1.3, {worst[1.5]:.1f} % at 1.5):",
+        f"The default tf_factor {mm['tf_factor']:g} is the best point of that front;",
+        "($-t_f$ above)",
+    ]
+    if best != mm["tf_factor"]:
+        wrong.append(f"the default tf_factor {mm['tf_factor']} is not the best point of the front ({best})")
+    if not at["worst_th1_err_pct"] < min(pf.loc["nonrobust", "worst_th1_err_pct"], pf.loc["robust", "worst_th1_err_pct"]):
+        wrong.append("the minimax design's worst case over its box is not below both of the paper's designs'")
+    if not (ours[ours.index > 1.2 + 1e-9]["worst_th1_err_pct"] > near.max()).all():
+        wrong.append("the minimax front is not worse beyond tf factor 1.2")
+
     # ---- config/README.md: the trials not at rest; docs/method.md: the LP designs' N and tf.
     rest_row = [f"With seed {seed} and the default identified plant, {left['nonrobust']} of the {count} nonrobust "
                 f"trials and {left['robust']} of the robust ones are not at rest by the end of the record;",
@@ -192,6 +233,8 @@ def expected(run: Path) -> tuple[dict[tuple[str, str], list[str]], list[str]]:
     return ({("README.md", "With the default config"): headline,
              ("README.md", "- Velocities are central differences"): method,
              ("README.md", "Friction error, not stiffness error"): robustness,
+             ("README.md", "The `minimax` design answers it"): minimax,
+             ("docs/method.md", "With the identified plant, the default box"): method_front,
              ("config/README.md", "| `statistics.rest_band`"): rest_row,
              ("docs/method.md", "- **$t_f = 0.572$ s is not a multiple of $\\Delta t$.**"): lp}, wrong)
 

@@ -114,7 +114,7 @@ def test_full_run_ends_with_the_report_of_statistics_and_figures(full_run):
         assert len(stats.frame) == 25 and stats.meta["rest_band"] == 0.02
     page = (full_run / "reports/index.html").read_text()
     # identification residuals, input profiles, extreme trials, positions of each variant, spring torque,
-    # sensitivity curves and map
+    # sensitivity curves and map, the minimax pareto front
     assert page.count("<img ") == 7 + VARIANTS and "Plant (identified)" in page and "The paper against this run" in page
     assert "<h2>Robustness to model error</h2>" in page and "dominates the spread in this run" in page
     widths = artefacts.read(full_run / "results/robustness/insensitivity.parquet", "insensitivity").frame
