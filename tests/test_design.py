@@ -683,3 +683,25 @@ def test_meaningless_magnitudes_are_refused_before_any_search_or_simulation(chan
 
     with pytest.raises(Rest2restError, match=f"simulation: .*{message}"):
         simulate_batch([plant], np.full(10, 0.3), s.dt, 1.0 if "dt" not in changes else 1e-3)
+
+
+def test_the_design_artefact_s1_column_is_the_sensitivity_of_th1_to_k():
+    """s1 = d th1 / d k of the robust artefact, sign included, against central differences of the
+    nonrobust sampled model under the design's own u."""
+    from rest2rest.design.lp import design_table
+
+    d = design(TABLE1, spec("robust"))
+    frame, _ = design_table(d)
+    h = 1e-5 * TABLE1.k
+    th1 = []
+    for k in (TABLE1.k + h, TABLE1.k - h):
+        plant = replace(TABLE1, k=k)
+        Ad, Bd = zoh(*design_matrices(plant), DT)
+        x, path = np.zeros(4), [0.0]
+        for uj in d.u:
+            x = Ad @ x + Bd * (uj - plant.fc)
+            path.append(x[0])
+        th1.append(np.array(path))
+    fd = (th1[0] - th1[1]) / (2 * h)
+    np.testing.assert_allclose(frame["s1"].to_numpy(), fd, rtol=0, atol=1e-6 * np.abs(fd).max())
+    assert np.abs(fd).max() > 0.01  # a sensitivity that is there, with its sign

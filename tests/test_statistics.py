@@ -298,3 +298,16 @@ def test_comparison_needs_both_variants_once(batches, tmp_path, capsys):
     assert run_cli("compare", "--stats", one, "--samples", 10, "--out", out, "--paper", tmp_path / "p.parquet") == 2
     assert "--samples: must be an integer >= 100" in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_bootstrap_ci_width_is_the_analytic_one_of_a_difference_of_means():
+    """Two batches of known variance: the 95 % percentile interval of a difference of means is
+    +-1.96 sqrt(s_a^2/n_a + s_b^2/n_b) (the plug-in standard error; the bootstrap's is that times
+    sqrt((n-1)/n)).  A 90 % interval (+-1.645 se), or resampling one batch only (se from one term),
+    falls outside the 3 % this allows with 20 000 resamples."""
+    rng = np.random.default_rng(7)
+    a, b = rng.normal(0.0, 1.0, 200), rng.normal(0.3, 2.0, 300)
+    se = np.sqrt(a.var(ddof=0) / a.size + b.var(ddof=0) / b.size)
+    got = statistics.bootstrap_difference(a, b, statistics._mean, 20_000, seed=3)
+    assert (got["ci_high"] - got["ci_low"]) / 2 == pytest.approx(1.959964 * se, rel=0.03)
+    assert (got["ci_low"] + got["ci_high"]) / 2 == pytest.approx(b.mean() - a.mean(), abs=0.05 * se)
