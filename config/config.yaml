@@ -56,21 +56,32 @@ trials:
     clock:
       scale: 1.0e-4         # relative std of the true sample period
       jitter: 1.0e-4        # s, std of each hold edge's latency
-  rig:                # the rig backend's link and limits (issue 6, config/README.md)
+  rig:                # the rig backend's links and limits (issues 6 and 14, config/README.md)
     port: /dev/ttyUSB0      # pyserial URL: a device, socket://host:port, or the rig-emulator's pty
-    baud: 115200            # bit/s, 8N1
+    baud: 19200             # bit/s, 8N1: the drivers show 9600 and 19200, none higher
     node: 1                 # controller node number
-    timeout: 0.01           # s, on every read and write (a missing reply is a fault after this)
-    reply_latency: 1.0e-4   # s, the controller's turnaround per query (bandwidth budget)
+    timeout: 0.1            # s, on every read and write (a missing reply is a fault after this)
+    reply_latency: 0.033    # s per query, for the budget at load: the EPICS driver's wait (the probe measures it)
+    sd: null                # SD n sent before the probe (reply delay, n x 500 us; Overbot sends 0); null: leave it
     status_every: 0         # read the status word every n ticks; 0: before and after each trial only
     late_tolerance: 0.2     # a tick is late when sent more than this fraction of dt after its deadline
     max_late_ticks: 3       # late ticks a trial may have
     max_speed: 100.0        # rad/s; an encoder step above max_speed x dt in one tick is a jump
     between: prompt         # between trials: prompt (operator), home (position move back) or none
-    torque:                 # torque = Kt x current; current limit (ANO) = current x units_per_amp
+    probe_rounds: 100       # link probe before each batch: rounds of POS, EP and ST round trips
+    rt_priority: 50         # SCHED_FIFO priority of the trial loop where permitted (memory locked too); 0: none
+    encoders:               # where the two encoders are read each tick
+      source: controller    # controller (POS, EP) or counter (a separate quadrature counter, its own link)
+      port: /dev/ttyUSB1    # the counter's pyserial URL (source: counter)
+      baud: 115200          # the counter's bit/s, 8N1
+      reply_latency: 1.0e-4 # s, the counter's turnaround (budget at load; the probe measures it)
+    torque:                 # torque = Kt x current; current limit: ANO code from the calibration below
       kt: 0.0375            # N m/A, torque constant (MicroMo 4490 024B datasheet; check yours)
-      units_per_amp: 1000   # current-limit units per A (ANO in mA)
-      max_current: 20.0     # A; a profile needing more is refused
+      ano:                  # current (A) -> ANO code, piecewise linear; valid from the first to the last current
+        amps: [0.1, 2.3]    # the EPICS driver's line ANO = 0.865909 mA + 2103.431, "from a graph in the manual"
+        codes: [2190.0219, 4095.0217]
+        zero: 2103          # ANO code of zero current (the EPICS line at 0 A): sent before every DI
+      max_current: 2.3      # A; a profile needing more is refused (as one outside the ANO table)
       home_current: 2.0     # A, current limit of the homing move (between: home)
       velocity: 10000       # rpm, the saturating velocity command (never reached)
       pwm_limit: 1000       # SM value set before each trial

@@ -1,8 +1,11 @@
 """The rig backend end to end: the driver through a real pty and pyserial to the emulated rig.
 
 The same code that would talk to the hardware, in real time at dt = 5 ms: a batch that matches
-the sim backend count for count, every fault the emulator injects (motor off at once, the failed
-trial recorded, the batch resumed), the `rig-emulator` command, and the Snakemake rig rule.
+the sim backend count for count (encoders through the controller or from the separate counter),
+every fault the emulator injects (motor off at once, the failed trial recorded, the batch resumed),
+the link probe against a modelled 19200 baud line, the watchdog (SIGKILL of the loop, then of the
+top `rest2rest trials` process: the motor off within 100 ms each time), the `rig-emulator` command,
+the Snakemake rig rule and the timing benchmark.
 """
 
 import os
@@ -24,11 +27,12 @@ import yaml
 
 from rest2rest import artefacts
 from rest2rest.cli import main
-from rest2rest.plant_io import load_plant
-from rest2rest.trials.emulator import Emulator, parse_fault, serve_pty
 from rest2rest.errors import Rest2restError
+from rest2rest.plant_io import load_plant
 from rest2rest.trials.batch import TRIAL_COLUMNS
-from rest2rest.trials.rig import RigSettings, run_rig_trials
+from rest2rest.trials.emulator import FIRMWARE, Emulator, parse_fault, serve_pty
+from rest2rest.trials.protocol import CurrentMap
+from rest2rest.trials.rig import Link, RigSettings, check_budget, measured_settings, open_port, probe_link, run_rig_trials
 from rest2rest.trials.sim import run_trials
 from rest2rest.trials.spread import Spread
 
@@ -36,7 +40,13 @@ ROOT = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
 DT = 0.005
 SETTLE = 0.2  # s: short, to keep the real-time trials short (the statistics are not run on these)
-KT, UPA = 0.0375, 1000.0
+KT = 0.0375
+# The test design needs 16 A at this kt, beyond the EPICS table (0.1 .. 2.3 A): a fine linear table
+# (1 mA a code) for the emulated rig, the same on both sides, as the issue asks of a calibration.
+FINE = CurrentMap(amps=(0.001, 20.0), codes=(2049.0, 22048.0), zero=2048)
+TORQUE = {"kt": KT, "ano_amps": FINE.amps, "ano_codes": FINE.codes, "ano_zero": FINE.zero, "max_current": 20.0}
+FAST = {"baud": 921600, "reply_latency": 1e-4}  # the pty has no rate; the budget as for a fast line
+EMULATOR_PRIORITY = 40  # the emulator stands in for hardware: SCHED_FIFO where permitted
 
 
 @pytest.fixture(scope="module")
@@ -50,23 +60,34 @@ def files(tmp_path_factory):
     return plant, design
 
 
-def emulator(plant, count=2, faults=(), spread=Spread()):
-    return Emulator(load_plant(plant), spread, count=count, seed=2010, dt=DT, kt=KT, units_per_amp=UPA,
-                    faults=[parse_fault(f) for f in faults])
+def emulator(plant, count=2, faults=(), spread=Spread(), **kw):
+    return Emulator(load_plant(plant), spread, count=count, seed=2010, dt=DT, kt=KT, current_map=FINE,
+                    faults=[parse_fault(f) for f in faults], **kw)
+
+
+def _serve_as_hardware(emu, **kw):
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(EMULATOR_PRIORITY))  # this thread only
+    except OSError:
+        pass
+    serve_pty(emu, **kw)
 
 
 @contextmanager
-def served(emu):
-    """The emulator on a real pty in a thread; yields the device path."""
+def served(emu, counter=False):
+    """The emulator on a real pty (and its counter on a second one) in a thread; yields the device
+    path, or both paths with counter."""
     announced, stop = [], threading.Event()
     switch = sys.getswitchinterval()
-    sys.setswitchinterval(2e-4)  # driver and emulator share this process's GIL: hand it over within a tick
-    thread = threading.Thread(target=serve_pty, args=(emu,), kwargs={"announce": announced.append, "stop": stop})
+    sys.setswitchinterval(2e-4)  # the test's threads share the GIL: hand it over within a tick
+    thread = threading.Thread(target=_serve_as_hardware, args=(emu,),
+                              kwargs={"announce": announced.append, "stop": stop, "counter": counter})
     thread.start()
     try:
-        while not announced and thread.is_alive():
+        while len(announced) < 1 + counter and thread.is_alive():
             thread.join(0.01)
-        yield announced[0].rsplit(" ", 1)[1]
+        paths = [line.rsplit(" ", 1)[1] for line in announced]
+        yield paths if counter else paths[0]
     finally:
         stop.set()
         thread.join(5)
@@ -89,8 +110,14 @@ NO_LATE_LIMIT = 10**6
 def settings(port, **kw):
     """Every tick reads the status word (the pty has no baud limit); timeouts and late-tick limits
     a busy test machine cannot trip unless the emulator faults."""
-    kw = {"between": "none", "timeout": 0.3, "late_tolerance": 0.5, "max_late_ticks": NO_LATE_LIMIT, **kw}
-    return RigSettings(port=port, baud=921600, status_every=1, kt=KT, units_per_amp=UPA, **kw)
+    kw = {"between": "none", "timeout": 0.3, "late_tolerance": 0.5, "max_late_ticks": NO_LATE_LIMIT, "status_every": 1,
+          **FAST, **TORQUE, **kw}
+    return RigSettings(port=port, **kw)
+
+
+def rig_pairs(port, **kw):
+    """The same settings as `rest2rest trials --rig` pairs."""
+    return settings(port, status_every=0, **kw).as_pairs()
 
 
 def batch(files, tmp_path, port, count=2, **kw):
@@ -108,7 +135,7 @@ def test_a_lockstep_rig_batch_matches_the_sim_backend_count_for_count(files, tmp
     assert list(rig.columns) == [*TRIAL_COLUMNS, "t_send", "t_reply", "late"]
     assert rig[list(TRIAL_COLUMNS)].dtypes.drop("mode").equals(sim.dtypes.drop("mode"))
     assert len(rig) == len(sim) and (rig["t"] == sim["t"]).all()
-    assert np.abs(rig["u"] - sim["u"]).max() <= KT / UPA / 2  # the integer current limit's rounding
+    assert np.abs(rig["u"] - sim["u"]).max() <= KT * 1e-3 / 2 + 1e-12  # the integer ANO code's rounding (1 mA)
     step = 2 * np.pi / 8192
     counts = np.abs(rig[["th1", "th2"]].to_numpy() - sim[["th1", "th2"]].to_numpy()) / step
     first = (rig["trial"] == 0).to_numpy()
@@ -118,6 +145,26 @@ def test_a_lockstep_rig_batch_matches_the_sim_backend_count_for_count(files, tmp
     assert art.meta["failures"] == [] and art.provenance["inputs"]["profile"] == artefacts.file_hash(design)
     assert (rig["t_send"] >= rig["t"] - 1e-6).all()  # paced by absolute deadlines: never sent early
     assert (rig["t_reply"] >= rig["t_send"]).all() and rig["t_true"].equals(rig["t_send"])
+    probe, rt = art.meta["link_probe"], art.meta["realtime"]
+    assert probe["firmware"] == FIRMWARE and probe["sample_period_us"] == 500 and probe["controller"]["round_trips"] == 300
+    assert probe["budget"]["controller_ms"] <= probe["budget"]["limit_ms"]
+    assert rt["watchdog"] is True and isinstance(rt["sched_fifo"], bool) and isinstance(rt["mlock"], bool)
+    assert rt["sched_fifo"] == (rt["priority"] == 50) and [r["sched_fifo"] for r in art.meta["trial_table"]] == [rt["sched_fifo"]] * 2
+
+
+def test_with_the_encoder_counter_the_batch_is_the_same_and_the_controller_carries_only_torque(files, tmp_path):
+    plant, design = files
+    spread = replace(Spread(), clock_scale=0.0, clock_jitter=0.0)
+    emu = emulator(plant, spread=spread, encoders="counter")
+    with served(emu, counter=True) as (port, counter_port):
+        rig = batch(files, tmp_path, port, encoder_source="counter", counter_port=counter_port, counter_baud=921600,
+                    status_every=0)
+    sim = run_trials(plant, design, SETTLE, spread, 2, 2010, tmp_path / "sim.parquet")
+    counts = np.abs(rig[["th1", "th2"]].to_numpy() - sim[["th1", "th2"]].to_numpy()) / (2 * np.pi / 8192)
+    assert counts.max() <= 1 + 1e-9
+    streaming = [line for _, trial, tick, line in emu.transcript if tick >= 0]
+    assert streaming and not any(line.endswith(("POS", "EP")) for line in streaming)  # no encoder query per tick
+    assert len(emu.counter_log) >= len(rig) and artefacts.read(tmp_path / "rig.parquet").meta["link_probe"]["counter"]
 
 
 FAULTS = {  # emulator fault at trial 1, tick 40 -> the reason the driver records
@@ -127,6 +174,8 @@ FAULTS = {  # emulator fault at trial 1, tick 40 -> the reason the driver record
     # 150 ms: about 30 ticks go out more than dt late, far beyond what a stall of the machine gives
     "delay": ("delay@1:40=0.15", "26 late ticks, more than max_late_ticks = 25"),
     "estop": ("estop@1:40", "tick 40: e-stop"),
+    "error": ("error@1:40", "tick 40: error bit (status 0x0014)"),
+    "limit": ("limit@1:40", "tick 40: limit switch (0x2000) (status 0x2004)"),
     "glitch": ("glitch@1:40", "tick 40: encoder 2 jumped 10"),  # 1000 counts of glitch and the tick's motion
     "disconnect": ("disconnect@1:40", "tick 40: port failed on read"),
 }
@@ -150,6 +199,7 @@ def test_a_fault_turns_the_motor_off_at_once_records_the_trial_and_the_batch_res
             wait_until(lambda: "1 DI" in after())  # the emulator's thread may still be reading it
             last_pos = max(i for i, line in enumerate(after()) if line.endswith("POS"))
             assert "1 DI" in after()[last_pos:] and not emu.enabled
+            assert after()[-2:] == [f"1 ANO {FINE.zero}", "1 DI"]
         journal = next((tmp_path / "raw" / "robust").iterdir())
         assert {p.name for p in journal.glob("*.parquet")} == {"trial_000.parquet", "trial_001.failed-1.parquet"}
         record = artefacts.read(journal / "trial_001.failed-1.parquet", "rig_trial").meta["failure"]
@@ -166,6 +216,7 @@ def test_a_fault_turns_the_motor_off_at_once_records_the_trial_and_the_batch_res
     assert sorted(frame["trial"].unique()) == [0, 1]
     assert len(art.meta["failures"]) == 1 and reason in art.meta["failures"][0]["reason"]
     assert art.meta["failures"][0]["trial"] == 1 and art.meta["trial_table"][1]["attempts"] == 2
+    assert len(art.meta["runs"]) == 2  # each run probed the link
 
 
 def test_homing_returns_the_rig_to_the_previous_start_between_trials(files, tmp_path):
@@ -178,10 +229,69 @@ def test_homing_returns_the_rig_to_the_previous_start_between_trials(files, tmp_
     assert emu.state[0] == pytest.approx(frame.groupby("trial")["th1"].last().iloc[-1], abs=2 * np.pi / 8192)
 
 
+def test_a_batch_over_tcp_shares_one_connection_between_the_loop_and_its_watchdog(files, tmp_path):
+    from rest2rest.trials.emulator import serve_tcp
+
+    emu = emulator(files[0])
+    announced, stop = [], threading.Event()
+    thread = threading.Thread(target=serve_tcp, args=(emu, "127.0.0.1", 0),
+                              kwargs={"announce": announced.append, "stop": stop})
+    thread.start()
+    try:
+        wait_until(lambda: announced, timeout=5)
+        frame = batch(files, tmp_path, announced[0].split()[-1], count=1)
+    finally:
+        stop.set()
+        thread.join(5)
+    assert len(frame) > 100 and [line for *_, line in emu.transcript[-2:]] == [f"1 ANO {FINE.zero}", "1 DI"]
+
+
+# --------------------------------------------------------------------------- the link probe
+
+
+def test_the_probe_measures_a_modelled_19200_baud_line_and_its_reply_delay(files):
+    delay, byte = 0.003, 10 / 19200
+    with served(emulator(files[0], baud=19200, reply_delay=delay)) as port:
+        s = settings(port, baud=19200, probe_rounds=20)
+        serial_port = open_port(port, s.baud, s.timeout)
+        try:
+            probe = probe_link(Link(serial_port, s.node, s.zero_code), s)
+        finally:
+            serial_port.close()
+    c = probe["controller"]
+    assert c["round_trips"] == 60 and probe["firmware"] == FIRMWARE and probe["sample_period_us"] == 500
+    wire = (6 + 17) * byte  # POS out, its reply back
+    assert wire + delay - 1e-4 <= c["per_query"]["POS"]["median_ms"] / 1e3 <= wire + delay + 0.005
+    assert delay - 1e-4 <= c["latency_p99_ms"] / 1e3 <= delay + 0.02
+    with pytest.raises(Rest2restError, match=r"a tick needs .* at 19200 baud \(measured reply latency [\d.]+ ms\)"):
+        check_budget(measured_settings(s, probe), DT, measured=True)
+
+
+def test_a_link_the_probe_finds_too_slow_is_refused_before_the_motor_is_enabled(files, tmp_path):
+    emu = emulator(files[0], reply_delay=0.01)  # 10 ms a reply: the configured 0.1 ms is wrong
+    with served(emu) as port:
+        with pytest.raises(Rest2restError, match=r"^rig: link probe: trials.rig.baud: a tick needs [\d.]+ ms on the "
+                           r"controller link at 921600 baud \(measured reply latency (9|1\d)[\d.]* ms\), more than 90% of "
+                           r"dt = 5 ms; would work: .*; the motor was not enabled$"):
+            batch(files, tmp_path, port, probe_rounds=10)
+    assert "1 EN" not in [line for *_, line in emu.transcript] and not emu.enabled
+
+
+# --------------------------------------------------------------------------- the CLI, the watchdog
+
+
+def trials_command(files, tmp_path, port, count=1, **kw):
+    plant, design = files
+    return [str(BIN / "rest2rest"), "trials", "--backend", "rig", "--plant", str(plant), "--profile", str(design),
+            "--count", str(count), "--settle", str(SETTLE), "--rig", *rig_pairs(port, **kw), "--journal",
+            str(tmp_path / "raw"), "--out", str(tmp_path / "rig.parquet")]
+
+
 def test_rig_emulator_command_and_the_trials_command_over_its_pty(files, tmp_path):
     plant, design = files
     config = yaml.safe_load((ROOT / "config/config.yaml").read_text())
     config["design"]["dt"] = DT
+    config["trials"]["rig"]["torque"]["ano"] = FINE.as_config()
     (tmp_path / "config.yaml").write_text(yaml.safe_dump(config))
     server = subprocess.Popen([str(BIN / "rest2rest"), "rig-emulator", "--config", str(tmp_path / "config.yaml"),
                                "--plant", str(plant)], stdout=subprocess.PIPE, text=True)
@@ -189,12 +299,10 @@ def test_rig_emulator_command_and_the_trials_command_over_its_pty(files, tmp_pat
         first = server.stdout.readline()
         assert first.startswith("rig-emulator: serving on /dev/pts/")
         port = first.split()[-1]
-        run = subprocess.run([str(BIN / "rest2rest"), "trials", "--backend", "rig", "--plant", str(plant),
-                              "--profile", str(design), "--count", "1", "--settle", str(SETTLE),
-                              "--rig", f"port={port}", "between=none", "timeout=0.3", "late_tolerance=0.5",
-                              f"max_late_ticks={NO_LATE_LIMIT}", "--journal", str(tmp_path / "raw"),
-                              "--out", str(tmp_path / "rig.parquet")], capture_output=True, text=True)
+        run = subprocess.run(trials_command(files, tmp_path, port), capture_output=True, text=True)
         assert run.returncode == 0, run.stderr
+        assert re.search(r"rig: link probe: 300 round trips at 921600 baud, median [\d.]+ ms, p99 [\d.]+ ms; "
+                         rf"FV '{FIRMWARE}', SR 500 us; SCHED_FIFO (on|off)", run.stderr)
         assert re.search(r"rig: trial 1 of 1 done: \d+ late tick\(s\), worst lateness [\d.]+ ms", run.stderr)
         assert artefacts.read(tmp_path / "rig.parquet", "trials").meta["backend"] == "rig"
     finally:
@@ -203,17 +311,92 @@ def test_rig_emulator_command_and_the_trials_command_over_its_pty(files, tmp_pat
 
 
 @pytest.mark.parametrize("args, message", [
-    (["--rig", "port=/dev/nonexistent-rig"], "trials.rig.port: cannot open '/dev/nonexistent-rig'"),
-    (["--rig", "port=x", "baud=9600"], "trials.rig.baud: a tick needs"),
-    (["--rig", "between=none"], "--rig: port=URL is required"),
+    (["port=/dev/nonexistent-rig", *[f"{k}={v}" for k, v in FAST.items()], "kt=0.3"],
+     "trials.rig.port: cannot open '/dev/nonexistent-rig'"),
+    (["port=x", "baud=9600", "kt=0.3"], "trials.rig.baud: a tick needs"),
+    (["port=x", *[f"{k}={v}" for k, v in FAST.items()]], "needs 16 A at kt = 0.0375 N m/A; the ANO table"),
+    (["between=none"], "--rig: port=URL is required"),
 ])
 def test_bad_rig_settings_are_one_line_errors_and_no_artefact(files, tmp_path, capsys, args, message):
     plant, design = files
     code = main(["trials", "--backend", "rig", "--plant", str(plant), "--profile", str(design), "--count", "1",
-                 "--journal", str(tmp_path / "raw"), "--out", str(tmp_path / "rig.parquet"), *args])
+                 "--journal", str(tmp_path / "raw"), "--out", str(tmp_path / "rig.parquet"), "--rig", *args])
     err = capsys.readouterr().err
     assert code != 0 and message in err and len(err.strip().splitlines()) == 1 and "Traceback" not in err
     assert not (tmp_path / "rig.parquet").exists()
+
+
+def test_sigterm_mid_trial_turns_the_motor_off_and_records_the_attempt(files, tmp_path):
+    emu = emulator(files[0])
+    with served(emu) as port:
+        run = subprocess.Popen(trials_command(files, tmp_path, port, count=2), stderr=subprocess.PIPE, text=True)
+        wait_until(lambda: emu.tick >= 30, timeout=60)  # the first trial is streaming
+        run.send_signal(signal.SIGTERM)
+        err = run.communicate(timeout=30)[1]
+        wait_until(lambda: not emu.enabled)
+    assert run.returncode != 0 and "Traceback" not in err
+    assert err.strip().splitlines()[-1].endswith("interrupted by the operator; motor disabled; 0 finished trial(s) "
+                                                 f"kept in {next((tmp_path / 'raw' / 'robust').iterdir())}, "
+                                                 "run again to resume")
+    assert emu.transcript[-1][3] == "1 DI" and not (tmp_path / "rig.parquet").exists()
+    journal = next((tmp_path / "raw" / "robust").iterdir())
+    assert sorted(p.name for p in journal.glob("trial_*")) == ["trial_000.failed-1.parquet"]
+
+
+def _children(pid: int) -> list[int]:
+    try:
+        return [int(c) for c in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
+    except OSError:
+        return []
+
+
+def _alive(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split(") ")[1][0] != "Z"
+    except OSError:
+        return False
+
+
+def _motor_off_after(emu: Emulator, t_kill: float) -> float:
+    """Seconds from the kill to the first DI after it, which must follow the zero-current limit; and
+    the emulator's last two commands are the zero-current limit and DI."""
+    lines = emu.transcript
+    first = next(i for i, (t, *_, line) in enumerate(lines) if t >= t_kill and line == "1 DI")
+    assert lines[first - 1][3] == f"1 ANO {FINE.zero}"
+    assert [line for *_, line in lines[-2:]] == [f"1 ANO {FINE.zero}", "1 DI"] and not emu.enabled
+    return lines[first][0] - t_kill
+
+
+@pytest.mark.parametrize("victim", ["loop", "top"])
+def test_sigkill_mid_trial_of_the_loop_or_of_the_top_process_turns_the_motor_off_within_100_ms(files, tmp_path, victim):
+    emu = emulator(files[0])
+    with served(emu) as port:
+        run = subprocess.Popen(trials_command(files, tmp_path, port, count=2), stderr=subprocess.PIPE, text=True)
+        wait_until(lambda: emu.tick >= 30, timeout=60)  # the first trial is streaming
+        loop, = _children(run.pid)  # the real-time loop is the one child of `rest2rest trials`
+        t_kill = time.monotonic()
+        os.kill(loop if victim == "loop" else run.pid, signal.SIGKILL)
+        wait_until(lambda: any(t >= t_kill and line == "1 DI" for t, *_, line in emu.transcript), timeout=5)
+        err = run.communicate(timeout=30)[1]
+        wait_until(lambda: not _alive(loop), timeout=30)  # the loop ends too, its watchdog gone
+        time.sleep(0.2)  # the last commands are in
+        latency = _motor_off_after(emu, t_kill)
+    assert latency <= 0.1, f"the motor went off {latency * 1e3:.1f} ms after the kill"
+    journal = next((tmp_path / "raw" / "robust").iterdir())
+    record = artefacts.read(journal / "trial_000.failed-1.parquet", "rig_trial").meta["failure"]
+    assert not (tmp_path / "rig.parquet").exists() and not (journal / "trial_000.parquet").exists()
+    if victim == "loop":  # the watchdog journals the attempt the loop could not
+        assert run.returncode == 2 and record["reason"].startswith("the trial loop died (killed by SIGKILL) after tick")
+        assert record["tick"] >= 30
+        assert err.strip().splitlines()[-1].endswith(
+            "motor disabled by the watchdog (ANO zero, DI); 0 finished trial(s) "
+            f"kept in {journal}, run again to resume")
+    else:  # the loop noticed its watchdog's death (PR_SET_PDEATHSIG) and journalled the attempt itself
+        assert run.returncode == -signal.SIGKILL and record["reason"] == "the watchdog (parent) process died"
+        assert len(record) == 4 and record["tick"] >= 30
+
+
+# --------------------------------------------------------------------------- the workflow, the benchmark
 
 
 def test_the_snakemake_rig_rule_runs_the_batch_through_the_emulator(files, tmp_path):
@@ -223,8 +406,10 @@ def test_the_snakemake_rig_rule_runs_the_batch_through_the_emulator(files, tmp_p
     emu = emulator(files[0])
     with served(emu) as port:
         override = {"design": {"plant": "nominal", "variants": ["robust"]},
-                    "trials": {"backend": "rig", "count": 2, "settle": 0.6, "rig": {"port": port, "between": "none", "timeout": 0.3, "late_tolerance": 0.5,
-                                       "max_late_ticks": NO_LATE_LIMIT}}}
+                    "trials": {"backend": "rig", "count": 2, "settle": 0.6,
+                               "rig": {"port": port, "between": "none", "timeout": 0.3, "late_tolerance": 0.5,
+                                       "max_late_ticks": NO_LATE_LIMIT, **FAST,
+                                       "torque": {"ano": FINE.as_config(), "max_current": 20.0}}}}
         (tmp_path / "rig.yaml").write_text(yaml.safe_dump(override))
         command = [str(BIN / "snakemake"), "--configfile", "config/config.yaml", "rig.yaml", "--cores", "2"]
         env = {**os.environ, "PATH": f"{BIN}{os.pathsep}{os.environ['PATH']}"}
@@ -234,41 +419,38 @@ def test_the_snakemake_rig_rule_runs_the_batch_through_the_emulator(files, tmp_p
         again = subprocess.run([*command, "--dry-run"], cwd=tmp_path, env=env, capture_output=True, text=True)
         assert "Nothing to be done" in again.stdout + again.stderr
     art = artefacts.read(tmp_path / "results/trials/rig/robust.parquet", "trials")
-    assert art.meta["count"] == 2 and art.meta["backend"] == "rig"
+    assert art.meta["count"] == 2 and art.meta["backend"] == "rig" and art.meta["link_probe"]["firmware"] == FIRMWARE
     assert len(list((tmp_path / "results/trials/rig/raw/robust").glob("*/trial_*.csv"))) == 2
-    assert "rig: trial 2 of 2 done" in (tmp_path / "logs/trials/rig/robust.log").read_text()
+    log = (tmp_path / "logs/trials/rig/robust.log").read_text()
+    assert "rig: trial 2 of 2 done" in log and "rig: link probe: 300 round trips" in log
     assert artefacts.read(tmp_path / "results/stats/robust/trials.parquet", "trial_stats").frame.shape[0] == 2
     page = (tmp_path / "reports/index.html").read_text()
     assert "Rig batches: ticks sent late" in page and "Failed attempts:" not in page
+    assert "Rig links, measured before the batch" in page and FIRMWARE in page
+
+
+def test_the_shipped_config_refuses_the_rig_backend_with_what_it_needs(tmp_path):
+    for item in ("Snakefile", "workflow", "config", "profiles", "data"):
+        source = ROOT / item
+        (shutil.copytree if source.is_dir() else shutil.copy)(source, tmp_path / item)
+    (tmp_path / "rig.yaml").write_text(yaml.safe_dump({"trials": {"backend": "rig"}}))
+    run = subprocess.run([str(BIN / "snakemake"), "--configfile", "config/config.yaml", "rig.yaml", "--cores", "1",
+                          "--dry-run"], cwd=tmp_path, capture_output=True, text=True)
+    assert run.returncode != 0
+    assert ("rest2rest: config: trials.rig.torque: design.umax = 0.6 N m needs 16 A at kt = 0.0375 N m/A; the ANO table "
+            "(trials.rig.torque.ano) covers 0.1 .. 2.3 A only") in run.stderr
 
 
 def test_the_rig_timing_benchmark_writes_its_tables(files, tmp_path):
     plant, design = files
     code = main(["bench", "rig", "--design", str(design), "--config", str(ROOT / "config/config.yaml"), "--trials", "1",
-                 "--out", str(tmp_path / "rig.md")])
+                 "--hogs", "0", "--probe-rounds", "5", "--out", str(tmp_path / "rig.md")])
     assert code == 0
     table = pd.read_csv(tmp_path / "rig.csv")
-    assert table["figure"].tolist()[-2:] == ["wire time at 115200 baud (model)", "emulator cost per tick"]
-    assert (table["ms"] > 0).all() and "Late ticks" in (tmp_path / "rig.md").read_text()
-
-
-def test_sigterm_mid_trial_turns_the_motor_off_and_records_the_attempt(files, tmp_path):
-    plant, design = files
-    emu = emulator(plant)
-    with served(emu) as port:
-        run = subprocess.Popen([str(BIN / "rest2rest"), "trials", "--backend", "rig", "--plant", str(plant),
-                                "--profile", str(design), "--count", "2", "--settle", str(SETTLE),
-                                "--rig", f"port={port}", "between=none", "timeout=0.3", "late_tolerance=0.5",
-                                f"max_late_ticks={NO_LATE_LIMIT}", "--journal", str(tmp_path / "raw"),
-                                "--out", str(tmp_path / "rig.parquet")], stderr=subprocess.PIPE, text=True)
-        wait_until(lambda: emu.tick >= 30, timeout=30)  # the first trial is streaming
-        run.send_signal(signal.SIGTERM)
-        err = run.communicate(timeout=10)[1]
-        wait_until(lambda: not emu.enabled)
-    assert run.returncode != 0 and "Traceback" not in err
-    assert err.strip().splitlines()[-1].endswith("interrupted by the operator; motor disabled; 0 finished trial(s) "
-                                                 f"kept in {next((tmp_path / 'raw' / 'robust').iterdir())}, "
-                                                 "run again to resume")
-    assert emu.transcript[-1][3] == "1 DI" and not (tmp_path / "rig.parquet").exists()
-    journal = next((tmp_path / "raw" / "robust").iterdir())
-    assert [p.name for p in journal.iterdir()] == ["trial_000.failed-1.parquet"]
+    assert table["figure"].tolist()[-3:] == ["wire time at 19200 baud (model)", "wire time at 115200 baud (model)",
+                                             "emulator cost per tick"]
+    assert {"lateness p99", "probe reply latency p99", "budget: a tick on the counter link"} <= set(table["figure"])
+    assert table["case"].str.contains("SCHED_FIFO").any() and (table["ms"] >= 0).all()  # a pty latency can be 0
+    text = (tmp_path / "rig.md").read_text()
+    assert "Late ticks" in text and text.count("after the link probe, with the measured p99 latency: trials.rig.baud: "
+                                               "a tick needs") == 2

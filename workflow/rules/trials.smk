@@ -39,6 +39,8 @@ rule trials_sim:
 # terminal as well as in the log (Snakemake starts the log afresh on each run; the journal keeps
 # every failed attempt).  The journal directory is deliberately not an output: Snakemake
 # would delete it when a batch fails, and it holds the finished trials the next run resumes from.
+# Inside the job the real-time loop runs in a child process under a watchdog parent that turns the
+# motor off if either dies, and under SCHED_FIFO with locked memory where permitted (config/README.md).
 localrules:
     trials_rig,
 

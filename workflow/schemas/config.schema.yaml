@@ -106,26 +106,46 @@ properties:
       rig:
         type: object
         additionalProperties: false
-        required: [port, baud, node, timeout, reply_latency, status_every, late_tolerance, max_late_ticks, max_speed,
-                   between, torque]
+        required: [port, baud, node, timeout, reply_latency, sd, status_every, late_tolerance, max_late_ticks,
+                   max_speed, between, probe_rounds, rt_priority, encoders, torque]
         properties:
           port: {type: string, minLength: 1, description: "pyserial URL of the controller's port"}
           baud: {type: integer, minimum: 300, description: "bit/s"}
           node: {type: integer, minimum: 0, maximum: 9999}
           timeout: {type: number, exclusiveMinimum: 0, maximum: 10, description: "s, per read and write"}
-          reply_latency: {type: number, minimum: 0, maximum: 1, description: "s per query"}
+          reply_latency: {type: number, minimum: 0, maximum: 1, description: "s per query (budget at load)"}
+          sd: {type: [integer, "null"], minimum: 0, description: "SD value sent before the probe (500 us units); null: none"}
           status_every: {type: integer, minimum: 0, description: "ticks between status reads; 0: per trial only"}
           late_tolerance: {type: number, exclusiveMinimum: 0, maximum: 1, description: "fraction of dt"}
           max_late_ticks: {type: integer, minimum: 0}
           max_speed: {type: number, exclusiveMinimum: 0, description: "rad/s, encoder jump threshold"}
           between: {enum: [prompt, home, none]}
+          probe_rounds: {type: integer, minimum: 1, maximum: 10000, description: "rounds of POS, EP, ST round trips"}
+          rt_priority: {type: integer, minimum: 0, maximum: 99, description: "SCHED_FIFO priority of the loop; 0: none"}
+          encoders:
+            type: object
+            additionalProperties: false
+            required: [source, port, baud, reply_latency]
+            properties:
+              source: {enum: [controller, counter], description: "the controller's POS and EP, or a separate counter"}
+              port: {type: string, minLength: 1, description: "pyserial URL of the counter"}
+              baud: {type: integer, minimum: 300, description: "bit/s of the counter"}
+              reply_latency: {type: number, minimum: 0, maximum: 1, description: "s, the counter's turnaround"}
           torque:
             type: object
             additionalProperties: false
-            required: [kt, units_per_amp, max_current, home_current, velocity, pwm_limit]
+            required: [kt, ano, max_current, home_current, velocity, pwm_limit]
             properties:
               kt: {type: number, exclusiveMinimum: 0, description: "N m/A"}
-              units_per_amp: {type: number, exclusiveMinimum: 0, description: "current-limit units per A"}
+              ano:
+                description: current (A) to ANO code, piecewise linear (checked by rest2rest.trials.protocol.CurrentMap)
+                type: object
+                additionalProperties: false
+                required: [amps, codes, zero]
+                properties:
+                  amps: {type: array, minItems: 2, items: {type: number, minimum: 0}, description: "A, increasing"}
+                  codes: {type: array, minItems: 2, items: {type: number, minimum: 0}, description: "ANO codes, increasing"}
+                  zero: {type: integer, minimum: 0, description: "ANO code of zero current"}
               max_current: {type: number, exclusiveMinimum: 0, description: "A"}
               home_current: {type: number, exclusiveMinimum: 0, description: "A, homing move"}
               velocity: {type: integer, minimum: 1, description: "rpm"}

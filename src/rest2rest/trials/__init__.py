@@ -3,7 +3,12 @@
 batch: the trials artefact both backends write, the design profile a batch runs, batch checks;
 spread: the trial-spread model of the simulated rig (seeded draws of true plants and clocks);
 sim: the simulated batch (the sim backend);
-protocol: the motion controller's command table, reply codec and per-tick bandwidth budget;
-rig: the rig driver, its real-time trial loop, faults and the journalled batch (the rig backend);
-emulator: an emulated controller and rig on a pty or TCP port, with fault injection.
+protocol: the motion controller's command table, status bits, reply codec, ANO calibration and
+per-tick wire time;
+counter: the separate encoder counter's protocol;
+rig: the rig driver, its link probe, bandwidth budget, real-time trial loop, faults and the
+journalled batch (the rig backend);
+watchdog: the trial loop in a child process whose parent turns the motor off if it dies, and back;
+realtime: SCHED_FIFO and locked memory for the loop, where permitted;
+emulator: an emulated controller, encoder counter and rig on a pty or TCP port, with fault injection.
 """
