@@ -135,7 +135,7 @@ def test_failed_write_leaves_nothing_behind(tmp_path, monkeypatch):
         raise OSError("disk full")
 
     monkeypatch.setattr(pq, "write_table", broken)
-    with pytest.raises(OSError):
+    with pytest.raises(Rest2restError, match=r"a.parquet: cannot write \(disk full\)"):
         artefacts.write(tmp_path / "a.parquet", "plant", __import__("pandas").DataFrame({"x": [1.0]}), {}, {})
     assert list(tmp_path.iterdir()) == []
 
@@ -153,9 +153,10 @@ def test_errors_reach_the_shell_as_one_line_without_traceback(tmp_path):
 
 
 COMMANDS = ["plant", "excite", "synth-logs", "identify", "plot-identification", "design", "plot-profiles", "inspect",
-            "simulate", "sensitivity", "plot-sensitivity", "trials", "rig-emulator", "statistics", "compare",
-            "plot-extremes", "plot-positions", "plot-spring", "report", "bench"]
-BENCHMARKS = ["design", "sim", "rig", "identification", "robustness", "startup"]
+            "simulate", "sensitivity", "plot-sensitivity", "pareto", "trials", "rig-emulator", "statistics", "compare",
+            "plot-extremes", "plot-positions", "plot-spring", "report", "sweep-summary", "plot-sweep",
+            "sweep-report", "bench"]
+BENCHMARKS = ["design", "sim", "rig", "identification", "minimax", "robustness", "startup"]
 
 
 @pytest.mark.parametrize("command", [*COMMANDS, *(f"bench {b}" for b in BENCHMARKS)])

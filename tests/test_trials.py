@@ -162,9 +162,12 @@ def test_config_check_refuses_a_rig_link_too_slow_and_a_clock_too_coarse_for_dt(
     check_config(config)
     assert Spread.from_config(config["trials"]["spread"]) == Spread()  # config defaults = the package defaults
     rig = {**config["trials"], "backend": "rig"}
-    check_config({**config, "trials": rig})
-    with pytest.raises(Rest2restError, match="^config: trials.rig.baud: a tick needs 7.04 ms at 57600 baud"):
-        check_config({**config, "trials": {**rig, "rig": {**rig["rig"], "baud": 57600}}})
+    with pytest.raises(Rest2restError, match=r"^config: trials.rig.torque: design.umax = 0.6 N m needs 16 A .* covers 0.1 .. 2.3 A"):
+        check_config({**config, "trials": rig})  # the EPICS calibration (2.3 A) cannot give 0.6 N m
+    fits = {**rig["rig"], "baud": 115200, "reply_latency": 1.0e-4, "torque": {**rig["rig"]["torque"], "kt": 0.3}}
+    check_config({**config, "trials": {**rig, "rig": fits}})
+    with pytest.raises(Rest2restError, match="^config: trials.rig.baud: a tick needs 7.04 ms on the controller link at 57600 baud"):
+        check_config({**config, "trials": {**rig, "rig": {**fits, "baud": 57600}}})
     with pytest.raises(Rest2restError, match="^config: trials.spread.clock.jitter: "):
         check_config({**config, "design": {**config["design"], "dt": 1e-4}})
 

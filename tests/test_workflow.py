@@ -351,12 +351,14 @@ def test_a_dotted_command_line_config_key_is_refused(workflow_copy):
 
 def test_a_rig_link_too_slow_for_dt_is_refused_at_config_load(workflow_copy, tmp_path):
     override = tmp_path / "rig.yaml"
-    override.write_text("trials:\n  backend: rig\n  rig:\n    baud: 57600\n")
+    override.write_text("trials:\n  backend: rig\n  rig:\n    baud: 57600\n    reply_latency: 1.0e-4\n    torque: {kt: 0.3}\n")
     proc = snakemake(workflow_copy, "-n", "--configfile", "config/config.yaml", str(override))
     assert proc.returncode != 0 and "Traceback" not in proc.stderr
     assert proc.stderr.strip().splitlines()[-1] == (
-        "rest2rest: config: trials.rig.baud: a tick needs 7.04 ms at 57600 baud, more than 90% of dt = 5 ms; "
-        "would work: 115200 baud or dt >= 7.83 ms"
+        "rest2rest: config: trials.rig.baud: a tick needs 7.04 ms on the controller link at 57600 baud (assumed reply "
+        "latency 0.1 ms), more than 90% of dt = 5 ms; would work: 115200 baud (no public source shows the controller "
+        "above 19200) or encoders.source: counter (a separate encoder counter; the controller link then carries only "
+        "the torque commands) or dt >= 7.83 ms"
     )
 
 
