@@ -13,6 +13,7 @@ import yaml
 
 from rest2rest import artefacts
 from rest2rest.cli import build_parser, main
+from rest2rest.errors import Rest2restError
 
 DESIGN = ["--variant", "nonrobust", "--dt", "0.005", "--umax", "0.6", "--xf", "1"]
 
