@@ -669,8 +669,8 @@ def test_robust_to_must_name_distinct_stiffness_or_inertias(robust_to):
 
 
 @pytest.mark.parametrize(("changes", "message"), [
-    ({"k": 1e300}, "cannot resolve the flexible mode"),
-    ({"J1": 1e-300}, "cannot resolve the flexible mode"),
+    ({"k": 1e300}, "half periods per sample"),
+    ({"J1": 1e-300}, "half periods per sample"),
     ({"dt": 1e-9}, "samples at dt = 1e-09 s exceed the 100000"),
 ])
 def test_meaningless_magnitudes_are_refused_before_any_search_or_simulation(changes, message):

@@ -137,7 +137,7 @@ def test_the_default_report_fits_1400_px_with_captions_and_table_headers(full_ru
     <details> open), every figure captioned at a readable size, every table with a header row."""
     from test_report import check_layout
 
-    check_layout(full_run / "reports/index.html", tmp_path, figures=6 + VARIANTS)
+    check_layout(full_run / "reports/index.html", tmp_path, figures=7 + VARIANTS)
 
 
 def test_snakemake_report_has_every_flagged_figure(full_run):
@@ -145,7 +145,7 @@ def test_snakemake_report_has_every_flagged_figure(full_run):
     assert proc.returncode == 0, proc.stderr[-3000:]
     page = (full_run / "reports/report.html").read_text()
     for name in ("identification_residuals.png", "input_profiles.png", "extreme_trials.png", "positions_nonrobust.png",
-                 "positions_robust.png", "spring_torque.png", "sensitivity_curves.png", "sensitivity_map.png"):
+                 "positions_robust.png", "spring_torque.png", "sensitivity_curves.png", "sensitivity_map.png", "pareto.png"):
         assert name in page
 
 

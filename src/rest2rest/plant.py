@@ -85,16 +85,21 @@ class Plant:
 
 # The most samples a design or a simulated record may have: 100 s at 1 ms, or 1 s at 10 us.
 MAX_SAMPLES = 100_000
+# The most half periods of the flexible mode within one sample.  The exact simulator cuts a sample
+# at every extremum of the mode's jerk, so a mode this fast costs it about MAX_HALF_PERIODS pieces
+# per sample; the sampled design model of so stiff a spring is the rigid body's to within 1e-6.
+MAX_HALF_PERIODS = 1000
 
 
 def check_sampling(omega: float, dt: float, samples: int, where: str) -> None:
     """Refuse what cannot be meant, before a search or a simulation that could not finish: a flexible
-    mode omega (rad/s) at or beyond the Nyquist frequency pi/dt of the hold period dt (s) (the
-    samples cannot resolve it, and a plant such as k = 1e300 lands here), or more than MAX_SAMPLES
-    samples (dt = 1e-9 s over a manoeuvre)."""
-    if not omega * dt < math.pi:
-        raise Rest2restError(f"{where}: dt = {dt:g} s cannot resolve the flexible mode omega = {omega:.4g} rad/s "
-                             f"(needs omega dt < pi: dt < {math.pi / omega:.3g} s)")
+    mode omega (rad/s) of more than MAX_HALF_PERIODS half periods per hold period dt (s) (a plant
+    such as k = 1e300 or J1 = 1e-300 lands here), or more than MAX_SAMPLES samples (dt = 1e-9 s over
+    a manoeuvre)."""
+    if not omega * dt <= MAX_HALF_PERIODS * math.pi:
+        raise Rest2restError(f"{where}: the flexible mode omega = {omega:.4g} rad/s rings {omega * dt / math.pi:.3g} half "
+                             f"periods per sample of dt = {dt:g} s, more than the {MAX_HALF_PERIODS} a design or "
+                             "simulation allows (a stiffness or inertia far off its scale?)")
     if samples > MAX_SAMPLES:
         raise Rest2restError(f"{where}: {samples} samples at dt = {dt:g} s exceed the {MAX_SAMPLES} a profile "
                              "or record may have")
