@@ -10,7 +10,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: run test bench lint clean chromium
+.PHONY: run test bench lint clean chromium test-slurm
 
 $(STAMP): requirements.lock pyproject.toml
 	@command -v $(PYTHON) >/dev/null || { echo "make: $(PYTHON) not found; set PYTHON=/path/to/python3.11" >&2; exit 1; }
@@ -31,11 +31,24 @@ chromium:
 test: $(STAMP) chromium
 	$(BIN)/pytest -q
 
+# The SLURM executor plugin (requirements-slurm.lock) and the example sweep through SLURM on a
+# one-node cluster of Debian's slurmctld, slurmd and munge, installed when missing (as root), started
+# for the test and stopped after it (tests/slurm/test-slurm.sh; README, "Sweeps and clusters").
+SLURM_STAMP := $(VENV)/.installed-slurm
+
+$(SLURM_STAMP): $(STAMP) requirements-slurm.lock
+	$(BIN)/pip install --quiet -r requirements-slurm.lock
+	touch $@
+
+test-slurm: $(SLURM_STAMP)
+	tests/slurm/test-slurm.sh
+
 bench: $(STAMP)
 	$(BIN)/rest2rest bench design --out reports/benchmarks/design.md
 	$(BIN)/snakemake --cores 2 results/design/nonrobust.parquet
 	$(BIN)/rest2rest bench sim --design results/design/nonrobust.parquet --out reports/benchmarks/simulation.md
-	$(BIN)/rest2rest bench rig --design results/design/nonrobust.parquet --out reports/benchmarks/rig.md
+	$(BIN)/rest2rest bench rig --design results/design/nonrobust.parquet --trials 5 --hogs 2 --out reports/benchmarks/rig.md
+	$(BIN)/rest2rest bench minimax --out reports/benchmarks/minimax.md
 	$(BIN)/rest2rest bench robustness --design results/design/nonrobust.parquet --out reports/benchmarks/robustness.md
 	$(BIN)/rest2rest bench startup --out reports/benchmarks/startup.md
 

@@ -20,6 +20,7 @@ include: "workflow/rules/design.smk"
 include: "workflow/rules/trials.smk"
 include: "workflow/rules/statistics.smk"
 include: "workflow/rules/robustness.smk"
+include: "workflow/rules/sweeps.smk"
 include: "workflow/rules/report.smk"
 
 
