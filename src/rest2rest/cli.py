@@ -601,13 +601,14 @@ def _report_args(p: argparse.ArgumentParser) -> None:
                      "designs' key numbers, the statistics, the paper-vs-this-run table and the figures.")
     p.add_argument("--artefacts", nargs="+", required=True, help="every artefact of the run (.parquet)")
     p.add_argument("--figures", nargs="+", required=True, help="the figures (.png)")
+    p.add_argument("--sweeps", nargs="*", default=[], help="sweep pages (reports/sweep_*.html) to link")
     p.add_argument("--out", required=True, help="output .html")
 
 
 def _report(args) -> None:
     from .report import write_report
 
-    write_report(args.artefacts, args.figures, args.out)
+    write_report(args.artefacts, args.figures, args.out, sweeps=args.sweeps)
 
 
 # sweep-summary ----------------------------------------------------------------------------------

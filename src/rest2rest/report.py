@@ -15,6 +15,7 @@ from __future__ import annotations
 import base64
 import html
 import math
+import os
 import re
 from pathlib import Path
 
@@ -632,8 +633,18 @@ def provenance_section(loaded, figures: list[Path]) -> str:
             + html_table(pd.DataFrame(files)) + "</details>")
 
 
-def render(artefact_paths, figure_paths) -> str:
-    """The report page as a string."""
+def sweeps_section(sweeps, out) -> str:
+    """Links to the sweep pages run beside this report (README, "Sweeps and clusters")."""
+    if not sweeps:
+        return ""
+    links = "".join(f'<li><a href="{_e(os.path.relpath(p, Path(out).parent))}">{_e(Path(p).stem.removeprefix("sweep_"))}'
+                    "</a></li>" for p in sweeps)
+    return ("<h2>Sweeps</h2><p>Parameter sweeps run beside this report (README, \"Sweeps and clusters\"), each on "
+            f"its own page:</p><ul>{links}</ul>")
+
+
+def render(artefact_paths, figure_paths, sweeps=(), out="reports/index.html") -> str:
+    """The report page as a string; sweeps: sweep pages to link (relative to out's folder)."""
     loaded = load(artefact_paths)
     figures = [Path(p) for p in figure_paths]
     for path in figures:
@@ -657,13 +668,14 @@ def render(artefact_paths, figure_paths) -> str:
     body.append(robustness_section(_one(loaded, "sensitivity_curves"), _one(loaded, "insensitivity")))
     body.append(pareto_section(_one(loaded, "pareto")))
     body.append("<h2>Figures</h2>" + "".join(figure_html(p) for p in figures))
+    body.append(sweeps_section(sweeps, out))
     body.append(provenance_section(loaded, figures))
     return ("<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>rest2rest report</title>"
             f"{STYLE}</head><body>{''.join(body)}{CHECK_SCRIPT}</body></html>\n")
 
 
-def write_report(artefact_paths, figure_paths, out) -> None:
+def write_report(artefact_paths, figure_paths, out, sweeps=()) -> None:
     """`rest2rest report`: render and write the page atomically."""
-    page = render(artefact_paths, figure_paths)
+    page = render(artefact_paths, figure_paths, sweeps, out)
     with artefacts.atomic_path(out) as tmp:
         Path(tmp).write_text(page, encoding="utf-8")

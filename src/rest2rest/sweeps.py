@@ -56,7 +56,6 @@ LAYOUT = {
     "insensitivity": "robustness/insensitivity.parquet",
 }
 KIND = "sweep_summary"
-artefacts.SCHEMA_VERSIONS.setdefault(KIND, 1)
 
 
 # --------------------------------------------------------------------------- the sweep table

@@ -23,6 +23,9 @@ rule report:
         ],
     output:
         page="reports/index.html",
+    params:
+        # The sweep pages run so far, linked (a param, not an input: rule all never runs a sweep).
+        sweeps=lambda wildcards: " ".join(sorted(glob.glob("reports/sweep_*.html"))),
     log:
         "logs/report/index.log",
     benchmark:
@@ -31,5 +34,6 @@ rule report:
         "../envs/rest2rest.yaml"
     shell:
         r2r(
-            "report --artefacts {input.artefacts} --figures {input.figures} --out {output.page} > {log} 2>&1"
+            "report --artefacts {input.artefacts} --figures {input.figures} --sweeps {params.sweeps}"
+            " --out {output.page} > {log} 2>&1"
         )
