@@ -563,7 +563,8 @@ def _plot_extremes(args) -> None:
 # plot-positions ---------------------------------------------------------------------------------
 
 def _plot_positions_args(p: argparse.ArgumentParser) -> None:
-    p.description = "Box plots of each disk's position across the trials over time, inset on the first 0.2 s."
+    p.description = ("Box plots of each disk's position across the trials over time: the first 0.2 s, the whole "
+                     "record and the steady state from just before tf, in three panels.")
     p.add_argument("--positions", required=True, help="position statistics .parquet")
     p.add_argument("--outliers", required=True, help="outliers .parquet of the same batch")
     p.add_argument("--out", required=True, help="output image (.png)")
