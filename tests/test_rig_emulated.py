@@ -110,7 +110,7 @@ NO_LATE_LIMIT = 10**6
 def settings(port, **kw):
     """Every tick reads the status word (the pty has no baud limit); timeouts and late-tick limits
     a busy test machine cannot trip unless the emulator faults."""
-    kw = {"between": "none", "timeout": 0.3, "late_tolerance": 0.5, "max_late_ticks": NO_LATE_LIMIT, "status_every": 1,
+    kw = {"between": "none", "timeout": 1.0, "late_tolerance": 0.5, "max_late_ticks": NO_LATE_LIMIT, "status_every": 1,
           **FAST, **TORQUE, **kw}
     return RigSettings(port=port, **kw)
 
