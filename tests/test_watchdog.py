@@ -51,11 +51,8 @@ def test_a_killed_loop_leaves_its_state_and_the_motor_goes_off():
     assert len(calls) == 1 and calls[0] - t0 < 5
 
 
-def test_an_interrupt_of_the_parent_turns_the_motor_off_at_once_and_stops_the_child():
-    def sleeps(state):
-        state.begin(0, 1)
-        time.sleep(30)
-
+def _interrupted(loop, **kw):
+    """watched(loop) with the parent sent SIGTERM (raised as KeyboardInterrupt) after 0.5 s."""
     def interrupt(signum, frame):
         raise KeyboardInterrupt
 
@@ -63,11 +60,19 @@ def test_an_interrupt_of_the_parent_turns_the_motor_off_at_once_and_stops_the_ch
     timer = threading.Timer(0.5, os.kill, (os.getpid(), signal.SIGTERM))
     try:
         timer.start()
-        t0 = time.monotonic()
-        ending, calls = watched(sleeps)
+        return watched(loop, **kw)
     finally:
         timer.cancel()
         signal.signal(signal.SIGTERM, saved)
+
+
+def test_an_interrupt_of_the_parent_turns_the_motor_off_at_once_and_stops_the_child():
+    def sleeps(state):
+        state.begin(0, 1)
+        time.sleep(30)
+
+    t0 = time.monotonic()
+    ending, calls = _interrupted(sleeps)
     assert ending.message == {"error": "interrupted by the operator"} and ending.how == "exited with code 130"
     assert len(calls) == 2 and calls[0] - t0 < 5  # at the interrupt, and again once the child has ended
 
@@ -78,17 +83,7 @@ def test_a_child_that_ignores_the_interrupt_is_killed_after_the_grace():
             signal.signal(sig, signal.SIG_IGN)
         time.sleep(30)
 
-    def interrupt(signum, frame):
-        raise KeyboardInterrupt
-
-    saved = signal.signal(signal.SIGTERM, interrupt)
-    timer = threading.Timer(0.5, os.kill, (os.getpid(), signal.SIGTERM))
-    try:
-        timer.start()
-        ending, calls = watched(stubborn, grace=0.5)
-    finally:
-        timer.cancel()
-        signal.signal(signal.SIGTERM, saved)
+    ending, calls = _interrupted(stubborn, grace=0.5)
     assert ending.how == "killed by SIGKILL" and len(calls) == 2
 
 

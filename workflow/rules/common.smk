@@ -155,9 +155,10 @@ def rig_settings(wildcards):
     return " ".join(shlex.quote(pair) for pair in s.as_pairs())
 
 
-def minimax_args():
-    """design.minimax as the options of `rest2rest design --variant minimax` and `pareto` (box sorted)."""
-    m = config["design"]["minimax"]
+def minimax_args(m=None):
+    """design.minimax (default: the config's) as the options of `rest2rest design --variant minimax`
+    and `pareto` (box sorted)."""
+    m = m or config["design"]["minimax"]
     box = " ".join(f"{k}={v}" for k, v in sorted(m["box"].items()))
     return f"--box {box} --scenarios {m['scenarios']} --scenario-points {m['points']} --tf-factor {m['tf_factor']}"
 
@@ -261,9 +262,7 @@ def sweep_minimax_options(wildcards):
     """minimax_options for a combination: the minimax design's options from the combination's design.minimax."""
     if wildcards.variant != spec.MINIMAX:
         return ""
-    m = sweep_config(wildcards)["design"]["minimax"]
-    box = " ".join(f"{k}={v}" for k, v in sorted(m["box"].items()))
-    return f" --box {box} --scenarios {m['scenarios']} --scenario-points {m['points']} --tf-factor {m['tf_factor']}"
+    return f" {minimax_args(sweep_config(wildcards)['design']['minimax'])}"
 
 
 def sweep_summary_inputs(wildcards):
