@@ -373,6 +373,7 @@ def test_sigkill_mid_trial_of_the_loop_or_of_the_top_process_turns_the_motor_off
     with served(emu) as port:
         run = subprocess.Popen(trials_command(files, tmp_path, port, count=2), stderr=subprocess.PIPE, text=True)
         wait_until(lambda: emu.tick >= 30, timeout=60)  # the first trial is streaming
+        # the emulator counts a tick at its query, the journal names the last tick whose reply came back
         loop, = _children(run.pid)  # the real-time loop is the one child of `rest2rest trials`
         t_kill = time.monotonic()
         os.kill(loop if victim == "loop" else run.pid, signal.SIGKILL)
@@ -387,13 +388,13 @@ def test_sigkill_mid_trial_of_the_loop_or_of_the_top_process_turns_the_motor_off
     assert not (tmp_path / "rig.parquet").exists() and not (journal / "trial_000.parquet").exists()
     if victim == "loop":  # the watchdog journals the attempt the loop could not
         assert run.returncode == 2 and record["reason"].startswith("the trial loop died (killed by SIGKILL) after tick")
-        assert record["tick"] >= 30
+        assert record["tick"] >= 29
         assert err.strip().splitlines()[-1].endswith(
             "motor disabled by the watchdog (ANO zero, DI); 0 finished trial(s) "
             f"kept in {journal}, run again to resume")
     else:  # the loop noticed its watchdog's death (PR_SET_PDEATHSIG) and journalled the attempt itself
         assert run.returncode == -signal.SIGKILL and record["reason"] == "the watchdog (parent) process died"
-        assert len(record) == 4 and record["tick"] >= 30
+        assert len(record) == 4 and record["tick"] >= 29
 
 
 # --------------------------------------------------------------------------- the workflow, the benchmark
