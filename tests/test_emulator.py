@@ -327,6 +327,24 @@ def test_error_and_limit_bits_from_their_tick_until_di(kind, bit):
     assert not query(emu, "status") & bit
 
 
+def test_off_disables_the_drive_with_no_fault_bit_until_en():
+    emu = emulator(faults=[Fault("off", 0, 2)])
+    send(emu, f"{START}1 ANO {ano(0.5)}\r")
+    tick(emu), tick(emu)
+    assert emu.state[2] > 0
+    (_, _), (_, _), (_, st) = tick(emu)
+    assert parse_reply(st, "status") == STATUS_DISABLED | STATUS_VELOCITY_MODE  # only "not enabled" tells
+    assert not emu.enabled and emu.torque == 0.0 and np.all(emu.state[2:] == 0) and emu.state[1] == emu.state[0]
+    still = emu.state
+    tick(emu)
+    assert emu.tick == 2 and np.array_equal(emu.state, still)  # off: no ticks, nothing moves
+    send(emu, "1 EN\r")  # no DI, no AB: the drive comes back as it was, with the torque last commanded
+    assert emu.enabled and emu.trial == 0 and query(emu, "status") == STATUS_VELOCITY_MODE
+    assert emu.torque == pytest.approx(applied(0.5))
+    tick(emu)
+    assert emu.tick == 3
+
+
 def test_disconnect_then_reconnect():
     emu = emulator(faults=[Fault("disconnect", 0, 1)])
     send(emu, START)
@@ -350,8 +368,9 @@ def test_parse_fault():
     assert parse_fault("delay@2:10=0.5") == Fault("delay", 2, 10, 0.5)
     assert parse_fault("glitch@1:0").amount == 1000
     assert parse_fault("limit@0:5") == Fault("limit", 0, 5)
+    assert parse_fault("off@1:40") == Fault("off", 1, 40)
     for text in ("foo@1:2", "drop@1", "drop@1:2=3", "delay@0:1=-1", "glitch@0:1=1.5", "delay@0:1=abc", "drop@-1:2",
-                 "error@0:1=2"):
+                 "error@0:1=2", "off@0:1=2"):
         with pytest.raises(Rest2restError, match=text.replace("@", ".")):
             parse_fault(text)
 

@@ -176,6 +176,7 @@ FAULTS = {  # emulator fault at trial 1, tick 40 -> the reason the driver record
     "estop": ("estop@1:40", "tick 40: e-stop"),
     "error": ("error@1:40", "tick 40: error bit (status 0x0014)"),
     "limit": ("limit@1:40", "tick 40: limit switch (0x2000) (status 0x2004)"),
+    "off": ("off@1:40", "tick 40: the drive turned off (status 0x0104)"),  # no fault bit: only "not enabled"
     "glitch": ("glitch@1:40", "tick 40: encoder 2 jumped 10"),  # 1000 counts of glitch and the tick's motion
     "disconnect": ("disconnect@1:40", "tick 40: port failed on read"),
 }
@@ -341,6 +342,24 @@ def test_sigterm_mid_trial_turns_the_motor_off_and_records_the_attempt(files, tm
     assert emu.transcript[-1][3] == "1 DI" and not (tmp_path / "rig.parquet").exists()
     journal = next((tmp_path / "raw" / "robust").iterdir())
     assert sorted(p.name for p in journal.glob("trial_*")) == ["trial_000.failed-1.parquet"]
+
+
+def test_the_drive_turning_off_unseen_until_the_trial_ends_fails_the_trial_in_one_line(files, tmp_path):
+    emu = emulator(files[0], faults=["off@0:40"])
+    with served(emu) as port:  # `trials --rig` reads the status only before and after each trial (status_every 0)
+        run = subprocess.run(trials_command(files, tmp_path, port), capture_output=True, text=True, timeout=120)
+        wait_until(lambda: emu.transcript[-1][3] == "1 DI")
+    journal = next((tmp_path / "raw" / "robust").iterdir())
+    ticks = artefacts.read(files[1], "design").meta["N"] + round(SETTLE / DT) + 1  # every tick of the trial ran
+    reason = "the drive turned off (status 0x0104) during the trial"
+    errors = [line for line in run.stderr.splitlines() if line.startswith("rest2rest")]
+    assert run.returncode == 2 and "Traceback" not in run.stderr and errors == [run.stderr.splitlines()[-1]]
+    assert errors[0] == (f"rest2rest trials: error: rig: trial 1 of 1 failed: {reason}; motor disabled; 0 finished "
+                         f"trial(s) kept in {journal}, run again to resume")
+    record = artefacts.read(journal / "trial_000.failed-1.parquet", "rig_trial").meta["failure"]
+    assert record == {"trial": 0, "attempt": 1, "tick": ticks, "reason": reason}
+    assert [line for *_, line in emu.transcript[-2:]] == [f"1 ANO {FINE.zero}", "1 DI"] and not emu.enabled
+    assert not (tmp_path / "rig.parquet").exists() and not (journal / "trial_000.parquet").exists()
 
 
 def _children(pid: int) -> list[int]:

@@ -29,7 +29,7 @@ lists what the public drivers show), so the following are choices of this emulat
   ANO <code> the current limit (>= 0) through the same CurrentMap the driver uses, SM <n> is stored
   only.  The velocity loop is taken as always saturated (the commanded speed is never reached), so
   the applied torque is u = sign(V) x kt x current(ANO) N m while enabled in velocity mode, else 0.
-- At rest when off: at DI, AB or e-stop the rig is put at rest at once (w1 = w2 = 0, th2 = th1,
+- At rest when off: at DI, AB, e-stop or the drive turning off the rig is put at rest at once (w1 = w2 = 0, th2 = th1,
   the spring relaxed).  The real rig rings down; the operator waits before the next trial.
 - Position move: LA <counts> loads a target for POS, M moves disk 1 there kinematically and at
   once, both disks at rest (th2 = th1), and leaves velocity mode: the servo holds the disks there,
@@ -59,9 +59,12 @@ lists what the public drivers show), so the following are choices of this emulat
   its bytes;  delay: every reply of that tick sent `value` s (default 0.05) late;  estop: e-stop
   from that tick on (drive off, ST has STATUS_ESTOP, EN refused) until DI;  error: the error bit
   from that tick on until DI (the drive stays on);  limit: a limit switch (0x2000) from that tick on
-  until DI;  disconnect: no more replies, the server closes the link (pty: the server stops; TCP:
-  it closes the client and accepts the next, emulator state kept);  glitch: from that tick on disk
-  2's encoder reads `value` counts (default 1000) off.
+  until DI;  off: the drive turns itself off at that tick, as on a supply dip or a trip that clears
+  itself (what the real controller reports then is undocumented): disabled (ST has STATUS_DISABLED,
+  no fault bit, its mode bits kept), no torque, no more ticks, until the next EN;  disconnect: no
+  more replies, the server closes the link (pty: the server stops; TCP: it closes the client and
+  accepts the next, emulator state kept);  glitch: from that tick on disk 2's encoder reads `value`
+  counts (default 1000) off.
 """
 
 from __future__ import annotations
@@ -94,7 +97,7 @@ from . import protocol
 from .protocol import EPICS_ANO, CurrentMap
 from .spread import Spread, draw
 
-FAULT_KINDS = ("drop", "garbage", "short", "delay", "estop", "error", "limit", "disconnect", "glitch")
+FAULT_KINDS = ("drop", "garbage", "short", "delay", "estop", "error", "limit", "off", "disconnect", "glitch")
 FAULT_DEFAULTS = {"delay": 0.05, "glitch": 1000.0}  # s per reply; counts of disk 2
 EP_OFFSET = 123456  # counts: the external encoder's arbitrary reading at th2 = 0
 COUNTER_OFFSETS = (-7000, 98765)  # counts: the separate counter's arbitrary readings at th = 0
@@ -491,6 +494,9 @@ class Emulator:
                 self._error = True
             elif fault.kind == "limit":
                 self._limit = True
+            elif fault.kind == "off":
+                self.enabled = False
+                self._rest()
             elif fault.kind == "disconnect":
                 self.disconnected = True
             elif fault.kind == "glitch":
