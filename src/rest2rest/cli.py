@@ -224,7 +224,7 @@ def _design(args) -> None:
     minimax = _minimax(args) if spec.variant == MINIMAX else None
     result = design(plant, spec, minimax)
     frame, meta = design_table(result)
-    config = {"design": asdict(spec)} | ({"minimax": asdict(minimax)} if minimax else {})
+    config = {"design": spec.settings()} | ({"minimax": asdict(minimax)} if minimax else {})
     prov = artefacts.provenance(config, {"plant": args.plant})
     artefacts.write(args.out, "design", frame, meta, prov)
     print(f"{spec.variant}: N = {result.N}, tf = {result.tf:.4f} s, status {result.status}")

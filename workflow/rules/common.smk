@@ -163,12 +163,18 @@ def minimax_args(m=None):
     return f"--box {box} --scenarios {m['scenarios']} --scenario-points {m['points']} --tf-factor {m['tf_factor']}"
 
 
+def design_options(variant, design):
+    """The design command's options that belong to one variant, from a design config section: the
+    LPs' objective, robust's robust_to, minimax's box; so that no other design's command changes with them."""
+    options = f" --objective {design['objective']}" if variant in spec.LP_VARIANTS else ""
+    if variant == "robust":
+        options += " --robust-to " + " ".join(sorted(design["robust_to"], key=spec.ROBUST_TO.index))
+    return options + (f" {minimax_args(design['minimax'])}" if variant == spec.MINIMAX else "")
+
+
 def variant_options(wildcards):
-    """The design rule's options of one variant only (robust: robust_to; minimax: its box), so that
-    no other design's command changes with them."""
-    if wildcards.variant == "robust":
-        return " --robust-to " + " ".join(sorted(config["design"]["robust_to"], key=spec.ROBUST_TO.index))
-    return f" {minimax_args()}" if wildcards.variant == spec.MINIMAX else ""
+    """design_options of the config's design section."""
+    return design_options(wildcards.variant, config["design"])
 
 
 # Sweeps (sweeps.smk, rest2rest.sweeps): every config/sweeps/*.tsv is a table of config combinations.
@@ -258,11 +264,9 @@ def sweep_plant_file(wildcards):
     return expand(rules.sweep_plant.output.plant, sweep=wildcards.sweep, combination=wildcards.combination)
 
 
-def sweep_minimax_options(wildcards):
-    """minimax_options for a combination: the minimax design's options from the combination's design.minimax."""
-    if wildcards.variant != spec.MINIMAX:
-        return ""
-    return f" {minimax_args(sweep_config(wildcards)['design']['minimax'])}"
+def sweep_variant_options(wildcards):
+    """design_options of the combination's design section."""
+    return design_options(wildcards.variant, sweep_config(wildcards)["design"])
 
 
 def sweep_summary_inputs(wildcards):

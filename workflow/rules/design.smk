@@ -8,7 +8,6 @@ rule design:
         umax=config["design"]["umax"],
         xf=config["design"]["xf"],
         epsilon=config["design"]["epsilon"],
-        objective=config["design"]["objective"],
         max_tf=config["design"]["max_tf"],
         variant=variant_options,
     log:
@@ -21,7 +20,7 @@ rule design:
         r2r(
             "design --plant {input.plant} --variant {wildcards.variant} --dt {params.dt}"
             " --umax {params.umax} --xf {params.xf} --epsilon {params.epsilon}"
-            " --objective {params.objective} --max-tf {params.max_tf}{params.variant} --out {output.design} > {log} 2>&1"
+            " --max-tf {params.max_tf}{params.variant} --out {output.design} > {log} 2>&1"
         )
 
 

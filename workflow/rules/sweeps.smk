@@ -42,9 +42,8 @@ rule sweep_design:
         umax=sweep_value("design", "umax"),
         xf=sweep_value("design", "xf"),
         epsilon=sweep_value("design", "epsilon"),
-        objective=sweep_value("design", "objective"),
         max_tf=sweep_value("design", "max_tf"),
-        minimax=sweep_minimax_options,
+        variant=sweep_variant_options,
     log:
         f"{SWEEP_LOGS}/design/{{variant}}.log",
     benchmark:
@@ -55,7 +54,7 @@ rule sweep_design:
         r2r(
             "design --plant {input.plant} --variant {wildcards.variant} --dt {params.dt}"
             " --umax {params.umax} --xf {params.xf} --epsilon {params.epsilon}"
-            " --objective {params.objective} --max-tf {params.max_tf}{params.minimax} --out {output.design} > {log} 2>&1"
+            " --max-tf {params.max_tf}{params.variant} --out {output.design} > {log} 2>&1"
         )
 
 

@@ -520,7 +520,7 @@ def design_table(d: Design) -> tuple[pd.DataFrame, dict]:
     if "s2" in frame:
         frame["s1"] = -d.plant.J2 / d.plant.J1 * frame["s2"]
     meta = {
-        **asdict(d.spec),
+        **d.spec.settings(),
         "N": d.N,
         "tf": d.tf,
         "solver": f"highspy {version('highspy')}: interior point (ipx), no crossover",

@@ -7,7 +7,7 @@ workflow's wildcard constraints all read VARIANTS and OBJECTIVES from here.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from typing import TYPE_CHECKING
 
 from ..errors import Rest2restError
@@ -55,6 +55,14 @@ class DesignSpec:
     def sensitive(self) -> tuple[str, ...]:
         """The parameters whose terminal sensitivity the design zeroes: robust_to for robust, else none."""
         return tuple(self.robust_to) if self.variant == "robust" else ()
+
+    def settings(self) -> dict:
+        """The fields this variant's design depends on, for its artefact and provenance: the
+        secondary objective only for the LPs, robust_to only for robust (so that a baseline's file
+        neither claims an objective nor changes with one)."""
+        unused = ({"objective"} if self.variant not in LP_VARIANTS else set()) | \
+                 ({"robust_to"} if self.variant != "robust" else set())
+        return {name: value for name, value in asdict(self).items() if name not in unused}
 
     def check(self, plant: Plant) -> None:
         """Refuse specifications that cannot give a design, naming the field."""
