@@ -61,7 +61,7 @@ from ..errors import Rest2restError
 from ..plant import PARAMETERS, UNITS, Plant
 from ..simulation import simulate_batch
 from .excitation import session_index
-from .logs import Log, expand_logs, first_move, read_log
+from .logs import PROGRESS_AFTER, Log, Progress, expand_logs, first_move, read_log
 
 SHARED = ("J1", "J2", "k", "beta", "u0")  # output-error parameters common to every log, in this order
 SG_WINDOW, SG_ORDER = 9, 3  # Savitzky-Golay: 45 ms at 5 ms, a fifth of the flexible period
@@ -70,6 +70,8 @@ CLUSTER_SAMPLES = 108  # 0.54 s: a quarter of a pulse log; ripple and drift corr
 OE_XTOL, OE_MAX_NFEV = 1e-8, 60  # output-error stopping rule (per pulse log)
 ASTRAY_COST = 20.0  # a pulse log's fit whose cost exceeds this x the median cost went astray: left out of fc
 BREAKAWAY_WINDOW = 30  # samples after first movement compared when picking the breakaway sample
+SEGMENT_SAMPLES = 512  # a pulse log is fitted in segments of at most this many samples (2.56 s at 5 ms): a shipped log is one
+MAX_SEGMENTS = 8  # segments fitted per pulse log, spread over it: bounds the output error's time (a few s each)
 Z95 = 1.959963984540054
 
 
@@ -144,12 +146,12 @@ class FsEstimate(NamedTuple):
 
 
 class LogFit(NamedTuple):
-    """The output-error fit of one pulse log: the parameter values (fc the mean over the halves),
-    the covariance of SHARED, the Coulomb friction of each half (N m), scipy's least-squares result."""
+    """The output-error fit of one segment of a pulse log: the parameter values (fc the mean over its
+    pieces), the covariance of SHARED, the Coulomb friction of each piece (N m), scipy's least-squares result."""
 
     values: dict
     covariance: np.ndarray
-    fc_halves: np.ndarray
+    fc_pieces: np.ndarray
     result: optimize.OptimizeResult
 
 
@@ -194,19 +196,77 @@ def _fs_estimate(breakaways: list[Log], values: dict) -> FsEstimate:
     return FsEstimate(fs=float(fs.mean()), std_error=float(math.sqrt(scatter + step2 / fs.size)), per_log=fs.tolist())
 
 
-def halves(log: Log) -> list[Log]:
-    """A pulse log as its forward and backward halves (split where the torque first turns negative),
-    the backward half simulated from the measured state at its start (disk 1 at rest, disk 2's angle
-    and its smoothed velocity), so that a ripple-shifted stop of the forward half does not carry over."""
-    neg = np.flatnonzero(log.u < 0)
-    if not neg.size or neg[0] < 2 * SG_WINDOW or log.u.size - neg[0] < 2 * SG_WINDOW:
-        return [log]
-    m = int(neg[0])
-    w1, w2, _, _ = _derivatives(log)
+def _cuts(u: np.ndarray) -> list[int]:
+    """Where a pulse log is cut into pieces: the first sample of each new torque direction (zeros between
+    keep the direction), when both sides keep at least 2 SG_WINDOW samples.  The shipped logs have one."""
+    nz = np.flatnonzero(u != 0)
+    s = np.sign(u[nz])
+    cuts, prev = [], 0
+    for r in nz[1:][s[1:] != s[:-1]].tolist():
+        if r - prev >= 2 * SG_WINDOW and u.size - r >= 2 * SG_WINDOW:
+            cuts.append(r)
+            prev = r
+    return cuts
+
+
+def _measured_state(log: Log, m: int, w1: float, w2: float) -> tuple:
+    """[th1, th2, w1, w2] at sample m from the angles and the smoothed velocities w1, w2 (rad/s) there;
+    w1 is 0 unless th1 moved over the last 3 samples (disk 1 stuck: an exact rest, not the filter's blur)."""
     moving1 = log.th1[m] != log.th1[m - 1] or log.th1[m] != log.th1[max(m - 3, 0)]
-    x0 = (float(log.th1[m]), float(log.th2[m]), float(w1[m]) if moving1 else 0.0, float(w2[m]))
-    return [Log(name=f"{log.name}:fwd", dt=log.dt, u=log.u[:m], th1=log.th1[:m], th2=log.th2[:m], x0=log.x0),
-            Log(name=f"{log.name}:bwd", dt=log.dt, u=log.u[m:], th1=log.th1[m:], th2=log.th2[m:], x0=x0)]
+    return (float(log.th1[m]), float(log.th2[m]), float(w1) if moving1 else 0.0, float(w2))
+
+
+def _part(log: Log, a: int, b: int, x0, name: str) -> Log:
+    return Log(name=name, dt=log.dt, u=log.u[a:b], th1=log.th1[a:b], th2=log.th2[a:b], x0=x0)
+
+
+def pieces(log: Log) -> list[Log]:
+    """A pulse log (or segment) cut at each reversal of the torque (`_cuts`; a protocol log: its forward
+    and backward halves), each later piece simulated from the measured state at its start (disk 1 at rest,
+    disk 2's angle and smoothed velocity), so that a ripple-shifted stop of the piece before does not carry over."""
+    cuts = _cuts(log.u)
+    if not cuts:
+        return [log]
+    w1, w2, _, _ = _derivatives(log)
+    edges = [0, *cuts, log.u.size]
+    return [_part(log, a, b, log.x0 if a == 0 else _measured_state(log, a, w1[a], w2[a]), f"{log.name}:{i}")
+            for i, (a, b) in enumerate(zip(edges[:-1], edges[1:]))]
+
+
+def segment_bounds(u: np.ndarray) -> list[tuple[int, int]]:
+    """The segments [a, b) of a pulse log: consecutive pieces (cut at `_cuts`, and every SEGMENT_SAMPLES
+    within a longer piece) joined while they fit in SEGMENT_SAMPLES; a shorter log is one segment."""
+    edges = [0, *_cuts(u), u.size]
+    starts = []
+    for a, b in zip(edges[:-1], edges[1:]):
+        starts += [a, *range(a + SEGMENT_SAMPLES, b - 2 * SG_WINDOW, SEGMENT_SAMPLES)]
+    starts.append(u.size)
+    bounds, a = [], 0
+    for prev, nxt in zip(starts[:-1], starts[1:]):
+        if nxt - a > SEGMENT_SAMPLES and prev > a:
+            bounds.append((a, prev))
+            a = prev
+    return bounds + [(a, u.size)]
+
+
+def segments(log: Log, max_segments: int = MAX_SEGMENTS) -> list[Log]:
+    """At most max_segments segments of a pulse log, spread evenly over it, each simulated from the
+    measured state at its start (the log itself when it is one segment)."""
+    bounds = segment_bounds(log.u)
+    if len(bounds) == 1:
+        return [log]
+    chosen = np.unique(np.round(np.linspace(0, len(bounds) - 1, min(max_segments, len(bounds)))).astype(int))
+    out = []
+    for i in chosen.tolist():
+        a, b = bounds[i]
+        if a == 0:
+            x0 = log.x0
+        else:  # the velocities from a window centred on the cut, not from the edge of the segment
+            lo = max(a - SG_WINDOW, 0)
+            w1, w2, _, _ = _derivatives(_part(log, lo, min(a + SG_WINDOW + 1, log.u.size), None, log.name))
+            x0 = _measured_state(log, a, w1[a - lo], w2[a - lo])
+        out.append(_part(log, a, b, x0, log.name))
+    return out
 
 
 def output_error(logs: list[Log], start: dict, rad: float) -> LogFit:
@@ -263,7 +323,7 @@ def output_error(logs: list[Log], start: dict, rad: float) -> LogFit:
     shared = dict(zip(SHARED, fit.x[: len(SHARED)] * scale[: len(SHARED)]))
     fcs = fit.x[len(SHARED):] * scale[len(SHARED):]
     return LogFit(values={**start, **shared, "fc": float(fcs.mean())}, covariance=cov[: len(SHARED), : len(SHARED)],
-                  fc_halves=fcs, result=fit)
+                  fc_pieces=fcs, result=fit)
 
 
 def _cluster_covariance(J: np.ndarray, r: np.ndarray, lengths: list[int]) -> np.ndarray:
@@ -296,8 +356,10 @@ class Identification:
     iterations: int
 
 
-def identify(logs: list[Log], counts_per_rev: int) -> Identification:
-    """Estimate J1, J2, k, fc, fs, beta (and the torque offset u0) from validated logs."""
+def identify(logs: list[Log], counts_per_rev: int, max_segments: int = MAX_SEGMENTS,
+             progress_after: float = PROGRESS_AFTER) -> Identification:
+    """Estimate J1, J2, k, fc, fs, beta (and the torque offset u0) from validated logs, each pulse log
+    from at most max_segments segments; progress on stderr for a log whose fit has taken progress_after s."""
     pulses = [log for log in logs if not log.breakaway]
     breakaways = [log for log in logs if log.breakaway]
     if not pulses or not breakaways:
@@ -307,45 +369,54 @@ def identify(logs: list[Log], counts_per_rev: int) -> Identification:
     if len(dts) > 1:
         raise Rest2restError(f"identification: the logs have different sample periods {sorted(dts)} s")
     rad = rad_per_count(counts_per_rev)
-    start = equation_error(pulses)
+    fitted = {log.name: segments(log, max_segments) for log in pulses}
+    units = [seg for log in pulses for seg in fitted[log.name]]  # each an independent estimate (below)
+    start = equation_error(units)
     start["fs"] = _fs_estimate(breakaways, start).fs
-    fits = [output_error(halves(log), start, rad) for log in pulses]
-    per_log = {p: np.array([f.values[p] for f in fits]) for p in (*SHARED, "fc")}
-    values = {**start, **{p: float(np.median(v)) for p, v in per_log.items()}}
+    fits = []
+    for log in pulses:
+        progress = Progress(log.name, progress_after)
+        for i, seg in enumerate(fitted[log.name]):
+            fits.append(output_error(pieces(seg), start, rad))
+            if i + 1 < len(fitted[log.name]):
+                progress(f"{i + 1} of {len(fitted[log.name])} segments fitted")
+    per_seg = {p: np.array([f.values[p] for f in fits]) for p in (*SHARED, "fc")}
+    values = {**start, **{p: float(np.median(v)) for p, v in per_seg.items()}}
     nfev = sum(f.result.nfev for f in fits)
     # fc: the mean over the pulse logs whose fit did not go astray (cost within ASTRAY_COST x the median)
     cost = np.array([f.result.cost for f in fits])
     good = cost <= ASTRAY_COST * np.median(cost)
-    values["fc"] = float(per_log["fc"][good].mean())
+    values["fc"] = float(per_seg["fc"][good].mean())
     fs_found = _fs_estimate(breakaways, values)
     fs_se = fs_found.std_error
-    trend = friction_trend([log.name for log in pulses], per_log["fc"], good,
+    trend = friction_trend([seg.name for seg in units], per_seg["fc"], good,
                            [log.name for log in breakaways], np.array(fs_found.per_log))
     d, d_var, s_mean = trend.slope, trend.slope_var, trend.mean_index
-    sp, sb = (np.array([session_index(log.name) or 0.0 for log in group]) for group in (pulses, breakaways))
-    fc_l = per_log["fc"][good] * np.exp(d * (s_mean - sp[good]))  # each log's fc moved to the session mean
+    sp, sb = (np.array([session_index(log.name) or 0.0 for log in group]) for group in (units, breakaways))
+    fc_l = per_seg["fc"][good] * np.exp(d * (s_mean - sp[good]))  # each log's fc moved to the session mean
     fs_b = np.array(fs_found.per_log) * np.exp(d * (s_mean - sb))
     values["fc"], values["fs"] = float(fc_l.mean()), float(fs_b.mean())
     fs_values = fs_b.tolist()
     fs_se = math.sqrt(fs_se**2 + (values["fs"] * (s_mean - sb.mean()))**2 * d_var)
-    L = len(pulses)
-    if L > 1:  # every pulse log is an independent estimate: the between-log scatter, t quantile
-        se = {p: float(v.std(ddof=1) / math.sqrt(L)) for p, v in per_log.items()}
-        q = {p: stats.t.ppf(0.975, L - 1) for p in per_log}
+    L = len(units)
+    if L > 1:  # every fitted segment is an independent estimate: the between-segment scatter, t quantile
+        se = {p: float(v.std(ddof=1) / math.sqrt(L)) for p, v in per_seg.items()}
+        q = {p: stats.t.ppf(0.975, L - 1) for p in per_seg}
         Lg = int(good.sum())
         if Lg > 1:
             se["fc"] = float(math.sqrt(fc_l.var(ddof=1) / Lg + (values["fc"] * (s_mean - sp[good].mean()))**2 * d_var))
             q["fc"] = stats.t.ppf(0.975, Lg - 1)
-    else:  # one log: the cluster sandwich of its fit
-        cov, halves_fc = fits[0].covariance, fits[0].fc_halves
+    else:  # one segment: the cluster sandwich of its fit
+        cov, pieces_fc = fits[0].covariance, fits[0].fc_pieces
         se = {p: float(math.sqrt(cov[i, i])) for i, p in enumerate(SHARED)}
-        se["fc"] = float(halves_fc.std(ddof=1) / math.sqrt(halves_fc.size))
-        q = {p: Z95 for p in per_log}
+        se["fc"] = float(pieces_fc.std(ddof=1) / math.sqrt(pieces_fc.size))
+        q = {p: Z95 for p in per_seg}
     se["fs"] = fs_se
     q["fs"] = stats.t.ppf(0.975, len(fs_values) - 1) if len(fs_values) > 1 else Z95
     ci = {p: (values[p] - q[p] * se[p], values[p] + q[p] * se[p]) for p in (*PARAMETERS, "u0")}
     Plant(**{p: values[p] for p in PARAMETERS})  # refuses a non-physical result (fs < fc, ...)
-    rms = {log.name: float(np.sqrt(np.mean(_residuals(log, [values], rad) ** 2))) for log in pulses}
+    rms = {log.name: float(np.sqrt(np.mean(np.hstack([_residuals(seg, [values], rad) for seg in fitted[log.name]]) ** 2)))
+           for log in pulses}
     return Identification(estimate={p: float(values[p]) for p in (*PARAMETERS, "u0")}, std_error=se, ci=ci,
                           breakaways=dict(zip([log.name for log in breakaways], fs_values)), rms_counts=rms,
                           iterations=int(nfev))
@@ -373,7 +444,8 @@ def friction_trend(pulse_names, fc_logs, good, breakaway_names, fs_logs) -> Fric
     dof = y.size - 3
     s2 = float(np.sum((y - X @ theta) ** 2) / dof) if dof > 0 else 0.0
     d_var = float(s2 * np.linalg.inv(X.T @ X)[2, 2])
-    s_mean = float(np.mean([session_index(n) for n in (*pulse_names, *breakaway_names)]))
+    # the mean over the logs, each once (a long log's segments share its name)
+    s_mean = float(np.mean([session_index(n) for n in dict.fromkeys((*pulse_names, *breakaway_names))]))
     return FrictionTrend(slope=float(theta[2]), slope_var=d_var, mean_index=s_mean)
 
 
