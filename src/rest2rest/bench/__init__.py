@@ -1,7 +1,8 @@
 """Benchmarks, each measured against a baseline in the same run and written to a markdown file
 (with a .csv copy): design (the min-time LP search), sim (the simulated batch), rig (the rig loop's
-timing through the emulator), identification (accuracy and coverage on random truths), startup
-(the CLI's start-up time)."""
+timing through the emulator), identification (accuracy and coverage on random truths), minimax (the
+scenario LP's size and solve time), robustness (the sensitivity map), startup (the CLI's start-up
+time)."""
 
 from __future__ import annotations
 
@@ -23,11 +24,14 @@ def timed(fn):
 
 
 def write_benchmark(table: pd.DataFrame, out: str | Path, title: str, text: str) -> None:
-    """A benchmark's markdown file `out`: title, the machine it ran on, text, the table; a CSV copy beside it."""
+    """A benchmark's markdown file `out`: title, the machine it ran on, text, the table (a missing
+    figure, such as a baseline not run, an empty cell); a CSV copy beside it."""
     out = Path(out)
     machine = (f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
                f"Python {platform.python_version()}.")
     with atomic_path(out.with_suffix(".csv")) as tmp:
         table.to_csv(tmp, index=False, float_format="%.6g")
     with atomic_path(out) as tmp:
-        Path(tmp).write_text(f"# {title}\n\n{machine}  {text}\n\n" + table.to_markdown(index=False, floatfmt=".4g") + "\n")
+        shown = table.astype(object).where(table.notna(), None)  # tabulate prints None, not NaN, as missingval
+        Path(tmp).write_text(f"# {title}\n\n{machine}  {text}\n\n"
+                             + shown.to_markdown(index=False, floatfmt=".4g", missingval="") + "\n")

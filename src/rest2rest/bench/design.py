@@ -9,7 +9,7 @@ import pandas as pd
 
 from ..design.condensed import condensed_feasible, plain_bisection
 from ..design.lp import design, lower_bound_samples
-from ..design.spec import VARIANTS, DesignSpec
+from ..design.spec import LP_VARIANTS, DesignSpec
 from ..plant import TABLE1, Plant
 from . import timed, write_benchmark
 
@@ -30,12 +30,12 @@ def baseline_search(plant: Plant, spec: DesignSpec) -> tuple[int, int]:
 
 
 def design_benchmark(dts=(0.005, 0.001, 0.0005), fine_dts=(0.0001,), umax=0.6) -> pd.DataFrame:
-    """Full min-time search, both variants: ours (sparse LP, highspy, guided parallel
-    search, plus the secondary-objective solve) against the baseline, and ours alone at
-    fine_dts, where the dense baseline does not fit in time or memory."""
+    """Full min-time search of both LP variants (the condensed baseline knows no other): ours
+    (sparse LP, highspy, guided parallel search, plus the secondary-objective solve) against the
+    baseline, and ours alone at fine_dts, where the dense baseline does not fit in time or memory."""
     rows = []
     for dt in (*dts, *fine_dts):
-        for variant in VARIANTS:
+        for variant in LP_VARIANTS:
             spec = DesignSpec(variant=variant, dt=dt, umax=umax, xf=1.0, epsilon=1e-3)
             ours, t_ours = timed(lambda: design(TABLE1, spec))
             row = {
