@@ -6,7 +6,6 @@ import sys
 from importlib.metadata import version
 from pathlib import Path
 
-import pandas as pd
 import pyarrow.parquet as pq
 import pytest
 import yaml
@@ -284,12 +283,3 @@ def test_errors_of_a_benchmark_name_it(capsys):
     assert main(["bench", "startup", "--runs", "0"]) == 2
     err = capsys.readouterr().err
     assert err.startswith("rest2rest bench startup: error:") and err.count("\n") == 1
-
-
-def test_startup_benchmark_writes_its_tables(tmp_path, capsys):
-    out = tmp_path / "startup.md"
-    assert main(["bench", "startup", "--runs", "1", "--out", str(out)]) == 0
-    table = pd.read_csv(tmp_path / "startup.csv")
-    assert table["command"].tolist()[0] == "python -c pass" and table["x_bare"].iloc[0] == pytest.approx(1)
-    assert (table["median_ms"] > 0).all() and len(table) == 5
-    assert "python -m rest2rest --help" in out.read_text()

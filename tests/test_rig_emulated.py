@@ -4,8 +4,8 @@ The same code that would talk to the hardware, in real time at dt = 5 ms: a batc
 the sim backend count for count (encoders through the controller or from the separate counter),
 every fault the emulator injects (motor off at once, the failed trial recorded, the batch resumed),
 the link probe against a modelled 19200 baud line, the watchdog (SIGKILL of the loop, then of the
-top `rest2rest trials` process: the motor off within 100 ms each time), the `rig-emulator` command,
-the Snakemake rig rule and the timing benchmark.
+top `rest2rest trials` process: the motor off within 100 ms each time), the `rig-emulator` command
+and the Snakemake rig rule (the timing benchmark: test_bench.py).
 """
 
 import os
@@ -21,7 +21,6 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 import pytest
 import yaml
 
@@ -416,7 +415,7 @@ def test_sigkill_mid_trial_of_the_loop_or_of_the_top_process_turns_the_motor_off
         assert len(record) == 4 and record["tick"] >= 29
 
 
-# --------------------------------------------------------------------------- the workflow, the benchmark
+# --------------------------------------------------------------------------- the workflow
 
 
 def test_the_snakemake_rig_rule_runs_the_batch_through_the_emulator(files, tmp_path):
@@ -459,18 +458,3 @@ def test_the_shipped_config_refuses_the_rig_backend_with_what_it_needs(tmp_path)
     assert run.returncode != 0
     assert ("rest2rest: config: trials.rig.torque: design.umax = 0.6 N m needs 16 A at kt = 0.0375 N m/A; the ANO table "
             "(trials.rig.torque.ano) covers 0.1 .. 2.3 A only") in run.stderr
-
-
-def test_the_rig_timing_benchmark_writes_its_tables(files, tmp_path):
-    plant, design = files
-    code = main(["bench", "rig", "--design", str(design), "--config", str(ROOT / "config/config.yaml"), "--trials", "1",
-                 "--hogs", "0", "--probe-rounds", "5", "--out", str(tmp_path / "rig.md")])
-    assert code == 0
-    table = pd.read_csv(tmp_path / "rig.csv")
-    assert table["figure"].tolist()[-3:] == ["wire time at 19200 baud (model)", "wire time at 115200 baud (model)",
-                                             "emulator cost per tick"]
-    assert {"lateness p99", "probe reply latency p99", "budget: a tick on the counter link"} <= set(table["figure"])
-    assert table["case"].str.contains("SCHED_FIFO").any() and (table["ms"] >= 0).all()  # a pty latency can be 0
-    text = (tmp_path / "rig.md").read_text()
-    assert "Late ticks" in text and text.count("after the link probe, with the measured p99 latency: trials.rig.baud: "
-                                               "a tick needs") == 2

@@ -1,16 +1,14 @@
-"""The trial-spread model, the trials and simulation artefacts, their CLI, and the sim benchmark."""
+"""The trial-spread model, the trials and simulation artefacts, and their CLI (the sim benchmark: test_bench.py)."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 import pytest
 import yaml
 
 from rest2rest import artefacts
-from rest2rest.bench.sim import simulation_benchmark, write_simulation_benchmark
 from rest2rest.cli import main
 from rest2rest.config import validate_config
 from rest2rest.errors import Rest2restError
@@ -266,14 +264,6 @@ def test_bad_trials_input_is_one_line_error_and_no_artefact(files, tmp_path, cap
         err = capsys.readouterr().err
         assert message in err and err.count("\n") == 1 and "Traceback" not in err, err
         assert not out.exists()
-
-
-def test_benchmark_writes_its_tables(files, tmp_path):
-    table = simulation_benchmark(files[1], n_trials=20, n_baseline=4)
-    assert table["trials"].tolist() == [20, 4] and (table["trials_per_s"] > 0).all()
-    write_simulation_benchmark(table, tmp_path / "sim.md")
-    assert "trials_per_s" in (tmp_path / "sim.md").read_text()
-    assert pd.read_csv(tmp_path / "sim.csv")["trials"].tolist() == [20, 4]
 
 
 def test_config_check_refuses_a_settle_window_shorter_than_the_ringing_period():
