@@ -311,3 +311,125 @@ def test_bootstrap_ci_width_is_the_analytic_one_of_a_difference_of_means():
     got = statistics.bootstrap_difference(a, b, statistics._mean, 20_000, seed=3)
     assert (got["ci_high"] - got["ci_low"]) / 2 == pytest.approx(1.959964 * se, rel=0.03)
     assert (got["ci_low"] + got["ci_high"]) / 2 == pytest.approx(b.mean() - a.mean(), abs=0.05 * se)
+
+
+def test_bootstrap_relative_ci_width_is_the_delta_method_one_of_a_ratio_of_means():
+    """The relative interval, 100 (mean_b / mean_a - 1), of two batches with means well away from 0:
+    its 95 % percentile interval is +-1.96 times the delta-method standard error
+    100 sqrt(s_b^2 / (n_b m_a^2) + m_b^2 s_a^2 / (n_a m_a^4)), to within the 3 % this allows with
+    20 000 resamples (a 90 % interval is 16 % narrower)."""
+    rng = np.random.default_rng(11)
+    a, b = rng.normal(10.0, 1.0, 200), rng.normal(12.0, 2.0, 300)
+    ma, mb = a.mean(), b.mean()
+    se = 100 * np.sqrt(b.var() / b.size / ma**2 + mb**2 * a.var() / a.size / ma**4)
+    got = statistics.bootstrap_difference(a, b, statistics._mean, 20_000, seed=3)
+    assert got["relative_pct"] == pytest.approx(100 * (mb / ma - 1))
+    assert (got["relative_ci_high"] - got["relative_ci_low"]) / 2 == pytest.approx(1.959964 * se, rel=0.03)
+    assert (got["relative_ci_low"] + got["relative_ci_high"]) / 2 == pytest.approx(100 * (mb / ma - 1), abs=0.1 * se)
+
+
+# --------------------------------------------------------------------------- each paper claim's criterion
+
+# The figures each criterion of paper_table reads, on one basis (encoder or true states), for two
+# hand-made 10-trial batches (xf = 1 rad): disk 1's steady-state error range (%) of each batch, the
+# number of nonrobust trials whose w1 reverses, the nonrobust residual vibration (rad, per trial or
+# one value for all), and (value, ci_low, ci_high) of the comparison's spread and vibration differences
+# (pp, rad) and of the relative torque difference (%).
+HOLD = {"nr_err": (-8.0, 17.0), "reversing": 3, "nr_vib": 0.03, "rb_err": (-5.0, 5.0),
+        "spread": (-2.0, -3.0, -1.0), "torque": (-20.0, -22.0, -18.0), "vibration": (-0.02, -0.03, -0.01)}
+# The same figures failing every criterion but the design's.
+FAIL = {"nr_err": (-30.0, 40.0), "reversing": 8, "nr_vib": 0.001, "rb_err": (-30.0, 30.0),
+        "spread": (-1.0, -2.0, 1.0), "torque": (5.0, 2.0, 8.0), "vibration": (0.0, -0.01, 0.02)}
+TRIALS = 10
+
+
+def _paper(encoder: dict, true: dict | None, tf: float = 0.575, dt: float = 0.005) -> pd.DataFrame:
+    """paper_table on trial tables and a comparison frame built from the figures; true None: a rig batch."""
+    def frame(variant):
+        cols = {"trial": np.arange(TRIALS)}
+        for suffix, k in (("", encoder), ("_true", true)):
+            if k is None:
+                cols.update({f"{c}{suffix}": np.full(TRIALS, np.nan)
+                             for c in ("err1_pct", "w1_sign_changes", "residual_vibration")})
+                continue
+            nr = variant == "nonrobust"
+            cols[f"err1_pct{suffix}"] = np.linspace(*k["nr_err" if nr else "rb_err"], TRIALS)
+            cols[f"w1_sign_changes{suffix}"] = (np.arange(TRIALS) < (k["reversing"] if nr else 0)) * 2.0
+            cols[f"residual_vibration{suffix}"] = np.broadcast_to(np.asarray(k["nr_vib"] if nr else 0.001, float), TRIALS)
+        return pd.DataFrame(cols)
+
+    rows = []
+    for basis, k in (("encoder", encoder), ("true states", true)):
+        for quantity, key in (("steady_state_error_spread", "spread"), ("max_spring_torque", "torque"),
+                              ("residual_vibration", "vibration")):
+            if k is None:
+                continue
+            # The nonrobust figure is 1: the relative difference (%) is 100 times the absolute one.
+            value, low, high = k[key]
+            rel = (value, low, high) if key == "torque" else tuple(100 * v for v in (value, low, high))
+            diff = tuple(v / 100 for v in rel)
+            rows.append({"quantity": quantity, "measured_on": basis, "nonrobust": 1.0, "robust": 1.0 + diff[0],
+                         "difference": diff[0], "ci_low": diff[1], "ci_high": diff[2],
+                         "relative_pct": rel[0], "relative_ci_low": rel[1], "relative_ci_high": rel[2]})
+    trials = {v: frame(v) for v in statistics.LP_VARIANTS}
+    return statistics.paper_table(trials, pd.DataFrame(rows), {"nonrobust": {"xf": 1.0, "dt": dt, "tf": tf}})
+
+
+def test_the_hand_made_figures_hold_or_fail_every_claim():
+    assert _paper(HOLD, None)["holds"].tolist() == [True] * 8
+    assert _paper(FAIL, None)["holds"].tolist() == [True] + [False] * 7
+    # A sim batch is decided on its true states, whatever the encoders say.
+    sim = _paper(FAIL, HOLD)
+    assert sim["holds"].tolist() == [True] * 8 and sim["measured_on"].tolist() == ["design"] + ["true states"] * 7
+    assert _paper(HOLD, FAIL)["holds"].tolist() == [True] + [False] * 7
+
+
+# (claim row, figure, value, whether the claim holds); every other figure as in HOLD.  The boundaries
+# are exact: "within" and "at least" include them, "CI below 0" does not include a CI ending at 0.
+CRITERIA = [
+    # steady state of nonrobust th1 within -10 % to +20 %, +-2 pp, at both ends
+    (1, "nr_err", (-12.0, 17.0), True), (1, "nr_err", (-12.5, 17.0), False),
+    (1, "nr_err", (-8.0, 22.0), True), (1, "nr_err", (-8.0, 22.5), False), (1, "nr_err", (-9.0, -8.0), True),
+    # occasional reversals: at least one nonrobust trial, at most half
+    (2, "reversing", 0, False), (2, "reversing", 1, True), (2, "reversing", 5, True), (2, "reversing", 6, False),
+    # visible residual vibration: the median amplitude >= 1 % of xf (not the mean)
+    (3, "nr_vib", 0.01, True), (3, "nr_vib", 0.0099, False),
+    (3, "nr_vib", [0.0] * 4 + [0.011] * 6, True), (3, "nr_vib", [0.0] * 6 + [0.05] * 4, False),
+    # robust steady-state error within +-10 %, +-2 pp, at both ends
+    (4, "rb_err", (-12.0, 12.0), True), (4, "rb_err", (-12.5, 0.0), False), (4, "rb_err", (0.0, 12.5), False),
+    # closer trajectories: the whole 95 % CI of the spread difference below 0 (its upper end decides)
+    (5, "spread", (-0.5, -1.0, -0.001), True), (5, "spread", (-0.5, -1.0, 0.0), False),
+    (5, "spread", (-1.0, -2.0, 1.0), False), (5, "spread", (1.0, 0.5, 2.0), False),
+    # max spring torque about 20 % lower: the relative difference (not its CI) within -20 % +- 10 pp
+    (6, "torque", (-30.0, -31.0, -29.0), True), (6, "torque", (-10.0, -11.0, -9.0), True),
+    (6, "torque", (-30.5, -31.0, -30.0), False), (6, "torque", (-9.5, -10.0, -9.0), False),
+    (6, "torque", (20.0, 19.0, 21.0), False), (6, "torque", (-20.0, -40.0, 0.0), True),
+    # less residual vibration: the whole 95 % CI of the difference below 0
+    (7, "vibration", (-0.01, -0.02, -0.001), True), (7, "vibration", (-0.001, -0.002, 0.0), False),
+    (7, "vibration", (-0.01, -0.02, 0.005), False), (7, "vibration", (0.01, 0.005, 0.02), False),
+]
+
+
+@pytest.mark.parametrize("basis", ["true states", "encoder"])
+@pytest.mark.parametrize(("claim", "figure", "value", "holds"), CRITERIA, ids=[
+    f"{c}-{f}={sorted(set(v)) if isinstance(v, list) else v}-{'holds' if h else 'fails'}".replace(" ", "")
+    for c, f, v, h in CRITERIA])
+def test_each_claim_criterion_on_hand_made_figures(basis, claim, figure, value, holds):
+    """One figure changed from HOLD: that claim alone holds or not.  In a sim batch the change is on
+    the true states, with the encoders failing every claim; in a rig batch on the encoders."""
+    figures = {**HOLD, figure: value}
+    paper = _paper(FAIL, figures) if basis == "true states" else _paper(figures, None)
+    expected = [True] * 8
+    expected[claim] = holds
+    assert paper["holds"].tolist() == expected
+    assert paper["measured_on"].iloc[claim] == basis
+
+
+@pytest.mark.parametrize(("dt", "tf", "holds"), [
+    (0.005, 0.575, True), (0.005, 0.570, True), (0.005, 0.580, False), (0.005, 0.565, False),
+    # One sample either side holds, although in floats abs(0.574 - 0.572) > 0.002.
+    (0.002, 0.574, True), (0.002, 0.570, True), (0.002, 0.575, False), (0.002, 0.569, False),
+])
+def test_the_final_time_claim_allows_one_sample_either_side(dt, tf, holds):
+    paper = _paper(HOLD, None, tf=tf, dt=dt)
+    assert paper["holds"].tolist() == [holds] + [True] * 7 and paper["measured_on"].iloc[0] == "design"

@@ -386,7 +386,7 @@ def paper_table(trials: dict[str, pd.DataFrame], comparison: pd.DataFrame, desig
     vib = cmp.loc[("residual_vibration", basis)]
     rows = [
         ("nonrobust design final time tf = 0.572 s", DESIGN, f"tf = {tf:.3f} s", "",
-         "within one sample dt of 0.572 s", abs(tf - 0.572) <= dt),
+         "within one sample dt of 0.572 s", abs(tf - 0.572) <= dt + GRID_TOL),  # in floats abs(0.574 - 0.572) > 0.002
         ("nonrobust: steady-state th1 from 0.9 to 1.2 rad (-10 % to +20 %)", basis, *shown(end_range(nr)),
          f"every trial within -10 % to +20 % (±{a:g} pp)", lo >= -10 - a and hi <= 20 + a),
         ("nonrobust: occasional sign changes of w1", basis,
