@@ -231,3 +231,23 @@ def test_the_summary_takes_each_combination_as_key_value_words():
     assert sweeps.parse_parameter("design.objective=spring_torque") == ("design.objective", "spring_torque")
     with pytest.raises(Rest2restError, match="is not KEY=VALUE"):
         sweeps.parse_parameter("0.6")
+
+
+def test_each_sweep_design_command_carries_its_variants_settings_from_the_combination(tmp_path):
+    """robust gets the combination's robust_to, the LPs its objective, minimax its box; a baseline none of them."""
+    for item in ("Snakefile", "workflow", "config", "data"):
+        (shutil.copytree if (ROOT / item).is_dir() else shutil.copy)(ROOT / item, tmp_path / item)
+    for old in (tmp_path / "config/sweeps").iterdir():
+        old.unlink()
+    (tmp_path / "config/sweeps/tiny.tsv").write_text(TINY)
+    (tmp_path / "config/sweeps/tiny.yaml").write_text(
+        "design:\n  plant: nominal\n  variants: [robust, minimax, zv]\n  robust_to: [J2, k]\n  objective: spring_torque\n"
+        "  minimax:\n    box: {fc: 0.02}\n")
+    proc = snakemake(tmp_path, "-n", "-p", "sweeps")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    commands = {line.split(" --variant ")[1].split()[0]: line for line in proc.stdout.splitlines()
+                if " design --plant results/sweeps/tiny/umax~0.8/" in line}
+    assert sorted(commands) == ["minimax", "robust", "zv"]
+    assert " --objective spring_torque --robust-to k J2 " in commands["robust"]
+    assert " --box fc=0.02 " in commands["minimax"] and "--objective" not in commands["minimax"]
+    assert not any(option in commands["zv"] for option in ("--objective", "--robust-to", "--box"))

@@ -165,6 +165,25 @@ def test_second_run_does_nothing(full_run):
     assert "Nothing to be done" in proc.stdout + proc.stderr
 
 
+def test_a_second_run_elsewhere_gives_byte_identical_results_and_report(full_run, tmp_path_factory):
+    """Identification, designs, batches, statistics, comparison, robustness, figures and report:
+    no time stamp, host or path inside any of them, so a rerun changes no file."""
+    again = tmp_path_factory.mktemp("again")
+    for item in ("Snakefile", "workflow", "config", "profiles", "data"):
+        source = full_run / item
+        (shutil.copytree if source.is_dir() else shutil.copy)(source, again / item)
+    proc = snakemake(again, "--cores", "2")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    files = sorted(p.relative_to(full_run) for top in ("results", "reports") for p in (full_run / top).rglob("*")
+                   if p.is_file())
+    assert {str(f) for f in files} >= {"results/identification/parameters.parquet", "results/stats/comparison.parquet",
+                                       "results/stats/robust/trials.parquet", "reports/figures/extreme_trials.png",
+                                       "reports/index.html"}
+    assert sorted(p.relative_to(again) for top in ("results", "reports") for p in (again / top).rglob("*")
+                  if p.is_file()) == files
+    assert [str(f) for f in files if (full_run / f).read_bytes() != (again / f).read_bytes()] == []
+
+
 # A deleted design: that design again, and everything downstream of it (its batch and statistics,
 # the comparison, the figures that show it, the report); nothing of the other variant or the plant.
 ROBUST_DESIGN_OUTPUTS = {
@@ -211,8 +230,8 @@ def _dry_jobs(workdir: Path, *args: str) -> dict[str, int]:
     return {line.split()[0]: int(line.split()[1]) for line in _job_table(dry.stdout + dry.stderr)}
 
 
-def _nothing_to_do(workdir: Path) -> bool:
-    proc = snakemake(workdir, "-n")
+def _nothing_to_do(workdir: Path, *args: str) -> bool:
+    proc = snakemake(workdir, "-n", *args)
     return proc.returncode == 0 and "Nothing to be done" in proc.stdout + proc.stderr
 
 
@@ -255,6 +274,46 @@ def test_changing_the_trial_seed_reruns_the_trials_only(full_run, tmp_path):
         "all": 1, "trials_sim": VARIANTS, **STATS_JOBS}
 
 
+# What each config change reruns: its own rule and what lies downstream, nothing else.
+TRIALS_JOBS = {"all": 1, "trials_sim": VARIANTS, **STATS_JOBS}
+LP_JOBS = {**PLANT_JOBS, "design": 2, "trials_sim": 2, "statistics": 2, "positions_figure": 2}  # nonrobust, robust
+RERUNS = {
+    "statistics:\n  rest_band: 0.03\n": {"all": 1, **STATS_JOBS},
+    "statistics:\n  bootstrap:\n    samples: 5000\n": {"all": 1, "comparison": 1, "report": 1},
+    "statistics:\n  bootstrap:\n    seed: 7\n": {"all": 1, "comparison": 1, "report": 1},
+    "trials:\n  count: 20\n": TRIALS_JOBS,
+    "trials:\n  spread:\n    friction_drift: -0.01\n": TRIALS_JOBS,
+    "trials:\n  spread:\n    model_error:\n      fc: 0.02\n": TRIALS_JOBS,
+    "design:\n  objective: spring_torque\n": LP_JOBS,  # the baselines and minimax have no secondary objective
+    "design:\n  epsilon: 0.002\n": PLANT_JOBS,
+    "design:\n  xf: 0.9\n": PLANT_JOBS,
+    "plant:\n  k: 1.6\n": {},  # the designs use the identified plant: Table 1 feeds nothing
+}
+
+
+@pytest.mark.parametrize("override", RERUNS)
+def test_a_config_change_reruns_its_rule_and_downstream_only(full_run, tmp_path, override):
+    path = tmp_path / "change.yaml"
+    path.write_text(override)
+    args = ("--configfile", "config/config.yaml", str(path))
+    if RERUNS[override]:
+        assert _dry_jobs(full_run, *args) == RERUNS[override]
+    else:
+        assert _nothing_to_do(full_run, *args)
+
+
+def test_a_change_of_the_nominal_plant_reruns_the_nominal_plant(full_run, tmp_path):
+    nominal = tmp_path / "nominal.yaml"
+    nominal.write_text("design:\n  plant: nominal\n")
+    target = "results/plant/nominal.parquet"  # before --configfile, which takes every word after it
+    assert snakemake(full_run, target, "--cores", "1", "--configfile", "config/config.yaml", str(nominal)).returncode == 0
+    assert _nothing_to_do(full_run, target, "--configfile", "config/config.yaml", str(nominal))
+    changed = tmp_path / "changed.yaml"
+    changed.write_text("design:\n  plant: nominal\nplant:\n  fs: 0.26\n")
+    assert _dry_jobs(full_run, target, "--configfile", "config/config.yaml", str(changed)) == {"nominal_plant": 1}
+    (full_run / target).unlink()  # the other tests' default run has no nominal plant
+
+
 def test_changing_umax_reruns_designs_and_dependents_only(full_run, tmp_path):
     override = tmp_path / "umax.yaml"
     override.write_text("design:\n  umax: 0.5\n")
@@ -292,6 +351,31 @@ def _config_error(workdir: Path, *args: str) -> str:
     assert proc.returncode != 0 and "Traceback" not in proc.stderr, proc.stderr[-3000:]
     assert "Building DAG" not in proc.stdout + proc.stderr  # stopped while the workflow was read
     return proc.stderr.strip().splitlines()[-1]
+
+
+@pytest.mark.parametrize("override, error", [
+    ("design:\n  umaxx: 0.5\n", "design: unknown key(s) umaxx"),
+    ("trials:\n  count: many\n", "trials.count: 'many' is not of type 'integer'"),
+    ("design:\n  plant: nominal\nplant:\n  fs: 0.1\n",
+     "plant.fs: static friction 0.1 must be >= Coulomb friction fc = 0.119"),
+    ("design:\n  plant: nominal\n  umax: 0.251\n",
+     "design.umax: 0.251 N m cannot break disk 1 away: it must exceed fs + epsilon = 0.251 N m"),
+])
+def test_config_refusals_at_load(workflow_copy, tmp_path, override, error):
+    path = tmp_path / "bad.yaml"
+    path.write_text(override)
+    assert _config_error(workflow_copy, "--configfile", "config/config.yaml", str(path)) == f"rest2rest: config: {error}"
+
+
+def test_a_key_missing_from_the_config_is_refused_at_load(tmp_path):
+    for item in ("Snakefile", "workflow", "config"):
+        source = ROOT / item
+        (shutil.copytree if source.is_dir() else shutil.copy)(source, tmp_path / item)
+    config = tmp_path / "config/config.yaml"
+    text = config.read_text()
+    assert "\n  count: 25" in text
+    config.write_text(text.replace("\n  count: 25", "\n  # count removed", 1))
+    assert _config_error(tmp_path) == "rest2rest: config: trials: 'count' is missing"
 
 
 @pytest.mark.parametrize("override, key", [
