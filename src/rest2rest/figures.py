@@ -26,7 +26,7 @@ import numpy as np  # noqa: E402
 from .artefacts import Artefact, atomic_path  # noqa: E402
 from .design.spec import LP_VARIANTS, VARIANTS  # noqa: E402
 from .errors import Rest2restError  # noqa: E402
-from .report import PARAMETER_ORDER  # noqa: E402
+from .plant import display_order  # noqa: E402
 
 STYLE = {
     "figure.dpi": 110,
@@ -300,8 +300,7 @@ def sensitivity_curves(curves: Artefact):
     error (% of xf) and the residual vibration energy (J, log scale; gaps where disk 1 had not
     stopped for good) against the relative error e, one line per design, the tolerances shaded."""
     f, m = curves.frame, curves.meta
-    present = set(f["parameter"])
-    parameters = [p for p in PARAMETER_ORDER if p in present] + sorted(present - set(PARAMETER_ORDER))
+    parameters = display_order(f["parameter"])
     designs = _order(set(f["design"]))
     tol = m["tolerance"]
     limit = max(30.0, 3 * tol["position_pct"])  # % of xf: the top row's scale

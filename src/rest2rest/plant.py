@@ -19,6 +19,15 @@ from .errors import Rest2restError
 
 PARAMETERS = ("J1", "J2", "k", "fc", "fs", "beta")
 UNITS = {"J1": "kg m^2", "J2": "kg m^2", "k": "N m/rad", "fc": "N m", "fs": "N m", "beta": "N m s/rad"}
+# The order the pages and figures show parameters in: k first (the robust LP's parameter), then
+# friction and the inertias.
+DISPLAY_ORDER = ("k", "fc", "fs", "J1", "J2", "beta")
+
+
+def display_order(names) -> list[str]:
+    """The distinct names in DISPLAY_ORDER, any others after them in alphabetical order."""
+    names = set(names)
+    return [p for p in DISPLAY_ORDER if p in names] + sorted(names - set(DISPLAY_ORDER))
 
 
 @dataclass(frozen=True)

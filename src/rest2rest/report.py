@@ -24,7 +24,7 @@ import pandas as pd
 from . import artefacts
 from .design.spec import LP_VARIANTS, VARIANTS
 from .errors import Rest2restError
-from .plant import TABLE1
+from .plant import TABLE1, display_order
 from .statistics import ENCODER, TRUE_STATES, has_true_states
 
 # Order of the stages on the page, with the heading each kind gets in the provenance table.
@@ -60,9 +60,6 @@ COMPARED_NAMES = {
     "residual_energy": ("energy at tf (mean across trials)", "mJ", 1e3),
     "residual_vibration": ("disk 2 residual vibration after tf (mean across trials)", "mrad", 1e3),
 }
-# The parameters of the sensitivity stage in the order of the page and the figures: k first (the robust
-# LP's parameter), then friction and the inertias.
-PARAMETER_ORDER = ("k", "fc", "fs", "J1", "J2", "beta")
 MEASURED_ON = {TRUE_STATES: "true states (simulator)", ENCODER: "encoders", "design": "design"}
 CAPTIONS = {
     "identification_residuals": (
@@ -508,8 +505,7 @@ def robustness_section(curves: dict[str, artefacts.Artefact], widths: dict[str, 
         at_zero = c[c["rel_error"] == 0.0].drop_duplicates("design").set_index("design")
         table["final error at zero error, % of xf"] = at_zero["th1_final_err_pct"]
         table["residual vibration energy at zero error, mJ"] = 1e3 * at_zero["residual_vibration_energy"]
-    order = PARAMETER_ORDER
-    parameters = sorted(dict.fromkeys(w["parameter"]), key=lambda p: order.index(p) if p in order else len(order))
+    parameters = display_order(w["parameter"])
     w = w.assign(rank=w["parameter"].map(parameters.index)).sort_values(["rank"], kind="stable")
     for row in w.itertuples(index=False):
         table.loc[row.design, f"insensitive range in {row.parameter}, %"] = (
