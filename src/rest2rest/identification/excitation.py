@@ -72,6 +72,25 @@ class Imperfections:
     counts_per_rev: int = COUNTS_PER_REV
 
 
+def _drift(imp: Imperfections, i: int, n: int) -> float:
+    """The friction factor of the i-th of n logs of the session (linear drift, session mean 1)."""
+    return 1.0 + imp.drift * (i / (n - 1) - 0.5)
+
+
+def _ripple(imp: Imperfections, phase: np.ndarray) -> np.ndarray:
+    """The ripple factors (len(phase), sectors) on fc, fs for start angles `phase` (rad)."""
+    centres = 2.0 * np.pi * (np.arange(imp.sectors) + 0.5) / imp.sectors
+    return 1.0 + imp.ripple * np.cos(np.asarray(phase)[:, None] + centres)
+
+
+def _log_frame(u: np.ndarray, th1: np.ndarray, th2: np.ndarray, dt: float, counts_per_rev: int,
+               modulus: int, start) -> pd.DataFrame:
+    """An encoder log of torque u (N m) and angles th1, th2 (rad): quantised counts from `start` wrapping at modulus."""
+    counts = [(np.round(th * counts_per_rev / (2 * np.pi)).astype(np.int64) + c) % modulus for th, c in zip((th1, th2), start)]
+    return pd.DataFrame({"time_s": np.arange(u.size) * dt, "torque_Nm": u,
+                         "encoder1_counts": counts[0], "encoder2_counts": counts[1]})
+
+
 def synthetic_logs(truth: Plant, imp: Imperfections, seed: int, dt: float = DT) -> dict[str, pd.DataFrame]:
     """Encoder logs (time_s, torque_Nm, encoder1_counts, encoder2_counts) of every excitation profile,
     simulated exactly on `truth` with the imperfections, seeded."""
@@ -80,18 +99,41 @@ def synthetic_logs(truth: Plant, imp: Imperfections, seed: int, dt: float = DT) 
     n = len(profiles)
     logs = {}
     for i, (name, u) in enumerate(profiles.items()):
-        factor = 1.0 + imp.drift * (i / (n - 1) - 0.5)
-        centres = 2.0 * np.pi * (np.arange(imp.sectors) + 0.5) / imp.sectors
-        ripple = 1.0 + imp.ripple * np.cos(rng.uniform(0.0, 2.0 * np.pi) + centres)
+        factor = _drift(imp, i, n)
+        ripple = _ripple(imp, [rng.uniform(0.0, 2.0 * np.pi)])[0]
         plant = {**truth.as_dict(), "fc": truth.fc * factor, "fs": truth.fs * factor}
         out = simulate_batch({p: [plant[p]] for p in PARAMETERS}, u + imp.offset, dt, 0.0, ripples=ripple)
         modulus = COUNTER_MODULI[i % 2]
         start = rng.integers(0, modulus, size=2)
-        counts = [(np.round(out[f"th{d}"][0, :-1] * imp.counts_per_rev / (2 * np.pi)).astype(np.int64) + start[d - 1])
-                  % modulus for d in (1, 2)]
-        logs[name] = pd.DataFrame({"time_s": np.arange(u.size) * dt, "torque_Nm": u,
-                                   "encoder1_counts": counts[0], "encoder2_counts": counts[1]})
+        logs[name] = _log_frame(u, out["th1"][0, :-1], out["th2"][0, :-1], dt, imp.counts_per_rev, modulus, start)
     return logs
+
+
+def long_pulse_log(truth: Plant, imp: Imperfections, seed: int, lines: int, stretch: int | None = None,
+                   dt: float = DT) -> pd.DataFrame:
+    """A pulse log of `lines` samples: the profiles pulses_1, pulses_2, pulses_3 over and over, simulated on
+    `truth` with the imperfections, the friction that of pulses_1's place in the session, a 16-bit counter.
+
+    stretch None: one exact simulation (about 0.25 ms per sample).  Otherwise the log is simulated as
+    stretches of about `stretch` samples (whole cycles of the three profiles), all in one batch, each
+    from rest with its own ripple phase, and joined end to end with the angles continued: many times
+    faster, but disk 2's ringing stops at each join (at the start of a pulse: disk 2 jumps by the twist
+    left), so such a log is for timing the identification (`bench logs`), not for its accuracy."""
+    profiles = excitation_profiles(dt)
+    cycle = np.concatenate([profiles[f"pulses_{i}"] for i in (1, 2, 3)])
+    per = lines if stretch is None else cycle.size * max(1, round(stretch / cycle.size))
+    count = -(-lines // per)
+    u = np.resize(cycle, per)
+    rng = np.random.default_rng(seed)
+    factor = _drift(imp, list(profiles).index("pulses_1"), len(profiles))
+    plant = {**truth.as_dict(), "fc": truth.fc * factor, "fs": truth.fs * factor}
+    out = simulate_batch({p: np.full(count, plant[p]) for p in PARAMETERS}, u + imp.offset, dt, 0.0,
+                         ripples=_ripple(imp, rng.uniform(0.0, 2.0 * np.pi, count)))
+    # stretch i starts where disk 1 of stretch i - 1 stopped; both disks shifted alike, the spring relaxed
+    shift = np.concatenate([[0.0], np.cumsum(out["th1"][:-1, -1])])[:, None]
+    th = [(out[f"th{d}"][:, :-1] + shift).ravel()[:lines] for d in (1, 2)]
+    return _log_frame(np.resize(cycle, lines), *th, dt, imp.counts_per_rev, COUNTER_MODULI[0],
+                      rng.integers(0, COUNTER_MODULI[0], size=2))
 
 
 def write_synthetic_logs(out_dir: str | Path, truth: Plant, imp: Imperfections, seed: int) -> list[Path]:
@@ -102,10 +144,15 @@ def write_synthetic_logs(out_dir: str | Path, truth: Plant, imp: Imperfections, 
             f"{imp.counts_per_rev} counts/rev, seed {seed}")
     for name, frame in synthetic_logs(truth, imp, seed).items():
         path = Path(out_dir) / f"{name}.csv"
-        rows = [f"{t:.4f},{u:.6f},{c1},{c2}" for t, u, c1, c2 in frame.itertuples(index=False)]
-        write_csv(path, [f"rest2rest synth-logs: profile {name}", note], LOG_COLUMNS, rows)
+        write_log(path, frame, [f"rest2rest synth-logs: profile {name}", note])
         paths.append(path)
     return paths
+
+
+def write_log(path: Path, frame: pd.DataFrame, comments: list[str]) -> None:
+    """An encoder log frame as a CSV log file (data/README.md)."""
+    rows = (f"{t:.4f},{u:.6f},{c1},{c2}" for t, u, c1, c2 in frame.itertuples(index=False))
+    write_csv(path, comments, LOG_COLUMNS, rows)
 
 
 def session_index(name: str) -> float | None:

@@ -15,6 +15,7 @@ import math
 import re
 import sys
 import time
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -324,6 +325,6 @@ def expand_logs(paths) -> list[Path]:
     return out
 
 
-def write_csv(path: Path, comments: list[str], columns, rows: list[str]) -> None:
+def write_csv(path: Path, comments: list[str], columns, rows: Iterable[str]) -> None:
     with artefacts.atomic_path(path) as tmp:
         Path(tmp).write_text("".join(f"# {c}\n" for c in comments) + ",".join(columns) + "\n" + "\n".join(rows) + "\n")
