@@ -174,14 +174,14 @@ def test_a_second_run_elsewhere_gives_byte_identical_results_and_report(full_run
         (shutil.copytree if source.is_dir() else shutil.copy)(source, again / item)
     proc = snakemake(again, "--cores", "2")
     assert proc.returncode == 0, proc.stderr[-3000:]
-    files = sorted(p.relative_to(full_run) for top in ("results", "reports") for p in (full_run / top).rglob("*")
-                   if p.is_file())
-    assert {str(f) for f in files} >= {"results/identification/parameters.parquet", "results/stats/comparison.parquet",
-                                       "results/stats/robust/trials.parquet", "reports/figures/extreme_trials.png",
-                                       "reports/index.html"}
-    assert sorted(p.relative_to(again) for top in ("results", "reports") for p in (again / top).rglob("*")
-                  if p.is_file()) == files
-    assert [str(f) for f in files if (full_run / f).read_bytes() != (again / f).read_bytes()] == []
+    def outputs(root: Path) -> set[str]:
+        return {str(p.relative_to(root)) for top in ("results", "reports") for p in (root / top).rglob("*") if p.is_file()}
+
+    files = outputs(again)
+    assert files == outputs(full_run) - {"reports/report.html"}  # Snakemake's --report, made by a test above
+    assert files >= {"results/identification/parameters.parquet", "results/stats/comparison.parquet",
+                     "results/stats/robust/trials.parquet", "reports/figures/extreme_trials.png", "reports/index.html"}
+    assert sorted(f for f in files if (full_run / f).read_bytes() != (again / f).read_bytes()) == []
 
 
 # A deleted design: that design again, and everything downstream of it (its batch and statistics,
