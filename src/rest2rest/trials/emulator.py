@@ -194,7 +194,8 @@ def _problem(mnemonic: str | None, name: str | None, arg: int | None) -> str | N
 
 
 class _Line:
-    """One direction pair of a serial line at `baud` bit/s (None: bytes take no time)."""
+    """One direction pair of a serial line at `baud` bit/s (None: bytes take no time), and the
+    partial command line received on it so far."""
 
     def __init__(self, baud: int | None):
         if baud is not None and (isinstance(baud, bool) or not isinstance(baud, int) or baud < 1):
@@ -205,6 +206,7 @@ class _Line:
 
     def reset(self) -> None:
         self.rx_free = self.tx_free = -math.inf
+        self.partial = b""
 
     def arrivals(self, data: bytes, now: float) -> float:
         """The arrival of the data's first byte's start; byte k has arrived at start + (k + 1) byte."""
@@ -278,7 +280,6 @@ class Emulator:
         self._motion = protocol.STATUS_TRAJECTORY_COMPLETE  # the low status digit's motion bits: 8 at power-up
         self._ep_jump = 0  # counts of glitch faults fired
         self._effects: dict[str, float] = {}  # reply faults of the current tick
-        self._buffer = self._counter_buffer = b""
         self._last: float | None = None  # arrival of the previous command (realtime), s
 
     # ------------------------------------------------------------------ inspection
@@ -313,51 +314,45 @@ class Emulator:
     def handle(self, data: bytes, now: float) -> list[tuple[float, bytes]]:
         """Feed bytes received on the controller link (any chunking; commands end in b"\\r") read at
         `now` (s, any monotonic clock); return the replies to send, each as (delay s after `now`, bytes)."""
-        replies: list[tuple[float, bytes]] = []
-        start = self._line.arrivals(data, now)
-        pos = 0
-        while not self.disconnected:
-            end = data.find(b"\r", pos)
-            if end < 0:
-                self._buffer += data[pos:]
-                break
-            line, self._buffer, pos = self._buffer + data[pos:end], b"", end + 1
-            if line.strip():  # a bare CR (line flush) is no command
-                arrival = start + (end + 1) * self._line.byte
-                for ready, reply in self._command(line, arrival):
-                    replies.append((self._line.deliver(ready, len(reply)) - now, reply))
-        if self.disconnected:
-            self._buffer = b""
-        return replies
+        return self._serve(self._line, data, now, self._controller_command)
 
     def handle_counter(self, data: bytes, now: float) -> list[tuple[float, bytes]]:
         """Feed bytes received on the encoder counter's link; return its replies as handle() does."""
+        return self._serve(self._counter_line, data, now, self._counter_command)
+
+    def _serve(self, line: _Line, data: bytes, now: float, respond) -> list[tuple[float, bytes]]:
+        """Split the bytes received on `line` into commands (a partial one kept for the next chunk)
+        and return respond(command, arrival s)'s replies as (delay s after `now`, bytes)."""
         replies: list[tuple[float, bytes]] = []
-        start = self._counter_line.arrivals(data, now)
+        start = line.arrivals(data, now)
         pos = 0
         while not self.disconnected:
             end = data.find(b"\r", pos)
             if end < 0:
-                self._counter_buffer += data[pos:]
+                line.partial += data[pos:]
                 break
-            line, self._counter_buffer, pos = self._counter_buffer + data[pos:end], b"", end + 1
-            arrival = start + (end + 1) * self._counter_line.byte
-            if line + b"\r" != counter_protocol.QUERY:
-                if line.strip():
-                    _warn(line, "the counter knows only its query E")
-                continue
-            if self.clock == "realtime":
-                self._catch_up(arrival)
-            reply = self._counter_reply(arrival)
-            for ready, data_out in reply:
-                replies.append((self._counter_line.deliver(ready, len(data_out)) - now, data_out))
+            command, line.partial, pos = line.partial + data[pos:end], b"", end + 1
+            for ready, reply in respond(command, start + (end + 1) * line.byte):
+                replies.append((line.deliver(ready, len(reply)) - now, reply))
         if self.disconnected:
-            self._counter_buffer = b""
+            line.partial = b""
         return replies
+
+    def _controller_command(self, line: bytes, arrival: float) -> list[tuple[float, bytes]]:
+        return self._command(line, arrival) if line.strip() else []  # a bare CR (line flush) is no command
+
+    def _counter_command(self, line: bytes, arrival: float) -> list[tuple[float, bytes]]:
+        if line + b"\r" != counter_protocol.QUERY:
+            if line.strip():
+                _warn(line, "the counter knows only its query E")
+            return []
+        if self.clock == "realtime":
+            self._catch_up(arrival)
+        return self._counter_reply(arrival)
 
     def reconnect(self) -> None:
         """A new client: drop any partial command line and clear `disconnected`."""
-        self._buffer, self._counter_buffer, self.disconnected = b"", b"", False
+        self.disconnected = False
         self._line.reset()
         self._counter_line.reset()
 
