@@ -29,8 +29,9 @@ lists what the public drivers show), so the following are choices of this emulat
   ANO <code> the current limit (>= 0) through the same CurrentMap the driver uses, SM <n> is stored
   only.  The velocity loop is taken as always saturated (the commanded speed is never reached), so
   the applied torque is u = sign(V) x kt x current(ANO) N m while enabled in velocity mode, else 0.
-- At rest when off: at DI, AB, e-stop or the drive turning off the rig is put at rest at once (w1 = w2 = 0, th2 = th1,
-  the spring relaxed).  The real rig rings down; the operator waits before the next trial.
+- At rest when off: at DI, AB, e-stop or the drive turning off the rig is put at rest at once
+  (w1 = w2 = 0, th2 = th1, the spring relaxed).  The real rig rings down; the operator waits
+  before the next trial.
 - Position move: LA <counts> loads a target for POS, M moves disk 1 there kinematically and at
   once, both disks at rest (th2 = th1), and leaves velocity mode: the servo holds the disks there,
   no torque model, no ticks, until the next V.  Accepted enabled or not.
