@@ -12,6 +12,7 @@ import csv
 import io
 import locale
 import math
+import os
 import re
 import sys
 import time
@@ -102,8 +103,8 @@ class LineNumbers:
 
 
 def _blocks(path: Path, chunk_bytes: int):
-    """(text, bytes read so far) of about chunk_bytes of whole lines at a time, newlines translated as
-    read_text() does; one-line errors for a missing or unreadable file."""
+    """(text, bytes read so far, file size) of about chunk_bytes of whole lines at a time, newlines
+    translated as read_text() does; one-line errors for a missing or unreadable file."""
     try:
         f = open(path, "rb")
     except FileNotFoundError:
@@ -111,15 +112,15 @@ def _blocks(path: Path, chunk_bytes: int):
     except OSError as exc:
         raise Rest2restError(f"{path}: cannot read ({exc.strerror or exc})") from None
     with f:
-        rest = b""
+        size, rest = os.fstat(f.fileno()).st_size, b""
         while data := f.read(chunk_bytes):
             data = rest + data
             cut = data.rfind(b"\n") + 1  # cut after a newline: a UTF-8 character is never split
             rest = data[cut:]
             if cut:
-                yield _decode(path, data[:cut]), f.tell() - len(rest)
+                yield _decode(path, data[:cut]), f.tell() - len(rest), size
         if rest:
-            yield _decode(path, rest), f.tell()
+            yield _decode(path, rest), f.tell(), size
 
 
 def _decode(path: Path, data: bytes) -> str:
@@ -141,11 +142,11 @@ def _check_header(path: Path, line: int, text: str, columns: tuple[str, ...]) ->
 
 
 def _data_blocks(path: Path, columns: tuple[str, ...], chunk_bytes: int):
-    """(line number of its first line, text, bytes read so far) of each block of the data rows,
-    after the comment lines and the header (which is checked)."""
+    """(line number of its first line, text, bytes read so far, file size) of each block of the data
+    rows, after the comment lines and the header (which is checked)."""
     blocks = _blocks(path, chunk_bytes)
     line = 0
-    for text, read in blocks:
+    for text, read, size in blocks:
         lines = text.splitlines(keepends=True)
         start = next((i for i, s in enumerate(lines) if not s.startswith("#")), len(lines))
         if start == len(lines):  # comments only so far
@@ -155,9 +156,9 @@ def _data_blocks(path: Path, columns: tuple[str, ...], chunk_bytes: int):
             break
         _check_header(path, line + start + 1, lines[start].rstrip("\n"), columns)
         line += start + 1
-        yield line + 1, "".join(lines[start + 1:]), read
-        for text, read in blocks:
-            yield None, text, read
+        yield line + 1, "".join(lines[start + 1:]), read, size
+        for text, read, size in blocks:
+            yield None, text, read, size
         return
     raise Rest2restError(f"{path}: empty file (no header row {','.join(columns)})")
 
@@ -215,10 +216,9 @@ def _table(path: Path, columns: tuple[str, ...], integer: tuple[str, ...], chunk
            progress: Progress) -> tuple[list[np.ndarray], LineNumbers]:
     """The data rows' columns (int64 for `integer`, float64 otherwise) and their line numbers, read
     chunk_bytes at a time (numpy's reader, the exact row-by-row check where it declines); one-line errors."""
-    size = max(path.stat().st_size, 1)
     parts: list[list[np.ndarray]] = []
     lines, rows, line = LineNumbers(), 0, 0
-    for first, text, read in _data_blocks(path, columns, chunk_bytes):
+    for first, text, read, size in _data_blocks(path, columns, chunk_bytes):
         line = first or line
         if not text:
             continue
