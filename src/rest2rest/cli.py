@@ -763,6 +763,29 @@ def _bench_identification(args) -> None:
     print(study_summary(table).to_string(index=False))
 
 
+def _bench_logs_args(p: argparse.ArgumentParser) -> None:
+    from .bench.logs import logs_benchmark
+
+    sizes = _parameter_default(logs_benchmark, "sizes")
+    p.description = ("Time `rest2rest identify` and the reading of a long log, and measure their peak memory (each "
+                     "a child process, its peak resident set), on synthetic pulse logs of each size beside the four breakaway "
+                     "logs; write a markdown table (and .csv) with the time per line relative to the first size.")
+    p.add_argument("--lines", type=int, nargs="+", default=list(sizes),
+                   help=f"lines of the long pulse log, one run each; default {' '.join(map(str, sizes))}")
+    p.add_argument("--seed", type=int, default=_parameter_default(logs_benchmark, "seed"),
+                   help="seed of the synthetic logs; default %(default)s")
+    p.add_argument("--workdir", help="directory kept with the generated logs; default a temporary one, removed")
+    p.add_argument("--out", default="reports/benchmarks/logs.md", help="output markdown file; default %(default)s")
+
+
+def _bench_logs(args) -> None:
+    from .bench.logs import logs_benchmark, write_logs_benchmark
+
+    table = logs_benchmark(tuple(args.lines), args.seed, args.workdir)
+    write_logs_benchmark(table, args.out)
+    print(table.to_string(index=False))
+
+
 def _bench_startup_args(p: argparse.ArgumentParser) -> None:
     from .bench.startup import startup_benchmark
 
@@ -867,7 +890,7 @@ COMMANDS = (
             _sweep_summary),
     Command("plot-sweep", "figures of a sweep: tf and the time-robustness trade-off", _plot_sweep_args, _plot_sweep),
     Command("sweep-report", "a sweep's page: one self-contained HTML page", _sweep_report_args, _sweep_report),
-    Command("bench", "benchmarks: design, sim, rig, identification, minimax, robustness, startup", _bench_args),
+    Command("bench", "benchmarks: design, sim, rig, identification, logs, minimax, robustness, startup", _bench_args),
 )
 
 BENCHMARKS = (
@@ -876,6 +899,7 @@ BENCHMARKS = (
     Command("rig", "the rig loop's timing through the emulator on a pty", _bench_rig_args, _bench_rig),
     Command("identification", "accuracy and interval coverage of the identification",
             _bench_identification_args, _bench_identification),
+    Command("logs", "the identification's time and peak memory on long logs", _bench_logs_args, _bench_logs),
     Command("minimax", "the minimax LP's size and solve time against the nonrobust LP", _bench_minimax_args,
             _bench_minimax),
     Command("robustness", "the sensitivity map against one simulation per point", _bench_robustness_args,
