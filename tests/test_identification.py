@@ -3,7 +3,9 @@
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
+from scipy import stats
 
 from rest2rest import artefacts
 from rest2rest.bench import identification as study
@@ -82,17 +84,39 @@ def test_shipped_logs_are_what_synth_logs_writes(tmp_path):
     assert sum(p.stat().st_size for p in SHIPPED.glob("*.csv")) < 300_000
 
 
-@pytest.mark.parametrize("seed", [11, 12, 13, 14])
-def test_identification_meets_the_accuracy_targets_on_random_truths(seed):
-    rng = np.random.default_rng(seed)
-    truth = study.random_truth(rng)
-    imp = excitation.Imperfections(offset=float(rng.uniform(-0.01, 0.01)))
-    logs = [log_io.frame_log(n, f, imp.counts_per_rev) for n, f in excitation.synthetic_logs(truth, imp, seed).items()]
-    result = estimator.identify(logs, imp.counts_per_rev)
+SEEDS = (11, 12, 13, 14)
+
+
+@pytest.fixture(scope="module")
+def random_truths():
+    """(truth, identification) of synthetic logs of a random truth, by seed (each identified once)."""
+    out = {}
+    for seed in SEEDS:
+        rng = np.random.default_rng(seed)
+        truth = study.random_truth(rng)
+        imp = excitation.Imperfections(offset=float(rng.uniform(-0.01, 0.01)))
+        logs = [log_io.frame_log(n, f, imp.counts_per_rev) for n, f in excitation.synthetic_logs(truth, imp, seed).items()]
+        out[seed] = (truth, estimator.identify(logs, imp.counts_per_rev))
+    return out
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_identification_meets_the_accuracy_targets_on_random_truths(random_truths, seed):
+    truth, result = random_truths[seed]
     for name, target in study.TARGETS.items():
         true = getattr(truth, name)
         assert abs(result.estimate[name] / true - 1) < target / 100, (name, result.estimate[name], true)
         assert result.ci[name][0] < result.estimate[name] < result.ci[name][1]
+
+
+def test_the_95_percent_intervals_cover_the_truth_over_the_seeds(random_truths):
+    """Honest 95 % intervals miss the truth of 4 seeds x 6 parameters in more than 5 of the 24 cases with
+    probability 0.1 % (binomial; the benchmark's coverage is 0.88-1 per parameter); intervals narrowed 15x
+    cover about a fifth."""
+    covered = [result.ci[p][0] <= getattr(truth, p) <= result.ci[p][1]
+               for truth, result in random_truths.values() for p in PARAMETERS]
+    least = int(stats.binom.ppf(0.001, len(covered), 0.95))
+    assert sum(covered) >= least, f"{sum(covered)} of {len(covered)} intervals cover the truth (at least {least})"
 
 
 @pytest.fixture(scope="module")
@@ -165,3 +189,98 @@ def test_a_count_beyond_any_counter_is_one_line(tmp_path):
     path = _log(tmp_path, GOOD.replace(",11,20", "," + "9" * 400 + ",20"))
     with pytest.raises(Rest2restError, match=r"line 4: encoder1_counts: 9{20}\.\.\. is beyond any hardware counter"):
         log_io.read_log(path, 8192)
+
+
+# --------------------------------------------------------------------------- long logs
+
+LONG_LINES = 4000  # 10 segments of at most 512 samples, 4 of them fitted below
+
+
+@pytest.fixture(scope="module")
+def long_log(tmp_path_factory):
+    """(truth, directory with the four breakaway logs and one exact pulse log of LONG_LINES lines, the frame of it)."""
+    rng = np.random.default_rng(21)
+    truth = study.random_truth(rng)
+    imp = excitation.Imperfections(offset=float(rng.uniform(-0.01, 0.01)))
+    directory = tmp_path_factory.mktemp("long")
+    for name, frame in excitation.synthetic_logs(truth, imp, 21).items():
+        if name.startswith("breakaway"):
+            excitation.write_log(directory / f"{name}.csv", frame, [name])
+    frame = excitation.long_pulse_log(truth, imp, 21, LONG_LINES)
+    excitation.write_log(directory / "pulses_1.csv", frame, ["a long pulse log"])
+    return truth, directory, frame
+
+
+def test_a_long_log_is_fitted_on_segments_spread_over_it_and_meets_the_targets(long_log, capsys):
+    truth, directory, _ = long_log
+    logs = [log_io.read_log(p, 8192) for p in sorted(directory.glob("*.csv"))]
+    pulse = next(log for log in logs if not log.breakaway)
+    bounds = estimator.segment_bounds(pulse.u)
+    assert len(bounds) == 10 and all(b - a <= estimator.SEGMENT_SAMPLES for a, b in bounds)
+    assert [a for a, _ in bounds] == [a for a, _ in sorted(bounds)] and bounds[-1][1] == LONG_LINES
+    chosen = estimator.segments(pulse, 4)
+    assert len(chosen) == 4 and chosen[0].x0 is None and chosen[-1].u.size == bounds[-1][1] - bounds[-1][0]
+    assert all(seg.x0[2] == 0.0 for seg in chosen[1:])  # each starts with disk 1 at rest, before a pulse
+    result = estimator.identify(logs, 8192, max_segments=4, progress_after=0.0)
+    for name, target in study.TARGETS.items():
+        true = getattr(truth, name)
+        assert abs(result.estimate[name] / true - 1) < target / 100, (name, result.estimate[name], true)
+    assert "identify: pulses_1: 1 of 4 segments fitted" in capsys.readouterr().err
+
+
+def test_a_shipped_log_is_one_segment_cut_at_its_reversal():
+    log = log_io.read_log(SHIPPED / "pulses_1.csv", 8192)
+    assert estimator.segments(log) == [log] and estimator.segment_bounds(log.u) == [(0, log.u.size)]
+    fwd, bwd = estimator.pieces(log)
+    assert fwd.x0 is None and bwd.u[0] < 0 <= fwd.u.min() and fwd.u.size + bwd.u.size == log.u.size
+
+
+def test_reading_in_chunks_gives_the_angles_of_one_read_and_of_the_frame(long_log, capsys):
+    _, directory, frame = long_log
+    path = directory / "pulses_1.csv"
+    whole = log_io.read_log(path, 8192, chunk_bytes=1 << 30, progress_after=3600.0)
+    assert capsys.readouterr().err == ""  # no progress on a short read
+    chunked = log_io.read_log(path, 8192, chunk_bytes=1000, progress_after=0.0)
+    for name in ("u", "th1", "th2"):
+        np.testing.assert_array_equal(getattr(chunked, name), getattr(whole, name))
+    assert chunked.dt == whole.dt
+    exact = log_io.frame_log("pulses_1", frame, 8192)  # the counts as simulated, before the CSV
+    np.testing.assert_array_equal(whole.th1, exact.th1)
+    np.testing.assert_array_equal(whole.th2, exact.th2)
+    err = capsys.readouterr().err
+    assert err.startswith("identify: pulses_1.csv: ") and "lines read" in err
+
+
+def test_errors_past_the_first_chunk_name_their_line(long_log, tmp_path):
+    """Blank lines and a quoted value in earlier chunks (read row by row) do not shift the line numbers."""
+    _, directory, _ = long_log
+    lines = (directory / "pulses_1.csv").read_text().splitlines()
+    lines.insert(50, "")
+    lines.insert(60, "")
+    t, rest = lines[200].split(",", 1)
+    lines[200] = f'"{t}",{rest}'  # csv unquotes it; numpy's reader declines it
+    path = tmp_path / "long.csv"
+    for bad, message in [(3000, "torque_Nm: expected a number, got 'x'"), (2500, "time step")]:
+        edited = list(lines)
+        t, u, c1, c2 = edited[bad - 1].split(",")
+        edited[bad - 1] = ",".join([t, "x", c1, c2]) if "number" in message else ",".join([f"{float(t) + 0.002:.4f}", u, c1, c2])
+        path.write_text("\n".join(edited) + "\n")
+        for chunk in (700, log_io.CHUNK_BYTES):
+            with pytest.raises(Rest2restError, match=f"line {bad}: .*{message}"):
+                log_io.read_log(path, 8192, chunk_bytes=chunk)
+
+
+def test_the_logs_benchmark_writes_the_sizes_it_ran(tmp_path):
+    out = tmp_path / "logs.md"
+    assert run_cli("bench", "logs", "--lines", 200, 300, "--workdir", tmp_path / "work", "--out", out) == 0
+    rows = [line for line in out.read_text().splitlines() if line.startswith("|")]
+    header = [h.strip() for h in rows[0].strip("|").split("|")]
+    table = [dict(zip(header, (v.strip() for v in row.strip("|").split("|")))) for row in rows[2:]]
+    assert [int(r["lines"]) for r in table] == [200, 300]
+    for r in table:
+        written = (tmp_path / "work" / f"lines_{r['lines']}" / "pulses_1.csv").read_text().splitlines()
+        assert sum(1 for line in written if line[:1].isdigit()) == int(r["lines"])
+        assert float(r["identify_peak_MB"]) >= float(r["floor_MB"]) > 0 and float(r["identify_s"]) > 0
+    assert float(table[0]["x_first_per_line"]) == 1
+    csv_copy = pd.read_csv(out.with_suffix(".csv"))
+    assert list(csv_copy["lines"]) == [200, 300]
