@@ -7,7 +7,12 @@ both disks.  Counts exist only at this boundary: `read_log` validates a file, un
 The estimator (the paper's plant, method.md, plus a constant torque offset u0, N m, of the
 amplifier: the disk feels u + u0):
 
-1. start: equation-error least squares on the pulse logs.  Savitzky-Golay derivatives of the
+0. segments: a pulse log is cut at each torque reversal into pieces, and the pieces are joined into
+   segments of at most SEGMENT_SAMPLES (`segment_bounds`; a shipped log is one segment); at most
+   MAX_SEGMENTS segments spread over the log are fitted, each from the measured state at its start.
+   The output error simulates every fitted sample per evaluation (~0.25 ms a sample), so this bounds
+   the fit's time; only reading and cutting grow with the log (method.md, Section 7, "Long logs");
+1. start: equation-error least squares on the fitted segments.  Savitzky-Golay derivatives of the
    quantised angles give w, a; the sum of the two equations of motion on sliding samples,
    J1 a1 + J2 a2 + fc sign(w1) - u0 = u, and disk 2's equation on every sample,
    J2 a2 - k (th1 - th2) - beta (w1 - w2) = 0, are linear in [J1, J2, k, beta, fc, u0];
@@ -16,28 +21,28 @@ amplifier: the disk feels u + u0):
    below |u_j + u0|) and the best match of the encoder angles picks j; fs lies in
    (|u_(j-1) + u0|, |u_j + u0|], estimated by the midpoint.  Several breakaways, forward and
    backward at different angles, average out the offset and the friction ripple;
-3. output error, one fit per pulse log: J1, J2, k, beta, u0 and a Coulomb friction fc_h per half
-   (forward, backward) minimise the encoder-angle residuals of the exact stick-slip simulator
+3. output error, one fit per segment: J1, J2, k, beta, u0 and a Coulomb friction fc_h per piece
+   (a protocol log: its forward and backward halves) minimise the encoder-angle residuals of the exact stick-slip simulator
    (rest2rest.simulation), scipy least_squares with a finite-difference Jacobian computed as one
-   batch of perturbed plants per half.  The backward half is simulated from the measured state at its
+   batch of perturbed plants per piece.  The backward half is simulated from the measured state at its
    start (disk 1 at rest, disk 2's angle and smoothed velocity): simulated over the whole log, the
    stop of the forward half, shifted by the unmodelled friction ripple, carried over as an angle offset
    that grew through the log and bent J1, J2, k by up to 12 % (reports/benchmarks/identification.md).
-   The estimates of J1, J2, k, beta, u0 are the medians over the pulse logs, robust to one log whose
+   The estimates of J1, J2, k, beta, u0 are the medians over the segments, robust to one segment whose
    fit goes astray; then step 2 again with them;
 4. friction drift: the brake's friction drifts over a session, and the pulse logs come late in it,
    the breakaway logs early.  A log's place in the session is its profile's position in the
    protocol's order (`session_index`); fc and fs share one relative linear trend in it, fitted by
-   least squares to log fc of the pulse logs (fc of a log: the mean of its fc_h) and log fs of the
-   breakaways (`friction_trend`), and every log's fc and fs is moved along it to the session mean
-   index.  fc is the mean over the pulse logs whose fit cost is within ASTRAY_COST x the median cost
+   least squares to log fc of the segments (fc of a segment: the mean of its fc_h; its index its log's)
+   and log fs of the breakaways (`friction_trend`), and every fc and fs is moved along it to the session
+   mean index.  fc is the mean over the segments whose fit cost is within ASTRAY_COST x the median cost
    (one astray fit is left out), fs the mean over the breakaways.  Logs not named after protocol
    profiles: no trend.
 
-Standard errors: every pulse log is an independent estimate (its own ripple phase, friction and
-quantisation), so the standard errors of J1, J2, k, beta, u0 and fc are the between-log scatter
-sd / sqrt(L) of the L pulse logs' estimates, with the t quantile of L - 1 degrees of freedom (one
-pulse log only: the cluster-robust sandwich of its fit, clusters of CLUSTER_SAMPLES samples, z
+Standard errors: every fitted segment is an independent estimate (its own ripple phase, friction and
+quantisation), so the standard errors of J1, J2, k, beta, u0 and fc are the between-segment scatter
+sd / sqrt(L) of the L segments' estimates, with the t quantile of L - 1 degrees of freedom (one
+segment only: the cluster-robust sandwich of its fit, clusters of CLUSTER_SAMPLES samples, z
 quantile).  The cluster sandwich of one joint fit was too narrow (coverage 25-38 %).  fs from the
 scatter of the breakaways (t quantile) plus the ramp's step.  95 % intervals: estimate +- q se.
 fc's and fs's standard errors add the trend's: (distance of the group's mean index from the session
