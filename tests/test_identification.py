@@ -228,6 +228,20 @@ def test_a_long_log_is_fitted_on_segments_spread_over_it_and_meets_the_targets(l
     assert "identify: pulses_1: 1 of 4 segments fitted" in capsys.readouterr().err
 
 
+def test_the_residuals_of_a_long_log_are_those_of_its_fitted_segments(identified, long_log):
+    _, directory, _ = long_log
+    log = log_io.read_log(directory / "pulses_1.csv", 8192)
+    chosen = estimator.segments(log)
+    assert {seg.start for seg in chosen} <= {a for a, _ in estimator.segment_bounds(log.u)}
+    fitted = np.zeros(log.u.size, bool)
+    for seg in chosen:
+        fitted[seg.start: seg.start + seg.u.size] = True
+    assert 0 < fitted.sum() < log.u.size
+    r = estimator.fit_residuals(identified, [directory])["pulses_1"]
+    for x in (r.th1, r.th2):
+        assert np.isfinite(x[fitted]).all() and np.isnan(x[~fitted]).all()
+
+
 def test_a_shipped_log_is_one_segment_cut_at_its_reversal():
     log = log_io.read_log(SHIPPED / "pulses_1.csv", 8192)
     assert estimator.segments(log) == [log] and estimator.segment_bounds(log.u) == [(0, log.u.size)]

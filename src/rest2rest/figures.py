@@ -416,7 +416,7 @@ def identification_residuals(residuals: dict):
             for attr, label, c in disks:
                 x = np.asarray(getattr(r, attr), dtype=float)
                 ax.plot(r.t, x, lw=0.9, color=c)
-                rms.append(f"{label} {np.sqrt(np.mean(x ** 2)):.1f}")
+                rms.append(f"{label} {np.sqrt(np.nanmean(x ** 2)):.1f}")  # NaN: a long log's samples not fitted
             ax.axhline(0.0, color="0.4", lw=0.8)
             ax.set_title(f"{name}: rms {', '.join(rms)} counts", loc="left")
         axes[-1, 0].set_xlabel("time t (s)")

@@ -222,7 +222,7 @@ def _measured_state(log: Log, m: int, w1: float, w2: float) -> tuple:
 
 
 def _part(log: Log, a: int, b: int, x0, name: str) -> Log:
-    return Log(name=name, dt=log.dt, u=log.u[a:b], th1=log.th1[a:b], th2=log.th2[a:b], x0=x0)
+    return Log(name=name, dt=log.dt, u=log.u[a:b], th1=log.th1[a:b], th2=log.th2[a:b], x0=x0, start=log.start + a)
 
 
 def pieces(log: Log) -> list[Log]:
@@ -486,7 +486,8 @@ def run_identify(log_paths, counts_per_rev: int, out) -> Identification:
 
 def fit_residuals(plant_path, log_paths) -> dict[str, Residuals]:
     """Per pulse log: t (s) and the residuals of th1, th2 (counts) of the identified plant's simulation
-    (a breakaway log is fitted only near its breakaway, so it is left out)."""
+    on the segments identify fits (the whole of a shipped log; NaN between segments of a long log,
+    which is not simulated there).  A breakaway log is fitted only near its breakaway: left out."""
     art = artefacts.read(plant_path, "plant")
     if art.meta.get("source") != "identified":
         raise Rest2restError(f"{plant_path}: not an identified plant (source {art.meta.get('source')!r})")
@@ -498,6 +499,9 @@ def fit_residuals(plant_path, log_paths) -> dict[str, Residuals]:
         log = read_log(path, cpr)
         if log.breakaway:
             continue
-        r = _residuals(log, [values], rad)[0]
-        out[log.name] = Residuals(t=np.arange(log.u.size) * log.dt, th1=r[: log.u.size], th2=r[log.u.size:])
+        th1, th2 = np.full(log.u.size, np.nan), np.full(log.u.size, np.nan)
+        for seg in segments(log):
+            r = _residuals(seg, [values], rad)[0]
+            th1[seg.start: seg.start + seg.u.size], th2[seg.start: seg.start + seg.u.size] = np.split(r, 2)
+        out[log.name] = Residuals(t=np.arange(log.u.size) * log.dt, th1=th1, th2=th2)
     return out

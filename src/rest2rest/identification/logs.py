@@ -50,6 +50,7 @@ class Log:
     th1: np.ndarray
     th2: np.ndarray
     x0: tuple | None = None  # initial state [th1, th2, w1, w2] of a segment (None: rest at 0)
+    start: int = 0  # a segment's first sample in its log
 
     @property
     def breakaway(self) -> bool:
