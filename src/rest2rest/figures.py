@@ -420,7 +420,7 @@ def identification_residuals(residuals: dict):
             ax.axhline(0.0, color="0.4", lw=0.8)
             ax.set_title(f"{name}: rms {', '.join(rms)} counts", loc="left")
         axes[-1, 0].set_xlabel("time t (s)")
-        fig.supylabel("simulated minus measured encoder angle (counts)")
+        fig.supylabel("simulated minus measured\nencoder angle (counts)")  # two lines: fits one panel
         fig.legend(handles=[Line2D([], [], color=c, lw=1.2, label=label) for _, label, c in disks],
                    loc="outside upper center", ncol=2)
     return fig
