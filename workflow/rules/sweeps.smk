@@ -14,8 +14,12 @@ wildcard_constraints:
     combination=_one_of({c for combinations in SWEEPS.values() for c in combinations}),
 
 
+# The per-combination rules are the main rules with the combination's paths and config values:
+# the command of each is the main rule's (use rule ... with:), so the two cannot drift apart.
+
+
 # A combination's own nominal plant (design.plant: nominal), from its plant: values.
-rule sweep_plant:
+use rule nominal_plant as sweep_plant with:
     output:
         plant=sweep_path("plant"),
     params:
@@ -24,15 +28,9 @@ rule sweep_plant:
         f"{SWEEP_LOGS}/plant.log",
     benchmark:
         f"{SWEEP_BENCHMARKS}/plant.tsv"
-    conda:
-        "../envs/rest2rest.yaml"
-    shell:
-        r2r(
-            "plant " + " ".join(f"--{p} {{params.{p}}}" for p in PLANT_PARAMETERS) + " --out {output.plant} > {log} 2>&1"
-        )
 
 
-rule sweep_design:
+use rule design as sweep_design with:
     input:
         plant=sweep_plant_file,
     output:
@@ -48,17 +46,9 @@ rule sweep_design:
         f"{SWEEP_LOGS}/design/{{variant}}.log",
     benchmark:
         f"{SWEEP_BENCHMARKS}/design/{{variant}}.tsv"
-    conda:
-        "../envs/rest2rest.yaml"
-    shell:
-        r2r(
-            "design --plant {input.plant} --variant {wildcards.variant} --dt {params.dt}"
-            " --umax {params.umax} --xf {params.xf} --epsilon {params.epsilon}"
-            " --max-tf {params.max_tf}{params.variant} --out {output.design} > {log} 2>&1"
-        )
 
 
-rule sweep_trials:
+use rule trials_sim as sweep_trials with:
     input:
         plant=sweep_plant_file,
         design=rules.sweep_design.output.design,
@@ -81,20 +71,9 @@ rule sweep_trials:
         f"{SWEEP_LOGS}/trials/{{variant}}.log",
     benchmark:
         f"{SWEEP_BENCHMARKS}/trials/{{variant}}.tsv"
-    conda:
-        "../envs/rest2rest.yaml"
-    shell:
-        r2r(
-            "trials --backend sim --plant {input.plant} --profile {input.design}"
-            " --count {params.n_trials} --seed {params.seed} --settle {params.settle}"
-            " --model-error {params.model_error} --friction-drift {params.friction_drift}"
-            " --ripple-amplitude {params.ripple_amplitude} --ripple-sectors {params.ripple_sectors}"
-            " --encoder-counts {params.encoder_counts} --clock-scale {params.clock_scale}"
-            " --clock-jitter {params.clock_jitter} --out {output.trials} > {log} 2>&1"
-        )
 
 
-rule sweep_statistics:
+use rule statistics as sweep_statistics with:
     input:
         trials=rules.sweep_trials.output.trials,
         design=rules.sweep_design.output.design,
@@ -107,16 +86,9 @@ rule sweep_statistics:
         f"{SWEEP_LOGS}/stats/{{variant}}.log",
     benchmark:
         f"{SWEEP_BENCHMARKS}/stats/{{variant}}.tsv"
-    conda:
-        "../envs/rest2rest.yaml"
-    shell:
-        r2r(
-            "statistics --trials {input.trials} --design {input.design}"
-            " --rest-band {params.rest_band} --out-dir {params.out_dir} > {log} 2>&1"
-        )
 
 
-rule sweep_comparison:
+use rule comparison as sweep_comparison with:
     input:
         stats=sweep_files(rules.sweep_statistics.output.trials, variants=spec.LP_VARIANTS),
     output:
@@ -129,16 +101,9 @@ rule sweep_comparison:
         f"{SWEEP_LOGS}/stats/comparison.log",
     benchmark:
         f"{SWEEP_BENCHMARKS}/stats/comparison.tsv"
-    conda:
-        "../envs/rest2rest.yaml"
-    shell:
-        r2r(
-            "compare --stats {input.stats} --samples {params.samples} --seed {params.seed}"
-            " --out {output.comparison} --paper {output.paper} > {log} 2>&1"
-        )
 
 
-rule sweep_sensitivity:
+use rule sensitivity_curves as sweep_sensitivity with:
     input:
         plant=sweep_plant_file,
         designs=sweep_files(rules.sweep_design.output.design),
@@ -156,15 +121,6 @@ rule sweep_sensitivity:
         f"{SWEEP_LOGS}/robustness/curves.log",
     benchmark:
         f"{SWEEP_BENCHMARKS}/robustness/curves.tsv"
-    conda:
-        "../envs/rest2rest.yaml"
-    shell:
-        r2r(
-            "sensitivity --plant {input.plant} --designs {input.designs} --parameters {params.parameters}"
-            " --span {params.span} --points {params.points} --settle {params.settle}"
-            " --tolerance-pct {params.position_pct} --tolerance-energy {params.energy}"
-            " --out {output.curves} --insensitivity {output.insensitivity} > {log} 2>&1"
-        )
 
 
 rule sweep_summary:
