@@ -310,6 +310,31 @@ def test_rig_emulator_command_and_the_trials_command_over_its_pty(files, tmp_pat
         assert server.wait(5) == 0
 
 
+def test_a_tcp_link_that_drops_mid_trial_is_a_fault_of_one_line_not_a_silent_death(files, tmp_path):
+    """A write to a closed socket raises SIGPIPE: ignored (Python's default), it is the rig's error
+    (motor off, attempt journalled); at SIG_DFL it killed `rest2rest trials` with exit 141 and no line."""
+    plant, _ = files
+    config = yaml.safe_load((ROOT / "config/config.yaml").read_text())
+    config["design"]["dt"] = DT
+    config["trials"]["rig"]["torque"]["ano"] = FINE.as_config()
+    (tmp_path / "config.yaml").write_text(yaml.safe_dump(config))
+    server = subprocess.Popen([str(BIN / "rest2rest"), "rig-emulator", "--config", str(tmp_path / "config.yaml"),
+                               "--plant", str(plant), "--tcp", "127.0.0.1:0", "--fault", "disconnect@0:3"],
+                              stdout=subprocess.PIPE, text=True)
+    try:
+        port = server.stdout.readline().split()[-1]
+        assert port.startswith("socket://")
+        run = subprocess.run(trials_command(files, tmp_path, port, count=2), capture_output=True, text=True)
+    finally:
+        server.send_signal(signal.SIGTERM)
+        server.wait(5)
+    assert run.returncode == 2 and "Traceback" not in run.stderr, (run.returncode, run.stderr[-2000:])
+    assert re.search(r"trial 1 of 2 failed: tick 3: .*socket disconnected", run.stderr.strip().splitlines()[-1])
+    assert not (tmp_path / "rig.parquet").exists()
+    journal = next((tmp_path / "raw" / "robust").iterdir())
+    assert sorted(p.name for p in journal.glob("trial_*")) == ["trial_000.failed-1.parquet"]
+
+
 @pytest.mark.parametrize("args, message", [
     (["port=/dev/nonexistent-rig", *[f"{k}={v}" for k, v in FAST.items()], "kt=0.3"],
      "trials.rig.port: cannot open '/dev/nonexistent-rig'"),

@@ -10,6 +10,7 @@ nor pandas.  Defaults are read from the dataclasses (or functions) the options f
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import sys
 
@@ -982,8 +983,9 @@ def _terminate(signum, frame) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     """Run one command; a Rest2restError, Ctrl-C or SIGTERM ends it with one line on stderr
-    (exit 2, 130 or 143), and no partial file (the writes clean up as the exception passes)."""
-    signal.signal(signal.SIGPIPE, signal.SIG_DFL)  # `rest2rest inspect F | head` ends quietly
+    (exit 2, 130 or 143), and no partial file (the writes clean up as the exception passes).
+    SIGPIPE stays ignored (Python's default): a link that drops mid-trial is then an error the rig
+    path handles (motor off, attempt journalled), not a silent death of the process."""
     previous = signal.signal(signal.SIGTERM, _terminate)
     prog = "rest2rest"
     try:
@@ -999,6 +1001,9 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"{prog}: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # stdout closed early (`rest2rest inspect F | head`): end quietly, as SIGPIPE would
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # the exit's flush has nowhere to fail
+        return 141
     finally:
         signal.signal(signal.SIGTERM, previous)
     return 0
