@@ -55,6 +55,9 @@ def test_counter_wrap_is_unwrapped(modulus):
         ("time_s,torque_Nm,encoder1_counts,encoder2_counts,volts\n0,0,0,0,1\n", "line 1: extra column(s) volts"),
         (GOOD.replace("0.005,0.4,11", "0.005,high,11"), "line 4: torque_Nm: expected a number, got 'high'"),
         (GOOD.replace("0.005,0.4,11", "0.005,nan,11"), "line 4: torque_Nm: not finite"),
+        (GOOD.replace("0.005,0.4,11", "0.005,0_4,11"), "line 4: torque_Nm: expected a number, got '0_4'"),
+        (GOOD.replace("0.005,0.4,11", "0.005,0.4,1_1"), "line 4: encoder1_counts: expected an integer count, got '1_1'"),
+        (GOOD.replace("0.005,0.4,11", "0.005,0.4,\uff11\uff11"), "line 4: encoder1_counts: expected an integer count"),
         (GOOD.replace("0.005,0.4,11", "0.005,0.4,11.5"), "line 4: encoder1_counts: expected an integer count"),
         (GOOD.replace("0.005,0.4,11,20", "0.005,0.4,11"), "line 4: expected 4 values, found 3"),
         (GOOD.replace("0.010,", "0.004,"), "line 5: time_s not increasing"),
@@ -166,6 +169,13 @@ def test_bad_identification_input_is_one_line_error_and_no_artefact(tmp_path, ca
     bad = tmp_path / "bad" / "pulses_2.csv"
     bad.write_text((SHIPPED / "pulses_2.csv").read_text().replace("\n0.0100,", "\n0.0120,", 1))
     cases.append((["--logs", bad], "pulses_2.csv: line 6: time step"))
+    short = tmp_path / "short"
+    short.mkdir()
+    (short / "breakaway_fwd_1.csv").write_bytes((SHIPPED / "breakaway_fwd_1.csv").read_bytes())
+    text = (SHIPPED / "pulses_1.csv").read_text().splitlines(keepends=True)
+    header = next(i for i, line in enumerate(text) if not line.startswith("#"))
+    (short / "pulses_1.csv").write_text("".join(text[: header + 9]))  # 8 samples
+    cases.append((["--logs", short], "pulse log pulses_1: 8 samples, fewer than the 18 the derivatives need"))
     for args, message in cases:
         assert run_cli("identify", *args, "--out", out) == 2
         err = capsys.readouterr().err

@@ -373,6 +373,10 @@ def identify(logs: list[Log], counts_per_rev: int, max_segments: int = MAX_SEGME
     dts = {round(log.dt, 9) for log in logs}
     if len(dts) > 1:
         raise Rest2restError(f"identification: the logs have different sample periods {sorted(dts)} s")
+    for log in pulses:  # the Savitzky-Golay derivatives of the start values need two windows
+        if log.u.size < 2 * SG_WINDOW:
+            raise Rest2restError(f"identification: pulse log {log.name}: {log.u.size} samples, fewer than the "
+                                 f"{2 * SG_WINDOW} the derivatives need")
     rad = rad_per_count(counts_per_rev)
     fitted = {log.name: segments(log, max_segments) for log in pulses}
     units = [seg for log in pulses for seg in fitted[log.name]]  # each an independent estimate (below)

@@ -199,6 +199,8 @@ def _exact_rows(path: Path, first_line: int, text: str, columns: tuple[str, ...]
             raise Rest2restError(f"{path}: line {line}: expected {n} values, found {len(fields)}")
         for c, text in enumerate(fields):
             try:
+                if "_" in text or not text.isascii():  # int() and float() take 1_000 and non-ASCII digits; a log has neither
+                    raise ValueError(text)
                 v = int(text) if columns[c] in integer else float(text)
             except ValueError:
                 kind = "an integer count" if columns[c] in integer else "a number"
