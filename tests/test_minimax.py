@@ -107,6 +107,7 @@ def test_an_infeasible_lp_names_the_constraint_family():
     (["--box", "k"], "--box: expected NAME=ERR"),
     (["--tf-factor", "0.9"], "design.minimax.tf_factor: must be a number in [1, 10]"),
     (["--scenario-points", "4"], "design.minimax.points: must be an odd integer >= 3"),
+    (["--scenario-points", "11"], "11 points on each of the 2 boxed parameters make 121 scenarios, more than the 81"),
     (["--box", "fc=0.9", "--umax", "0.45"], "leaves no breakaway below umax"),
 ])
 def test_bad_minimax_requests_end_in_one_line_and_no_artefact(tmp_path, capsys, args, message):
@@ -115,6 +116,21 @@ def test_bad_minimax_requests_end_in_one_line_and_no_artefact(tmp_path, capsys, 
     out = tmp_path / "minimax.parquet"
     code = main(["design", "--plant", str(plant), "--variant", "minimax", "--dt", "0.005", "--umax", "0.6", "--xf", "1",
                  *args, "--out", str(out)])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1 and message in err, err
+    assert not out.exists()
+
+
+@pytest.mark.parametrize(("points", "message"), [
+    (1, "--check-points: must be an integer >= 2, got 1"),
+    (1001, "--check-points: 1001 points on each of the 2 boxed parameters make 1002001 plants per design, more than 1e+06"),
+])
+def test_a_pareto_check_grid_beyond_its_bound_is_one_line_before_any_design(tmp_path, capsys, points, message):
+    plant = tmp_path / "plant.yaml"
+    plant.write_text(yaml.safe_dump(TABLE1.as_dict()))
+    out = tmp_path / "pareto.parquet"
+    code = main(["pareto", "--plant", str(plant), "--dt", "0.005", "--umax", "0.6", "--xf", "1", "--factors", "1.0",
+                 "--check-points", str(points), "--out", str(out)])
     err = capsys.readouterr().err
     assert code == 2 and err.count("\n") == 1 and message in err, err
     assert not out.exists()

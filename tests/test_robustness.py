@@ -3,6 +3,7 @@ own sensitivity."""
 
 from __future__ import annotations
 
+import re
 from dataclasses import replace
 
 import numpy as np
@@ -119,11 +120,12 @@ def test_a_map_holds_every_pair_of_errors_and_its_axes_agree_with_the_curves(des
     ({"parameters": ("k", "k")}, "named twice"),
     ({"parameters": ("k",), "span": 0.0}, "span: must be a number in"),
     ({"parameters": ("k",), "span": 1.0}, "span: must be a number in"),
-    ({"parameters": ("k",), "points": 1}, "points: must be an odd integer >= 3"),
-    ({"parameters": ("k",), "points": 4}, "points: must be an odd integer >= 3"),
+    ({"parameters": ("k",), "points": 1}, "points: must be an odd integer in [3, 999]"),
+    ({"parameters": ("k",), "points": 4}, "points: must be an odd integer in [3, 999]"),
+    ({"parameters": ("k",), "points": 1001}, "a map has points^2 plants, at most 1e+06), got 1001"),
 ])
 def test_a_bad_grid_is_refused(kwargs, message):
-    with pytest.raises(Rest2restError, match=message):
+    with pytest.raises(Rest2restError, match=re.escape(message)):
         Grid(**kwargs)
 
 
@@ -190,7 +192,7 @@ def test_the_command_writes_curves_insensitivity_and_a_map(files, capsys):
     (("--parameters", "k", "mass"), "parameters: expected names among"),
     (("--span", "0"), "span: must be a number in (0, 1)"),
     (("--span", "1"), "span: must be a number in (0, 1)"),
-    (("--points", "2"), "points: must be an odd integer >= 3"),
+    (("--points", "2"), "points: must be an odd integer in [3, 999]"),
     (("--grid", "k", "k"), "named twice"),
     (("--grid", "k", "fc", "--insensitivity", "MAP"), "--insensitivity: the widths come from the curves"),
     (("--designs", "nonrobust", "coarse"), "designs: of different dt"),

@@ -12,7 +12,7 @@ from .design.minimax import Minimax
 from .design.spec import DesignSpec
 from .errors import Rest2restError
 from .plant import Plant
-from .robustness import Grid, Tolerance
+from .robustness import Grid, Tolerance, check_box_points
 from .trials.rig import check_config as check_rig
 from .trials.spread import check_config as check_spread
 
@@ -90,6 +90,7 @@ def minimax(section: dict) -> Minimax:
     """design.minimax as a Minimax (its bounds defined there), its pareto factors each one too."""
     values = {k: (dict(v) if k == "box" else v) for k, v in section.items() if k != "pareto"}
     mm = Minimax(**values)
+    check_box_points(section["pareto"]["check_points"], mm.box, "design.minimax.pareto.check_points")
     for factor in section["pareto"]["factors"]:
         try:
             Minimax(**{**values, "tf_factor": factor})

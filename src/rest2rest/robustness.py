@@ -42,6 +42,10 @@ from .simulation import simulate_batch
 from .statistics import ringing_period
 from .trials.batch import read_profile
 
+# Plants one map or one check grid may hold: 10^6 (a 999 x 999 map) is about 5 minutes of batch simulation
+# at dt 5 ms (bench robustness: 61 x 61 in 1 s); beyond, a mistyped size, not a study.
+MAX_PLANTS = 10**6
+MAX_MAP_POINTS = 999
 CURVE_PARAMETERS = ("k", "fc", "J1", "J2")  # the curves' parameters unless told otherwise
 CURVE_COLUMNS = ("design", "parameter", "rel_error", "th1_final_err_pct", "th2_final_err_pct",
                  "residual_vibration_energy", "residual_energy_tf", "time_to_rest", "stick_events", "reverses")
@@ -67,12 +71,24 @@ class Grid:
             raise Rest2restError(f"parameters: a parameter named twice in {', '.join(self.parameters)}")
         if isinstance(self.span, bool) or not isinstance(self.span, (int, float)) or not 0 < self.span < 1:
             raise Rest2restError(f"span: must be a number in (0, 1), got {self.span!r}")
-        if isinstance(self.points, bool) or not isinstance(self.points, int) or self.points < 3 or self.points % 2 == 0:
-            raise Rest2restError(f"points: must be an odd integer >= 3 (the grid holds e = 0), got {self.points!r}")
+        if isinstance(self.points, bool) or not isinstance(self.points, int) or not 3 <= self.points <= MAX_MAP_POINTS \
+                or self.points % 2 == 0:
+            raise Rest2restError(f"points: must be an odd integer in [3, {MAX_MAP_POINTS}] (the grid holds e = 0; a map "
+                                 f"has points^2 plants, at most {MAX_PLANTS:.0e}), got {self.points!r}")
 
     @property
     def rel_errors(self) -> np.ndarray:
         return np.linspace(-self.span, self.span, self.points)
+
+
+def check_box_points(points, box: dict, name: str = "--check-points") -> None:
+    """Refuse a dense check grid of the box (points per boxed parameter) that is not one, or that
+    holds more than MAX_PLANTS plants."""
+    if isinstance(points, bool) or not isinstance(points, int) or points < 2:
+        raise Rest2restError(f"{name}: must be an integer >= 2, got {points!r}")
+    if points ** len(box) > MAX_PLANTS:
+        raise Rest2restError(f"{name}: {points} points on each of the {len(box)} boxed parameters make "
+                             f"{points ** len(box)} plants per design, more than {MAX_PLANTS:.0e}")
 
 
 @dataclass(frozen=True)
@@ -259,8 +275,7 @@ def run_pareto(plant_path, spec, mm, factors, points: int, settle: float, design
     by the exact simulator on a dense grid over the box; the given designs measured alike."""
     model = load_plant(plant_path)
     _check_settle(settle, model, max(mm.box.values()))
-    if isinstance(points, bool) or not isinstance(points, int) or points < 2:
-        raise Rest2restError(f"--check-points: must be an integer >= 2, got {points!r}")
+    check_box_points(points, mm.box)
     factors = sorted({float(f) for f in factors})
     given = _designs(model, design_paths)
     rows = []

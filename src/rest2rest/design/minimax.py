@@ -38,6 +38,7 @@ from .spec import DesignSpec
 BOX_PARAMETERS = ("k", "fc", "J1", "J2")
 MEAN_WEIGHT = 0.1  # of the mean scenario error beside the worst, in the LP's cost
 SCENARIOS = ("vertices", "grid")
+MAX_SCENARIOS = 81  # scenarios of one LP (3 points on 4 parameters, 9 on 2): 17 take 2.6 s at dt 1 ms, growing faster than linearly
 
 
 @dataclass(frozen=True)
@@ -63,6 +64,10 @@ class Minimax:
             raise Rest2restError(f"design.minimax.scenarios: must be one of {', '.join(SCENARIOS)}, got {self.scenarios!r}")
         if isinstance(self.points, bool) or not isinstance(self.points, int) or self.points < 3 or self.points % 2 == 0:
             raise Rest2restError(f"design.minimax.points: must be an odd integer >= 3, got {self.points!r}")
+        if self.scenarios == "grid" and self.points ** len(self.box) > MAX_SCENARIOS:
+            raise Rest2restError(f"design.minimax.points: {self.points} points on each of the {len(self.box)} boxed "
+                                 f"parameters make {self.points ** len(self.box)} scenarios, more than the {MAX_SCENARIOS} "
+                                 "one LP is solved with in minutes (bench minimax)")
         if isinstance(self.tf_factor, bool) or not isinstance(self.tf_factor, (int, float)) or not 1 <= self.tf_factor <= 10:
             raise Rest2restError(f"design.minimax.tf_factor: must be a number in [1, 10], got {self.tf_factor!r}")
 
