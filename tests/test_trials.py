@@ -266,6 +266,35 @@ def test_bad_trials_input_is_one_line_error_and_no_artefact(files, tmp_path, cap
         assert not out.exists()
 
 
+@pytest.mark.parametrize(("damage", "message"), [
+    (lambda f, m: (f, {k: v for k, v in m.items() if k != "dt"}), "'design' metadata dt must be a finite number, got None"),
+    (lambda f, m: (f, {**m, "dt": "x"}), "'design' metadata dt must be a finite number, got 'x'"),
+    (lambda f, m: (f, {**m, "variant": "bogus"}), "design metadata variant 'bogus' is not one of nonrobust, robust"),
+    (lambda f, m: (f, {**m, "xf": -1.0}), "design metadata xf = -1.0 rad is not a rotation > 0"),
+    (lambda f, m: (f, {**m, "plant": {**m["plant"], "fs": 0.01}}), "design metadata plant: plant.fs"),
+    (lambda f, m: (f.assign(u=f["u"].astype(str)), m), "column 'u' is not numeric"),
+    (lambda f, m: (f.assign(u=f["u"] * 1e6), m), "column 'u' leaves [0, umax = 0.6] N m"),
+    (lambda f, m: (f.iloc[:5], m), "does not match its 5 rows"),
+])
+def test_a_damaged_design_is_refused_in_one_line_by_every_reader(files, tmp_path, capsys, damage, message):
+    """simulate, trials and plot-profiles read a design through trials.batch.read_design."""
+    plant, design = files
+    art = artefacts.read(design, "design")
+    frame, meta = damage(art.frame, art.meta)
+    bad = tmp_path / "bad.parquet"
+    artefacts.write(bad, "design", frame, meta, art.provenance)
+    out = tmp_path / "out.parquet"
+    for command in (["simulate", "--plant", plant, "--profile", bad, "--settle", 0.5, "--out", out],
+                    ["trials", "--backend", "sim", "--plant", plant, "--profile", bad, "--settle", 0.5, "--count", 2, "--seed", 1,
+                     "--out", out],
+                    ["plot-profiles", "--designs", bad, "--out", tmp_path / "out.png"]):
+        capsys.readouterr()
+        assert run_cli(*command) == 2, command[0]
+        err = capsys.readouterr().err
+        assert message in err and err.count("\n") == 1 and "Traceback" not in err, (command[0], err)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.parquet"]
+
+
 def test_config_check_refuses_a_settle_window_shorter_than_the_ringing_period():
     config = yaml.safe_load((Path(__file__).resolve().parents[1] / "config/config.yaml").read_text())
     config["trials"]["settle"] = 0.4

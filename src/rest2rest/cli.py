@@ -240,10 +240,10 @@ def _plot_profiles_args(p: argparse.ArgumentParser) -> None:
 
 
 def _plot_profiles(args) -> None:
-    from . import artefacts
     from .figures import input_profiles, save
+    from .trials.batch import read_design
 
-    save(input_profiles([artefacts.read(path, "design") for path in args.designs]), args.out)
+    save(input_profiles([read_design(path) for path in args.designs]), args.out)
 
 
 # inspect ----------------------------------------------------------------------------------------

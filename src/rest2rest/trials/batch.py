@@ -9,6 +9,7 @@ import numpy as np
 import pandas as pd
 
 from .. import artefacts
+from ..design.spec import VARIANTS
 from ..errors import Rest2restError
 from ..plant import Plant
 
@@ -20,21 +21,37 @@ TIMING_COLUMNS = ("t_send", "t_reply", "late")
 SETTLE = 1.0  # s, the default window logged after the profile ends (config trials.settle)
 
 
-def read_profile(path: str | Path) -> tuple[np.ndarray, dict]:
-    """The input profile u (N,) N m of a design artefact, and its metadata (dt s, N, tf s, variant)."""
+def read_design(path: str | Path) -> artefacts.Artefact:
+    """A design artefact, checked for what its readers rely on: columns t and u, metadata N, dt (s),
+    tf = N dt, xf > 0 (rad), umax (N m) with u in [0, umax], a known variant and a valid plant."""
     art = artefacts.read(path, "design")
     artefacts.require_columns(art, path, ("t", "u"))
-    artefacts.require_meta(art, path, {"N": int, "dt": float, "tf": float, "xf": float, "umax": float, "plant": dict})
+    artefacts.require_meta(art, path, {"N": int, "dt": float, "tf": float, "xf": float, "umax": float, "plant": dict,
+                                       "variant": str})
     m = art.meta
     N = m["N"]
     if N < 1 or len(art.frame) != N + 1:
         raise Rest2restError(f"{path}: design metadata N = {N!r} does not match its {len(art.frame)} rows")
     if not (m["dt"] > 0 and abs(m["tf"] - N * m["dt"]) <= 1e-9 * m["tf"]):
         raise Rest2restError(f"{path}: design metadata tf = {m['tf']!r} s is not N dt = {N} x {m['dt']!r} s")
+    if not m["xf"] > 0:
+        raise Rest2restError(f"{path}: design metadata xf = {m['xf']!r} rad is not a rotation > 0")
+    if m["variant"] not in VARIANTS:
+        raise Rest2restError(f"{path}: design metadata variant {m['variant']!r} is not one of {', '.join(VARIANTS)}")
+    try:
+        Plant(**m["plant"])
+    except (Rest2restError, TypeError) as exc:
+        raise Rest2restError(f"{path}: design metadata plant: {exc}") from None
     u = art.frame["u"].to_numpy(dtype=float)[:N]
     if u.min() < 0 or u.max() > m["umax"] * (1 + 1e-9):
         raise Rest2restError(f"{path}: column 'u' leaves [0, umax = {m['umax']:g}] N m (from {u.min():.4g} to {u.max():.4g})")
-    return u, m
+    return art
+
+
+def read_profile(path: str | Path) -> tuple[np.ndarray, dict]:
+    """The input profile u (N,) N m of a checked design artefact (read_design), and its metadata."""
+    art = read_design(path)
+    return art.frame["u"].to_numpy(dtype=float)[: art.meta["N"]], art.meta
 
 
 def check_integer(name: str, value, lo: int, hi: int | None = None) -> None:
