@@ -89,6 +89,41 @@ def test_a_full_disk_is_one_line_and_leaves_no_temporary_file(tmp_path):
         subprocess.run(["umount", str(disk)], check=True)
 
 
+def test_files_written_together_are_all_removed_when_one_fails(tmp_path):
+    """A set (a directory of logs, the statistics tables) is whole or absent: the block's files and
+    the directory it made go; a file written before the block stays."""
+    before = tmp_path / "before.parquet"
+    artefacts.write(before, "plant", _frame(), {}, {"inputs": {}})
+    out = tmp_path / "set"
+    (tmp_path / "blocked").mkdir()
+    with pytest.raises(Rest2restError, match="exists and is not a regular file"):
+        with artefacts.together(out):
+            artefacts.write(out / "a.parquet", "plant", _frame(), {}, {"inputs": {}})
+            artefacts.write(tmp_path / "b.parquet", "plant", _frame(), {}, {"inputs": {}})
+            artefacts.write(tmp_path / "blocked", "plant", _frame(), {}, {"inputs": {}})
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["before.parquet", "blocked"]
+    with artefacts.together(out):
+        artefacts.write(out / "a.parquet", "plant", _frame(), {}, {"inputs": {}})
+    assert (out / "a.parquet").is_file()
+
+
+def test_synthetic_logs_on_a_full_disk_leave_no_partial_set(tmp_path, capsys):
+    import subprocess
+
+    from rest2rest.cli import main
+
+    disk = tmp_path / "disk"
+    disk.mkdir()
+    subprocess.run(["mount", "-t", "tmpfs", "-o", "size=64k", "tmpfs", str(disk)], check=True)
+    try:
+        assert main(["synth-logs", "--out", str(disk / "logs")]) == 2
+        err = capsys.readouterr().err
+        assert "No space left on device" in err and err.count("\n") == 1
+        assert list(disk.iterdir()) == []
+    finally:
+        subprocess.run(["umount", str(disk)], check=True)
+
+
 def test_an_interrupted_write_leaves_the_old_file_and_no_temporary(tmp_path, monkeypatch):
     """A reader never sees a partial file: interrupted after some bytes, the old artefact is intact."""
     path = tmp_path / "a.parquet"

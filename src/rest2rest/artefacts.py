@@ -10,6 +10,7 @@ leaves no partial artefact.
 
 from __future__ import annotations
 
+import contextvars
 import hashlib
 import json
 import os
@@ -116,11 +117,36 @@ def atomic_path(path: str | Path):
         os.umask(umask)
         os.chmod(tmp, 0o666 & ~umask)
         os.replace(tmp, path)
+        if (written := _TOGETHER.get()) is not None:
+            written.append(path)
     except OSError as exc:
         raise Rest2restError(f"{path}: cannot write ({exc.strerror or exc})") from None
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
+
+
+_TOGETHER: contextvars.ContextVar[list | None] = contextvars.ContextVar("together", default=None)
+
+
+@contextmanager
+def together(directory: str | Path | None = None):
+    """Files that one command writes as a set (a directory of logs, the statistics tables): when the
+    block fails or is interrupted, the files it wrote are removed, and `directory` too if the block
+    made it and left it empty, so that no partial set is left to be read as a whole one."""
+    made = directory is not None and not os.path.lexists(directory)
+    written: list[Path] = []
+    token = _TOGETHER.set(written)
+    try:
+        yield
+    except BaseException:
+        for path in written:
+            path.unlink(missing_ok=True)
+        if made and os.path.isdir(directory) and not os.listdir(directory):
+            os.rmdir(directory)
+        raise
+    finally:
+        _TOGETHER.reset(token)
 
 
 def write(path: str | Path, kind: str, frame: pd.DataFrame, meta: dict, prov: dict) -> None:

@@ -441,8 +441,9 @@ def run_statistics(trials_path, design_path, rest_band: float, out: dict[str, Pa
             "steady_window": ringing_period(ctx["plant"]), "extreme_trials": extreme_trials(per_trial),
             "not_at_rest": not_at_rest(per_trial)}
     prov = artefacts.provenance(_prov_config(rest_band), {"trials": trials_path, "design": design_path})
-    for name, (kind, frame) in tables.items():
-        artefacts.write(out[name], kind, frame, meta, prov)
+    with artefacts.together(Path(next(iter(out.values()))).parent):
+        for name, (kind, frame) in tables.items():
+            artefacts.write(out[name], kind, frame, meta, prov)
     return per_trial
 
 
@@ -474,6 +475,7 @@ def run_comparison(stats_paths, samples: int, seed: int, out_comparison, out_pap
     config = {"statistics": {"bootstrap": {"samples": samples, "seed": seed}}}
     prov = artefacts.provenance(config, {v: found[v][1] for v in LP_VARIANTS})
     meta = {"samples": samples, "seed": seed, "count": {v: len(trials[v]) for v in LP_VARIANTS}}
-    artefacts.write(out_comparison, "comparison", comparison, meta, prov)
-    artefacts.write(out_paper, "paper_claims", paper, {**meta, "about_pp": ABOUT_PP}, prov)
+    with artefacts.together():
+        artefacts.write(out_comparison, "comparison", comparison, meta, prov)
+        artefacts.write(out_paper, "paper_claims", paper, {**meta, "about_pp": ABOUT_PP}, prov)
     return comparison, paper

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from .. import artefacts
 from ..encoder import COUNTS_PER_REV
 from ..plant import PARAMETERS, Plant
 from ..simulation import simulate_batch
@@ -43,12 +44,13 @@ def excitation_profiles(dt: float = DT) -> dict[str, np.ndarray]:
 def write_excitation(out_dir: str | Path, dt: float = DT) -> list[Path]:
     """`rest2rest excite`: one CSV (time_s, torque_Nm) per profile in out_dir."""
     paths = []
-    for name, u in excitation_profiles(dt).items():
-        path = Path(out_dir) / f"{name}.csv"
-        rows = [f"{j * dt:.4f},{v:.6f}" for j, v in enumerate(u)]
-        write_csv(path, [f"rest2rest excite: torque profile {name}, dt {dt:g} s, hold each value for one sample"],
-                   PROFILE_COLUMNS, rows)
-        paths.append(path)
+    with artefacts.together(out_dir):
+        for name, u in excitation_profiles(dt).items():
+            path = Path(out_dir) / f"{name}.csv"
+            rows = [f"{j * dt:.4f},{v:.6f}" for j, v in enumerate(u)]
+            write_csv(path, [f"rest2rest excite: torque profile {name}, dt {dt:g} s, hold each value for one sample"],
+                      PROFILE_COLUMNS, rows)
+            paths.append(path)
     return paths
 
 
@@ -142,10 +144,12 @@ def write_synthetic_logs(out_dir: str | Path, truth: Plant, imp: Imperfections, 
     note = (f"truth J1={truth.J1:g} J2={truth.J2:g} k={truth.k:g} fc={truth.fc:g} fs={truth.fs:g} beta={truth.beta:g}; "
             f"ripple {imp.ripple:g} x {imp.sectors} sectors, drift {imp.drift:g}, offset {imp.offset:g} N m, "
             f"{imp.counts_per_rev} counts/rev, seed {seed}")
-    for name, frame in synthetic_logs(truth, imp, seed).items():
-        path = Path(out_dir) / f"{name}.csv"
-        write_log(path, frame, [f"rest2rest synth-logs: profile {name}", note])
-        paths.append(path)
+    logs = synthetic_logs(truth, imp, seed)
+    with artefacts.together(out_dir):
+        for name, frame in logs.items():
+            path = Path(out_dir) / f"{name}.csv"
+            write_log(path, frame, [f"rest2rest synth-logs: profile {name}", note])
+            paths.append(path)
     return paths
 
 
