@@ -194,6 +194,20 @@ def test_bench_needs_a_benchmark(capsys):
     assert exit_.value.code == 2 and "BENCHMARK" in capsys.readouterr().err
 
 
+@pytest.mark.parametrize(("argv", "start"), [
+    ([], "rest2rest: error: the following arguments are required: COMMAND"),
+    (["bogus"], "rest2rest: error: argument COMMAND: invalid choice: 'bogus'"),
+    (["design", "--variant", "zz"], "rest2rest design: error: argument --variant: invalid choice: 'zz'"),
+    (["bench", "design", "--dt", "abc"], "rest2rest bench design: error: argument --dt: invalid float value: 'abc'"),
+])
+def test_a_usage_error_is_one_line_pointing_at_help(argv, start, capsys):
+    with pytest.raises(SystemExit) as exit_:
+        main(argv)
+    err = capsys.readouterr().err
+    assert exit_.value.code == 2 and err.startswith(start) and err.count("\n") == 1, err
+    assert err.rstrip().endswith(f"(see {start.split(': error')[0]} --help)")
+
+
 def _parsers(parser: argparse.ArgumentParser):
     """parser and every subparser below it, each with its options declared."""
     yield parser

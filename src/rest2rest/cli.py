@@ -909,7 +909,14 @@ BENCHMARKS = (
 )
 
 
-class _LazyParser(argparse.ArgumentParser):
+class _Parser(argparse.ArgumentParser):
+    """A parser whose usage errors are one line, like every other error of the package."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+class _LazyParser(_Parser):
     """A subcommand's parser whose options are declared only when it parses (or on declare()), so a
     command's argument function, and what it imports, runs only when that command is chosen."""
 
@@ -953,7 +960,7 @@ class _Version(argparse.Action):
 
 def build_parser(complete: bool = False) -> argparse.ArgumentParser:
     """The rest2rest parser; its subcommands' options are declared when parsed, or all now if complete."""
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="rest2rest",
         description="Rest-to-rest motion of a two-mass torsional oscillator with friction: "
         "LP pulse designs and their artefacts. SI units throughout (rad, s, N m).",
