@@ -360,6 +360,9 @@ def _config_error(workdir: Path, *args: str) -> str:
      "plant.fs: static friction 0.1 must be >= Coulomb friction fc = 0.119"),
     ("design:\n  plant: nominal\n  umax: 0.251\n",
      "design.umax: 0.251 N m cannot break disk 1 away: it must exceed fs + epsilon = 0.251 N m"),
+    ("robustness:\n  settle: -1\n", "robustness.settle: must be a number of seconds in (0, 60], got -1"),
+    ("robustness:\n  map:\n    variants: [robust, bogus]\n",
+     "robustness.map.variants: 'bogus' not among nonrobust, robust, minimax, rigid, zv, zvd"),
     ("design:\n  minimax:\n    pareto:\n      check_points: 100001\n",
      "design.minimax.pareto.check_points: 100001 points on each of the 2 boxed parameters make 10000200001 plants "
      "per design, more than 1e+06"),

@@ -9,7 +9,7 @@ import jsonschema
 
 from . import yamlio
 from .design.minimax import Minimax
-from .design.spec import DesignSpec
+from .design.spec import VARIANTS, DesignSpec
 from .errors import Rest2restError
 from .plant import Plant
 from .robustness import Grid, Tolerance, check_box_points
@@ -84,6 +84,11 @@ def check_robustness(config: dict) -> None:
         Tolerance(**r["tolerance"])
     except Rest2restError as exc:
         raise Rest2restError(f"robustness.{exc}") from None
+    unknown = [v for v in r["map"]["variants"] if v not in VARIANTS]
+    if unknown:
+        raise Rest2restError(f"robustness.map.variants: {', '.join(map(repr, unknown))} not among {', '.join(VARIANTS)}")
+    if not 0 < r["settle"] <= 60:  # its lower bound, one ringing period, is checked on the design's plant
+        raise Rest2restError(f"robustness.settle: must be a number of seconds in (0, 60], got {r['settle']!r}")
 
 
 def minimax(section: dict) -> Minimax:
