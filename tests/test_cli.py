@@ -7,6 +7,7 @@ from importlib.metadata import version
 from pathlib import Path
 
 import pyarrow.parquet as pq
+import pandas as pd
 import pytest
 import yaml
 
@@ -53,6 +54,20 @@ def test_plant_artefact_feeds_design_like_its_yaml(plant_yaml, tmp_path):
     assert run_cli("design", "--plant", plant_yaml, *DESIGN, "--out", from_yaml) == 0
     assert run_cli("design", "--plant", plant, *DESIGN, "--out", from_artefact) == 0
     assert artefacts.read(from_yaml).frame.equals(artefacts.read(from_artefact).frame)
+
+
+def test_a_plant_artefact_naming_a_parameter_twice_is_refused(plant_yaml, tmp_path, capsys):
+    values = yaml.safe_load(plant_yaml.read_text())
+    plant = tmp_path / "plant.parquet"
+    assert run_cli("plant", *[x for p, v in values.items() for x in (f"--{p}", v)], "--out", plant) == 0
+    art = artefacts.read(plant, "plant")
+    twice = tmp_path / "twice.parquet"
+    artefacts.write(twice, "plant", pd.concat([art.frame, art.frame[art.frame["name"] == "k"].assign(estimate=99.0)]),
+                    art.meta, art.provenance)
+    capsys.readouterr()
+    assert run_cli("design", "--plant", twice, *DESIGN, "--out", tmp_path / "d.parquet") == 2
+    err = capsys.readouterr().err
+    assert err == f"rest2rest design: error: {twice}: parameter k given twice\n" and not (tmp_path / "d.parquet").exists()
 
 
 def _bad_plant(tmp_path, text: str) -> Path:

@@ -105,6 +105,7 @@ def test_an_infeasible_lp_names_the_constraint_family():
     (["--box", "k=0"], "design.minimax.box.k: must be a relative error in (0, 1)"),
     (["--box", "fc=1"], "design.minimax.box.fc: must be a relative error in (0, 1)"),
     (["--box", "k"], "--box: expected NAME=ERR"),
+    (["--box", "k=0.1", "k=0.2"], "--box: k given twice"),
     (["--tf-factor", "0.9"], "design.minimax.tf_factor: must be a number in [1, 10]"),
     (["--scenario-points", "4"], "design.minimax.points: must be an odd integer >= 3"),
     (["--scenario-points", "11"], "11 points on each of the 2 boxed parameters make 121 scenarios, more than the 81"),

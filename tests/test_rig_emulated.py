@@ -341,6 +341,7 @@ def test_a_tcp_link_that_drops_mid_trial_is_a_fault_of_one_line_not_a_silent_dea
     (["port=x", "baud=9600", "kt=0.3"], "trials.rig.baud: a tick needs"),
     (["port=x", *[f"{k}={v}" for k, v in FAST.items()]], "needs 16 A at kt = 0.0375 N m/A; the ANO table"),
     (["between=none"], "--rig: port=URL is required"),
+    (["port=x", "kt=0.3", "kt=0.5"], "--rig: kt given twice"),
 ])
 def test_bad_rig_settings_are_one_line_errors_and_no_artefact(files, tmp_path, capsys, args, message):
     plant, design = files

@@ -239,6 +239,7 @@ def _nan_design(design, tmp_path):
         ({"seed": -3}, "seed: must be an integer >= 0"),
         ({"backend": "rig"}, "--journal: required with --backend rig"),
         ({"extra": ["--model-error", "mass=0.1"]}, "--model-error: expected NAME=STD"),
+        ({"extra": ["--model-error", "k=0.1", "k=0.2"]}, "--model-error: k given twice"),
         ({"extra": ["--ripple-amplitude", "0.9"]}, "spread.ripple_amplitude"),
         ({"extra": ["--clock-jitter", "0.001"]}, "spread.clock_jitter"),
     ],

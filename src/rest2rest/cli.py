@@ -202,6 +202,8 @@ def _minimax(args):
     box = {}
     for item in args.box:
         name, sep, value = item.partition("=")
+        if name in box:
+            raise Rest2restError(f"--box: {name} given twice")
         try:
             box[name] = float(value) if sep else None
         except ValueError:
@@ -436,11 +438,14 @@ def _trials_args(p: argparse.ArgumentParser) -> None:
 def _model_error(items: list[str]) -> dict[str, float]:
     from .trials.spread import Spread
 
-    errors = dict(Spread().model_error)
+    errors, given = dict(Spread().model_error), set()
     for item in items:
         name, sep, value = item.partition("=")
         if not sep or name not in errors:
             raise Rest2restError(f"--model-error: expected NAME=STD with NAME one of {', '.join(errors)}, got {item!r}")
+        if name in given:
+            raise Rest2restError(f"--model-error: {name} given twice")
+        given.add(name)
         try:
             errors[name] = float(value)
         except ValueError:

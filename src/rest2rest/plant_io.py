@@ -17,6 +17,9 @@ def load_plant(path: str | Path) -> Plant:
     if path.suffix == ".parquet":
         art = artefacts.read(path, "plant")
         artefacts.require_columns(art, path, ("estimate",))
+        twice = art.frame["name"][art.frame["name"].duplicated()].tolist() if "name" in art.frame else []
+        if twice:
+            raise Rest2restError(f"{path}: parameter {twice[0]} given twice")
         values = dict(zip(art.frame["name"], art.frame["estimate"].astype(float)))
         return Plant.from_mapping(values, source=str(path))
     if path.suffix not in (".yaml", ".yml"):

@@ -176,6 +176,8 @@ class RigSettings:
             name, sep, text = item.partition("=")
             if not sep or name not in types:
                 raise Rest2restError(f"--rig: expected KEY=VALUE with KEY one of {', '.join(types)}, got {item!r}")
+            if name in values:
+                raise Rest2restError(f"--rig: {name} given twice")
             try:
                 values[name] = convert[types[name]](text)
             except ValueError:
