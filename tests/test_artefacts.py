@@ -107,6 +107,15 @@ def test_files_written_together_are_all_removed_when_one_fails(tmp_path):
     assert (out / "a.parquet").is_file()
 
 
+def test_two_outputs_of_one_set_on_one_path_are_refused(tmp_path):
+    """`compare --out z --paper z`, `bench ... --out x.csv` (its .csv copy): refused, nothing left."""
+    with pytest.raises(Rest2restError, match="z.parquet: two outputs of one command on the same path"):
+        with artefacts.together():
+            artefacts.write(tmp_path / "z.parquet", "plant", _frame(), {}, {"inputs": {}})
+            artefacts.write(tmp_path / "." / "z.parquet", "plant", _frame(), {}, {"inputs": {}})
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_synthetic_logs_on_a_full_disk_leave_no_partial_set(tmp_path, capsys):
     import subprocess
 

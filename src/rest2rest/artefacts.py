@@ -103,6 +103,8 @@ def atomic_path(path: str | Path):
         raise Rest2restError(f"{str(path)!r}: not a file path")
     if os.path.lexists(path) and not path.is_file():
         raise Rest2restError(f"{path}: exists and is not a regular file; refusing to replace it")
+    if (written := _TOGETHER.get()) is not None and path.resolve() in written:
+        raise Rest2restError(f"{path}: two outputs of one command on the same path")
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         for stale in path.parent.glob(_temporary_prefix(path) + "*" + path.suffix):
@@ -118,7 +120,7 @@ def atomic_path(path: str | Path):
         os.chmod(tmp, 0o666 & ~umask)
         os.replace(tmp, path)
         if (written := _TOGETHER.get()) is not None:
-            written.append(path)
+            written.append(path.resolve())
     except OSError as exc:
         raise Rest2restError(f"{path}: cannot write ({exc.strerror or exc})") from None
     finally:

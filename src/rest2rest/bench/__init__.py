@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from ..artefacts import atomic_path
+from ..artefacts import atomic_path, together
 
 
 def timed(fn):
@@ -29,9 +29,10 @@ def write_benchmark(table: pd.DataFrame, out: str | Path, title: str, text: str)
     out = Path(out)
     machine = (f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
                f"Python {platform.python_version()}.")
-    with atomic_path(out.with_suffix(".csv")) as tmp:
-        table.to_csv(tmp, index=False, float_format="%.6g")
-    with atomic_path(out) as tmp:
-        shown = table.astype(object).where(table.notna(), None)  # tabulate prints None, not NaN, as missingval
-        Path(tmp).write_text(f"# {title}\n\n{machine}  {text}\n\n"
-                             + shown.to_markdown(index=False, floatfmt=".4g", missingval="") + "\n")
+    with together():  # both or neither; an `out` ending in .csv is refused, not written over by its copy
+        with atomic_path(out.with_suffix(".csv")) as tmp:
+            table.to_csv(tmp, index=False, float_format="%.6g")
+        with atomic_path(out) as tmp:
+            shown = table.astype(object).where(table.notna(), None)  # tabulate prints None, not NaN, as missingval
+            Path(tmp).write_text(f"# {title}\n\n{machine}  {text}\n\n"
+                                 + shown.to_markdown(index=False, floatfmt=".4g", missingval="") + "\n")
