@@ -216,3 +216,19 @@ def test_the_rig_timing_benchmark_table_is_what_it_measured(design_file, tmp_pat
     for case, (need, latency) in zip(link, verdicts):
         p99 = ms[case, "probe reply latency p99"]
         assert within(need, ms[case, budget[0]], 0.005) and within(latency, p99, 0.05 * 10.0 ** math.floor(math.log10(p99)))
+
+
+@pytest.mark.parametrize(("argv", "message"), [
+    (["bench", "logs", "--lines", "10000", "--workdir", "{file}"], "--workdir: {file} exists and is not a directory"),
+    (["bench", "logs", "--lines", "10000", "--seed", "-1"], "--seed: must be an integer >= 0, got -1"),
+    (["bench", "identification", "--truths", "0"], "--truths: must be an integer >= 1, got 0"),
+    (["bench", "identification", "--truths", "1", "--seed", "-1"], "--seed: must be an integer >= 0, got -1"),
+])
+def test_bad_benchmark_options_are_one_line_before_any_work(tmp_path, capsys, argv, message):
+    file = tmp_path / "a-file"
+    file.write_text("")
+    out = tmp_path / "b.md"
+    assert main([a.format(file=file) for a in argv] + ["--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and message.format(file=file) in err, err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a-file"]

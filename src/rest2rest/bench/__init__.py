@@ -14,6 +14,7 @@ from pathlib import Path
 import pandas as pd
 
 from ..artefacts import atomic_path, together
+from ..errors import Rest2restError
 
 
 def timed(fn):
@@ -27,6 +28,8 @@ def write_benchmark(table: pd.DataFrame, out: str | Path, title: str, text: str)
     """A benchmark's markdown file `out`: title, the machine it ran on, text, the table (a missing
     figure, such as a baseline not run, an empty cell); a CSV copy beside it."""
     out = Path(out)
+    if not out.name or out.name in (".", ".."):
+        raise Rest2restError(f"{str(out)!r}: not a file path")
     machine = (f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
                f"Python {platform.python_version()}.")
     with together():  # both or neither; an `out` ending in .csv is refused, not written over by its copy

@@ -15,6 +15,7 @@ from ..identification.estimator import identify
 from ..identification.excitation import Imperfections, synthetic_logs
 from ..identification.logs import frame_log
 from ..plant import PARAMETERS, TABLE1, Plant
+from ..trials.batch import check_integer
 
 
 def random_truth(rng: np.random.Generator, spread: float = 0.3) -> Plant:
@@ -27,6 +28,8 @@ def random_truth(rng: np.random.Generator, spread: float = 0.3) -> Plant:
 def validation_study(n_truths: int, seed: int) -> pd.DataFrame:
     """Identify synthetic logs of n_truths random truths (default imperfections, offset uniform in
     +-0.01 N m): one row per (truth, parameter) with the relative error (%) and interval coverage."""
+    check_integer("--truths", n_truths, 1)
+    check_integer("--seed", seed, 0)
     rng = np.random.default_rng(seed)
     rows = []
     for i in range(n_truths):

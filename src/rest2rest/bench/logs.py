@@ -4,6 +4,7 @@ every run its own process."""
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 import tempfile
@@ -16,6 +17,7 @@ from ..errors import Rest2restError
 from ..identification.estimator import MAX_SEGMENTS, SEGMENT_SAMPLES
 from ..identification.excitation import DT, Imperfections, long_pulse_log, synthetic_logs, write_log
 from ..plant import TABLE1
+from ..trials.batch import check_integer
 from . import timed, write_benchmark
 
 STRETCH = 10_000  # samples per simulated stretch of a long log (long_pulse_log): 2 x 10^6 lines in about a minute
@@ -62,6 +64,9 @@ def logs_benchmark(sizes: tuple[int, ...] = (10_000, 100_000, 2_000_000), seed: 
     The logs are written to workdir (default: a temporary directory, removed afterwards)."""
     if not sizes or any(isinstance(n, bool) or not isinstance(n, int) or n < 2 for n in sizes):
         raise Rest2restError(f"bench logs: --lines must be integers >= 2, got {list(sizes)}")
+    check_integer("--seed", seed, 0)
+    if workdir is not None and os.path.lexists(workdir) and not Path(workdir).is_dir():
+        raise Rest2restError(f"--workdir: {workdir} exists and is not a directory")
     with tempfile.TemporaryDirectory(prefix="rest2rest-logs-") if workdir is None else nullcontext(workdir) as root:
         root = Path(root)
         _, floor = run_child(FLOOR)
