@@ -39,6 +39,13 @@ def test_a_good_log_reads_as_angles_from_the_first_sample(tmp_path):
     np.testing.assert_allclose(log.u, 0.4)
 
 
+def test_a_byte_order_mark_is_read_past(tmp_path):
+    plain, marked = _log(tmp_path, GOOD), tmp_path / "marked.csv"
+    marked.write_text("\ufeff" + GOOD, encoding="utf-8")
+    a, b = log_io.read_log(plain, 8192), log_io.read_log(marked, 8192)
+    assert np.array_equal(a.th1, b.th1) and np.array_equal(a.u, b.u)
+
+
 @pytest.mark.parametrize("modulus", [2**16, 2**32])
 def test_counter_wrap_is_unwrapped(modulus):
     counts = np.array([modulus - 2, modulus - 1, 0, 3, 1, modulus - 1]) % modulus
@@ -50,6 +57,7 @@ def test_counter_wrap_is_unwrapped(modulus):
     [
         ("", "empty file"),
         ("# only a comment\n", "empty file"),
+        ("# a comment\n\n" + GOOD.split("\n", 1)[1], "line 2: blank, where the header row time_s,torque_Nm,"),
         ("time_s,torque_Nm,encoder1_counts,encoder2_counts\n0,0,0,0\n", "empty file (fewer than 2 data rows)"),
         ("time_s,torque_Nm,encoder1_counts\n0,0,0\n", "line 1: missing column(s) encoder2_counts"),
         ("time_s,torque_Nm,encoder1_counts,encoder2_counts,volts\n0,0,0,0,1\n", "line 1: extra column(s) volts"),

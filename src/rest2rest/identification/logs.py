@@ -148,13 +148,14 @@ def _data_blocks(path: Path, columns: tuple[str, ...], chunk_bytes: int):
     blocks = _blocks(path, chunk_bytes)
     line = 0
     for text, read, size in blocks:
-        lines = text.splitlines(keepends=True)
+        lines = text.removeprefix("\ufeff").splitlines(keepends=True)  # a byte-order mark (spreadsheets write one)
         start = next((i for i, s in enumerate(lines) if not s.startswith("#")), len(lines))
         if start == len(lines):  # comments only so far
             line += start
             continue
         if not lines[start].strip():
-            break
+            raise Rest2restError(f"{path}: line {line + start + 1}: blank, where the header row "
+                                 f"{','.join(columns)} is expected")
         _check_header(path, line + start + 1, lines[start].rstrip("\n"), columns)
         line += start + 1
         yield line + 1, "".join(lines[start + 1:]), read, size
