@@ -255,9 +255,24 @@ def test_the_residuals_of_a_long_log_are_those_of_its_fitted_segments(identified
     for seg in chosen:
         fitted[seg.start: seg.start + seg.u.size] = True
     assert 0 < fitted.sum() < log.u.size
-    r = estimator.fit_residuals(identified, [directory])["pulses_1"]
+    art = artefacts.read(identified, "plant")  # the shipped logs' plant, as if identified from these logs
+    plant = directory.parent / "long_plant.parquet"
+    inputs = {f"log:{p.name}": artefacts.file_hash(p) for p in sorted(directory.glob("*.csv"))}
+    artefacts.write(plant, "plant", art.frame, art.meta, {**art.provenance, "inputs": inputs})
+    r = estimator.fit_residuals(plant, [directory])["pulses_1"]
     for x in (r.th1, r.th2):
         assert np.isfinite(x[fitted]).all() and np.isnan(x[~fitted]).all()
+
+
+def test_residuals_of_logs_the_plant_was_not_identified_from_are_refused(identified, tmp_path):
+    other = tmp_path / "pulses_9.csv"
+    other.write_bytes((SHIPPED / "pulses_1.csv").read_bytes())
+    with pytest.raises(Rest2restError, match=f"{other}: not among the logs {identified} was identified from"):
+        estimator.fit_residuals(identified, [other])
+    changed = tmp_path / "pulses_1.csv"
+    changed.write_text((SHIPPED / "pulses_1.csv").read_text().replace("# rest2rest", "# edited rest2rest", 1))
+    with pytest.raises(Rest2restError, match=r"pulses_1.csv: changed since .* was identified from it \(identify again\)"):
+        estimator.fit_residuals(identified, [changed])
 
 
 def test_a_shipped_log_is_one_segment_cut_at_its_reversal():

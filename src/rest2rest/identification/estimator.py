@@ -54,6 +54,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
@@ -499,7 +500,13 @@ def fit_residuals(plant_path, log_paths) -> dict[str, Residuals]:
     cpr = art.meta["counts_per_rev"]
     rad = rad_per_count(cpr)
     out = {}
+    identified_from = art.provenance.get("inputs", {})
     for path in expand_logs(log_paths):
+        recorded = identified_from.get(f"log:{Path(path).name}")
+        if recorded is None:
+            raise Rest2restError(f"{path}: not among the logs {plant_path} was identified from")
+        if recorded != artefacts.file_hash(path):
+            raise Rest2restError(f"{path}: changed since {plant_path} was identified from it (identify again)")
         log = read_log(path, cpr)
         if log.breakaway:
             continue
