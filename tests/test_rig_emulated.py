@@ -287,14 +287,19 @@ def trials_command(files, tmp_path, port, count=1, **kw):
             str(tmp_path / "raw"), "--out", str(tmp_path / "rig.parquet")]
 
 
-def test_rig_emulator_command_and_the_trials_command_over_its_pty(files, tmp_path):
-    plant, design = files
+def rig_emulator_command(plant, tmp_path, *args: str) -> subprocess.Popen:
+    """`rest2rest rig-emulator` on the shipped config at the tests' dt and ANO table, its stdout piped."""
     config = yaml.safe_load((ROOT / "config/config.yaml").read_text())
     config["design"]["dt"] = DT
     config["trials"]["rig"]["torque"]["ano"] = FINE.as_config()
     (tmp_path / "config.yaml").write_text(yaml.safe_dump(config))
-    server = subprocess.Popen([str(BIN / "rest2rest"), "rig-emulator", "--config", str(tmp_path / "config.yaml"),
-                               "--plant", str(plant)], stdout=subprocess.PIPE, text=True)
+    return subprocess.Popen([str(BIN / "rest2rest"), "rig-emulator", "--config", str(tmp_path / "config.yaml"),
+                             "--plant", str(plant), *args], stdout=subprocess.PIPE, text=True)
+
+
+def test_rig_emulator_command_and_the_trials_command_over_its_pty(files, tmp_path):
+    plant, design = files
+    server = rig_emulator_command(plant, tmp_path)
     try:
         first = server.stdout.readline()
         assert first.startswith("rig-emulator: serving on /dev/pts/")
@@ -314,13 +319,7 @@ def test_a_tcp_link_that_drops_mid_trial_is_a_fault_of_one_line_not_a_silent_dea
     """A write to a closed socket raises SIGPIPE: ignored (Python's default), it is the rig's error
     (motor off, attempt journalled); at SIG_DFL it killed `rest2rest trials` with exit 141 and no line."""
     plant, _ = files
-    config = yaml.safe_load((ROOT / "config/config.yaml").read_text())
-    config["design"]["dt"] = DT
-    config["trials"]["rig"]["torque"]["ano"] = FINE.as_config()
-    (tmp_path / "config.yaml").write_text(yaml.safe_dump(config))
-    server = subprocess.Popen([str(BIN / "rest2rest"), "rig-emulator", "--config", str(tmp_path / "config.yaml"),
-                               "--plant", str(plant), "--tcp", "127.0.0.1:0", "--fault", "disconnect@0:3"],
-                              stdout=subprocess.PIPE, text=True)
+    server = rig_emulator_command(plant, tmp_path, "--tcp", "127.0.0.1:0", "--fault", "disconnect@0:3")
     try:
         port = server.stdout.readline().split()[-1]
         assert port.startswith("socket://")
