@@ -306,7 +306,8 @@ def _sensitivity_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--parameters", nargs="+", default=list(CURVE_PARAMETERS),
                    help="parameters of the curves (of J1, J2, k, fc, fs, beta); default %(default)s")
     p.add_argument("--span", type=float, default=g["span"], help="largest relative error, in (0, 1); default %(default)g")
-    p.add_argument("--points", type=int, default=g["points"], help="grid points, odd, 3 to 999 (a map holds points^2 plants); default %(default)s")
+    p.add_argument("--points", type=int, default=g["points"],
+                   help="grid points, odd, 3 to 999 (a map holds points^2 plants); default %(default)s")
     p.add_argument("--settle", type=float, default=SETTLE, help="seconds simulated after each profile; default %(default)g")
     p.add_argument("--tolerance-pct", type=float, default=t["position_pct"],
                    help="insensitivity: largest |final error| of disk 1, %% of xf; default %(default)g")
@@ -347,7 +348,8 @@ def _pareto_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--max-tf", type=float, default=d["max_tf"], help="horizon cap, s; default %(default)g")
     _minimax_args(p)
     p.add_argument("--factors", type=float, nargs="+", required=True, help="the tf factors (>= 1) to design at")
-    p.add_argument("--check-points", type=int, default=9, help="grid points per boxed parameter of the check (at most 10^6 plants in all); default %(default)s")
+    p.add_argument("--check-points", type=int, default=9,
+                   help="grid points per boxed parameter of the check (at most 10^6 plants in all); default %(default)s")
     p.add_argument("--settle", type=float, default=SETTLE, help="seconds simulated after each profile; default %(default)g")
     p.add_argument("--designs", nargs="*", default=[], help="design .parquet artefacts measured alike (made on --plant)")
     p.add_argument("--out", required=True, help="output .parquet")
