@@ -32,7 +32,7 @@ from scipy.linalg import block_diag
 from ..errors import Rest2restError
 from ..plant import SENSITIVE, Plant, design_matrices, sensitivity_names, state_names, zoh
 from ..simulation import simulate
-from .minimax import Minimax, minimax_design, nonrobust_spec
+from .minimax import Minimax, minimax_design, nonrobust_spec, sliding_matrices
 from .shaping import shaped_design
 from .spec import BASELINES, MINIMAX, DesignSpec
 
@@ -40,11 +40,14 @@ from .spec import BASELINES, MINIMAX, DesignSpec
 # down to about _GUIDE_SAMPLES samples (Table 1: 0.5 ms <- 2.5 ms <- 12.5 ms).
 GUIDE_FACTOR = 5
 _GUIDE_SAMPLES = 40
-# A dip of w1 below -(REVERSAL_TOL + |w1(tf)|), rad/s, counts as disk 1 reversing; smaller
+# A dip of w1 below -(REVERSAL_TOL + |w1(tf)|), rad/s (minimax, with no terminal condition:
+# below -REVERSAL_TOL), counts as disk 1 reversing; smaller
 # dips are the LP's round-off.
 REVERSAL_TOL = 1e-9
 # Output points per sample on which a baseline's w1 is searched for its minimum.
 BASELINE_SUBSTEPS = 20
+# Newton steps that take the undamped stationary points of w1 to the damped ones (s dt << 1).
+NEWTON_STEPS = 3
 # Relative size below which a transformed LP coefficient is round-off of an exact zero.
 _ROUND_OFF = 1e-13
 # Largest total terminal violation (scaled states, rad) of a phase-1 LP counted as feasible.
@@ -87,13 +90,16 @@ class Design:
         final = dict(zip(names, self.states[-1]))
         xf = self.spec.xf
         w1_min, t_min = self._min_w1_between()
+        # |w1(tf)| is the round-off of the LP's terminal condition; minimax imposes none, so its w1(tf)
+        # is no tolerance for a reversal
+        terminal_round_off = 0.0 if self.spec.variant == MINIMAX else abs(final["w1"])
         figures: dict[str, float | bool] = {
             "terminal_position_residual": max(abs(final["th1"] - xf), abs(final["th2"] - xf)),
             "terminal_velocity_residual": max(abs(final["w1"]), abs(final["w2"])),
             "min_w1_samples": float(self.states[1:-1, names.index("w1")].min()),
             "min_w1_between": w1_min,
             "t_min_w1_between": t_min,
-            "reverses_between_samples": bool(w1_min < -(REVERSAL_TOL + abs(final["w1"]))),
+            "reverses_between_samples": bool(w1_min < -(REVERSAL_TOL + terminal_round_off)),
             "max_spring_torque": float(
                 self.plant.k * np.abs(self.states[:, 0] - self.states[:, 1]).max()
             ),
@@ -104,10 +110,13 @@ class Design:
         return figures
 
     def _min_w1_between(self) -> tuple[float, float]:
-        """Minimum of w1 (rad/s) over the profile and when: in closed form on the LP's sliding model;
-        for a baseline, whose states are the exact simulator's, on its output BASELINE_SUBSTEPS per sample."""
-        if self.spec.variant not in BASELINES:
+        """Minimum of w1 (rad/s) over the profile and when: in closed form on the LP's sliding model
+        (the paper's design model, beta = 0; minimax's with the plant's beta); for a baseline, whose
+        states are the exact simulator's, on its output BASELINE_SUBSTEPS per sample."""
+        if self.spec.variant == MINIMAX:
             return min_w1_between_samples(self.plant, self.u, self.states, self.spec.dt)
+        if self.spec.variant not in BASELINES:
+            return min_w1_between_samples(replace(self.plant, beta=0.0), self.u, self.states, self.spec.dt)
         sim = simulate(replace(self.plant, beta=0.0), self.u, self.spec.dt, 0.0, substeps=BASELINE_SUBSTEPS)
         i = int(sim["w1"].to_numpy().argmin())
         return float(sim["w1"].iloc[i]), float(sim["t"].iloc[i])
@@ -143,36 +152,59 @@ def simulate_design_model(Ad: np.ndarray, Bd: np.ndarray, u: np.ndarray, fc: flo
 
 
 def min_w1_between_samples(plant: Plant, u: np.ndarray, states: np.ndarray, dt: float) -> tuple[float, float]:
-    """Smallest w1 (rad/s) of the design model on (0, tf), and when (s).
+    """Smallest w1 (rad/s) of the sliding model of `plant` (its spring damping beta N m s/rad
+    included: 0 for the paper's design model) on (0, tf), and when (s).
 
-    Within a hold interval w1(tau) = a + b tau + alpha cos(omega tau) + beta sin(omega tau):
-    the rigid-body velocity plus the flexible mode.  Its minimum is at an interval end or
-    where w1' = 0, which has a closed form.  The two ends of the move, where w1 = 0 by
-    construction, are excluded; a dip below zero anywhere else is disk 1 reversing.
+    Within a hold interval w1(tau) = a + b tau + e^(-s tau) (alpha cos(wd tau) + beta sin(wd tau)):
+    the rigid-body velocity plus the flexible mode, which decays at s = beta (1/J1 + 1/J2) / 2
+    and rings at wd = sqrt(omega^2 - s^2).  Its minimum is at an interval end or where w1' = 0:
+    in closed form when s = 0; for s > 0 the undamped roots (s dt << 1) are polished by Newton
+    steps on the damped w1'.  The two ends of the move, where w1 = 0 by construction, are
+    excluded; a dip below zero anywhere else is disk 1 reversing.
     """
     J1, J2 = plant.J1, plant.J2
     Jt, omega = J1 + J2, plant.omega
+    decay = plant.beta * (1.0 / J1 + 1.0 / J2) / 2.0
+    if decay >= omega:
+        raise Rest2restError(f"design: the spring's damping beta = {plant.beta:.4g} N m s/rad leaves no flexible mode "
+                             "to check disk 1's velocity between samples on")
+    wd = omega * math.sqrt(1.0 - (decay / omega) ** 2)
     th1, th2, w1, w2 = (states[:-1, state_index(states.shape[1], name)] for name in ("th1", "th2", "w1", "w2"))
     v = u - plant.fc
     b = v / Jt
     a = (J1 * w1 + J2 * w2) / Jt
     r_ss = v / (J1 * omega**2)
     alpha = J2 / Jt * (w1 - w2)
-    beta = -J2 / Jt * (th1 - th2 - r_ss) * omega
+    # the twist r - r_ss = e^(-s tau) (C cos + D sin) with C = r(0) - r_ss, r'(0) = wd D - s C
+    beta = -J2 / Jt * (th1 - th2 - r_ss + decay * (w1 - w2 + decay * (th1 - th2 - r_ss)) / wd**2) * wd
+
+    def derivative(p: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(p, q) of d/dtau of e^(-s tau) (p cos(wd tau) + q sin(wd tau))."""
+        return wd * q - decay * p, -wd * p - decay * q
+
+    def mode(p, q, tau):
+        return np.exp(-decay * tau) * (p * np.cos(wd * tau) + q * np.sin(wd * tau))
 
     def w1_at(tau: np.ndarray) -> np.ndarray:
-        return a + b * tau + alpha * np.cos(omega * tau) + beta * np.sin(omega * tau)
+        return a + b * tau + mode(alpha, beta, tau) if decay else a + b * tau + alpha * np.cos(wd * tau) + beta * np.sin(wd * tau)
 
-    # w1' = 0  <=>  R sin(omega tau - psi) = b / omega, R = hypot(alpha, beta).
+    # w1' = 0 undamped  <=>  R sin(wd tau - psi) = b / wd, R = hypot(alpha, beta).
     R = np.hypot(alpha, beta)
     with np.errstate(divide="ignore", invalid="ignore"):
-        c = b / (omega * R)
+        c = b / (wd * R)
     has_root = np.abs(c) <= 1.0
     base = np.arctan2(beta, alpha)
     s = np.arcsin(np.clip(c, -1.0, 1.0))
-    turns = np.arange(-1, math.ceil(omega * dt / (2 * math.pi)) + 2)
+    turns = np.arange(-1, math.ceil(wd * dt / (2 * math.pi)) + 2)
     phases = np.concatenate([base[:, None] + s[:, None], base[:, None] + math.pi - s[:, None]], axis=1)
-    taus = (phases[:, :, None] + 2 * math.pi * turns[None, None, :]).reshape(len(u), -1) / omega
+    taus = (phases[:, :, None] + 2 * math.pi * turns[None, None, :]).reshape(len(u), -1) / wd
+    if decay:
+        p1, q1 = derivative(alpha, beta)
+        p2, q2 = derivative(p1, q1)
+        for _ in range(NEWTON_STEPS):
+            with np.errstate(divide="ignore", invalid="ignore"):
+                step = (b[:, None] + mode(p1[:, None], q1[:, None], taus)) / mode(p2[:, None], q2[:, None], taus)
+            taus = np.clip(taus - np.nan_to_num(step), -dt, 2 * dt)  # a root outside the interval is none of its
     interior = has_root[:, None] & (taus > 0.0) & (taus < dt)
     taus = np.where(interior, taus, dt)  # interval end stands in for absent roots
     candidates = np.concatenate([taus, np.full((len(u), 1), dt)], axis=1)
@@ -420,10 +452,10 @@ def design(plant: Plant, spec: DesignSpec, minimax: Minimax | None = None) -> De
 
 def _minimax(plant: Plant, spec: DesignSpec, mm: Minimax) -> Design:
     """The minimax design at N = ceil(tf_factor N_min(nonrobust)); its states are the nominal
-    plant's sliding design model under u."""
+    scenario's, on the sliding model its LP constrains (the plant's beta included)."""
     n_min, trail, solves = min_samples(plant, nonrobust_spec(spec))
     u, bound, N = minimax_design(plant, spec, mm, n_min, _solve)
-    Ad, Bd, _ = sampled_model(plant, nonrobust_spec(spec))
+    Ad, Bd = zoh(*sliding_matrices(plant), spec.dt)
     states = simulate_design_model(Ad, Bd, u, plant.fc)
     scenarios = len(next(iter(mm.factors().values())))
     extra = {"minimax": {**asdict(mm), "scenario_count": scenarios, "nonrobust_N": n_min, "bound_rad": bound}}
