@@ -19,9 +19,3 @@ def plant_yaml(tmp_path):
     path = tmp_path / "plant.yaml"
     path.write_text(yaml.safe_dump(TABLE1))
     return path
-
-
-def pytest_collection_modifyitems(session, config, items):
-    """The suite-duration test runs last, whatever the modules' order, so the session's age is the suite's."""
-    last = [item for item in items if item.name == "test_the_stated_suite_duration_is_measured"]
-    items[:] = [item for item in items if item not in last] + last

@@ -1,23 +1,19 @@
-"""The numbers the docs quote are the default run's, and the test suite's stated duration is measured.
+"""The numbers the docs quote are the default run's.
 
 `check_docs(run)` computes, from the artefacts of a run of the default config, every sentence of
 the docs that quotes one of its numbers, and lists each that the docs do not hold word for word
 (the docs drifted from the run), every number of a checked paragraph that no such sentence
 covers (a number nobody checks), and every statement whose condition the run no longer meets.
-tests/test_workflow.py calls it on its end-to-end run (`test_docs_quote_the_default_run`), and
-measures the whole suite against `stated_suite_minutes` (`test_the_stated_suite_duration_is_measured`,
-the suite's last test). The tests here check the checker itself; they need no run.
+tests/test_workflow.py calls it on its end-to-end run (`test_docs_quote_the_default_run`). The
+suite's duration is a measured figure in README, not a test: a test must pass on a busy machine.
+The tests here check the checker itself; they need no run.
 """
 
 from __future__ import annotations
 
 import math
-import os
 import re
-import time
 from pathlib import Path
-
-import pytest
 
 from rest2rest import artefacts
 from rest2rest.design.spec import BASELINES
@@ -29,10 +25,6 @@ DOCS = ("README.md", "config/README.md", "docs/method.md")
 # The paragraphs whose every number must be checked, by the text they start with.
 COVERED = {("README.md", "With the default config"), ("README.md", "Friction error, not stiffness error"),
            ("README.md", "The `minimax` design answers it"), ("docs/method.md", "With the identified plant, the default box")}
-DURATION = re.compile(r"`make test` runs pytest on `tests/` and prints its summary\. It takes about (\d+) minutes on "
-                      r"2 cores\.")
-# How far the measured duration of a full suite may be from the stated one (machines differ).
-DURATION_FACTOR = 1.5
 NUMBER = re.compile(r"(?<![\w.])[-+]?\d+(?:[ .]\d+)*(?![\w])")
 
 
@@ -261,40 +253,6 @@ def check_docs(run: Path) -> list[str]:
     return check({doc: (ROOT / doc).read_text() for doc in DOCS}, sentences) + [f"the run: {w}" for w in wrong]
 
 
-# --------------------------------------------------------------------------- the suite's duration
-
-
-def stated_suite_minutes() -> int:
-    found = DURATION.findall((ROOT / "README.md").read_text())
-    assert len(found) == 1, "README.md must state the suite's duration once: " + DURATION.pattern
-    return int(found[0])
-
-
-def process_age() -> float:
-    """Seconds since this process (pytest) started, from /proc (Linux)."""
-    stat = Path("/proc/self/stat").read_text()
-    start_ticks = int(stat.rsplit(")", 1)[1].split()[19])
-    boot = next(int(line.split()[1]) for line in Path("/proc/stat").read_text().splitlines() if line.startswith("btime"))
-    return time.time() - (boot + start_ticks / os.sysconf("SC_CLK_TCK"))
-
-
-def runs_whole_suite(session) -> bool:
-    """Whether this session runs every test of tests/ (no module left out, nothing deselected)."""
-    modules = {Path(item.path).resolve() for item in session.items}
-    every = {p.resolve() for p in (ROOT / "tests").glob("test_*.py")}
-    option = session.config.option
-    return (modules == every and not getattr(option, "keyword", "") and not getattr(option, "markexpr", "")
-            and not getattr(option, "deselect", None) and session.testscollected == len(session.items))
-
-
-def duration_problem(stated_min: int, measured_s: float) -> str:
-    low, high = stated_min * 60 / DURATION_FACTOR, stated_min * 60 * DURATION_FACTOR
-    if low <= measured_s <= high:
-        return ""
-    return (f"README.md says the suite takes about {stated_min} minutes, this whole run took "
-            f"{measured_s / 60:.1f} min: state about {max(1, round(measured_s / 60))} minutes")
-
-
 # --------------------------------------------------------------------------- the checker itself
 
 
@@ -318,18 +276,3 @@ def test_check_reports_a_drifted_number_and_an_uncovered_one():
     assert problems[1].endswith("numbers no check covers: ['19.7', '7', '8']")
     assert check(texts, {("README.md", "With the default config"): ["-19.7 % lower and 7 of 8 hold"]}) == []
     assert check(texts, {("README.md", "Nowhere"): []}) == ["README.md: no single paragraph starting 'Nowhere'"]
-
-
-def test_the_readme_states_the_suite_duration_once():
-    assert stated_suite_minutes() >= 1
-
-
-def test_duration_check_tolerates_machines_but_not_drift():
-    assert duration_problem(4, 4 * 60) == "" and duration_problem(4, 5.5 * 60) == ""
-    assert duration_problem(4, 9 * 60).startswith("README.md says the suite takes about 4 minutes, this whole run "
-                                                  "took 9.0 min: state about 9 minutes")
-
-
-@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="process start time from /proc (Linux)")
-def test_process_age_is_this_sessions():
-    assert 0 < process_age() < 24 * 3600

@@ -93,7 +93,7 @@ def test_replies_are_byte_exact():
     assert query(emu, "position") == 0
     send(emu, START)
     assert send(emu, "1 ST\r") == [b"\r\n0001 0004\r\n"]  # enabled, velocity mode
-    assert send(emu, "1 SR\r1 FV\r") == [b"\r\n0001 01F4\r\n", f"\r\n0001 {FIRMWARE}\r\n".encode()]
+    assert send(emu, "1 SR\r1 FV\r") == [b"\r\n0001 01F4\r\n", f"\r\n0001 {FIRMWARE} clock=lockstep\r\n".encode()]
     assert emu.trial == 2 and emu.tick == -1  # each of the three HO started a trial
 
 
@@ -260,6 +260,7 @@ def test_realtime_torque_takes_effect_at_arrival():
     out = simulate_batch([NOMINAL], [applied(u), applied(u), 0.0], 0.01, 0.0, intervals=[[0.01, 0.01, 0.015]])
     assert np.allclose(emu.state, [out[name][0, -1] for name in ("th1", "th2", "w1", "w2")], rtol=1e-9, atol=1e-12)
     assert emu.tick == 1
+    assert send(emu, "1 FV\r", 0.04) == [f"\r\n0001 {FIRMWARE}\r\n".encode()]  # real time: no lock-step word
 
 
 # --------------------------------------------------------------------------- faults

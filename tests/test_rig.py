@@ -12,9 +12,9 @@ from rest2rest.errors import Rest2restError
 from rest2rest.identification.logs import read_log
 from rest2rest.trials import counter as counter_protocol
 from rest2rest.trials.batch import TRIAL_COLUMNS
-from rest2rest.trials.protocol import (EPICS_ANO, OVERBOT_ANO, STATUS_DISABLED, STATUS_ERROR, STATUS_ESTOP,
+from rest2rest.trials.protocol import (EPICS_ANO, LOCKSTEP_MARK, OVERBOT_ANO, STATUS_DISABLED, STATUS_ERROR, STATUS_ESTOP,
                                        STATUS_LIMIT_HIGH, STATUS_LIMIT_LOW, STATUS_MOVING, CurrentMap, command_bytes,
-                                       parse_command, reply_bytes, text_reply_bytes, tick_time)
+                                       parse_command, reply_bytes, says_lockstep, text_reply_bytes, tick_time)
 from rest2rest.trials.rig import (CounterLink, Link, RigFault, RigSettings, check_budget, check_config, current_units,
                                   home, link_summary, measured_settings, probe_link, run_rig_trials, run_trial,
                                   tick_needs, torque_plan, units_torque)
@@ -311,6 +311,17 @@ def test_too_many_late_ticks_end_the_trial():
     with pytest.raises(RigFault, match="4 late ticks, more than max_late_ticks = 3"):
         run_trial(Link(port), np.full(10, 2500), DT, settings(), clock=clock, sleep=slow_sleep)
     assert not port.enabled
+    # the same ticks from a controller that says its plant runs a lock-step clock: recorded, not failed
+    rows = run_trial(Link(FakePort()), np.full(10, 2500), DT, settings(), clock=clock, sleep=slow_sleep, lockstep=True)
+    assert len(rows) == 10 and rows["late"].sum() >= 9
+
+
+@pytest.mark.parametrize("reply, lockstep", [
+    (f"rest2rest MVP 2001 emulator {LOCKSTEP_MARK}", True), (LOCKSTEP_MARK, True),
+    ("rest2rest MVP 2001 emulator", False), (f"{LOCKSTEP_MARK} firmware 3.2", False),
+    (f"firmware {LOCKSTEP_MARK}x", False), ("", False), (None, False)])
+def test_only_an_fv_reply_ending_in_the_lockstep_word_relaxes_timing(reply, lockstep):
+    assert says_lockstep(reply) is lockstep
 
 
 def test_safety_checks_refuse_an_e_stop_and_a_moving_rig():

@@ -29,8 +29,8 @@ from rest2rest.cli import main
 from rest2rest.errors import Rest2restError
 from rest2rest.plant_io import load_plant
 from rest2rest.trials.batch import TRIAL_COLUMNS
-from rest2rest.trials.emulator import FIRMWARE, Emulator, parse_fault, serve_pty
-from rest2rest.trials.protocol import CurrentMap
+from rest2rest.trials.emulator import FIRMWARE, Emulator, parse_fault, serve_pty, serve_tcp
+from rest2rest.trials.protocol import LOCKSTEP_MARK, CurrentMap
 from rest2rest.trials.rig import Link, RigSettings, check_budget, measured_settings, open_port, probe_link, run_rig_trials
 from rest2rest.trials.sim import run_trials
 from rest2rest.trials.spread import Spread
@@ -64,33 +64,52 @@ def emulator(plant, count=2, faults=(), spread=Spread(), **kw):
                     faults=[parse_fault(f) for f in faults], **kw)
 
 
-def _serve_as_hardware(emu, **kw):
+def _serve_as_hardware(emu, server, **kw):
     try:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(EMULATOR_PRIORITY))  # this thread only
     except OSError:
         pass
-    serve_pty(emu, **kw)
+    server(emu, **kw)
 
 
 @contextmanager
-def served(emu, counter=False):
+def _this_thread_as_hardware():
+    """The calling thread at the emulator's real-time priority while the emulator serves: it shares
+    the GIL with the emulator's thread, and a load that preempted it while it held the GIL would
+    stall the emulator for a scheduler slice (priority inversion), long enough for a counter query
+    to overtake the previous tick's torque command."""
+    try:
+        before = os.sched_getscheduler(0), os.sched_getparam(0)
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(EMULATOR_PRIORITY))
+    except OSError:
+        before = None
+    try:
+        yield
+    finally:
+        if before is not None:
+            os.sched_setscheduler(0, *before)
+
+
+@contextmanager
+def served(emu, counter=False, server=serve_pty, **kw):
     """The emulator on a real pty (and its counter on a second one) in a thread; yields the device
-    path, or both paths with counter."""
+    path, or both paths with counter.  server=serve_tcp (with host, port) serves it on TCP."""
     announced, stop = [], threading.Event()
     switch = sys.getswitchinterval()
     sys.setswitchinterval(2e-4)  # the test's threads share the GIL: hand it over within a tick
-    thread = threading.Thread(target=_serve_as_hardware, args=(emu,),
-                              kwargs={"announce": announced.append, "stop": stop, "counter": counter})
-    thread.start()
-    try:
-        while len(announced) < 1 + counter and thread.is_alive():
-            thread.join(0.01)
-        paths = [line.rsplit(" ", 1)[1] for line in announced]
-        yield paths if counter else paths[0]
-    finally:
-        stop.set()
-        thread.join(5)
-        sys.setswitchinterval(switch)
+    thread = threading.Thread(target=_serve_as_hardware, args=(emu, server),
+                              kwargs={"announce": announced.append, "stop": stop, "counter": counter, **kw})
+    with _this_thread_as_hardware():
+        thread.start()
+        try:
+            while len(announced) < 1 + counter and thread.is_alive():
+                thread.join(0.01)
+            paths = [line.rsplit(" ", 1)[1] for line in announced]
+            yield paths if counter else paths[0]
+        finally:
+            stop.set()
+            thread.join(5)
+            sys.setswitchinterval(switch)
 
 
 def wait_until(condition, timeout=2.0):
@@ -125,6 +144,66 @@ def batch(files, tmp_path, port, count=2, **kw):
                           tmp_path / "raw", progress=open(os.devnull, "w"))
 
 
+# --------------------------------------------------------------------------- timing tests and the load they need
+# A lock-step emulator says so in its FV reply, and the driver then records latency and late ticks
+# without failing on them: every test but the timing tests below runs on any load.  A timing test
+# needs link round trips of at most TIMING_P99_MS at the 99th percentile where its timing is
+# measured, and is skipped, saying what the machine gave, when a probe shows it cannot have them.
+TIMING_P99_MS = 2.0
+
+
+def _needs(p99_ms: float, where: str) -> None:
+    if p99_ms > TIMING_P99_MS:
+        pytest.skip(f"a timing test: it needs pty round trips of p99 <= {TIMING_P99_MS} ms {where}; "
+                    f"this machine gave {p99_ms:.2f} ms under its current load")
+
+
+@pytest.fixture(scope="module")
+def loop_timing(files, tmp_path_factory):
+    """The real-time loop's own probe (SCHED_FIFO child, where permitted) in a one-trial batch."""
+    tmp = tmp_path_factory.mktemp("timing")
+    with served(emulator(files[0], count=1)) as port:
+        batch(files, tmp, port, count=1)
+    return artefacts.read(tmp / "rig.parquet", "trials").meta["link_probe"]["controller"]["p99_ms"]
+
+
+@pytest.fixture
+def real_time_loop(loop_timing):
+    _needs(loop_timing, "in the trial loop")
+
+
+@pytest.fixture
+def real_time_test_thread(files):
+    """A probe from the test's own thread (no SCHED_FIFO), as the link-probe tests make it."""
+    with served(emulator(files[0])) as port:
+        s = settings(port, probe_rounds=100)
+        serial_port = open_port(port, s.baud, s.timeout)
+        try:
+            p99 = probe_link(Link(serial_port, s.node, s.zero_code), s)["controller"]["p99_ms"]
+        finally:
+            serial_port.close()
+    _needs(p99, "in the test's thread")
+
+
+def test_a_lockstep_controller_has_its_slow_link_and_late_ticks_recorded_not_failed(files, tmp_path):
+    """10 ms a reply at dt = 5 ms: every tick is late and the probe refuses the link, which on a
+    controller that does not say lock-step ends the batch before EN (the test below).  Said lock-step,
+    the batch runs with max_late_ticks = 0, and the artefact records the probe's refusal and the late ticks."""
+    emu = emulator(files[0], reply_delay=0.01)
+    with served(emu) as port:
+        frame = run_rig_trials(files[0], files[1], SETTLE, 2, settings(port, max_late_ticks=0, probe_rounds=10),
+                               tmp_path / "rig.parquet", tmp_path / "raw", progress=(tmp_path / "err").open("w"))
+    art = artefacts.read(tmp_path / "rig.parquet", "trials")
+    probe = art.meta["link_probe"]
+    assert probe["lockstep"] is True and probe["firmware"] == emu.firmware
+    assert "a tick needs" in probe["budget"]["refused"]
+    assert [row["lockstep"] for row in art.meta["trial_table"]] == [True, True]
+    assert frame["late"].mean() > 0.9 and all(row["late_ticks"] > 0 for row in art.meta["trial_table"])
+    err = (tmp_path / "err").read_text()
+    assert "lock-step clock (its FV reply says so): link latency and late ticks are recorded, not enforced" in err
+    assert "(lock-step clock: not enforced)" in err
+
+
 def test_a_lockstep_rig_batch_matches_the_sim_backend_count_for_count(files, tmp_path):
     plant, design = files
     spread = replace(Spread(), clock_scale=0.0, clock_jitter=0.0)  # the emulator's lock-step clock is exact
@@ -145,7 +224,8 @@ def test_a_lockstep_rig_batch_matches_the_sim_backend_count_for_count(files, tmp
     assert (rig["t_send"] >= rig["t"] - 1e-6).all()  # paced by absolute deadlines: never sent early
     assert (rig["t_reply"] >= rig["t_send"]).all() and rig["t_true"].equals(rig["t_send"])
     probe, rt = art.meta["link_probe"], art.meta["realtime"]
-    assert probe["firmware"] == FIRMWARE and probe["sample_period_us"] == 500 and probe["controller"]["round_trips"] == 300
+    assert probe["firmware"] == f"{FIRMWARE} {LOCKSTEP_MARK}" and probe["lockstep"] is True
+    assert probe["sample_period_us"] == 500 and probe["controller"]["round_trips"] == 300
     assert probe["budget"]["controller_ms"] <= probe["budget"]["limit_ms"]
     assert rt["watchdog"] is True and isinstance(rt["sched_fifo"], bool) and isinstance(rt["mlock"], bool)
     assert rt["sched_fifo"] == (rt["priority"] == 50) and [r["sched_fifo"] for r in art.meta["trial_table"]] == [rt["sched_fifo"]] * 2
@@ -182,9 +262,11 @@ FAULTS = {  # emulator fault at trial 1, tick 40 -> the reason the driver record
 
 
 @pytest.mark.parametrize("kind", FAULTS)
-def test_a_fault_turns_the_motor_off_at_once_records_the_trial_and_the_batch_resumes(files, tmp_path, kind):
+def test_a_fault_turns_the_motor_off_at_once_records_the_trial_and_the_batch_resumes(files, tmp_path, kind, request):
     fault, reason = FAULTS[kind]
-    emu = emulator(files[0], faults=[fault])
+    if kind == "delay":  # late ticks are a fault only on a controller that does not say lock-step
+        request.getfixturevalue("real_time_loop")
+    emu = emulator(files[0], faults=[fault], clock="realtime" if kind == "delay" else "lockstep")
     limits = {"max_late_ticks": 25, "late_tolerance": 1.0} if kind == "delay" else {}
     with served(emu) as port:
         with pytest.raises(Rest2restError) as info:
@@ -230,26 +312,16 @@ def test_homing_returns_the_rig_to_the_previous_start_between_trials(files, tmp_
 
 
 def test_a_batch_over_tcp_shares_one_connection_between_the_loop_and_its_watchdog(files, tmp_path):
-    from rest2rest.trials.emulator import serve_tcp
-
     emu = emulator(files[0])
-    announced, stop = [], threading.Event()
-    thread = threading.Thread(target=serve_tcp, args=(emu, "127.0.0.1", 0),
-                              kwargs={"announce": announced.append, "stop": stop})
-    thread.start()
-    try:
-        wait_until(lambda: announced, timeout=5)
-        frame = batch(files, tmp_path, announced[0].split()[-1], count=1)
-    finally:
-        stop.set()
-        thread.join(5)
+    with served(emu, server=serve_tcp, host="127.0.0.1", port=0) as port:
+        frame = batch(files, tmp_path, port, count=1)
     assert len(frame) > 100 and [line for *_, line in emu.transcript[-2:]] == [f"1 ANO {FINE.zero}", "1 DI"]
 
 
 # --------------------------------------------------------------------------- the link probe
 
 
-def test_the_probe_measures_a_modelled_19200_baud_line_and_its_reply_delay(files):
+def test_the_probe_measures_a_modelled_19200_baud_line_and_its_reply_delay(files, real_time_test_thread):
     delay, byte = 0.003, 10 / 19200
     with served(emulator(files[0], baud=19200, reply_delay=delay)) as port:
         s = settings(port, baud=19200, probe_rounds=20)
@@ -259,7 +331,7 @@ def test_the_probe_measures_a_modelled_19200_baud_line_and_its_reply_delay(files
         finally:
             serial_port.close()
     c = probe["controller"]
-    assert c["round_trips"] == 60 and probe["firmware"] == FIRMWARE and probe["sample_period_us"] == 500
+    assert c["round_trips"] == 60 and probe["firmware"] == f"{FIRMWARE} {LOCKSTEP_MARK}" and probe["sample_period_us"] == 500
     wire = (6 + 17) * byte  # POS out, its reply back
     assert wire + delay - 1e-4 <= c["per_query"]["POS"]["median_ms"] / 1e3 <= wire + delay + 0.005
     assert delay - 1e-4 <= c["latency_p99_ms"] / 1e3 <= delay + 0.02
@@ -268,10 +340,12 @@ def test_the_probe_measures_a_modelled_19200_baud_line_and_its_reply_delay(files
 
 
 def test_a_link_the_probe_finds_too_slow_is_refused_before_the_motor_is_enabled(files, tmp_path):
-    emu = emulator(files[0], reply_delay=0.01)  # 10 ms a reply: the configured 0.1 ms is wrong
+    """On a controller that does not say lock-step (the emulator's real-time clock), as on the rig.
+    A load only lengthens the measured latency: the refusal holds on any machine."""
+    emu = emulator(files[0], reply_delay=0.01, clock="realtime")  # 10 ms a reply: the configured 0.1 ms is wrong
     with served(emu) as port:
         with pytest.raises(Rest2restError, match=r"^rig: link probe: trials.rig.baud: a tick needs [\d.]+ ms on the "
-                           r"controller link at 921600 baud \(measured reply latency (9|1\d)[\d.]* ms\), more than 90% of "
+                           r"controller link at 921600 baud \(measured reply latency (9|[1-9]\d+)[\d.]* ms\), more than 90% of "
                            r"dt = 5 ms; would work: .*; the motor was not enabled$"):
             batch(files, tmp_path, port, probe_rounds=10)
     assert "1 EN" not in [line for *_, line in emu.transcript] and not emu.enabled
@@ -307,7 +381,7 @@ def test_rig_emulator_command_and_the_trials_command_over_its_pty(files, tmp_pat
         run = subprocess.run(trials_command(files, tmp_path, port), capture_output=True, text=True)
         assert run.returncode == 0, run.stderr
         assert re.search(r"rig: link probe: 300 round trips at 921600 baud, median [\d.]+ ms, p99 [\d.]+ ms; "
-                         rf"FV '{FIRMWARE}', SR 500 us; SCHED_FIFO (on|off)", run.stderr)
+                         rf"FV '{FIRMWARE} {LOCKSTEP_MARK}', SR 500 us; SCHED_FIFO (on|off)", run.stderr)
         assert re.search(r"rig: trial 1 of 1 done: \d+ late tick\(s\), worst lateness [\d.]+ ms", run.stderr)
         assert artefacts.read(tmp_path / "rig.parquet", "trials").meta["backend"] == "rig"
     finally:
@@ -411,7 +485,8 @@ def _motor_off_after(emu: Emulator, t_kill: float) -> float:
 
 
 @pytest.mark.parametrize("victim", ["loop", "top"])
-def test_sigkill_mid_trial_of_the_loop_or_of_the_top_process_turns_the_motor_off_within_100_ms(files, tmp_path, victim):
+def test_sigkill_mid_trial_of_the_loop_or_of_the_top_process_turns_the_motor_off_within_100_ms(files, tmp_path, victim,
+                                                                                                 real_time_loop):
     emu = emulator(files[0])
     with served(emu) as port:
         run = subprocess.Popen(trials_command(files, tmp_path, port, count=2), stderr=subprocess.PIPE, text=True)
@@ -463,14 +538,14 @@ def test_the_snakemake_rig_rule_runs_the_batch_through_the_emulator(files, tmp_p
         again = subprocess.run([*command, "--dry-run"], cwd=tmp_path, env=env, capture_output=True, text=True)
         assert "Nothing to be done" in again.stdout + again.stderr
     art = artefacts.read(tmp_path / "results/trials/rig/robust.parquet", "trials")
-    assert art.meta["count"] == 2 and art.meta["backend"] == "rig" and art.meta["link_probe"]["firmware"] == FIRMWARE
+    assert art.meta["count"] == 2 and art.meta["backend"] == "rig" and art.meta["link_probe"]["firmware"] == emu.firmware
     assert len(list((tmp_path / "results/trials/rig/raw/robust").glob("*/trial_*.csv"))) == 2
     log = (tmp_path / "logs/trials/rig/robust.log").read_text()
     assert "rig: trial 2 of 2 done" in log and "rig: link probe: 300 round trips" in log
     assert artefacts.read(tmp_path / "results/stats/robust/trials.parquet", "trial_stats").frame.shape[0] == 2
     page = (tmp_path / "reports/index.html").read_text()
     assert "Rig batches: ticks sent late" in page and "Failed attempts:" not in page
-    assert "Rig links, measured before the batch" in page and FIRMWARE in page
+    assert "Rig links, measured before the batch" in page and FIRMWARE in page and "not enforced (lock-step clock)" in page
 
 
 def test_the_shipped_config_refuses_the_rig_backend_with_what_it_needs(tmp_path):

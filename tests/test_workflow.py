@@ -455,16 +455,3 @@ def test_a_rig_link_too_slow_for_dt_is_refused_at_config_load(workflow_copy, tmp
 def test_lint_is_clean(workflow_copy):
     proc = snakemake(workflow_copy, "--lint")
     assert "Congratulations, your workflow is in a good condition!" in proc.stdout + proc.stderr
-
-
-def test_the_stated_suite_duration_is_measured(request):
-    """The README's "It takes about N minutes on 2 cores" against this session, when it runs the whole
-    suite: conftest.py runs it last, so the session's age is the suite's duration."""
-    from test_docs import duration_problem, process_age, runs_whole_suite, stated_suite_minutes
-
-    stated = stated_suite_minutes()
-    if not runs_whole_suite(request.session):
-        pytest.skip("measures the suite's duration only when the whole suite runs (make test)")
-    assert request.session.items[-1] is request.node, "conftest.py must run this test last"
-    problem = duration_problem(stated, process_age())
-    assert not problem, problem

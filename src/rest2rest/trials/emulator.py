@@ -35,7 +35,8 @@ lists what the public drivers show), so the following are choices of this emulat
 - Position move: LA <counts> loads a target for POS, M moves disk 1 there kinematically and at
   once, both disks at rest (th2 = th1), and leaves velocity mode: the servo holds the disks there,
   no torque model, no ticks, until the next V.  Accepted enabled or not.
-- The link: FV answers the text `firmware`, SR the sample period (500 us), SD <n> sets the reply
+- The link: FV answers the text FIRMWARE, followed by protocol.LOCKSTEP_MARK with the lock-step
+  clock (so the driver records timing without enforcing it), SR the sample period (500 us), SD <n> sets the reply
   delay to n x 500 us (`reply_delay` at power-up, default 0).  With `baud` set, the line is modelled
   at that rate, 10 bits a byte each way: a command takes effect when its last byte has arrived,
   a reply starts `reply_delay` after that, once the previous reply has gone out, and is handed over
@@ -306,6 +307,11 @@ class Emulator:
         return word
 
     @property
+    def firmware(self) -> str:
+        """The FV reply's text: FIRMWARE, and with the lock-step clock protocol.LOCKSTEP_MARK."""
+        return f"{FIRMWARE} {protocol.LOCKSTEP_MARK}" if self.clock == "lockstep" else FIRMWARE
+
+    @property
     def plant(self) -> Plant | None:
         """The current trial's true plant (None before the first HO)."""
         return None if self._plant is None else Plant(**{p: float(v[0]) for p, v in self._plant.items()})
@@ -423,7 +429,7 @@ class Emulator:
         elif name == "sample_period":
             return self._reply(name, SAMPLE_PERIOD_US)
         elif name == "firmware":
-            return [protocol.text_reply_bytes(FIRMWARE, self.node)]
+            return [protocol.text_reply_bytes(self.firmware, self.node)]
         return []
 
     def _enable(self, line: bytes) -> None:

@@ -96,6 +96,18 @@ def reply_bytes(name: str, value: int, node: int = 1) -> bytes:
     return f"\r\n{node:04d} {value % (1 << width):0{spec.reply_digits}X}\r\n".encode("ascii")
 
 
+# The last word of an FV reply with which this project's emulator says its plant runs a lock-step
+# clock (one dt per tick query, whenever it comes): timing then has no physical meaning, and the
+# driver records the link's latency and late ticks without failing on them.  A word no controller
+# firmware is known to print; any other reply, or none, keeps every timing check.
+LOCKSTEP_MARK = "clock=lockstep"
+
+
+def says_lockstep(firmware: str | None) -> bool:
+    """True if an FV reply (its text after the node) ends in the word LOCKSTEP_MARK."""
+    return firmware is not None and firmware.split()[-1:] == [LOCKSTEP_MARK]
+
+
 def text_reply_bytes(text: str, node: int = 1) -> bytes:
     """A text reply (FV) as the emulator sends it: the prepended terminator, node, space, text, CR LF."""
     return f"\r\n{node:04d} {text}\r\n".encode("ascii")

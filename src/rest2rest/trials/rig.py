@@ -6,7 +6,9 @@ runs in a child process under a watchdog parent (watchdog.py) that turns the mot
 dies, under SCHED_FIFO with its memory locked where permitted (realtime.py).  The loop first probes
 the link (`probe_link`: a few hundred POS, EP and ST round trips, FV and SR) and checks the budget
 again with the measured reply latency; a link that cannot serve one tick per dt is refused before
-the motor is ever enabled.
+the motor is ever enabled.  Only a controller whose FV reply says its plant runs a lock-step clock
+(the emulator's default, protocol.says_lockstep) has its latency and late ticks recorded without
+failing on them: there a tick's timing has no physical meaning.
 
 Per trial (`run_trial`): safety checks (no e-stop or limit switch, rig at rest), zero the encoders
 (HO for disk 1; the external encoder of disk 2, and both counts of a separate encoder counter, have
@@ -50,8 +52,8 @@ from . import counter as counter_protocol
 from . import realtime, watchdog
 from .batch import TIMING_COLUMNS, TRIAL_COLUMNS, check_batch, read_profile, write_batch
 from .protocol import BITS_PER_BYTE, COMMANDS, EPICS_ANO, STATUS_DISABLED, STATUS_ESTOP, STATUS_LIMIT_HIGH, STATUS_LIMIT_LOW, \
-    STATUS_MOVING, CurrentMap, ProtocolError, command_bytes, exchange_bytes, parse_reply, reply_size, status_faults, \
-    tick_time
+    STATUS_MOVING, CurrentMap, ProtocolError, command_bytes, exchange_bytes, parse_reply, reply_size, says_lockstep, \
+    status_faults, tick_time
 
 ENCODERS = ("position", "external_position")  # disk 1, disk 2 through the controller
 BUDGET = 0.9  # a tick's exchange may use this fraction of dt; the rest is the OS's scheduling slack
@@ -567,7 +569,8 @@ def link_summary(meta: dict) -> dict:
             "round trips": c.get("round_trips"), "round trip median (ms)": c.get("median_ms"),
             "round trip p99 (ms)": c.get("p99_ms"), "reply latency p99 (ms)": c.get("latency_p99_ms"),
             "FV": probe.get("firmware"), "SR (us)": probe.get("sample_period_us"),
-            "counter p99 (ms)": k.get("p99_ms"), "SCHED_FIFO": rt.get("sched_fifo"), "memory locked": rt.get("mlock")}
+            "counter p99 (ms)": k.get("p99_ms"), "SCHED_FIFO": rt.get("sched_fifo"), "memory locked": rt.get("mlock"),
+            "timing": "recorded, not enforced (lock-step clock)" if probe.get("lockstep") else "enforced"}
     return {name: "n/a" if value is None else value for name, value in row.items()}
 
 
@@ -611,11 +614,12 @@ def _drive_fault(status: int) -> str | None:
 
 
 def run_trial(link: Link, plan: np.ndarray, dt: float, s: RigSettings, clock=time.monotonic, sleep=time.sleep,
-              counter: CounterLink | None = None, state=None) -> pd.DataFrame:
+              counter: CounterLink | None = None, state=None, lockstep: bool = False) -> pd.DataFrame:
     """One trial: plan (n,) signed ANO codes per tick; dt s.  Returns one row per tick: tick,
     counts1, counts2 (raw), units, t_send, t_reply (s from tick 0's deadline), late (bool).
     counter: the separate encoder counter (encoders.source counter), else the controller's POS, EP.
-    state: a watchdog.LoopState told of every tick.
+    state: a watchdog.LoopState told of every tick.  lockstep: the controller said its plant runs a
+    lock-step clock (protocol.says_lockstep): late ticks are recorded, max_late_ticks not enforced.
 
     RigFault on any fault, with the motor disabled and the rows so far as `.rows`.
     """
@@ -648,7 +652,7 @@ def run_trial(link: Link, plan: np.ndarray, dt: float, s: RigSettings, clock=tim
             raise RigFault(f"the drive did not enable: {_drive_fault(status)}")
         if status & STATUS_DISABLED:
             raise RigFault(f"the drive did not enable (status 0x{status:04X})")
-        _stream(link, plan, dt, s, clock, sleep, zero, rows, counter, state)
+        _stream(link, plan, dt, s, clock, sleep, zero, rows, counter, state, lockstep)
         status, = link.query("status")  # before DI: DI resets a latched e-stop
         if why := _drive_fault(status):
             raise RigFault(f"{why} during the trial", len(rows))
@@ -673,7 +677,7 @@ def _motor_off(link: Link, exc: BaseException, tick: int | None) -> RigFault:
     return fault
 
 
-def _stream(link: Link, plan, dt, s: RigSettings, clock, sleep, zero, rows: list, counter, state) -> None:
+def _stream(link: Link, plan, dt, s: RigSettings, clock, sleep, zero, rows: list, counter, state, lockstep) -> None:
     jump = max(s.max_speed * dt / rad_per_count(s.counts_per_rev), 4 * STILL_COUNTS)
     previous, direction, last, late = 0, 1, list(zero), 0  # enabled at zero current, velocity +
     collecting = gc.isenabled()
@@ -714,7 +718,7 @@ def _stream(link: Link, plan, dt, s: RigSettings, clock, sleep, zero, rows: list
                     raise RigFault(f"tick {j}: encoder {disk + 1} jumped {counts[disk] - last[disk]} counts in one tick "
                                    f"(more than max_speed x dt = {jump:.0f} counts)", j)
             last = list(counts)
-            if late > s.max_late_ticks:
+            if late > s.max_late_ticks and not lockstep:
                 raise RigFault(f"tick {j}: {late} late ticks, more than max_late_ticks = {s.max_late_ticks}", j)
     finally:
         if collecting:
@@ -943,16 +947,21 @@ def _loop(link: Link, counter: CounterLink | None, todo: list[int], b: _Batch, s
             refusal = None
         except Rest2restError as exc:
             probe["budget"], refusal = {"refused": str(exc)}, exc
+        probe["lockstep"] = lockstep = says_lockstep(probe["firmware"])
         _write_run(b.journal, {"run": run, "probe": probe, "realtime": rt})
         c = probe["controller"]
         print(f"rig: link probe: {c['round_trips']} round trips at {c['baud']} baud, median {c['median_ms']:.2f} ms, "
               f"p99 {c['p99_ms']:.2f} ms; FV {probe['firmware']!r}, SR {probe['sample_period_us']} us; "
               f"SCHED_FIFO {'on' if rt['sched_fifo'] else 'off'}, memory {'locked' if rt['mlock'] else 'not locked'}"
               + (f" ({rt['detail']})" if rt["detail"] else ""), file=b.progress, flush=True)
-        if refusal is not None and b.refuse_slow:
+        if lockstep:
+            print("rig: the controller runs a lock-step clock (its FV reply says so): link latency and late ticks "
+                  "are recorded, not enforced" + (f"; the probe found: {refusal}" if refusal else ""),
+                  file=b.progress, flush=True)
+        elif refusal is not None and b.refuse_slow:
             raise Rest2restError(f"rig: link probe: {refusal}; the motor was not enabled")
         for current in todo:
-            _one(link, counter, current, b, state, run, rt)
+            _one(link, counter, current, b, state, run, rt, lockstep)
     except KeyboardInterrupt as exc:
         what = exc.reason if isinstance(exc, watchdog.WatcherGone) else "interrupted"
         where = "during the link probe, the motor not enabled" if current is None else \
@@ -960,10 +969,10 @@ def _loop(link: Link, counter: CounterLink | None, todo: list[int], b: _Batch, s
         raise Rest2restError(f"rig: {what} {where}; {_kept(b.journal, b.count)}") from None
 
 
-def _one(link: Link, counter, i: int, b: _Batch, state, run: int, rt: dict) -> None:
+def _one(link: Link, counter, i: int, b: _Batch, state, run: int, rt: dict, lockstep: bool) -> None:
     """Trial i: return the rig (between), run, journal; on a fault journal the failure and raise."""
     meta = {"key": b.key, "trial": i, "dt": b.dt, "counts_per_rev": b.s.counts_per_rev, "run": run,
-            "sched_fifo": bool(rt["sched_fifo"])}
+            "sched_fifo": bool(rt["sched_fifo"]), "lockstep": lockstep}
     attempt = len(_failures(b.journal, i)) + 1
     if state is not None:
         state.begin(i, attempt)
@@ -973,7 +982,7 @@ def _one(link: Link, counter, i: int, b: _Batch, state, run: int, rt: dict) -> N
                 b.prompt(i, b.count)
             elif b.s.between == "home":
                 home(link, b.s)
-        rows = run_trial(link, b.plan, b.dt, b.s, counter=counter, state=state)
+        rows = run_trial(link, b.plan, b.dt, b.s, counter=counter, state=state, lockstep=lockstep)
     except RigFault as fault:
         record = {"trial": i, "attempt": attempt, "tick": fault.tick, "reason": fault.reason}
         rows = fault.rows if fault.rows is not None else _rows_frame([])
@@ -999,8 +1008,8 @@ def _one(link: Link, counter, i: int, b: _Batch, state, run: int, rt: dict) -> N
     _journal(_trial_path(b.journal, i), rows, {**meta, "late_ticks": late}, b.prov)
     if state is not None:
         state.end()
-    print(f"rig: trial {i + 1} of {b.count} done: {late} late tick(s), worst lateness {lateness * 1e3:.2f} ms",
-          file=b.progress, flush=True)
+    print(f"rig: trial {i + 1} of {b.count} done: {late} late tick(s), worst lateness {lateness * 1e3:.2f} ms"
+          + (" (lock-step clock: not enforced)" if lockstep else ""), file=b.progress, flush=True)
 
 
 def _after_child(ending: watchdog.Ending, b: _Batch) -> None:
@@ -1085,7 +1094,8 @@ def run_rig_trials(plant_path, profile_path, settle: float, count: int, s: RigSe
     journalled = [artefacts.read(_trial_path(journal, i), "rig_trial").meta for i in range(count)]
     table = [{"trial": i, "late_ticks": int(rows["late"].sum()),
               "attempts": 1 + sum(f["trial"] == i for f in failures),
-              "run": journalled[i].get("run"), "sched_fifo": journalled[i].get("sched_fifo")}
+              "run": journalled[i].get("run"), "sched_fifo": journalled[i].get("sched_fifo"),
+              "lockstep": journalled[i].get("lockstep")}
              for i, rows in enumerate(trials)]
     runs = _runs(journal)
     last = runs[-1] if runs else {}
