@@ -10,7 +10,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: run test bench lint clean chromium test-slurm
+.PHONY: run test test-loaded bench lint clean chromium test-slurm
 
 $(STAMP): requirements.lock pyproject.toml
 	@command -v $(PYTHON) >/dev/null || { echo "make: $(PYTHON) not found; set PYTHON=/path/to/python3.11" >&2; exit 1; }
@@ -30,6 +30,10 @@ chromium:
 
 test: $(STAMP) chromium
 	$(BIN)/pytest -q
+
+# The suite with two CPU hogs beside it (tests/loaded.sh): no test may depend on an idle machine.
+test-loaded: $(STAMP) chromium
+	tests/loaded.sh $(BIN)/pytest -q
 
 # The SLURM executor plugin (requirements-slurm.lock) and the example sweep through SLURM on a
 # one-node cluster of Debian's slurmctld, slurmd and munge, installed when missing (as root), started

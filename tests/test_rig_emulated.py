@@ -29,7 +29,7 @@ from rest2rest.cli import main
 from rest2rest.errors import Rest2restError
 from rest2rest.plant_io import load_plant
 from rest2rest.trials.batch import TRIAL_COLUMNS
-from rest2rest.trials.emulator import FIRMWARE, Emulator, parse_fault, serve_pty, serve_tcp
+from rest2rest.trials.emulator import FIRMWARE, PRIORITY, Emulator, parse_fault, serve_pty, serve_tcp
 from rest2rest.trials.protocol import LOCKSTEP_MARK, CurrentMap
 from rest2rest.trials.rig import Link, RigSettings, check_budget, measured_settings, open_port, probe_link, run_rig_trials
 from rest2rest.trials.sim import run_trials
@@ -45,7 +45,7 @@ KT = 0.0375
 FINE = CurrentMap(amps=(0.001, 20.0), codes=(2049.0, 22048.0), zero=2048)
 TORQUE = {"kt": KT, "ano_amps": FINE.amps, "ano_codes": FINE.codes, "ano_zero": FINE.zero, "max_current": 20.0}
 FAST = {"baud": 921600, "reply_latency": 1e-4}  # the pty has no rate; the budget as for a fast line
-EMULATOR_PRIORITY = 40  # the emulator stands in for hardware: SCHED_FIFO where permitted
+EMULATOR_PRIORITY = PRIORITY  # the emulator stands in for hardware: SCHED_FIFO where permitted
 
 
 @pytest.fixture(scope="module")

@@ -95,7 +95,7 @@ from ..plant import PARAMETERS, Plant
 from ..plant_io import load_plant
 from ..simulation import simulate_batch
 from . import counter as counter_protocol
-from . import protocol
+from . import protocol, realtime
 from .protocol import EPICS_ANO, CurrentMap
 from .spread import Spread, draw
 
@@ -109,6 +109,7 @@ STATE = ("th1", "th2", "w1", "w2")
 SAMPLE_PERIOD_US = 500  # SR: the controller's default loop period (EPICS falls back to it)
 SD_UNIT = 500e-6  # s per SD unit
 FIRMWARE = "rest2rest MVP 2001 emulator"
+PRIORITY = 40  # SCHED_FIFO where permitted, below the trial loop's default rt_priority 50
 _GARBAGE = b"\x00\xff#Z"
 _NAMES = {command.mnemonic: name for name, command in protocol.COMMANDS.items()}
 _SET = {"velocity", "current_limit", "pwm_limit", "load_absolute", "reply_delay"}  # need an argument
@@ -811,6 +812,7 @@ def run(args: argparse.Namespace) -> None:
     """`rest2rest rig-emulator`: serve until a disconnect fault (pty), Ctrl-C or SIGTERM."""
     emulator = from_args(args)
     address = _address(args.tcp) if args.tcp else None
+    realtime.raise_priority(PRIORITY)  # it stands in for hardware: a load on the PC must not stall its replies
     signal.signal(signal.SIGTERM, _interrupt)  # stop as on Ctrl-C: the finally blocks close the link
     try:
         if address:
