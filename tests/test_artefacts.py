@@ -107,6 +107,17 @@ def test_files_written_together_are_all_removed_when_one_fails(tmp_path):
     assert (out / "a.parquet").is_file()
 
 
+def test_a_failed_set_leaves_the_empty_directory_that_was_there_before_it(tmp_path):
+    out = tmp_path / "set"
+    out.mkdir()
+    (tmp_path / "blocked").mkdir()
+    with pytest.raises(Rest2restError, match="exists and is not a regular file"):
+        with artefacts.together(out):
+            artefacts.write(out / "a.parquet", "plant", _frame(), {}, {"inputs": {}})
+            artefacts.write(tmp_path / "blocked", "plant", _frame(), {}, {"inputs": {}})
+    assert out.is_dir() and list(out.iterdir()) == []
+
+
 def test_two_outputs_of_one_set_on_one_path_are_refused(tmp_path):
     """`compare --out z --paper z`, `bench ... --out x.csv` (its .csv copy): refused, nothing left."""
     with pytest.raises(Rest2restError, match="z.parquet: two outputs of one command on the same path"):

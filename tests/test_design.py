@@ -30,7 +30,7 @@ from rest2rest.design.lp import (
 )
 from rest2rest.design.spec import OBJECTIVES, DesignSpec
 from rest2rest.errors import Rest2restError
-from rest2rest.plant import Plant, design_matrices, zoh
+from rest2rest.plant import Plant, design_matrices, state_names, zoh
 
 from conftest import TABLE1 as TABLE1_VALUES
 
@@ -705,3 +705,14 @@ def test_the_design_artefact_s1_column_is_the_sensitivity_of_th1_to_k():
     fd = (th1[0] - th1[1]) / (2 * h)
     np.testing.assert_allclose(frame["s1"].to_numpy(), fd, rtol=0, atol=1e-6 * np.abs(fd).max())
     assert np.abs(fd).max() > 0.01  # a sensitivity that is there, with its sign
+
+
+def test_the_terminal_sensitivity_residual_is_the_largest_of_every_sensitivity_and_its_rate():
+    """robust_to k and J2: a terminal residual left in any of s2, q_J2 or their rates is the one reported."""
+    d = design(TABLE1, spec("robust", robust_to=("k", "J2")))
+    names = state_names(d.spec.sensitive)
+    assert d.validation()["terminal_sensitivity_residual"] < 1e-7
+    for name in ("s2", "q_J2", "s2d", "q_J2d"):
+        states = d.states.copy()
+        states[-1, names.index(name)] = 0.5
+        assert replace(d, states=states).validation()["terminal_sensitivity_residual"] == 0.5, name

@@ -16,6 +16,7 @@ from rest2rest.plant import TABLE1
 from rest2rest.plant_io import load_plant
 from rest2rest.errors import Rest2restError
 from rest2rest.plant import PARAMETERS
+from rest2rest.simulation import simulate_batch
 
 ROOT = Path(__file__).resolve().parents[1]
 SHIPPED = ROOT / "data/encoder_logs"
@@ -280,6 +281,40 @@ def test_a_shipped_log_is_one_segment_cut_at_its_reversal():
     assert estimator.segments(log) == [log] and estimator.segment_bounds(log.u) == [(0, log.u.size)]
     fwd, bwd = estimator.pieces(log)
     assert fwd.x0 is None and bwd.u[0] < 0 <= fwd.u.min() and fwd.u.size + bwd.u.size == log.u.size
+
+
+@pytest.mark.parametrize("chunk", [16, log_io.CHUNK_BYTES])
+def test_a_last_line_without_a_newline_is_read(tmp_path, chunk):
+    log = log_io.read_log(_log(tmp_path, GOOD.rstrip("\n")), 8192, chunk_bytes=chunk)
+    np.testing.assert_allclose(log.th1, np.array([0, 1, 3]) * 2 * np.pi / 8192)
+    np.testing.assert_allclose(log.th2, np.array([0, 0, 1]) * 2 * np.pi / 8192)
+
+
+def test_pieces_that_fill_exactly_one_segment_are_one_segment():
+    n = estimator.SEGMENT_SAMPLES
+    u = np.r_[np.full(n // 2, 0.3), np.full(n // 2, -0.3)]  # one reversal, at n / 2
+    assert estimator._cuts(u) == [n // 2]
+    assert estimator.segment_bounds(u) == [(0, n)]
+    assert estimator.segment_bounds(np.r_[u, -0.3]) == [(0, n // 2), (n // 2, n + 1)]
+
+
+def test_a_later_segment_starts_from_the_velocities_at_its_cut():
+    """x0 of a segment that starts inside a log: the whole log's smoothed velocities at the cut (from
+    a window centred on it), close to the direct simulation's there; disk 1 at rest before a pulse."""
+    profiles = excitation.excitation_profiles()
+    u = np.resize(np.concatenate([profiles[f"pulses_{i}"] for i in (1, 2, 3)]), 1600)
+    dt, rad = 0.005, 2 * np.pi / 8192
+    true = simulate_batch({p: [getattr(TABLE1, p)] for p in PARAMETERS}, u, dt, 0.0)
+    th1, th2 = (np.round(true[name][0, :-1] / rad) * rad for name in ("th1", "th2"))
+    log = log_io.Log(name="pulses_1", dt=dt, u=u, th1=th1, th2=th2)
+    w1, w2, _, _ = estimator._derivatives(log)
+    later = estimator.segments(log)[1:]
+    assert len(later) >= 2
+    for seg in later:
+        a = seg.start
+        assert seg.x0[:2] == (th1[a], th2[a]) and seg.x0[2] == 0.0 == true["w1"][0, a]
+        assert seg.x0[3] == pytest.approx(w2[a], rel=1e-9)
+        assert seg.x0[3] == pytest.approx(true["w2"][0, a], rel=0.03), (a, seg.x0[3], true["w2"][0, a])
 
 
 def test_reading_in_chunks_gives_the_angles_of_one_read_and_of_the_frame(long_log, capsys):

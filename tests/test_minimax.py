@@ -135,3 +135,49 @@ def test_a_pareto_check_grid_beyond_its_bound_is_one_line_before_any_design(tmp_
     err = capsys.readouterr().err
     assert code == 2 and err.count("\n") == 1 and message in err, err
     assert not out.exists()
+
+
+def test_81_scenarios_are_one_lp_and_82_are_refused():
+    """MAX_SCENARIOS is the largest count accepted: 3 points on 4 parameters and 9 on 2 make 81."""
+    four = {"k": 0.1, "fc": 0.05, "J1": 0.02, "J2": 0.02}
+    assert len(mx.Minimax(box=four, points=3).factors()["k"]) == mx.MAX_SCENARIOS == 81
+    assert len(mx.Minimax(box={"k": 0.1, "fc": 0.05}, points=9).factors()["fc"]) == 81
+    with pytest.raises(Rest2restError, match="make 625 scenarios, more than the 81"):
+        mx.Minimax(box=four, points=5)
+
+
+def test_u1_breaks_disk_1_away_in_the_scenario_of_largest_fs():
+    """With fc boxed at +-30 % the input the LP wants starts below the largest scenario's fs (the
+    nominal breakaway would give u(1) = 0.251 N m): u(1) >= max fs + eps, and the direct simulation
+    of that scenario slides from the first sample."""
+    mm = mx.Minimax(box={"fc": 0.3, "k": 0.1}, tf_factor=1.3)
+    d = design(TABLE1, SPEC, mm)
+    plants = mx.scenario_plants(TABLE1, mm)
+    strongest = max(plants, key=lambda p: p.fs)
+    assert strongest.fs == pytest.approx(1.3 * TABLE1.fs)
+    assert d.u[0] >= strongest.fs + SPEC.epsilon - 1e-9
+    assert simulate(strongest, d.u, SPEC.dt, 0.0)["mode"].iloc[1] == 1
+
+
+def test_the_no_reversal_rows_bound_w1_at_samples_2_to_N_of_every_scenario(made):
+    """The rows with lower bound eps dt are, scenario by scenario, w1(2..N) dt of the sliding model
+    under the LP's own u (an own recursion), not the samples one later or earlier."""
+    mm, d = made
+    scenarios = mx.scenario_plants(TABLE1, mm)
+    lp = mx.minimax_lp(TABLE1, scenarios, SPEC, d.N)
+    status, h = _solve(lp)
+    assert status == "Optimal"
+    u = np.asarray(h.getSolution().col_value)[: d.N]
+    expected = []
+    for plant in scenarios:
+        Ad, Bd = zoh(*mx.sliding_matrices(plant), SPEC.dt)
+        x, w1 = np.zeros(4), []
+        for uj in u:
+            x = Ad @ x + Bd * (uj - plant.fc)
+            w1.append(x[2])
+        expected.append(np.array(w1[:-1]) * SPEC.dt)  # x(2..N); w1[-1] is x(N+1)
+    lower, upper = np.asarray(lp.row_lower_), np.asarray(lp.row_upper_)
+    reversal = (lower == SPEC.epsilon * SPEC.dt) & np.isinf(upper)
+    assert reversal.sum() == len(scenarios) * (d.N - 1)
+    np.testing.assert_allclose(np.asarray(h.getSolution().row_value)[reversal], np.concatenate(expected),
+                               rtol=0, atol=1e-8)

@@ -14,7 +14,7 @@ from rest2rest.design.lp import design, design_table
 from rest2rest.design.spec import DesignSpec
 from rest2rest.errors import Rest2restError
 from rest2rest.plant import TABLE1, design_matrices, scaled_plants, zoh
-from rest2rest.robustness import Grid, Tolerance, _Design, curves, insensitivity, surface
+from rest2rest.robustness import Grid, Tolerance, _Design, box_outcome, curves, insensitivity, surface
 from rest2rest.simulation import simulate
 
 MODEL = replace(TABLE1, beta=0.0)
@@ -103,6 +103,55 @@ def test_insensitivity_is_the_run_of_tolerable_points_around_zero():
     frame["th1_final_err_pct"] = [6.0, 6.0, 6.0, 6.0, 0.0, 0.0, 0.0]
     row = insensitivity(frame, Tolerance()).iloc[0]
     assert np.isnan(row["width_low"]) and np.isnan(row["width_high"])
+
+
+def test_a_point_exactly_at_a_tolerance_is_within_it():
+    """|error| = position_pct and energy = the energy tolerance count as tolerable."""
+    frame = pd.DataFrame({"design": "d", "parameter": "k", "rel_error": np.linspace(-0.2, 0.2, 5),
+                          "th1_final_err_pct": [-5.0, 5.0, 0.0, 1.0, 5.5],
+                          "residual_vibration_energy": [0.0, 0.0, 0.0, 1e-3, 0.0]})
+    row = insensitivity(frame, Tolerance(position_pct=5.0, energy=1e-3)).iloc[0]
+    assert (row["width_low"], row["width_high"]) == pytest.approx((-0.2, 0.1))
+    assert row["low_at_edge"] and not row["high_at_edge"]
+
+
+@pytest.mark.parametrize(("parameter", "e"), [("fc", 0.3), ("k", -0.3), ("k", 0.3), ("J2", -0.3)])
+def test_stick_events_are_the_stops_of_disk_1_before_tf_in_a_direct_simulation(designs, parameter, e):
+    """Sliding at sample i - 1 and stuck at sample i, for i = 1..N - 1: the stop at tf that ends
+    every move is not an event (the robust design stops at N at J2 - 30 %, at N - 1 at k + 30 %)."""
+    table = curves(MODEL, designs, Grid(parameters=(parameter,), span=0.3, points=3), SETTLE)
+    scaled = {parameter: getattr(MODEL, parameter) * (1 + e)}
+    if parameter == "fc":
+        scaled["fs"] = MODEL.fs * (1 + e)
+    plant = replace(MODEL, **scaled)
+    for d in designs:
+        mode = simulate(plant, d.u, d.meta["dt"], SETTLE)["mode"].to_numpy()
+        N = d.meta["N"]
+        stops = int(sum(mode[i - 1] != 0 and mode[i] == 0 for i in range(1, N)))
+        row = table[(table["design"] == d.name) & np.isclose(table["rel_error"], e)].iloc[0]
+        assert row["stick_events"] == stops, (d.name, parameter, e)
+
+
+def test_a_map_point_off_the_axes_is_a_direct_simulation_of_both_errors(designs):
+    grid = Grid(parameters=("k", "fc"), span=0.1, points=3)
+    d = designs[0]
+    table = surface(MODEL, [d], grid, SETTLE)
+    for ek, efc in ((0.1, -0.1), (-0.1, 0.1), (0.0, 0.1)):
+        plant = replace(MODEL, k=MODEL.k * (1 + ek), fc=MODEL.fc * (1 + efc), fs=MODEL.fs * (1 + efc))
+        row = table[np.isclose(table["rel_error_x"], ek) & np.isclose(table["rel_error_y"], efc)].iloc[0]
+        direct = _direct(plant, d)
+        assert row["th1_final_err_pct"] == pytest.approx(direct["th1_final_err_pct"], abs=1e-9), (ek, efc)
+        assert row["residual_energy_tf"] == pytest.approx(direct["residual_energy_tf"], rel=1e-9)
+
+
+def test_the_worst_over_a_box_is_the_worst_of_direct_simulations_of_its_corners(designs):
+    """A box given k first: each parameter takes its own error (k +-10 %, fc +-5 %) at the 4 corners."""
+    d = designs[0]
+    got = box_outcome(MODEL, d.u, d.meta, {"k": 0.1, "fc": 0.05}, 2, SETTLE)
+    worst = max(abs(_direct(replace(MODEL, k=MODEL.k * (1 + ek), fc=MODEL.fc * (1 + efc), fs=MODEL.fs * (1 + efc)),
+                            d)["th1_final_err_pct"]) for ek in (-0.1, 0.1) for efc in (-0.05, 0.05))
+    assert got["check_points"] == 4
+    assert got["worst_th1_err_pct"] == pytest.approx(worst, rel=1e-9)
 
 
 def test_a_map_holds_every_pair_of_errors_and_its_axes_agree_with_the_curves(designs):

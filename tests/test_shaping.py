@@ -65,6 +65,25 @@ def test_the_rigid_body_under_a_whole_sample_pulse_stops_where_the_closed_form_s
     assert rigid_motion(np.full(10, 0.9 * PLANT.fs), PLANT, dt) == (0.0, 0.0)  # below breakaway: no motion
 
 
+def test_a_torque_exactly_at_fs_does_not_break_the_body_away():
+    """Breakaway needs u > fs, as in the simulator: u = fs holds the body at rest, just above it moves it."""
+    dt = 0.005
+    assert rigid_motion(np.full(10, PLANT.fs), PLANT, dt) == (0.0, 0.0)
+    assert simulate(PLANT, np.full(10, PLANT.fs), dt, 0.0)["th1"].abs().max() == 0.0
+    assert rigid_motion(np.full(10, PLANT.fs * (1 + 1e-9)), PLANT, dt)[0] > 0.0
+
+
+def test_a_pulse_that_ends_while_the_body_moves_coasts_to_the_closed_form_stop():
+    """Umax over the whole input and no trailing zeros: the coast after the input, v^2 Jt / (2 fc),
+    is the same as with the zeros written out."""
+    n, dt, umax = 20, 0.005, 0.6
+    tau, Jt = n * dt, PLANT.J1 + PLANT.J2
+    x, rest = rigid_motion(np.full(n, umax), PLANT, dt)
+    assert x == pytest.approx((umax - PLANT.fc) * umax * tau**2 / (2 * PLANT.fc * Jt), rel=1e-12)
+    assert rest == pytest.approx(umax * tau / PLANT.fc, rel=1e-12)
+    assert (x, rest) == pytest.approx(rigid_motion(np.r_[np.full(n, umax), np.zeros(200)], PLANT, dt), rel=1e-12)
+
+
 @pytest.mark.parametrize("variant", BASELINES)
 def test_each_baseline_brings_the_rigid_body_to_rest_at_xf_and_a_stiff_plant_nearly_so(variant):
     spec = DesignSpec(variant=variant, dt=0.005, umax=0.6, xf=1.0)

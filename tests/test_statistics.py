@@ -66,6 +66,27 @@ def test_whiskers_stop_at_the_last_sample_inside_the_fences():
     assert rows[["t", "trial", "th"]].values.tolist() == [[0.0, 0, -2.0], [0.0, 8, 7.5], [0.005, 0, 7.5], [0.005, 8, -2.0]]
 
 
+def test_a_sample_exactly_on_a_fence_ends_the_whisker():
+    # q1 = 0, q3 = 4, IQR 4: fences at -6 and 10, each a sample, neither an outlier (matplotlib too).
+    column = np.array([-6.0, 0.0, 2.0, 4.0, 10.0])
+    got = statistics.box_stats(column[:, None])
+    assert (got["q1"][0], got["q3"][0]) == (0.0, 4.0)
+    assert (got["whisker_low"][0], got["whisker_high"][0]) == (-6.0, 10.0) and got["n_outliers"][0] == 0
+    ref = cbook.boxplot_stats(column, whis=1.5)[0]
+    assert (ref["whislo"], ref["whishi"]) == (-6.0, 10.0)
+    assert statistics.outlier_rows(column[:, None], np.array([0.0]), disk=1).empty
+
+
+def test_the_spread_is_the_sample_std_of_the_trials_errors():
+    """steady_state_error_spread: std with n - 1 (err1 1, 2, 4 %: squares 14/3 over 2), in the comparison too."""
+    make = lambda err: pd.DataFrame({"err1_pct": err, "max_spring_torque": [0.1, 0.2, 0.3],  # noqa: E731
+                                     "residual_energy": [1.0, 2.0, 3.0], "residual_vibration": [0.1, 0.1, 0.2]})
+    trials = {"nonrobust": make([1.0, 2.0, 4.0]), "robust": make([1.0, 1.0, 2.5])}
+    row = statistics.comparison_table(trials, 200, 0).set_index("quantity").loc["steady_state_error_spread"]
+    assert row["nonrobust"] == pytest.approx(np.sqrt(7 / 3)) and row["robust"] == pytest.approx(np.sqrt(0.75))
+    assert statistics._std(np.array([[5.0]]))[0] == 0.0  # one trial: no spread
+
+
 def test_sign_changes_skip_standstill_and_count_reversals():
     steps = np.array([[1, 1, 0, 0, -1, 0, 1, 1], [0, 0, 0, 0, 0, 0, 0, 0], [2, 0, 3, 0, 0, 1, 0, 1]], dtype=float)
     assert statistics.sign_changes(steps).tolist() == [2, 0, 0]

@@ -1,11 +1,14 @@
 """Parameter sweeps: the table's checks and names, and a small sweep through the workflow."""
 
+import math
 import os
 import shutil
 import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
+import pandas as pd
 import pytest
 import yaml
 from snakemake.utils import Paramspace
@@ -251,3 +254,51 @@ def test_each_sweep_design_command_carries_its_variants_settings_from_the_combin
     assert " --objective spring_torque --robust-to k J2 " in commands["robust"]
     assert " --box fc=0.02 " in commands["minimax"] and "--objective" not in commands["minimax"]
     assert not any(option in commands["zv"] for option in ("--objective", "--robust-to", "--box"))
+
+
+# --------------------------------------------------------------------------- the summary of hand-made combinations
+
+GRID = {"parameters": ["k", "fc"], "span": 0.3, "points": 5}
+
+
+def _combination(directory: Path, widths: dict, tolerance: dict, grid: dict = GRID) -> Path:
+    """A combination's artefacts written here: one nonrobust design, its trial statistics (err1 of 1, 2, 4 %)
+    and insensitivity widths {parameter: (low, high)} computed with the given grid and tolerance."""
+    design = directory / sweeps.LAYOUT["design"].format(variant="nonrobust")
+    artefacts.write(design, "design", pd.DataFrame({"t": [0.0, 0.5]}), {"N": 100, "tf": 0.5, "status": "Optimal"},
+                    artefacts.provenance({}, {}))
+    trials = pd.DataFrame({"err1_pct": [1.0, 2.0, 4.0], "max_spring_torque": [0.1, 0.2, 0.3],
+                           "residual_energy": [1e-4, 2e-4, 3e-4], "residual_vibration": [0.01, 0.02, 0.03],
+                           "time_to_rest": [1.0, np.nan, 1.2]})
+    artefacts.write(directory / sweeps.LAYOUT["stats"].format(variant="nonrobust", table="trials"), "trial_stats",
+                    trials, {}, artefacts.provenance({}, {"design": design}))
+    rows = [{"design": "nonrobust", "parameter": p, "N": 100, "tf": 0.5, "width_low": lo, "width_high": hi,
+             "low_at_edge": False, "high_at_edge": False} for p, (lo, hi) in widths.items()]
+    artefacts.write(directory / sweeps.LAYOUT["insensitivity"], "insensitivity", pd.DataFrame(rows),
+                    {"grid": grid, "tolerance": tolerance}, artefacts.provenance({}, {"design:nonrobust": design}))
+    return directory
+
+
+def test_a_summary_row_holds_each_width_from_low_to_high(tmp_path):
+    directory = _combination(tmp_path / "umax~0.6", {"k": (-0.1, 0.2), "fc": (math.nan, math.nan)},
+                             {"position_pct": 5.0, "energy": 1e-3})
+    frame, _, _ = sweeps.summary_table("s", [(directory, {"design.umax": 0.6})])
+    row = frame.iloc[0]
+    assert (row["k_width_low"], row["k_width_high"], row["k_width"]) == pytest.approx((-0.1, 0.2, 0.3))
+    assert np.isnan(row["fc_width_low"]) and row["fc_width"] == 0.0  # missed without model error
+    assert row["steady_state_error_spread"] == pytest.approx(np.std([1.0, 2.0, 4.0], ddof=1))
+    assert (row["err1_min_pct"], row["err1_max_pct"], row["not_at_rest"]) == (1.0, 4.0, 1)
+
+
+def test_the_summary_states_a_grid_or_tolerance_only_when_every_combination_shares_it(tmp_path):
+    tight, loose = {"position_pct": 2.0, "energy": 1e-3}, {"position_pct": 5.0, "energy": 1e-3}
+    widths = {"k": (-0.1, 0.1), "fc": (-0.2, 0.1)}
+    a = _combination(tmp_path / "a", widths, tight)
+    b = _combination(tmp_path / "b", widths, tight, {**GRID, "span": 0.2})
+    c = _combination(tmp_path / "c", widths, loose)
+    _, meta, _ = sweeps.summary_table("s", [(a, {"x": 1}), (c, {"x": 2})])
+    assert meta["grid"] == GRID and meta["tolerance"] is None
+    _, meta, _ = sweeps.summary_table("s", [(a, {"x": 1}), (b, {"x": 2})])
+    assert meta["grid"] is None and meta["tolerance"] == tight and meta["parameters"] == ["k", "fc"]
+    _, meta, _ = sweeps.summary_table("s", [(a, {"x": 1})])
+    assert (meta["grid"], meta["tolerance"]) == (GRID, tight)

@@ -14,7 +14,8 @@ from rest, the design's profile then u = 0 through the settle window.  From the 
   good when sqrt(2 k E) <= fs: the spring torque can never again exceed fs, as E cannot grow;
 - residual_energy_tf (J): E at the design's tf (the paper's measure);
 - time_to_rest (s): when disk 1 stuck for the last time, NaN if it has not stopped for good;
-- stick_events: how often disk 1 went from sliding to stuck at the samples up to tf;
+- stick_events: how often disk 1 went from sliding to stuck at the samples 1..N-1 before tf (the
+  stop at tf that ends the move is not one);
 - reverses: disk 1 slid backwards at any sample (w1 < 0).
 
 The insensitivity of a design to p is the widest interval of e containing 0 on the grid over
