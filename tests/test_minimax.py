@@ -181,3 +181,12 @@ def test_the_no_reversal_rows_bound_w1_at_samples_2_to_N_of_every_scenario(made)
     assert reversal.sum() == len(scenarios) * (d.N - 1)
     np.testing.assert_allclose(np.asarray(h.getSolution().row_value)[reversal], np.concatenate(expected),
                                rtol=0, atol=1e-8)
+
+
+def test_a_minimax_design_ending_exactly_at_max_tf_is_made():
+    """tf_factor 1.2 of N_min = 115 is 138 samples of 5 ms, 0.6900000000000001 s in floats: within
+    max_tf = 0.69 s (as the LP search's cap counts it); one sample more than max_tf allows is refused."""
+    d = design(TABLE1, replace(SPEC, max_tf=0.69), mx.Minimax(tf_factor=1.2))
+    assert d.N == 138 and d.N * SPEC.dt > 0.69
+    with pytest.raises(Rest2restError, match=r"tf_factor: tf = 0.690 s exceeds design.max_tf = 0.685 s"):
+        design(TABLE1, replace(SPEC, max_tf=0.685), mx.Minimax(tf_factor=1.2))

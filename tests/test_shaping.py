@@ -12,6 +12,7 @@ import pytest
 from rest2rest.design.lp import design, design_table
 from rest2rest.design.shaping import rigid_motion, sampled_input, shaper
 from rest2rest.design.spec import BASELINES, DesignSpec
+from rest2rest.errors import Rest2restError
 from rest2rest.plant import TABLE1
 from rest2rest.simulation import simulate
 
@@ -71,6 +72,26 @@ def test_a_torque_exactly_at_fs_does_not_break_the_body_away():
     assert rigid_motion(np.full(10, PLANT.fs), PLANT, dt) == (0.0, 0.0)
     assert simulate(PLANT, np.full(10, PLANT.fs), dt, 0.0)["th1"].abs().max() == 0.0
     assert rigid_motion(np.full(10, PLANT.fs * (1 + 1e-9)), PLANT, dt)[0] > 0.0
+
+
+def test_a_body_sliding_under_u_equal_to_fc_keeps_its_speed():
+    """u = fc while it slides: no acceleration, x grows by v dt a sample; then the closed-form coast."""
+    n, m, dt, umax = 20, 10, 0.005, 0.6
+    Jt = PLANT.J1 + PLANT.J2
+    v = (umax - PLANT.fc) / Jt * n * dt
+    x, rest = rigid_motion(np.r_[np.full(n, umax), np.full(m, PLANT.fc)], PLANT, dt)
+    assert x == pytest.approx(0.5 * v * n * dt + v * m * dt + v**2 * Jt / (2 * PLANT.fc), rel=1e-12)
+    assert rest == pytest.approx((n + m) * dt + v * Jt / PLANT.fc, rel=1e-12)
+
+
+def test_a_baseline_ending_exactly_at_max_tf_is_made():
+    """zvd takes 139 samples of 5 ms, 0.6950000000000001 s in floats: within max_tf = 0.695 s; a
+    max_tf one sample shorter is refused."""
+    spec = DesignSpec(variant="zvd", dt=0.005, umax=0.6, xf=1.0, max_tf=0.695)
+    d = design(PLANT, spec)
+    assert d.N == 139 and d.N * spec.dt > spec.max_tf
+    with pytest.raises(Rest2restError, match=r"the zvd pulse takes tf = 0.695 s > design.max_tf = 0.69 s"):
+        design(PLANT, replace(spec, max_tf=0.69))
 
 
 def test_a_pulse_that_ends_while_the_body_moves_coasts_to_the_closed_form_stop():

@@ -375,10 +375,6 @@ def lower_bound_samples(plant: Plant, spec: DesignSpec) -> int:
     return max(0, math.ceil(rigid_body_min_time(plant, spec.umax, spec.xf) / spec.dt * (1 - 1e-12)) - 1)
 
 
-def _cap(spec: DesignSpec) -> int:
-    return int(math.floor(spec.max_tf / spec.dt + 1e-9))
-
-
 def design(plant: Plant, spec: DesignSpec, minimax: Minimax | None = None) -> Design:
     """The minimum-time design of spec.variant at spec.dt, with the secondary objective (a
     baseline: its closed-form pulse, design/shaping.py; minimax: its scenario LP over the box of
@@ -452,7 +448,7 @@ def _guided_search(
     with N* - 1 and N* = ceil(tf* / dt), which bracket its minimum in one round; it calls
     candidate(N*) first, if given.
     """
-    lo, cap = lower_bound_samples(plant, spec), _cap(spec)
+    lo, cap = lower_bound_samples(plant, spec), spec.max_samples
     if lo >= cap:
         raise _no_design(spec)
     first, guide_solves = None, 0

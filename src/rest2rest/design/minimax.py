@@ -180,7 +180,7 @@ def minimax_design(model: Plant, spec: DesignSpec, mm: Minimax, n_min: int, solv
         raise Rest2restError(f"design.minimax.box: the largest fs of the box, {breakaway - spec.epsilon:.4g} N m, "
                              f"leaves no breakaway below umax = {spec.umax} N m")
     N = math.ceil(mm.tf_factor * n_min - 1e-9)
-    if N * spec.dt > spec.max_tf:
+    if N > spec.max_samples:
         raise Rest2restError(f"design.minimax.tf_factor: tf = {N * spec.dt:.3f} s exceeds design.max_tf = {spec.max_tf} s")
     status, h = solve(minimax_lp(model, scenarios, spec, N))
     if status != "Optimal":

@@ -117,7 +117,7 @@ def shaped_design(plant: Plant, spec: DesignSpec):
     u = sampled_input(amplitudes, times, tau, spec.umax, spec.dt, samples(tau))
     _, rest = rigid_motion(u, plant, spec.dt)
     N = max(math.ceil(rest / spec.dt - 1e-9), int(np.flatnonzero(u > 0)[-1]) + 1)
-    if N * spec.dt > spec.max_tf:
+    if N > spec.max_samples:
         raise Rest2restError(f"design: the {spec.variant} pulse takes tf = {N * spec.dt:.3f} s > design.max_tf = "
                              f"{spec.max_tf} s")
     u = u[:N]

@@ -52,6 +52,12 @@ class DesignSpec:
     robust_to: tuple = ("k",)
 
     @property
+    def max_samples(self) -> int:
+        """The most samples N of a design, N dt <= max_tf up to the round-off of the product
+        (115 samples of 5 ms make 0.5750000000000001 s, within max_tf = 0.575 s)."""
+        return int(math.floor(self.max_tf / self.dt + 1e-9))
+
+    @property
     def sensitive(self) -> tuple[str, ...]:
         """The parameters whose terminal sensitivity the design zeroes: robust_to for robust, else none."""
         return tuple(self.robust_to) if self.variant == "robust" else ()
