@@ -716,3 +716,41 @@ def test_the_terminal_sensitivity_residual_is_the_largest_of_every_sensitivity_a
         states = d.states.copy()
         states[-1, names.index(name)] = 0.5
         assert replace(d, states=states).validation()["terminal_sensitivity_residual"] == 0.5, name
+
+
+@pytest.mark.parametrize("variant", ["nonrobust", "robust"])
+def test_the_velocity_margin_at_the_samples_is_the_least_w1_of_samples_2_to_N(designs, variant):
+    """min_w1_samples: the least w1 of x(2..N) of an own recursion, not the terminal w1 = 0."""
+    d = designs[(variant, "velocity_margin")]
+    robust = variant == "robust"
+    w1 = own_states(TABLE1, d.u, DT, robust)[1:d.N, idx(robust)["w1"]]
+    got = d.validation()["min_w1_samples"]
+    assert got == pytest.approx(w1.min(), abs=1e-9) and got >= EPS - 1e-9
+
+
+@pytest.mark.parametrize("objective", [False, True])
+def test_the_lp_bounds_the_first_input_by_the_breakaway_and_the_others_by_zero(objective):
+    """In v = u - fc: v(1) >= fs + eps - fc, v(j) >= -fc and every v <= Umax - fc, phase-1 and design LP alike."""
+    N, w = 60, 5  # columns [v(j), z(j+1)] per sample, 4 states
+    lp = sparse_lp(TABLE1, spec("nonrobust"), N, objective)
+    lower, upper = np.asarray(lp.col_lower_)[: N * w : w], np.asarray(lp.col_upper_)[: N * w : w]
+    assert lower[0] == pytest.approx(TABLE1.fs + EPS - TABLE1.fc, rel=1e-12)
+    np.testing.assert_allclose(lower[1:], -TABLE1.fc, rtol=1e-12)
+    np.testing.assert_allclose(upper, UMAX - TABLE1.fc, rtol=1e-12)
+
+
+def test_a_baseline_that_slides_backwards_before_tf_is_flagged_whatever_its_w1_at_tf():
+    """rigid on a spring twice as stiff: disk 1 slides back at 2.1 rad/s between samples and still
+    moves forward at 3.7 rad/s at tf.  No terminal constraint makes that w1(tf) round-off to allow."""
+    d = design(replace(TABLE1, beta=0.0, k=2 * TABLE1.k), spec("rigid"))
+    v = d.validation()
+    assert d.states[-1, 2] > 3.0 and v["min_w1_between"] < -2.0
+    assert v["reverses_between_samples"] is True
+
+
+@pytest.mark.parametrize(("umax", "xf"), [(0.6, 1.0), (0.4, 0.3), (1.0, 2.0)])
+def test_the_rigid_body_bound_proves_infeasible_exactly_the_n_below_it(umax, xf):
+    """lower_bound_samples is the largest N with N dt < the rigid-body tf: N + 1 samples reach it."""
+    tmin = rigid_body_min_time(TABLE1, umax, xf)
+    lo = lower_bound_samples(TABLE1, spec(umax=umax, xf=xf))
+    assert lo * DT < tmin <= (lo + 1) * DT

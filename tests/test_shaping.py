@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from rest2rest.design.lp import design, design_table
-from rest2rest.design.shaping import rigid_motion, sampled_input, shaper
+from rest2rest.design.shaping import rigid_motion, sampled_input, shaped_design, shaper
 from rest2rest.design.spec import BASELINES, DesignSpec
 from rest2rest.errors import Rest2restError
 from rest2rest.plant import TABLE1
@@ -82,6 +82,17 @@ def test_a_body_sliding_under_u_equal_to_fc_keeps_its_speed():
     x, rest = rigid_motion(np.r_[np.full(n, umax), np.full(m, PLANT.fc)], PLANT, dt)
     assert x == pytest.approx(0.5 * v * n * dt + v * m * dt + v**2 * Jt / (2 * PLANT.fc), rel=1e-12)
     assert rest == pytest.approx((n + m) * dt + v * Jt / PLANT.fc, rel=1e-12)
+
+
+def test_a_shaped_input_that_outlasts_the_rigid_body_motion_is_kept_whole():
+    """A soft spring (k / 16) spreads ZVD's impulses beyond the rigid body's rest (its last impulse,
+    Umax / 4, stays below fs): tf is the input's end and the design holds all of its impulse Umax tau."""
+    plant = replace(PLANT, k=PLANT.k / 16)
+    spec = DesignSpec(variant="zvd", dt=0.005, umax=0.6, xf=0.2)
+    u, _, tau = shaped_design(plant, spec)
+    _, rest = rigid_motion(u, plant, spec.dt)
+    assert rest < (len(u) - 1) * spec.dt and u[-1] > 0.0
+    assert u.sum() * spec.dt == pytest.approx(spec.umax * tau, rel=1e-12)
 
 
 def test_a_baseline_ending_exactly_at_max_tf_is_made():

@@ -34,14 +34,15 @@ from ..plant import SENSITIVE, Plant, design_matrices, sensitivity_names, state_
 from ..simulation import simulate
 from .minimax import Minimax, minimax_design, nonrobust_spec
 from .shaping import shaped_design
-from .spec import BASELINES, MINIMAX, DesignSpec
+from .spec import BASELINES, LP_VARIANTS, MINIMAX, DesignSpec
 
 # At fine dt the search is guided by the minimal tf at GUIDE_FACTOR times dt, recursively,
 # down to about _GUIDE_SAMPLES samples (Table 1: 0.5 ms <- 2.5 ms <- 12.5 ms).
 GUIDE_FACTOR = 5
 _GUIDE_SAMPLES = 40
-# A dip of w1 below -(REVERSAL_TOL + |w1(tf)|), rad/s, counts as disk 1 reversing; smaller
-# dips are the LP's round-off.
+# A dip of w1 below -REVERSAL_TOL, rad/s, counts as disk 1 reversing; smaller dips are round-off.
+# An LP design that imposes w1(tf) = 0 (LP_VARIANTS) is allowed |w1(tf)| more, the round-off of that
+# constraint; a baseline's or minimax design's w1(tf) is what its input leaves, not round-off.
 REVERSAL_TOL = 1e-9
 # Output points per sample on which a baseline's w1 is searched for its minimum.
 BASELINE_SUBSTEPS = 20
@@ -93,7 +94,7 @@ class Design:
             "min_w1_samples": float(self.states[1:-1, names.index("w1")].min()),
             "min_w1_between": w1_min,
             "t_min_w1_between": t_min,
-            "reverses_between_samples": bool(w1_min < -(REVERSAL_TOL + abs(final["w1"]))),
+            "reverses_between_samples": bool(w1_min < -(REVERSAL_TOL + self._terminal_slack(final["w1"]))),
             "max_spring_torque": float(
                 self.plant.k * np.abs(self.states[:, 0] - self.states[:, 1]).max()
             ),
@@ -102,6 +103,10 @@ class Design:
         if sens:
             figures["terminal_sensitivity_residual"] = max(max(abs(final[s]), abs(final[f"{s}d"])) for s in sens)
         return figures
+
+    def _terminal_slack(self, w1_tf: float) -> float:
+        """|w1(tf)| (rad/s) for a design whose LP imposes w1(tf) = 0, else 0 (REVERSAL_TOL)."""
+        return abs(w1_tf) if self.spec.variant in LP_VARIANTS else 0.0
 
     def _min_w1_between(self) -> tuple[float, float]:
         """Minimum of w1 (rad/s) over the profile and when: in closed form on the LP's sliding model;
