@@ -14,7 +14,8 @@ from rest2rest.design.lp import design, design_table
 from rest2rest.design.spec import DesignSpec
 from rest2rest.errors import Rest2restError
 from rest2rest.plant import TABLE1, design_matrices, scaled_plants, zoh
-from rest2rest.robustness import Grid, Tolerance, _Design, box_outcome, curves, insensitivity, surface
+from rest2rest.robustness import (MAX_PLANTS, Grid, Tolerance, _Design, box_outcome, check_box_points, curves,
+                                  insensitivity, surface)
 from rest2rest.simulation import simulate
 
 MODEL = replace(TABLE1, beta=0.0)
@@ -116,20 +117,32 @@ def test_a_point_exactly_at_a_tolerance_is_within_it():
 
 
 @pytest.mark.parametrize(("parameter", "e"), [("fc", 0.3), ("k", -0.3), ("k", 0.3), ("J2", -0.3)])
-def test_stick_events_are_the_stops_of_disk_1_before_tf_in_a_direct_simulation(designs, parameter, e):
+def test_stick_events_and_time_to_rest_are_the_stops_of_disk_1_in_a_direct_simulation(designs, parameter, e):
     """Sliding at sample i - 1 and stuck at sample i, for i = 1..N - 1: the stop at tf that ends
-    every move is not an event (the robust design stops at N at J2 - 30 %, at N - 1 at k + 30 %)."""
+    every move is not an event (the robust design stops at N at J2 - 30 %, at N - 1 at k + 30 %).
+    time_to_rest is the time of the last stop, where disk 1 stopped for good (sqrt(2 k E) <= fs)."""
     table = curves(MODEL, designs, Grid(parameters=(parameter,), span=0.3, points=3), SETTLE)
     scaled = {parameter: getattr(MODEL, parameter) * (1 + e)}
     if parameter == "fc":
         scaled["fs"] = MODEL.fs * (1 + e)
     plant = replace(MODEL, **scaled)
     for d in designs:
-        mode = simulate(plant, d.u, d.meta["dt"], SETTLE)["mode"].to_numpy()
-        N = d.meta["N"]
-        stops = int(sum(mode[i - 1] != 0 and mode[i] == 0 for i in range(1, N)))
+        sim = simulate(plant, d.u, d.meta["dt"], SETTLE)
+        mode, N = sim["mode"].to_numpy(), d.meta["N"]
+        stops = [i for i in range(1, mode.size) if mode[i - 1] != 0 and mode[i] == 0]
         row = table[(table["design"] == d.name) & np.isclose(table["rel_error"], e)].iloc[0]
-        assert row["stick_events"] == stops, (d.name, parameter, e)
+        assert row["stick_events"] == sum(i < N for i in stops), (d.name, parameter, e)
+        if mode[-1] == 0 and np.sqrt(2 * plant.k * sim["E"].iloc[-1]) <= plant.fs:
+            assert row["time_to_rest"] == pytest.approx(sim["t"].iloc[stops[-1]], abs=1e-12)
+        else:
+            assert np.isnan(row["time_to_rest"])
+
+
+def test_a_check_grid_of_exactly_max_plants_is_accepted():
+    assert 1000**2 == MAX_PLANTS
+    check_box_points(1000, {"k": 0.1, "fc": 0.05})
+    with pytest.raises(Rest2restError, match="1001 points on each of the 2 boxed parameters make 1002001 plants"):
+        check_box_points(1001, {"k": 0.1, "fc": 0.05})
 
 
 def test_a_map_point_off_the_axes_is_a_direct_simulation_of_both_errors(designs):
