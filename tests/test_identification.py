@@ -81,6 +81,28 @@ def test_bad_logs_are_one_line_errors_naming_file_and_line(tmp_path, text, messa
     assert message in str(info.value) and str(path) in str(info.value) and "\n" not in str(info.value)
 
 
+def test_a_repeated_time_is_not_increasing(tmp_path):
+    path = _log(tmp_path, GOOD.replace("0.010,", "0.005,"))
+    with pytest.raises(Rest2restError, match=r"line 5: time_s not increasing \(0.005 then 0.005\)"):
+        log_io.read_log(path, 8192)
+
+
+@pytest.mark.parametrize("modulus", [2**16, 2**32])
+def test_a_step_of_exactly_a_quarter_revolution_is_possible_across_a_wrap(modulus):
+    """MAX_STEP_REV bounds a possible step: 2048 counts of 8192 is one, wrapped or not; 2049 is not."""
+    limit = 8192 // 4
+    counts = np.array([modulus - 1000, limit - 1000, 2 * limit - 1000])
+    np.testing.assert_array_equal(log_io.unwrap_counts(counts, 8192, "f", [2, 3, 4]), [0, limit, 2 * limit])
+    with pytest.raises(Rest2restError, match="line 3: impossible jump of 2049 counts"):
+        log_io.unwrap_counts(np.array([0, limit + 1]), 8192, "f", [2, 3])
+
+
+def test_fewer_than_4_counts_per_revolution_are_refused(tmp_path):
+    with pytest.raises(Rest2restError, match="counts_per_rev: must be an integer >= 4, got 3"):
+        log_io.read_log(_log(tmp_path, GOOD), 3)
+    assert log_io.read_log(_log(tmp_path, GOOD.replace(",13,21", ",12,21")), 4).th1[-1] == pytest.approx(np.pi)
+
+
 def test_excite_writes_the_same_profiles_twice(tmp_path):
     assert run_cli("excite", "--out", tmp_path / "a") == 0 and run_cli("excite", "--out", tmp_path / "b") == 0
     names = sorted(p.name for p in (tmp_path / "a").glob("*.csv"))

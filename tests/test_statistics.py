@@ -129,6 +129,7 @@ def test_trial_figures_on_a_crafted_batch():
     # Disk 1 is inside the band from 0.49 s but still moving until tf = 0.5 s: not at rest before.
     assert got["time_to_rest"].iloc[0] == pytest.approx(0.5) and np.isnan(got["time_to_rest"].iloc[2])
     assert got["w1_sign_changes"].tolist() == [0, 0, 0] and got["residual_energy_true"].isna().all()
+    np.testing.assert_allclose(got["disk1_last_step"], 0.5)  # its last new position shows at tf
     # At tf disk 1 has just stopped: the central difference sees half its ramp speed; disk 2 adds its ringing.
     w1 = final[:, 0] / 0.5 / 2
     w2 = w1 + amp[:, 0] * np.sin(2 * np.pi * 0.01 / period) / 0.02
