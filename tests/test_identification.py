@@ -312,6 +312,15 @@ def test_a_last_line_without_a_newline_is_read(tmp_path, chunk):
     np.testing.assert_allclose(log.th2, np.array([0, 0, 1]) * 2 * np.pi / 8192)
 
 
+def test_a_piece_of_exactly_two_filter_windows_is_cut_off():
+    """A reversal is a cut when both sides keep at least 2 SG_WINDOW samples, exactly that many included."""
+    two = 2 * estimator.SG_WINDOW
+    assert estimator._cuts(np.r_[np.full(two, 0.3), np.full(two, -0.3)]) == [two]
+    assert estimator._cuts(np.r_[np.full(two - 1, 0.3), np.full(two, -0.3)]) == []
+    assert estimator._cuts(np.r_[np.full(two, 0.3), np.full(two - 1, -0.3)]) == []
+    assert estimator._cuts(np.r_[np.full(two, 0.3), np.zeros(3), np.full(two, -0.3), np.full(two, 0.3)]) == [two + 3, 2 * two + 3]
+
+
 def test_pieces_that_fill_exactly_one_segment_are_one_segment():
     n = estimator.SEGMENT_SAMPLES
     u = np.r_[np.full(n // 2, 0.3), np.full(n // 2, -0.3)]  # one reversal, at n / 2

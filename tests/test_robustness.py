@@ -138,6 +138,20 @@ def test_stick_events_and_time_to_rest_are_the_stops_of_disk_1_in_a_direct_simul
             assert np.isnan(row["time_to_rest"])
 
 
+def test_a_disk_that_stops_for_good_at_the_records_last_sample_is_at_rest(designs):
+    """nonrobust at fc - 30 %: disk 1 stops for the last time at sample 160; a record that ends there
+    has it at rest at t = 0.8 s (not NaN: being stuck at the last sample is what counts)."""
+    d = designs[0]
+    plant = replace(MODEL, fc=0.7 * MODEL.fc, fs=0.7 * MODEL.fs)
+    mode = simulate(plant, d.u, d.meta["dt"], SETTLE)["mode"].to_numpy()
+    last = max(i for i in range(1, mode.size) if mode[i - 1] != 0 and mode[i] == 0)
+    assert last == 160
+    settle = (last - d.meta["N"]) * d.meta["dt"]
+    table = curves(MODEL, [d], Grid(parameters=("fc",), span=0.3, points=3), settle)
+    row = table[np.isclose(table["rel_error"], -0.3)].iloc[0]
+    assert row["time_to_rest"] == pytest.approx(last * d.meta["dt"], abs=1e-12)
+
+
 def test_a_check_grid_of_exactly_max_plants_is_accepted():
     assert 1000**2 == MAX_PLANTS
     check_box_points(1000, {"k": 0.1, "fc": 0.05})
