@@ -224,6 +224,8 @@ def test_friction_trend_is_read_from_the_protocol_order_and_recovered():
     slope, var, mean = estimator.friction_trend(pulses, fc, np.ones(3, bool), breaks, fs)
     assert slope == pytest.approx(d) and var == pytest.approx(0, abs=1e-20) and mean == 3
     assert estimator.friction_trend(["my_run"], fc[:1], np.ones(1, bool), breaks, fs) == (0.0, 0.0, 0.0)
+    # three logs: two intercepts and a slope leave no degree of freedom for its variance
+    assert estimator.friction_trend(pulses[:2], fc[:2], np.ones(2, bool), breaks[:1], fs[:1]) == (0.0, 0.0, 0.0)
 
 
 def test_a_count_beyond_any_counter_is_one_line(tmp_path):
@@ -312,6 +314,32 @@ def test_a_last_line_without_a_newline_is_read(tmp_path, chunk):
     np.testing.assert_allclose(log.th2, np.array([0, 0, 1]) * 2 * np.pi / 8192)
 
 
+def test_breakaway_fs_is_the_middle_of_the_ramp_step_that_holds_the_true_fs():
+    """A ramp of 4 mN m per sample on a plant with fs = 0.2461 N m, simulated and quantised: fs lies in
+    (0.244, 0.248], estimated 0.246 with that step as its width."""
+    dt, rad, step = 0.005, 2 * np.pi / 8192, 0.004
+    u = np.minimum(np.arange(1, 200) * step, 0.3)
+    plant = {**TABLE1.as_dict(), "fs": 0.2461}
+    out = simulate_batch({p: [plant[p]] for p in PARAMETERS}, u, dt, 0.0)
+    th1, th2 = (np.round(out[name][0, :-1] / rad) * rad for name in ("th1", "th2"))
+    log = log_io.Log(name="breakaway_fwd_1", dt=dt, u=u, th1=th1, th2=th2)
+    j = int(np.flatnonzero(u > plant["fs"])[0])
+    found = estimator.breakaway_fs(log, {**plant, "u0": 0.0})
+    assert log.breakaway and u[j - 1] < plant["fs"] <= u[j]
+    assert found.fs == pytest.approx(0.5 * (u[j - 1] + u[j]), rel=1e-12) and found.width == pytest.approx(step)
+    # uniform within its step: sd step / sqrt(12); two breakaways at the same fs: step / sqrt(24)
+    values = {**plant, "u0": 0.0}
+    assert estimator._fs_estimate([log], values).std_error == pytest.approx(step / np.sqrt(12), rel=1e-9)
+    assert estimator._fs_estimate([log, log], values).std_error == pytest.approx(step / np.sqrt(24), rel=1e-9)
+
+
+def test_disk_1_counts_as_moving_when_its_angle_changed_within_the_last_3_samples():
+    rad = 2 * np.pi / 8192
+    log = log_io.Log(name="x", dt=0.005, u=np.zeros(7), th1=np.array([0, 0, 0, 1, 1, 1, 1]) * rad, th2=np.zeros(7))
+    assert estimator._measured_state(log, 5, 0.4, 0.2) == (rad, 0.0, 0.4, 0.2)  # moved from sample 2 to 3
+    assert estimator._measured_state(log, 6, 0.4, 0.2)[2] == 0.0  # at rest since sample 3: an exact 0
+
+
 def test_a_piece_of_exactly_two_filter_windows_is_cut_off():
     """A reversal is a cut when both sides keep at least 2 SG_WINDOW samples, exactly that many included."""
     two = 2 * estimator.SG_WINDOW
@@ -319,6 +347,12 @@ def test_a_piece_of_exactly_two_filter_windows_is_cut_off():
     assert estimator._cuts(np.r_[np.full(two - 1, 0.3), np.full(two, -0.3)]) == []
     assert estimator._cuts(np.r_[np.full(two, 0.3), np.full(two - 1, -0.3)]) == []
     assert estimator._cuts(np.r_[np.full(two, 0.3), np.zeros(3), np.full(two, -0.3), np.full(two, 0.3)]) == [two + 3, 2 * two + 3]
+
+
+def test_a_long_piece_is_split_only_where_the_rest_keeps_two_filter_windows():
+    n, two = estimator.SEGMENT_SAMPLES, 2 * estimator.SG_WINDOW
+    assert estimator.segment_bounds(np.full(n + two, 0.3)) == [(0, n + two)]
+    assert estimator.segment_bounds(np.full(n + two + 1, 0.3)) == [(0, n), (n, n + two + 1)]
 
 
 def test_pieces_that_fill_exactly_one_segment_are_one_segment():
