@@ -108,6 +108,17 @@ def test_sample_clock_scale_and_jitter_are_applied():
     assert np.all(d.intervals > 0)
 
 
+@pytest.mark.parametrize(("scale", "jitter"), [(2e-3, 0.0), (0.0, 2e-4), (0.0, 0.0)])
+def test_either_clock_error_alone_is_applied_and_none_leaves_the_nominal_clock(scale, jitter):
+    d = draw(NOMINAL, Spread(clock_scale=scale, clock_jitter=jitter), 2000, 6, DT, 50)
+    if scale == jitter == 0.0:
+        assert d.intervals is None  # the nominal tick grid t = j dt
+        return
+    latency = np.cumsum(d.intervals, axis=1) - DT * np.arange(1, 51) * (1 + d.clock_scale[:, None])
+    assert np.std(d.clock_scale) == pytest.approx(scale, rel=0.05)
+    assert np.std(latency) == pytest.approx(jitter, rel=0.05, abs=1e-15)
+
+
 def test_quantisation_step_is_exactly_one_count():
     step = 2 * np.pi / 8192
     th = np.linspace(-7.0, 7.0, 100_001)
