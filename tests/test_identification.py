@@ -103,6 +103,13 @@ def test_fewer_than_4_counts_per_revolution_are_refused(tmp_path):
     assert log_io.read_log(_log(tmp_path, GOOD.replace(",13,21", ",12,21")), 4).th1[-1] == pytest.approx(np.pi)
 
 
+def test_a_bad_row_just_after_a_blank_line_is_named_by_its_own_line(tmp_path):
+    """Row 2 sits on line 6, after the blank line 5: the time check names line 6."""
+    text = GOOD.replace("0.005,0.4,11,20\n", "0.005,0.4,11,20\n\n").replace("0.010,", "0.004,")
+    with pytest.raises(Rest2restError, match=r"log.csv: line 6: time_s not increasing"):
+        log_io.read_log(_log(tmp_path, text), 8192)
+
+
 def test_excite_writes_the_same_profiles_twice(tmp_path):
     assert run_cli("excite", "--out", tmp_path / "a") == 0 and run_cli("excite", "--out", tmp_path / "b") == 0
     names = sorted(p.name for p in (tmp_path / "a").glob("*.csv"))

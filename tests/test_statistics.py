@@ -9,6 +9,7 @@ from matplotlib import cbook
 from conftest import TABLE1
 from rest2rest import artefacts, statistics
 from rest2rest.cli import main
+from rest2rest.errors import Rest2restError
 
 DT = 0.005
 PLANT = {**TABLE1, "beta": 1e-3}
@@ -134,6 +135,24 @@ def test_trial_figures_on_a_crafted_batch():
     w1 = final[:, 0] / 0.5 / 2
     w2 = w1 + amp[:, 0] * np.sin(2 * np.pi * 0.01 / period) / 0.02
     np.testing.assert_allclose(got["residual_energy"], 0.5 * 0.01 * w1**2 + 0.5 * ctx["plant"]["J2"] * w2**2, rtol=1e-9)
+
+
+def test_the_steady_state_is_the_mean_over_exactly_one_ringing_period():
+    """A ringing period of 50 samples: the window holds the record's last 50, over which disk 2's
+    cosine ringing about its stop sums to zero (one sample more would add its amplitude / 51)."""
+    ctx = {"dt": 0.01, "tf": 0.5, "xf": 1.0, "plant": {"J1": 0.01, "J2": 2.0 * (0.5 / (2 * np.pi)) ** 2, "k": 2.0}}
+    t = np.arange(0, 1.5 + 1e-9, 0.01)
+    th1 = np.where(t <= 0.5, t / 0.5, 1.0)[None, :]
+    th2 = th1 + np.where(t >= 0.5, 0.05 * np.cos(2 * np.pi * (t - 0.5) / 0.5), 0.0)
+    got = statistics.trial_table(t, th1, th2, {}, ctx, rest_band=0.1)
+    assert got["th2_ss"].iloc[0] == pytest.approx(1.0, abs=1e-12)
+
+
+def test_the_bootstrap_takes_100_samples_and_no_fewer(tmp_path):
+    with pytest.raises(Rest2restError, match=r"--samples: must be an integer >= 100, got 99"):
+        statistics.run_comparison([], 99, 0, tmp_path / "c.parquet", tmp_path / "p.parquet")
+    with pytest.raises(Rest2restError, match="no trial statistics of nonrobust, robust given"):
+        statistics.run_comparison([], 100, 0, tmp_path / "c.parquet", tmp_path / "p.parquet")
 
 
 # --------------------------------------------------------------------------- the stage on simulated batches
