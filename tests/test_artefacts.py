@@ -31,12 +31,27 @@ def test_round_trip_keeps_meta_and_provenance(tmp_path):
         ({"rest2rest.schema_version": "one"}, "damaged rest2rest metadata"),
         ({"rest2rest.meta": "{not json"}, "damaged rest2rest metadata"),
         ({"rest2rest.kind": "DROP"}, "not a rest2rest artefact"),
+        ({"rest2rest.schema_version": "0"}, "'plant' artefact has schema version 0; this rest2rest reads version 1"),
+        ({"rest2rest.schema_version": "2"}, "'plant' artefact has schema version 2; this rest2rest reads version 1"),
     ],
 )
 def test_damaged_metadata_is_a_one_line_error(tmp_path, metadata, message):
     with pytest.raises(Rest2restError, match=message) as info:
         artefacts.read(_written(tmp_path, **metadata))
     assert "\n" not in str(info.value)
+
+
+def test_required_metadata_and_columns_are_of_their_kind():
+    art = artefacts.Artefact(kind="design", schema_version=1, frame=pd.DataFrame({"x": [1.0, 2.0], "ok": [True, False]}),
+                             meta={"dt": 0.005, "N": 100, "half": 2.5, "flag": True}, provenance={})
+    artefacts.require_meta(art, "d.parquet", {"dt": float, "N": int})
+    artefacts.require_meta(art, "d.parquet", {"N": float})  # a whole number is a finite number too
+    for key, kind, shown in (("half", int, "an integer, got 2.5"), ("flag", float, "a finite number, got True")):
+        with pytest.raises(Rest2restError, match=f"d.parquet: 'design' metadata {key} must be {shown}"):
+            artefacts.require_meta(art, "d.parquet", {key: kind})
+    artefacts.require_columns(art, "d.parquet", ("x",))
+    with pytest.raises(Rest2restError, match=r"d.parquet: column 'ok' is not numeric \(bool\)"):
+        artefacts.require_columns(art, "d.parquet", ("x", "ok"))
 
 
 def test_written_files_are_readable_by_others(tmp_path):
@@ -177,16 +192,16 @@ def test_sigterm_during_a_command_ends_in_one_line(tmp_path):
     import signal
     import subprocess
     import sys
-    import time
 
     code = ("import signal, time, sys\nfrom rest2rest import cli\n"
-            "def slow(args):\n    time.sleep(30)\n"
+            "def slow(args):\n    print('running', flush=True)\n    time.sleep(30)\n"
             "cli.COMMANDS[0].run = slow\n"
             "sys.exit(cli.main(['plant', '--J1', '1', '--J2', '1', '--k', '1', '--fc', '0.1', '--fs', '0.2', "
             "'--beta', '0', '--out', 'x.parquet']))\n")
-    proc = subprocess.Popen([sys.executable, "-c", code], cwd=tmp_path, stderr=subprocess.PIPE, text=True)
-    time.sleep(1.5)
+    proc = subprocess.Popen([sys.executable, "-c", code], cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    assert proc.stdout.readline() == "running\n"  # the command runs (however long the imports took on a busy machine)
     proc.send_signal(signal.SIGTERM)
-    _, err = proc.communicate(timeout=20)
+    _, err = proc.communicate(timeout=60)
     assert proc.returncode == 143 and err.strip() == "rest2rest plant: terminated" and "Traceback" not in err
     assert list(tmp_path.iterdir()) == []
