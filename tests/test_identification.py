@@ -16,6 +16,7 @@ from rest2rest.plant import TABLE1
 from rest2rest.plant_io import load_plant
 from rest2rest.errors import Rest2restError
 from rest2rest.plant import PARAMETERS
+from rest2rest.simulation import simulate_batch
 
 ROOT = Path(__file__).resolve().parents[1]
 SHIPPED = ROOT / "data/encoder_logs"
@@ -78,6 +79,35 @@ def test_bad_logs_are_one_line_errors_naming_file_and_line(tmp_path, text, messa
     with pytest.raises(Rest2restError) as info:
         log_io.read_log(path, 8192)
     assert message in str(info.value) and str(path) in str(info.value) and "\n" not in str(info.value)
+
+
+def test_a_repeated_time_is_not_increasing(tmp_path):
+    path = _log(tmp_path, GOOD.replace("0.010,", "0.005,"))
+    with pytest.raises(Rest2restError, match=r"line 5: time_s not increasing \(0.005 then 0.005\)"):
+        log_io.read_log(path, 8192)
+
+
+@pytest.mark.parametrize("modulus", [2**16, 2**32])
+def test_a_step_of_exactly_a_quarter_revolution_is_possible_across_a_wrap(modulus):
+    """MAX_STEP_REV bounds a possible step: 2048 counts of 8192 is one, wrapped or not; 2049 is not."""
+    limit = 8192 // 4
+    counts = np.array([modulus - 1000, limit - 1000, 2 * limit - 1000])
+    np.testing.assert_array_equal(log_io.unwrap_counts(counts, 8192, "f", [2, 3, 4]), [0, limit, 2 * limit])
+    with pytest.raises(Rest2restError, match="line 3: impossible jump of 2049 counts"):
+        log_io.unwrap_counts(np.array([0, limit + 1]), 8192, "f", [2, 3])
+
+
+def test_fewer_than_4_counts_per_revolution_are_refused(tmp_path):
+    with pytest.raises(Rest2restError, match="counts_per_rev: must be an integer >= 4, got 3"):
+        log_io.read_log(_log(tmp_path, GOOD), 3)
+    assert log_io.read_log(_log(tmp_path, GOOD.replace(",13,21", ",12,21")), 4).th1[-1] == pytest.approx(np.pi)
+
+
+def test_a_bad_row_just_after_a_blank_line_is_named_by_its_own_line(tmp_path):
+    """Row 2 sits on line 6, after the blank line 5: the time check names line 6."""
+    text = GOOD.replace("0.005,0.4,11,20\n", "0.005,0.4,11,20\n\n").replace("0.010,", "0.004,")
+    with pytest.raises(Rest2restError, match=r"log.csv: line 6: time_s not increasing"):
+        log_io.read_log(_log(tmp_path, text), 8192)
 
 
 def test_excite_writes_the_same_profiles_twice(tmp_path):
@@ -201,6 +231,8 @@ def test_friction_trend_is_read_from_the_protocol_order_and_recovered():
     slope, var, mean = estimator.friction_trend(pulses, fc, np.ones(3, bool), breaks, fs)
     assert slope == pytest.approx(d) and var == pytest.approx(0, abs=1e-20) and mean == 3
     assert estimator.friction_trend(["my_run"], fc[:1], np.ones(1, bool), breaks, fs) == (0.0, 0.0, 0.0)
+    # three logs: two intercepts and a slope leave no degree of freedom for its variance
+    assert estimator.friction_trend(pulses[:2], fc[:2], np.ones(2, bool), breaks[:1], fs[:1]) == (0.0, 0.0, 0.0)
 
 
 def test_a_count_beyond_any_counter_is_one_line(tmp_path):
@@ -280,6 +312,81 @@ def test_a_shipped_log_is_one_segment_cut_at_its_reversal():
     assert estimator.segments(log) == [log] and estimator.segment_bounds(log.u) == [(0, log.u.size)]
     fwd, bwd = estimator.pieces(log)
     assert fwd.x0 is None and bwd.u[0] < 0 <= fwd.u.min() and fwd.u.size + bwd.u.size == log.u.size
+
+
+@pytest.mark.parametrize("chunk", [16, log_io.CHUNK_BYTES])
+def test_a_last_line_without_a_newline_is_read(tmp_path, chunk):
+    log = log_io.read_log(_log(tmp_path, GOOD.rstrip("\n")), 8192, chunk_bytes=chunk)
+    np.testing.assert_allclose(log.th1, np.array([0, 1, 3]) * 2 * np.pi / 8192)
+    np.testing.assert_allclose(log.th2, np.array([0, 0, 1]) * 2 * np.pi / 8192)
+
+
+def test_breakaway_fs_is_the_middle_of_the_ramp_step_that_holds_the_true_fs():
+    """A ramp of 4 mN m per sample on a plant with fs = 0.2461 N m, simulated and quantised: fs lies in
+    (0.244, 0.248], estimated 0.246 with that step as its width."""
+    dt, rad, step = 0.005, 2 * np.pi / 8192, 0.004
+    u = np.minimum(np.arange(1, 200) * step, 0.3)
+    plant = {**TABLE1.as_dict(), "fs": 0.2461}
+    out = simulate_batch({p: [plant[p]] for p in PARAMETERS}, u, dt, 0.0)
+    th1, th2 = (np.round(out[name][0, :-1] / rad) * rad for name in ("th1", "th2"))
+    log = log_io.Log(name="breakaway_fwd_1", dt=dt, u=u, th1=th1, th2=th2)
+    j = int(np.flatnonzero(u > plant["fs"])[0])
+    found = estimator.breakaway_fs(log, {**plant, "u0": 0.0})
+    assert log.breakaway and u[j - 1] < plant["fs"] <= u[j]
+    assert found.fs == pytest.approx(0.5 * (u[j - 1] + u[j]), rel=1e-12) and found.width == pytest.approx(step)
+    # uniform within its step: sd step / sqrt(12); two breakaways at the same fs: step / sqrt(24)
+    values = {**plant, "u0": 0.0}
+    assert estimator._fs_estimate([log], values).std_error == pytest.approx(step / np.sqrt(12), rel=1e-9)
+    assert estimator._fs_estimate([log, log], values).std_error == pytest.approx(step / np.sqrt(24), rel=1e-9)
+
+
+def test_disk_1_counts_as_moving_when_its_angle_changed_within_the_last_3_samples():
+    rad = 2 * np.pi / 8192
+    log = log_io.Log(name="x", dt=0.005, u=np.zeros(7), th1=np.array([0, 0, 0, 1, 1, 1, 1]) * rad, th2=np.zeros(7))
+    assert estimator._measured_state(log, 5, 0.4, 0.2) == (rad, 0.0, 0.4, 0.2)  # moved from sample 2 to 3
+    assert estimator._measured_state(log, 6, 0.4, 0.2)[2] == 0.0  # at rest since sample 3: an exact 0
+
+
+def test_a_piece_of_exactly_two_filter_windows_is_cut_off():
+    """A reversal is a cut when both sides keep at least 2 SG_WINDOW samples, exactly that many included."""
+    two = 2 * estimator.SG_WINDOW
+    assert estimator._cuts(np.r_[np.full(two, 0.3), np.full(two, -0.3)]) == [two]
+    assert estimator._cuts(np.r_[np.full(two - 1, 0.3), np.full(two, -0.3)]) == []
+    assert estimator._cuts(np.r_[np.full(two, 0.3), np.full(two - 1, -0.3)]) == []
+    assert estimator._cuts(np.r_[np.full(two, 0.3), np.zeros(3), np.full(two, -0.3), np.full(two, 0.3)]) == [two + 3, 2 * two + 3]
+
+
+def test_a_long_piece_is_split_only_where_the_rest_keeps_two_filter_windows():
+    n, two = estimator.SEGMENT_SAMPLES, 2 * estimator.SG_WINDOW
+    assert estimator.segment_bounds(np.full(n + two, 0.3)) == [(0, n + two)]
+    assert estimator.segment_bounds(np.full(n + two + 1, 0.3)) == [(0, n), (n, n + two + 1)]
+
+
+def test_pieces_that_fill_exactly_one_segment_are_one_segment():
+    n = estimator.SEGMENT_SAMPLES
+    u = np.r_[np.full(n // 2, 0.3), np.full(n // 2, -0.3)]  # one reversal, at n / 2
+    assert estimator._cuts(u) == [n // 2]
+    assert estimator.segment_bounds(u) == [(0, n)]
+    assert estimator.segment_bounds(np.r_[u, -0.3]) == [(0, n // 2), (n // 2, n + 1)]
+
+
+def test_a_later_segment_starts_from_the_velocities_at_its_cut():
+    """x0 of a segment that starts inside a log: the whole log's smoothed velocities at the cut (from
+    a window centred on it), close to the direct simulation's there; disk 1 at rest before a pulse."""
+    profiles = excitation.excitation_profiles()
+    u = np.resize(np.concatenate([profiles[f"pulses_{i}"] for i in (1, 2, 3)]), 1600)
+    dt, rad = 0.005, 2 * np.pi / 8192
+    true = simulate_batch({p: [getattr(TABLE1, p)] for p in PARAMETERS}, u, dt, 0.0)
+    th1, th2 = (np.round(true[name][0, :-1] / rad) * rad for name in ("th1", "th2"))
+    log = log_io.Log(name="pulses_1", dt=dt, u=u, th1=th1, th2=th2)
+    w1, w2, _, _ = estimator._derivatives(log)
+    later = estimator.segments(log)[1:]
+    assert len(later) >= 2
+    for seg in later:
+        a = seg.start
+        assert seg.x0[:2] == (th1[a], th2[a]) and seg.x0[2] == 0.0 == true["w1"][0, a]
+        assert seg.x0[3] == pytest.approx(w2[a], rel=1e-9)
+        assert seg.x0[3] == pytest.approx(true["w2"][0, a], rel=0.03), (a, seg.x0[3], true["w2"][0, a])
 
 
 def test_reading_in_chunks_gives_the_angles_of_one_read_and_of_the_frame(long_log, capsys):

@@ -10,8 +10,9 @@ import numpy as np
 import pytest
 
 from rest2rest.design.lp import design, design_table
-from rest2rest.design.shaping import rigid_motion, sampled_input, shaper
+from rest2rest.design.shaping import rigid_motion, sampled_input, shaped_design, shaper
 from rest2rest.design.spec import BASELINES, DesignSpec
+from rest2rest.errors import Rest2restError
 from rest2rest.plant import TABLE1
 from rest2rest.simulation import simulate
 
@@ -63,6 +64,56 @@ def test_the_rigid_body_under_a_whole_sample_pulse_stops_where_the_closed_form_s
     assert x == pytest.approx((umax - PLANT.fc) * umax * tau**2 / (2 * PLANT.fc * Jt), rel=1e-12)
     assert rest == pytest.approx(umax * tau / PLANT.fc, rel=1e-12)
     assert rigid_motion(np.full(10, 0.9 * PLANT.fs), PLANT, dt) == (0.0, 0.0)  # below breakaway: no motion
+
+
+def test_a_torque_exactly_at_fs_does_not_break_the_body_away():
+    """Breakaway needs u > fs, as in the simulator: u = fs holds the body at rest, just above it moves it."""
+    dt = 0.005
+    assert rigid_motion(np.full(10, PLANT.fs), PLANT, dt) == (0.0, 0.0)
+    assert simulate(PLANT, np.full(10, PLANT.fs), dt, 0.0)["th1"].abs().max() == 0.0
+    assert rigid_motion(np.full(10, PLANT.fs * (1 + 1e-9)), PLANT, dt)[0] > 0.0
+
+
+def test_a_body_sliding_under_u_equal_to_fc_keeps_its_speed():
+    """u = fc while it slides: no acceleration, x grows by v dt a sample; then the closed-form coast."""
+    n, m, dt, umax = 20, 10, 0.005, 0.6
+    Jt = PLANT.J1 + PLANT.J2
+    v = (umax - PLANT.fc) / Jt * n * dt
+    x, rest = rigid_motion(np.r_[np.full(n, umax), np.full(m, PLANT.fc)], PLANT, dt)
+    assert x == pytest.approx(0.5 * v * n * dt + v * m * dt + v**2 * Jt / (2 * PLANT.fc), rel=1e-12)
+    assert rest == pytest.approx((n + m) * dt + v * Jt / PLANT.fc, rel=1e-12)
+
+
+def test_a_shaped_input_that_outlasts_the_rigid_body_motion_is_kept_whole():
+    """A soft spring (k / 16) spreads ZVD's impulses beyond the rigid body's rest (its last impulse,
+    Umax / 4, stays below fs): tf is the input's end and the design holds all of its impulse Umax tau."""
+    plant = replace(PLANT, k=PLANT.k / 16)
+    spec = DesignSpec(variant="zvd", dt=0.005, umax=0.6, xf=0.2)
+    u, _, tau = shaped_design(plant, spec)
+    _, rest = rigid_motion(u, plant, spec.dt)
+    assert rest < (len(u) - 1) * spec.dt and u[-1] > 0.0
+    assert u.sum() * spec.dt == pytest.approx(spec.umax * tau, rel=1e-12)
+
+
+def test_a_baseline_ending_exactly_at_max_tf_is_made():
+    """zvd takes 139 samples of 5 ms, 0.6950000000000001 s in floats: within max_tf = 0.695 s; a
+    max_tf one sample shorter is refused."""
+    spec = DesignSpec(variant="zvd", dt=0.005, umax=0.6, xf=1.0, max_tf=0.695)
+    d = design(PLANT, spec)
+    assert d.N == 139 and d.N * spec.dt > spec.max_tf
+    with pytest.raises(Rest2restError, match=r"the zvd pulse takes tf = 0.695 s > design.max_tf = 0.69 s"):
+        design(PLANT, replace(spec, max_tf=0.69))
+
+
+def test_a_pulse_that_ends_while_the_body_moves_coasts_to_the_closed_form_stop():
+    """Umax over the whole input and no trailing zeros: the coast after the input, v^2 Jt / (2 fc),
+    is the same as with the zeros written out."""
+    n, dt, umax = 20, 0.005, 0.6
+    tau, Jt = n * dt, PLANT.J1 + PLANT.J2
+    x, rest = rigid_motion(np.full(n, umax), PLANT, dt)
+    assert x == pytest.approx((umax - PLANT.fc) * umax * tau**2 / (2 * PLANT.fc * Jt), rel=1e-12)
+    assert rest == pytest.approx(umax * tau / PLANT.fc, rel=1e-12)
+    assert (x, rest) == pytest.approx(rigid_motion(np.r_[np.full(n, umax), np.zeros(200)], PLANT, dt), rel=1e-12)
 
 
 @pytest.mark.parametrize("variant", BASELINES)

@@ -9,6 +9,7 @@ from matplotlib import cbook
 from conftest import TABLE1
 from rest2rest import artefacts, statistics
 from rest2rest.cli import main
+from rest2rest.errors import Rest2restError
 
 DT = 0.005
 PLANT = {**TABLE1, "beta": 1e-3}
@@ -66,6 +67,27 @@ def test_whiskers_stop_at_the_last_sample_inside_the_fences():
     assert rows[["t", "trial", "th"]].values.tolist() == [[0.0, 0, -2.0], [0.0, 8, 7.5], [0.005, 0, 7.5], [0.005, 8, -2.0]]
 
 
+def test_a_sample_exactly_on_a_fence_ends_the_whisker():
+    # q1 = 0, q3 = 4, IQR 4: fences at -6 and 10, each a sample, neither an outlier (matplotlib too).
+    column = np.array([-6.0, 0.0, 2.0, 4.0, 10.0])
+    got = statistics.box_stats(column[:, None])
+    assert (got["q1"][0], got["q3"][0]) == (0.0, 4.0)
+    assert (got["whisker_low"][0], got["whisker_high"][0]) == (-6.0, 10.0) and got["n_outliers"][0] == 0
+    ref = cbook.boxplot_stats(column, whis=1.5)[0]
+    assert (ref["whislo"], ref["whishi"]) == (-6.0, 10.0)
+    assert statistics.outlier_rows(column[:, None], np.array([0.0]), disk=1).empty
+
+
+def test_the_spread_is_the_sample_std_of_the_trials_errors():
+    """steady_state_error_spread: std with n - 1 (err1 1, 2, 4 %: squares 14/3 over 2), in the comparison too."""
+    make = lambda err: pd.DataFrame({"err1_pct": err, "max_spring_torque": [0.1, 0.2, 0.3],  # noqa: E731
+                                     "residual_energy": [1.0, 2.0, 3.0], "residual_vibration": [0.1, 0.1, 0.2]})
+    trials = {"nonrobust": make([1.0, 2.0, 4.0]), "robust": make([1.0, 1.0, 2.5])}
+    row = statistics.comparison_table(trials, 200, 0).set_index("quantity").loc["steady_state_error_spread"]
+    assert row["nonrobust"] == pytest.approx(np.sqrt(7 / 3)) and row["robust"] == pytest.approx(np.sqrt(0.75))
+    assert statistics._std(np.array([[5.0]]))[0] == 0.0  # one trial: no spread
+
+
 def test_sign_changes_skip_standstill_and_count_reversals():
     steps = np.array([[1, 1, 0, 0, -1, 0, 1, 1], [0, 0, 0, 0, 0, 0, 0, 0], [2, 0, 3, 0, 0, 1, 0, 1]], dtype=float)
     assert statistics.sign_changes(steps).tolist() == [2, 0, 0]
@@ -108,10 +130,29 @@ def test_trial_figures_on_a_crafted_batch():
     # Disk 1 is inside the band from 0.49 s but still moving until tf = 0.5 s: not at rest before.
     assert got["time_to_rest"].iloc[0] == pytest.approx(0.5) and np.isnan(got["time_to_rest"].iloc[2])
     assert got["w1_sign_changes"].tolist() == [0, 0, 0] and got["residual_energy_true"].isna().all()
+    np.testing.assert_allclose(got["disk1_last_step"], 0.5)  # its last new position shows at tf
     # At tf disk 1 has just stopped: the central difference sees half its ramp speed; disk 2 adds its ringing.
     w1 = final[:, 0] / 0.5 / 2
     w2 = w1 + amp[:, 0] * np.sin(2 * np.pi * 0.01 / period) / 0.02
     np.testing.assert_allclose(got["residual_energy"], 0.5 * 0.01 * w1**2 + 0.5 * ctx["plant"]["J2"] * w2**2, rtol=1e-9)
+
+
+def test_the_steady_state_is_the_mean_over_exactly_one_ringing_period():
+    """A ringing period of 50 samples: the window holds the record's last 50, over which disk 2's
+    cosine ringing about its stop sums to zero (one sample more would add its amplitude / 51)."""
+    ctx = {"dt": 0.01, "tf": 0.5, "xf": 1.0, "plant": {"J1": 0.01, "J2": 2.0 * (0.5 / (2 * np.pi)) ** 2, "k": 2.0}}
+    t = np.arange(0, 1.5 + 1e-9, 0.01)
+    th1 = np.where(t <= 0.5, t / 0.5, 1.0)[None, :]
+    th2 = th1 + np.where(t >= 0.5, 0.05 * np.cos(2 * np.pi * (t - 0.5) / 0.5), 0.0)
+    got = statistics.trial_table(t, th1, th2, {}, ctx, rest_band=0.1)
+    assert got["th2_ss"].iloc[0] == pytest.approx(1.0, abs=1e-12)
+
+
+def test_the_bootstrap_takes_100_samples_and_no_fewer(tmp_path):
+    with pytest.raises(Rest2restError, match=r"--samples: must be an integer >= 100, got 99"):
+        statistics.run_comparison([], 99, 0, tmp_path / "c.parquet", tmp_path / "p.parquet")
+    with pytest.raises(Rest2restError, match="no trial statistics of nonrobust, robust given"):
+        statistics.run_comparison([], 100, 0, tmp_path / "c.parquet", tmp_path / "p.parquet")
 
 
 # --------------------------------------------------------------------------- the stage on simulated batches
