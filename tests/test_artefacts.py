@@ -166,15 +166,15 @@ def test_sigterm_during_a_command_ends_in_one_line(tmp_path):
     import signal
     import subprocess
     import sys
-    import time
 
     code = ("import signal, time, sys\nfrom rest2rest import cli\n"
-            "def slow(args):\n    time.sleep(30)\n"
+            "def slow(args):\n    print('running', flush=True)\n    time.sleep(30)\n"
             "cli.COMMANDS[0].run = slow\n"
             "sys.exit(cli.main(['plant', '--J1', '1', '--J2', '1', '--k', '1', '--fc', '0.1', '--fs', '0.2', "
             "'--beta', '0', '--out', 'x.parquet']))\n")
-    proc = subprocess.Popen([sys.executable, "-c", code], cwd=tmp_path, stderr=subprocess.PIPE, text=True)
-    time.sleep(1.5)
+    proc = subprocess.Popen([sys.executable, "-c", code], cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    assert proc.stdout.readline() == "running\n"  # the command runs, its handlers in place, however slow the start
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=20)
     assert proc.returncode == 143 and err.strip() == "rest2rest plant: terminated" and "Traceback" not in err

@@ -5,6 +5,7 @@ import os
 import signal
 import threading
 import time
+from contextlib import contextmanager
 
 import pytest
 
@@ -51,36 +52,57 @@ def test_a_killed_loop_leaves_its_state_and_the_motor_goes_off():
     assert len(calls) == 1 and calls[0] - t0 < 5
 
 
+@contextmanager
+def _when_ready(action):
+    """ready(): for the loop to call in the child once it is where the test wants it; then action()
+    runs in this process, however long the fork took on a busy machine (no fixed delay)."""
+    r, w = os.pipe()
+
+    def wait():
+        if os.read(r, 1):  # b"" once the test is over without the loop ever being ready
+            action()
+
+    thread = threading.Thread(target=wait, daemon=True)
+    thread.start()
+    try:
+        yield lambda: os.write(w, b"r")
+    finally:
+        os.close(w)
+        thread.join(5)
+        os.close(r)
+
+
 def _interrupted(loop, **kw):
-    """watched(loop) with the parent sent SIGTERM (raised as KeyboardInterrupt) after 0.5 s."""
+    """watched(loop) with the parent sent SIGTERM (raised as KeyboardInterrupt) once the loop,
+    loop(state, ready), has called ready()."""
     def interrupt(signum, frame):
         raise KeyboardInterrupt
 
     saved = signal.signal(signal.SIGTERM, interrupt)
-    timer = threading.Timer(0.5, os.kill, (os.getpid(), signal.SIGTERM))
     try:
-        timer.start()
-        return watched(loop, **kw)
+        with _when_ready(lambda: os.kill(os.getpid(), signal.SIGTERM)) as ready:
+            return watched(lambda state: loop(state, ready), **kw)
     finally:
-        timer.cancel()
         signal.signal(signal.SIGTERM, saved)
 
 
 def test_an_interrupt_of_the_parent_turns_the_motor_off_at_once_and_stops_the_child():
-    def sleeps(state):
+    def sleeps(state, ready):
         state.begin(0, 1)
+        ready()
         time.sleep(30)
 
     t0 = time.monotonic()
     ending, calls = _interrupted(sleeps)
     assert ending.message == {"error": "interrupted by the operator"} and ending.how == "exited with code 130"
-    assert len(calls) == 2 and calls[0] - t0 < 5  # at the interrupt, and again once the child has ended
+    assert len(calls) == 2 and calls[0] - t0 < 30  # at the interrupt, before the loop's sleep is over; again once it ended
 
 
 def test_a_child_that_ignores_the_interrupt_is_killed_after_the_grace():
-    def stubborn(state):
+    def stubborn(state, ready):
         for sig in watchdog.INTERRUPTS:
             signal.signal(sig, signal.SIG_IGN)
+        ready()
         time.sleep(30)
 
     ending, calls = _interrupted(stubborn, grace=0.5)
@@ -88,20 +110,17 @@ def test_a_child_that_ignores_the_interrupt_is_killed_after_the_grace():
 
 
 def test_the_child_takes_one_interrupt_only():
+    children = []
+
     def twice(state):
         try:
+            ready()  # inside the try: the interrupt may come at once
             time.sleep(30)
         except KeyboardInterrupt:
             os.kill(os.getpid(), signal.SIGINT)  # a second one while it shuts down: ignored
             time.sleep(0.1)
             return "shut down"
         return "not interrupted"
-
-    timer = threading.Timer(0.5, lambda: os.kill(pid_of_child(), signal.SIGTERM))
-    children = []
-
-    def pid_of_child():
-        return children[0]
 
     original_fork = os.fork
 
@@ -113,11 +132,10 @@ def test_the_child_takes_one_interrupt_only():
 
     os.fork = fork
     try:
-        timer.start()
-        ending, _ = watched(twice)
+        with _when_ready(lambda: os.kill(children[0], signal.SIGTERM)) as ready:
+            ending, _ = watched(twice)
     finally:
         os.fork = original_fork
-        timer.cancel()
     assert ending.message == {"ok": "shut down"}
 
 
