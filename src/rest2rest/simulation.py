@@ -46,6 +46,11 @@ _MIN_PHASE = 1e-11  # rad: a zero of y''' closer than this to the piece start is
 _MAX_PIECES = 10_000  # per interval; only a degenerate input could need more
 
 
+class TooManyEvents(Rest2restError):
+    """More than _MAX_PIECES events in one sample interval: a degenerate plant or input (the identification's
+    optimiser takes it as a rejected step; anywhere else it ends the run)."""
+
+
 # --------------------------------------------------------------------------- validation
 
 
@@ -519,7 +524,7 @@ def _run(tr: _Trials, u_steps: np.ndarray, h, x0: np.ndarray) -> dict[str, np.nd
                 break
             ix = ix[~_piece_step(tr, ix, x, mode, sector, acc, rem, u)]
         else:
-            raise Rest2restError("simulation: too many events in one sample interval (degenerate input?)")
+            raise TooManyEvents("simulation: too many events in one sample interval (degenerate input?)")
     return out
 
 

@@ -65,32 +65,25 @@ from .. import artefacts
 from ..encoder import rad_per_count
 from ..errors import Rest2restError
 from ..plant import PARAMETERS, UNITS, Plant
-from ..simulation import simulate_batch
+from ..simulation import TooManyEvents, simulate_batch
 from .excitation import session_index
-from .logs import PROGRESS_AFTER, Log, Progress, expand_logs, first_move, read_log
+from .logs import PROGRESS_AFTER, Log, Progress, expand_logs, first_move, ramp_start, read_log
+from .segments import LACKS, MAX_SEGMENTS, SG_WINDOW, derivatives, pieces, refuse_uninformative, segments, selection
 
 SHARED = ("J1", "J2", "k", "beta", "u0")  # output-error parameters common to every log, in this order
-SG_WINDOW, SG_ORDER = 9, 3  # Savitzky-Golay: 45 ms at 5 ms, a fifth of the flexible period
 SLIDE_SPEED = 0.3  # rad/s: |w1| above this (after smoothing) counts as sliding for the start
 CLUSTER_SAMPLES = 108  # 0.54 s: a quarter of a pulse log; ripple and drift correlate the residuals that long
 OE_XTOL, OE_MAX_NFEV = 1e-8, 60  # output-error stopping rule (per pulse log)
 ASTRAY_COST = 20.0  # a pulse log's fit whose cost exceeds this x the median cost went astray: left out of fc
 BREAKAWAY_WINDOW = 30  # samples after first movement compared when picking the breakaway sample
-SEGMENT_SAMPLES = 512  # a pulse log is fitted in segments of at most this many samples (2.56 s at 5 ms): a shipped log is one
-MAX_SEGMENTS = 8  # segments fitted per pulse log, spread over it: bounds the output error's time (a few s each)
 Z95 = 1.959963984540054
-
-
-def _derivatives(log: Log):
-    d = lambda x, k: signal.savgol_filter(x, SG_WINDOW, SG_ORDER, deriv=k, delta=log.dt)  # noqa: E731
-    return d(log.th1, 1), d(log.th2, 1), d(log.th1, 2), d(log.th2, 2)
 
 
 def equation_error(logs: list[Log]) -> dict[str, float]:
     """Start values of J1, J2, k, beta, fc, u0 by linear least squares (module docstring, step 1)."""
     rows, rhs = [], []
     for log in logs:
-        w1, w2, a1, a2 = _derivatives(log)
+        w1, w2, a1, a2 = derivatives(log)
         s = np.sign(w1)
         run = np.abs(w1) > SLIDE_SPEED
         # sliding with a steady direction over the whole filter window, away from torque steps
@@ -131,8 +124,12 @@ def _simulate(log: Log, values: list[dict], n: int | None = None) -> tuple[np.nd
 
 
 def _residuals(log: Log, values: list[dict], rad: float) -> np.ndarray:
-    """(T, 2n) encoder-angle residuals in counts (simulated minus measured)."""
-    th1, th2 = _simulate(log, values)
+    """(T, 2n) encoder-angle residuals in counts (simulated minus measured); inf for all T when the
+    simulator's event guard stops a plant of the batch: to least_squares (trf) a rejected step."""
+    try:
+        th1, th2 = _simulate(log, values)
+    except TooManyEvents:
+        return np.full((len(values), 2 * log.u.size), np.inf)
     return np.hstack([(th1 - log.th1) / rad, (th2 - log.th2) / rad])
 
 
@@ -153,12 +150,14 @@ class FsEstimate(NamedTuple):
 
 class LogFit(NamedTuple):
     """The output-error fit of one segment of a pulse log: the parameter values (fc the mean over its
-    pieces), the covariance of SHARED, the Coulomb friction of each piece (N m), scipy's least-squares result."""
+    pieces), the covariance of SHARED, the Coulomb friction of each piece (N m), scipy's least-squares
+    result, and the residuals' sensitivity (counts per unit) to DIAGNOSED at the fit (fc: every piece's alike)."""
 
     values: dict
     covariance: np.ndarray
     fc_pieces: np.ndarray
     result: optimize.OptimizeResult
+    sensitivity: np.ndarray
 
 
 class FrictionTrend(NamedTuple):
@@ -178,12 +177,14 @@ class Residuals(NamedTuple):
 
 
 def breakaway_fs(log: Log, values: dict) -> Breakaway:
-    """fs (N m) from one breakaway log, and the width (N m) of its interval (step 2)."""
+    """fs (N m) from one breakaway log, and the width (N m) of its interval (step 2); the log simulated
+    from the start of its ramp (`ramp_start`: disk 1 at rest there, after any stretch at rest)."""
+    a = ramp_start(log)
+    if a:
+        log = Log(name=log.name, dt=log.dt, u=log.u[a:], th1=log.th1[a:], th2=log.th2[a:],
+                  x0=(float(log.th1[a]), float(log.th2[a]), 0.0, 0.0))
     m = first_move(log.th1)
-    s = np.sign(log.u[m - 1])
-    level = s * (log.u + values["u0"])
-    if m < 2 or not np.all(np.diff(level[:m]) > 0):
-        raise Rest2restError(f"{log.name}: disk 1 must start from rest under a slowly rising torque (breakaway log)")
+    level = np.sign(log.u[m - 1]) * (log.u + values["u0"])
     candidates = list(range(max(1, m - 4), m))
     n = min(log.u.size, m + BREAKAWAY_WINDOW)
     trials = [{**values, "fs": float(level[j] - 1e-9 * abs(level[j]))} for j in candidates]
@@ -200,79 +201,6 @@ def _fs_estimate(breakaways: list[Log], values: dict) -> FsEstimate:
     step2 = np.mean([b.width**2 for b in found]) / 12.0  # uniform within the breakaway interval
     scatter = fs.var(ddof=1) / fs.size if fs.size > 1 else 0.0
     return FsEstimate(fs=float(fs.mean()), std_error=float(math.sqrt(scatter + step2 / fs.size)), per_log=fs.tolist())
-
-
-def _cuts(u: np.ndarray) -> list[int]:
-    """Where a pulse log is cut into pieces: the first sample of each new torque direction (zeros between
-    keep the direction), when both sides keep at least 2 SG_WINDOW samples.  The shipped logs have one."""
-    nz = np.flatnonzero(u != 0)
-    s = np.sign(u[nz])
-    cuts, prev = [], 0
-    for r in nz[1:][s[1:] != s[:-1]].tolist():
-        if r - prev >= 2 * SG_WINDOW and u.size - r >= 2 * SG_WINDOW:
-            cuts.append(r)
-            prev = r
-    return cuts
-
-
-def _measured_state(log: Log, m: int, w1: float, w2: float) -> tuple:
-    """[th1, th2, w1, w2] at sample m from the angles and the smoothed velocities w1, w2 (rad/s) there;
-    w1 is 0 unless th1 moved over the last 3 samples (disk 1 stuck: an exact rest, not the filter's blur)."""
-    moving1 = log.th1[m] != log.th1[m - 1] or log.th1[m] != log.th1[max(m - 3, 0)]
-    return (float(log.th1[m]), float(log.th2[m]), float(w1) if moving1 else 0.0, float(w2))
-
-
-def _part(log: Log, a: int, b: int, x0, name: str) -> Log:
-    return Log(name=name, dt=log.dt, u=log.u[a:b], th1=log.th1[a:b], th2=log.th2[a:b], x0=x0, start=log.start + a)
-
-
-def pieces(log: Log) -> list[Log]:
-    """A pulse log (or segment) cut at each reversal of the torque (`_cuts`; a protocol log: its forward
-    and backward halves), each later piece simulated from the measured state at its start (disk 1 at rest,
-    disk 2's angle and smoothed velocity), so that a ripple-shifted stop of the piece before does not carry over."""
-    cuts = _cuts(log.u)
-    if not cuts:
-        return [log]
-    w1, w2, _, _ = _derivatives(log)
-    edges = [0, *cuts, log.u.size]
-    return [_part(log, a, b, log.x0 if a == 0 else _measured_state(log, a, w1[a], w2[a]), f"{log.name}:{i}")
-            for i, (a, b) in enumerate(zip(edges[:-1], edges[1:]))]
-
-
-def segment_bounds(u: np.ndarray) -> list[tuple[int, int]]:
-    """The segments [a, b) of a pulse log: consecutive pieces (cut at `_cuts`, and every SEGMENT_SAMPLES
-    within a longer piece) joined while they fit in SEGMENT_SAMPLES; a shorter log is one segment."""
-    edges = [0, *_cuts(u), u.size]
-    starts = []
-    for a, b in zip(edges[:-1], edges[1:]):
-        starts += [a, *range(a + SEGMENT_SAMPLES, b - 2 * SG_WINDOW, SEGMENT_SAMPLES)]
-    starts.append(u.size)
-    bounds, a = [], 0
-    for prev, nxt in zip(starts[:-1], starts[1:]):
-        if nxt - a > SEGMENT_SAMPLES and prev > a:
-            bounds.append((a, prev))
-            a = prev
-    return bounds + [(a, u.size)]
-
-
-def segments(log: Log, max_segments: int = MAX_SEGMENTS) -> list[Log]:
-    """At most max_segments segments of a pulse log, spread evenly over it, each simulated from the
-    measured state at its start (the log itself when it is one segment)."""
-    bounds = segment_bounds(log.u)
-    if len(bounds) == 1:
-        return [log]
-    chosen = np.unique(np.round(np.linspace(0, len(bounds) - 1, min(max_segments, len(bounds)))).astype(int))
-    out = []
-    for i in chosen.tolist():
-        a, b = bounds[i]
-        if a == 0:
-            x0 = log.x0
-        else:  # the velocities from a window centred on the cut, not from the edge of the segment
-            lo = max(a - SG_WINDOW, 0)
-            w1, w2, _, _ = _derivatives(_part(log, lo, min(a + SG_WINDOW + 1, log.u.size), None, log.name))
-            x0 = _measured_state(log, a, w1[a - lo], w2[a - lo])
-        out.append(_part(log, a, b, x0, log.name))
-    return out
 
 
 def output_error(logs: list[Log], start: dict, rad: float) -> LogFit:
@@ -322,14 +250,20 @@ def output_error(logs: list[Log], start: dict, rad: float) -> LogFit:
         return np.vstack(blocks)
 
     lower = np.array([1e-9, 1e-9, 1e-9, 0.0, -np.inf] + [0.0] * len(logs))
-    fit = optimize.least_squares(fun, x0, jac=jac, bounds=(lower, np.inf), method="trf", x_scale="jac",
-                                 xtol=OE_XTOL, ftol=OE_XTOL, max_nfev=OE_MAX_NFEV)
+    try:
+        fit = optimize.least_squares(fun, x0, jac=jac, bounds=(lower, np.inf), method="trf", x_scale="jac",
+                                     xtol=OE_XTOL, ftol=OE_XTOL, max_nfev=OE_MAX_NFEV)
+    except ValueError:  # scipy: residuals not finite at the start (the simulator's event guard, `_residuals`)
+        raise Rest2restError(f"identification: pulse log {logs[0].name.split(':')[0]}: the simulator cannot follow "
+                             f"the start values on the segment from {logs[0].start * logs[0].dt:g} s (too many "
+                             "events in one sample interval)") from None
     J, r = jac(fit.x), fun(fit.x)
     cov = _cluster_covariance(J, r, [log.u.size for log in logs]) * np.outer(scale, scale)
     shared = dict(zip(SHARED, fit.x[: len(SHARED)] * scale[: len(SHARED)]))
     fcs = fit.x[len(SHARED):] * scale[len(SHARED):]
+    sensitivity = np.column_stack([J[:, : len(SHARED)] / scale[: len(SHARED)], J[:, len(SHARED):].sum(axis=1) / start["fc"]])
     return LogFit(values={**start, **shared, "fc": float(fcs.mean())}, covariance=cov[: len(SHARED), : len(SHARED)],
-                  fc_pieces=fcs, result=fit)
+                  fc_pieces=fcs, result=fit, sensitivity=sensitivity)
 
 
 def _cluster_covariance(J: np.ndarray, r: np.ndarray, lengths: list[int]) -> np.ndarray:
@@ -360,6 +294,7 @@ class Identification:
     breakaways: dict
     rms_counts: dict
     iterations: int
+    diagnostics: dict
 
 
 def identify(logs: list[Log], counts_per_rev: int, max_segments: int = MAX_SEGMENTS,
@@ -378,7 +313,13 @@ def identify(logs: list[Log], counts_per_rev: int, max_segments: int = MAX_SEGME
         if log.u.size < 2 * SG_WINDOW:
             raise Rest2restError(f"identification: pulse log {log.name}: {log.u.size} samples, fewer than the "
                                  f"{2 * SG_WINDOW} the derivatives need")
+    for log in breakaways:
+        if first_move(log.th1) == log.u.size:
+            raise Rest2restError(f"identification: breakaway log {log.name} never breaks away (disk 1 does not move "
+                                 f"under |u| up to {np.abs(log.u).max():.3g} N m): it does not determine fs")
     rad = rad_per_count(counts_per_rev)
+    found = {log.name: selection(log, max_segments) for log in pulses}
+    refuse_uninformative(pulses, {name: f[0] for name, f in found.items()})
     fitted = {log.name: segments(log, max_segments) for log in pulses}
     units = [seg for log in pulses for seg in fitted[log.name]]  # each an independent estimate (below)
     start = equation_error(units)
@@ -425,11 +366,90 @@ def identify(logs: list[Log], counts_per_rev: int, max_segments: int = MAX_SEGME
     q["fs"] = stats.t.ppf(0.975, len(fs_values) - 1) if len(fs_values) > 1 else Z95
     ci = {p: (values[p] - q[p] * se[p], values[p] + q[p] * se[p]) for p in (*PARAMETERS, "u0")}
     Plant(**{p: values[p] for p in PARAMETERS})  # refuses a non-physical result (fs < fc, ...)
-    rms = {log.name: float(np.sqrt(np.mean(np.hstack([_residuals(seg, [values], rad) for seg in fitted[log.name]]) ** 2)))
-           for log in pulses}
+    residuals = [_residuals(seg, [values], rad)[0] for seg in units]
+    rms = {log.name: float(np.sqrt(np.mean(np.hstack([r for r, seg in zip(residuals, units) if seg.name == log.name]) ** 2)))
+           for log in pulses if fitted[log.name]}
+    diag = diagnostics(pulses, units, fits, residuals, values, found)
+    refuse_bad_fit(units, fits, residuals, values, ci, diag, rad)
     return Identification(estimate={p: float(values[p]) for p in (*PARAMETERS, "u0")}, std_error=se, ci=ci,
                           breakaways=dict(zip([log.name for log in breakaways], fs_values)), rms_counts=rms,
-                          iterations=int(nfev))
+                          iterations=int(nfev), diagnostics=diag)
+
+
+QUANTISATION_RMS = 1.0 / math.sqrt(12.0)  # counts: the rms error of rounding an angle to the encoder's count
+DETERMINED = 0.05  # relative: a parameter that quantisation alone leaves this uncertain is not determined by the logs
+NOT_A_FIT = 0.05  # a fit whose rms residual exceeds this fraction of the rms motion (counts) is not a fit
+DIAGNOSED = (*SHARED, "fc")  # the parameters of the correlation matrix and the condition number
+
+
+def diagnostics(pulses: list[Log], units: list[Log], fits: list[LogFit], residuals: list[np.ndarray], values: dict,
+                found: dict) -> dict:
+    """What says whether the fit is a fit, for the plant artefact's metadata and the report.
+
+    segments: each fitted segment (log, time span s, why chosen, rms residual of th1, th2 in counts and in
+    quantisation steps); skipped: per pulse log, the candidate segments and why the others were not
+    fitted; correlation: the parameters' correlation matrix (DIAGNOSED order) and condition_number, both
+    of the fits' sensitivities pooled over the segments (columns scaled to unit length); quantisation_se:
+    each parameter's standard error if quantisation were the only error (relative to its estimate; u0 in N m)."""
+    chosen = [c for _, picked in found.values() for c in picked]  # in the order of units
+    eligible = {name: sum(not c.lacks for c in candidates) for name, (candidates, _) in found.items()}
+    rows = []
+    for seg, c, fit, r in zip(units, chosen, fits, residuals):
+        r1, r2 = np.split(r, 2)
+        rows.append({"log": seg.name, "start_s": round(seg.start * seg.dt, 9), "end_s": round((seg.start + seg.u.size) * seg.dt, 9),
+                     "why": (f"disk 1 steps in {', '.join(f'{m:+d}' for m in c.moving1)} samples of its pieces (sign: "
+                             f"torque direction), disk 2 in {c.moving2}; one of the {eligible[seg.name]} eligible "
+                             "segments, spread over the log"),
+                     "rms_th1_counts": float(np.sqrt(np.mean(r1**2))), "rms_th2_counts": float(np.sqrt(np.mean(r2**2))),
+                     "rms_quantisation_steps": float(np.sqrt(np.mean(r**2)) / QUANTISATION_RMS),
+                     "evaluations": int(fit.result.nfev)})
+    skipped = {}
+    for log in pulses:
+        candidates, picked = found[log.name]
+        lacks = [c.lacks for c in candidates if c.lacks]
+        skipped[log.name] = {"candidates": len(candidates), "eligible": eligible[log.name], "fitted": len(picked),
+                             "not_eligible": {LACKS[k]: lacks.count(k) for k in dict.fromkeys(lacks)},
+                             "disk1_at_rest_cut_out_s": round((log.u.size - sum(c.b - c.a for c in candidates)) * log.dt, 9)}
+    G = np.vstack([f.sensitivity for f in fits])
+    info = G.T @ G
+    norm = np.sqrt(np.diag(info))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        cov = np.linalg.pinv(info)
+        corr = cov / np.sqrt(np.outer(np.diag(cov), np.diag(cov)))
+        corr = 0.5 * (corr + corr.T)  # exactly symmetric
+        eig = np.linalg.eigvalsh(info / np.outer(norm, norm))
+    se_q = np.sqrt(np.diag(cov)) * QUANTISATION_RMS
+    return {"segments": rows, "skipped": skipped, "parameters": list(DIAGNOSED),
+            "correlation": [[float(v) for v in row] for row in corr],
+            "condition_number": float(math.sqrt(eig[-1] / eig[0])) if eig[0] > 0 else math.inf,
+            "quantisation_se": {p: float(se_q[i] / (abs(values[p]) if p != "u0" else 1.0)) for i, p in enumerate(DIAGNOSED)}}
+
+
+def refuse_bad_fit(units: list[Log], fits: list[LogFit], residuals: list[np.ndarray], values: dict, ci: dict,
+                   diag: dict, rad: float) -> None:
+    """One-line refusals of a result that cannot be right: a parameter the logs do not determine (quantisation
+    alone leaves it more than DETERMINED uncertain), a segment's fit at a bound, an rms residual above NOT_A_FIT
+    of the motion, a 95 % interval wider than the estimate."""
+    names = ", ".join(dict.fromkeys(seg.name for seg in units))
+    for p, rel in diag["quantisation_se"].items():
+        if p != "u0" and not rel <= DETERMINED:
+            raise Rest2restError(f"identification: the pulse log(s) {names} do not determine {p} (quantisation alone "
+                                 f"leaves it +-{100 * rel:.3g} %, the condition number is {diag['condition_number']:.3g})")
+    for seg, fit in zip(units, fits):
+        at = [p for p, a in zip(SHARED, fit.result.active_mask) if a] + (["fc"] if fit.result.active_mask[len(SHARED):].any() else [])
+        if at:
+            raise Rest2restError(f"identification: not a fit: {', '.join(at)} at its bound on pulse log {seg.name} "
+                                 f"from {seg.start * seg.dt:g} s")
+    motion = np.hstack([np.r_[seg.th1 - seg.th1[0], seg.th2 - seg.th2[0]] for seg in units]) / rad
+    r = np.hstack(residuals)
+    if not np.sqrt(np.mean(r**2)) <= NOT_A_FIT * np.sqrt(np.mean(motion**2)):
+        raise Rest2restError(f"identification: not a fit: rms residual {np.sqrt(np.mean(r**2)):.3g} counts on {names}, "
+                             f"more than {100 * NOT_A_FIT:g} % of the disks' rms motion ({np.sqrt(np.mean(motion**2)):.3g} counts)")
+    for p in PARAMETERS:
+        lo, hi = ci[p]
+        if not hi - lo <= abs(values[p]):
+            raise Rest2restError(f"identification: not a fit: the 95 % interval of {p} ({lo:.3g} .. {hi:.3g} {UNITS[p]}) "
+                                 f"is wider than the estimate {values[p]:.3g}")
 
 
 def friction_trend(pulse_names, fc_logs, good, breakaway_names, fs_logs) -> FrictionTrend:
@@ -482,7 +502,7 @@ def run_identify(log_paths, counts_per_rev: int, out) -> Identification:
     meta = {"source": "identified", "counts_per_rev": counts_per_rev, "dt": logs[0].dt,
             "u0": result.estimate["u0"], "u0_std_error": result.std_error["u0"],
             "logs": names, "breakaway_fs": result.breakaways, "rms_residual_counts": result.rms_counts,
-            "output_error_evaluations": result.iterations}
+            "output_error_evaluations": result.iterations, "fit_diagnostics": result.diagnostics}
     prov = artefacts.provenance({"identification": {"counts_per_rev": counts_per_rev}},
                                 {f"log:{p.name}": p for p in paths})
     artefacts.write(out, "plant", identification_frame(result), meta, prov)

@@ -37,6 +37,8 @@ CHUNK_BYTES = 1 << 22  # a log is read 4 MB at a time: the reader's working memo
 ENCODING = locale.getpreferredencoding(False)  # what Path.read_text() decodes with
 PROGRESS_AFTER = 3.0  # s: work on one log that runs longer than this reports its progress on stderr
 PROGRESS_EVERY = 1.0  # s between progress lines
+RAMP_SAMPLES = 5  # a breakaway log's torque rises over at least this many samples before disk 1 moves
+RAMP_STEP = 0.01  # relative: the largest step of a slow ramp (the protocol's: 0.2 % of fs)
 
 
 @dataclass(frozen=True)
@@ -54,15 +56,30 @@ class Log:
 
     @property
     def breakaway(self) -> bool:
-        """A breakaway log: disk 1 starts from rest later than the second sample (a slow ramp)."""
-        return first_move(self.th1) > 1
+        """A breakaway log: the torque rises slowly (`ramp_start`) up to disk 1's first movement, or, in
+        a log in which disk 1 never moves, over RAMP_SAMPLES steps somewhere (a ramp that never broke away)."""
+        m = first_move(self.th1)
+        rising = _rising(self.u)
+        if m < self.u.size:
+            return m > RAMP_SAMPLES and bool(rising[m - RAMP_SAMPLES: m].all())
+        return bool(np.any(np.convolve(rising, np.ones(RAMP_SAMPLES), "valid") == RAMP_SAMPLES))
 
+
+def _rising(u: np.ndarray) -> np.ndarray:
+    """Per sample: the torque rose from the sample before in one direction, by at most RAMP_STEP of itself."""
+    du = np.abs(u[1:]) - np.abs(u[:-1])
+    return np.r_[False, (u[1:] * u[:-1] > 0) & (du > 0) & (du <= RAMP_STEP * np.abs(u[1:]))]
+
+
+def ramp_start(log: Log) -> int:
+    """The first sample of the slow ramp that breaks disk 1 loose in a breakaway log (0 in a protocol log;
+    later after a stretch at rest)."""
+    return int(np.flatnonzero(~_rising(log.u[: first_move(log.th1)]))[-1])
 
 
 def first_move(th: np.ndarray) -> int:
     moved = np.flatnonzero(th != th[0])
     return int(moved[0]) if moved.size else th.size
-
 
 
 # --------------------------------------------------------------------------- log files
