@@ -9,7 +9,7 @@ from scipy import stats
 
 from rest2rest import artefacts
 from rest2rest.bench import identification as study
-from rest2rest.identification import estimator, excitation
+from rest2rest.identification import estimator, excitation, segments
 from rest2rest.identification import logs as log_io
 from rest2rest.cli import main
 from rest2rest.plant import TABLE1
@@ -170,7 +170,7 @@ def test_bad_identification_input_is_one_line_error_and_no_artefact(tmp_path, ca
     cases = [
         (["--logs", tmp_path / "none"], "none: no such file"),
         (["--logs", tmp_path], "no encoder logs"),
-        (["--logs", pulses_only], "needs pulse logs and breakaway logs"),
+        (["--logs", pulses_only], "the logs pulses_1 do not determine fs: none is a breakaway log"),
         (["--logs", pulses_only, "--counts-per-rev", 0], "counts_per_rev: must be an integer >= 4"),
     ]
     (tmp_path / "bad").mkdir()
@@ -233,10 +233,10 @@ def test_a_long_log_is_fitted_on_segments_spread_over_it_and_meets_the_targets(l
     truth, directory, _ = long_log
     logs = [log_io.read_log(p, 8192) for p in sorted(directory.glob("*.csv"))]
     pulse = next(log for log in logs if not log.breakaway)
-    bounds = estimator.segment_bounds(pulse.u)
-    assert len(bounds) == 10 and all(b - a <= estimator.SEGMENT_SAMPLES for a, b in bounds)
+    bounds = segments.segment_bounds(pulse)
+    assert len(bounds) == 10 and all(b - a <= segments.SEGMENT_SAMPLES for a, b in bounds)
     assert [a for a, _ in bounds] == [a for a, _ in sorted(bounds)] and bounds[-1][1] == LONG_LINES
-    chosen = estimator.segments(pulse, 4)
+    chosen = segments.segments(pulse, 4)
     assert len(chosen) == 4 and chosen[0].x0 is None and chosen[-1].u.size == bounds[-1][1] - bounds[-1][0]
     assert all(seg.x0[2] == 0.0 for seg in chosen[1:])  # each starts with disk 1 at rest, before a pulse
     result = estimator.identify(logs, 8192, max_segments=4, progress_after=0.0)
@@ -249,8 +249,8 @@ def test_a_long_log_is_fitted_on_segments_spread_over_it_and_meets_the_targets(l
 def test_the_residuals_of_a_long_log_are_those_of_its_fitted_segments(identified, long_log):
     _, directory, _ = long_log
     log = log_io.read_log(directory / "pulses_1.csv", 8192)
-    chosen = estimator.segments(log)
-    assert {seg.start for seg in chosen} <= {a for a, _ in estimator.segment_bounds(log.u)}
+    chosen = segments.segments(log)
+    assert {seg.start for seg in chosen} <= {a for a, _ in segments.segment_bounds(log)}
     fitted = np.zeros(log.u.size, bool)
     for seg in chosen:
         fitted[seg.start: seg.start + seg.u.size] = True
@@ -277,8 +277,8 @@ def test_residuals_of_logs_the_plant_was_not_identified_from_are_refused(identif
 
 def test_a_shipped_log_is_one_segment_cut_at_its_reversal():
     log = log_io.read_log(SHIPPED / "pulses_1.csv", 8192)
-    assert estimator.segments(log) == [log] and estimator.segment_bounds(log.u) == [(0, log.u.size)]
-    fwd, bwd = estimator.pieces(log)
+    assert segments.segments(log) == [log] and segments.segment_bounds(log) == [(0, log.u.size)]
+    fwd, bwd = segments.pieces(log)
     assert fwd.x0 is None and bwd.u[0] < 0 <= fwd.u.min() and fwd.u.size + bwd.u.size == log.u.size
 
 
@@ -331,3 +331,114 @@ def test_the_logs_benchmark_writes_the_sizes_it_ran(tmp_path):
     assert float(table[0]["x_first_per_line"]) == 1
     csv_copy = pd.read_csv(out.with_suffix(".csv"))
     assert list(csv_copy["lines"]) == [200, 300]
+
+
+# --------------------------------------------------------------------------- logs as a rig writes them
+
+# (before, between the halves of a pulse log, after) samples of zero torque, simulated: short and long stretches
+RESTS = {11: (1500, 40, 600), 12: (40, 600, 1500), 13: (600, 1500, 40), 14: (0, 40, 1500)}
+# the joined pulse log: before pulses_1, between them, after pulses_3
+JOINED = {11: (600, 40, 1500, 40), 12: (1500, 600, 40, 600), 13: (40, 1500, 600, 1500), 14: (0, 600, 600, 0)}
+
+
+@pytest.fixture(scope="module")
+def rested_truths():
+    """(truth, identification) by variant ('rest': every log with stretches at rest, 'joined': the pulse logs
+    as one log) and seed: the truths and imperfections of `random_truths`."""
+    out = {}
+    for seed in SEEDS:
+        rng = np.random.default_rng(seed)
+        truth = study.random_truth(rng)
+        imp = excitation.Imperfections(offset=float(rng.uniform(-0.01, 0.01)))
+        rested = excitation.synthetic_logs(truth, imp, seed, rest=RESTS[seed])
+        logs = [log_io.frame_log(n, f, imp.counts_per_rev) for n, f in rested.items()]
+        out["rest", seed] = truth, estimator.identify(logs, imp.counts_per_rev)
+        joined = excitation.joined_pulse_log(truth, imp, seed, JOINED[seed])
+        logs = [log for log in logs if log.breakaway] + [log_io.frame_log("session", joined, imp.counts_per_rev)]
+        out["joined", seed] = truth, estimator.identify(logs, imp.counts_per_rev)
+    return out
+
+
+@pytest.mark.parametrize("variant", ["rest", "joined"])
+@pytest.mark.parametrize("seed", SEEDS)
+def test_stretches_at_rest_and_joined_logs_keep_the_accuracy_targets(rested_truths, variant, seed):
+    truth, result = rested_truths[variant, seed]
+    for name, target in study.TARGETS.items():
+        true = getattr(truth, name)
+        assert abs(result.estimate[name] / true - 1) < target / 100, (name, result.estimate[name], true)
+    fitted = result.diagnostics["segments"]
+    assert len(fitted) == 3  # one segment per pulse log's worth of pulses: the rest is never fitted
+    for seg in fitted:
+        assert seg["end_s"] - seg["start_s"] <= segments.SEGMENT_SAMPLES * excitation.DT
+
+
+@pytest.mark.parametrize("variant", ["rest", "joined"])
+def test_the_95_percent_intervals_keep_their_coverage_with_rest_and_joined(rested_truths, variant):
+    covered = [result.ci[p][0] <= getattr(truth, p) <= result.ci[p][1]
+               for (v, _), (truth, result) in rested_truths.items() if v == variant for p in PARAMETERS]
+    least = int(stats.binom.ppf(0.001, len(covered), 0.95))
+    assert sum(covered) >= least, f"{sum(covered)} of {len(covered)} intervals cover the truth (at least {least})"
+
+
+def _shipped_frames() -> dict:
+    return {p.stem: pd.read_csv(p, comment="#") for p in sorted(SHIPPED.glob("*.csv"))}
+
+
+def test_rest_logged_before_and_after_the_shipped_logs_gives_their_plant(identified, tmp_path):
+    """The issue's log: a shipped log, then the rig logging at rest (torque 0, counts held) up to 2 x 10^4
+    lines; and rest before every log.  The rest is cut out: the same segments, the same plant."""
+    for name, frame in _shipped_frames().items():
+        rested = excitation.with_rest(frame, [0, len(frame)], [700, 20_000 - len(frame) - 700])
+        excitation.write_log(tmp_path / f"{name}.csv", rested, [f"{name} with rest"])
+    out = tmp_path / "p.parquet"
+    assert run_cli("identify", "--logs", tmp_path, "--out", out) == 0
+    got, want = artefacts.read(out), artefacts.read(identified)
+    pd.testing.assert_frame_equal(got.frame, want.frame, rtol=1e-6)
+    skipped = got.meta["fit_diagnostics"]["skipped"]["pulses_1"]
+    assert skipped["fitted"] == 1 and skipped["disk1_at_rest_cut_out_s"] > 90
+
+
+def test_the_plant_artefact_holds_the_fit_diagnostics(identified):
+    d = artefacts.read(identified).meta["fit_diagnostics"]
+    assert [s["log"] for s in d["segments"]] == ["pulses_1", "pulses_2", "pulses_3"]
+    assert all(s["rms_th1_counts"] > 0 and s["rms_quantisation_steps"] > 1 and s["why"] for s in d["segments"])
+    corr = np.array(d["correlation"])
+    assert corr.shape == (6, 6) and np.allclose(np.diag(corr), 1) and np.allclose(corr, corr.T)
+    assert np.all(np.abs(corr) <= 1 + 1e-9) and 1 <= d["condition_number"] < 1e3
+    assert all(0 < se < estimator.DETERMINED for p, se in d["quantisation_se"].items() if p != "u0")
+
+
+def _write(directory: Path, frames: dict) -> Path:
+    directory.mkdir()
+    for name, frame in frames.items():
+        excitation.write_log(directory / f"{name}.csv", frame, [name])
+    return directory
+
+
+@pytest.mark.parametrize(("case", "message"), [
+    ("disk 2 never moves", "the pulse log(s) pulses_1, pulses_2, pulses_3 do not determine J2, k, beta: disk 2 never moves"),
+    ("no pulse breaks disk 1 loose", "pulses_1, pulses_2, pulses_3 do not determine J1, fc: disk 1 does not slide"),
+    ("no pulse log", "do not determine J1, J2, k, beta: none is a pulse log"),
+    ("a breakaway that never breaks away", "breakaway log breakaway_fwd_2 never breaks away (disk 1 does not move "
+                                           "under |u| up to 0.35 N m): it does not determine fs"),
+])
+def test_logs_that_do_not_determine_a_parameter_are_refused_in_one_line(tmp_path, capsys, case, message):
+    frames = _shipped_frames()
+    pulses = [n for n in frames if n.startswith("pulses")]
+    if case == "disk 2 never moves":  # the encoder of disk 2 unplugged
+        for n in pulses:
+            frames[n]["encoder2_counts"] = frames[n]["encoder2_counts"].iloc[0]
+    elif case == "no pulse breaks disk 1 loose":  # pulses below breakaway: nothing moves
+        for n in pulses:
+            frames[n]["torque_Nm"] *= 0.2
+            frames[n][["encoder1_counts", "encoder2_counts"]] = frames[n][["encoder1_counts", "encoder2_counts"]].iloc[0].values
+    elif case == "no pulse log":
+        frames = {n: f for n, f in frames.items() if n not in pulses}
+        frames["ramp_3"] = frames["breakaway_fwd_1"]
+    else:
+        frames["breakaway_fwd_2"]["encoder1_counts"] = frames["breakaway_fwd_2"]["encoder1_counts"].iloc[0]
+    out = tmp_path / "p.parquet"
+    assert run_cli("identify", "--logs", _write(tmp_path / "logs", frames), "--out", out) == 2
+    err = capsys.readouterr().err
+    assert message in err and err.count("\n") == 1, err
+    assert not out.exists()

@@ -14,7 +14,7 @@ from pathlib import Path
 import pandas as pd
 
 from ..errors import Rest2restError
-from ..identification.estimator import MAX_SEGMENTS, SEGMENT_SAMPLES
+from ..identification.segments import MAX_SEGMENTS, SEGMENT_SAMPLES
 from ..identification.excitation import DT, Imperfections, long_pulse_log, synthetic_logs, write_log
 from ..plant import TABLE1
 from ..trials.batch import check_integer

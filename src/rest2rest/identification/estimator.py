@@ -303,9 +303,13 @@ def identify(logs: list[Log], counts_per_rev: int, max_segments: int = MAX_SEGME
     from at most max_segments segments; progress on stderr for a log whose fit has taken progress_after s."""
     pulses = [log for log in logs if not log.breakaway]
     breakaways = [log for log in logs if log.breakaway]
-    if not pulses or not breakaways:
-        raise Rest2restError(f"identification: needs pulse logs and breakaway logs (data/README.md); "
-                             f"got {len(pulses)} pulse and {len(breakaways)} breakaway log(s)")
+    names = ", ".join(log.name for log in logs)
+    if not pulses:
+        raise Rest2restError(f"identification: the logs {names} do not determine J1, J2, k, beta: none is a pulse log "
+                             "(a torque that steps and excites the flexible mode; data/README.md)")
+    if not breakaways:
+        raise Rest2restError(f"identification: the logs {names} do not determine fs: none is a breakaway log "
+                             "(a slow torque ramp from rest; data/README.md)")
     dts = {round(log.dt, 9) for log in logs}
     if len(dts) > 1:
         raise Rest2restError(f"identification: the logs have different sample periods {sorted(dts)} s")

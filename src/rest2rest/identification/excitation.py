@@ -93,14 +93,27 @@ def _log_frame(u: np.ndarray, th1: np.ndarray, th2: np.ndarray, dt: float, count
                          "encoder1_counts": counts[0], "encoder2_counts": counts[1]})
 
 
-def synthetic_logs(truth: Plant, imp: Imperfections, seed: int, dt: float = DT) -> dict[str, pd.DataFrame]:
+def _rested(name: str, u: np.ndarray, rest: tuple[int, int, int]) -> np.ndarray:
+    """Profile u with rest = (before, between, after) samples of zero torque: before it, between the
+    halves of a pulse log, after it."""
+    before, between, after = rest
+    if name.startswith("pulses"):
+        u = np.concatenate([u[: u.size // 2], np.zeros(between), u[u.size // 2:]])
+    return np.concatenate([np.zeros(before), u, np.zeros(after)])
+
+
+def synthetic_logs(truth: Plant, imp: Imperfections, seed: int, dt: float = DT,
+                   rest: tuple[int, int, int] = (0, 0, 0)) -> dict[str, pd.DataFrame]:
     """Encoder logs (time_s, torque_Nm, encoder1_counts, encoder2_counts) of every excitation profile,
-    simulated exactly on `truth` with the imperfections, seeded."""
+    simulated exactly on `truth` with the imperfections, seeded; rest: samples of zero torque before
+    each profile, between the halves of a pulse log and after each, simulated too (disk 2 rings on
+    through a rest after a stop, as on the rig)."""
     profiles = excitation_profiles(dt)
     rng = np.random.default_rng(seed)
     n = len(profiles)
     logs = {}
     for i, (name, u) in enumerate(profiles.items()):
+        u = _rested(name, u, rest)
         factor = _drift(imp, i, n)
         ripple = _ripple(imp, [rng.uniform(0.0, 2.0 * np.pi)])[0]
         plant = {**truth.as_dict(), "fc": truth.fc * factor, "fs": truth.fs * factor}
@@ -136,6 +149,44 @@ def long_pulse_log(truth: Plant, imp: Imperfections, seed: int, lines: int, stre
     th = [(out[f"th{d}"][:, :-1] + shift).ravel()[:lines] for d in (1, 2)]
     return _log_frame(np.resize(cycle, lines), *th, dt, imp.counts_per_rev, COUNTER_MODULI[0],
                       rng.integers(0, COUNTER_MODULI[0], size=2))
+
+
+def joined_pulse_log(truth: Plant, imp: Imperfections, seed: int, rests: tuple[int, int, int, int],
+                     dt: float = DT) -> pd.DataFrame:
+    """One pulse log of the profiles pulses_1, pulses_2, pulses_3 in turn, rests = samples of zero torque
+    before, between and after them, simulated exactly as one run on `truth` with the imperfections (one
+    ripple phase; the friction of the pulse logs' mean place in the session), a 16-bit counter."""
+    profiles = excitation_profiles(dt)
+    parts = [np.zeros(rests[0])]
+    for i, r in zip((1, 2, 3), rests[1:]):
+        parts += [profiles[f"pulses_{i}"], np.zeros(r)]
+    u = np.concatenate(parts)
+    rng = np.random.default_rng(seed)
+    names = list(profiles)
+    factor = float(np.mean([_drift(imp, names.index(f"pulses_{i}"), len(names)) for i in (1, 2, 3)]))
+    plant = {**truth.as_dict(), "fc": truth.fc * factor, "fs": truth.fs * factor}
+    out = simulate_batch({p: [plant[p]] for p in PARAMETERS}, u + imp.offset, dt, 0.0,
+                         ripples=_ripple(imp, [rng.uniform(0.0, 2.0 * np.pi)])[0])
+    return _log_frame(u, out["th1"][0, :-1], out["th2"][0, :-1], dt, imp.counts_per_rev, COUNTER_MODULI[0],
+                      rng.integers(0, COUNTER_MODULI[0], size=2))
+
+
+def with_rest(frame: pd.DataFrame, at: list[int], samples: list[int]) -> pd.DataFrame:
+    """A log frame with stretches at rest inserted as a rig logs them while nothing moves: samples[i]
+    rows of zero torque and the counts of row at[i] - 1 (of row 0 before it) held, before row at[i]
+    (len(frame): at the end);
+    the time column renumbered at the log's step."""
+    index, rest, prev = [], [], 0
+    for a, n in zip(at, samples):
+        index += [np.arange(prev, a), np.full(n, max(a - 1, 0))]
+        rest += [np.zeros(a - prev, bool), np.ones(n, bool)]
+        prev = a
+    index, rest = np.concatenate([*index, np.arange(prev, len(frame))]), np.concatenate([*rest, np.zeros(len(frame) - prev, bool)])
+    out = frame.iloc[index].reset_index(drop=True)
+    out.loc[rest, "torque_Nm"] = 0.0
+    step = float(frame["time_s"].iloc[1] - frame["time_s"].iloc[0])
+    out["time_s"] = frame["time_s"].iloc[0] + np.arange(len(out)) * step
+    return out
 
 
 def write_synthetic_logs(out_dir: str | Path, truth: Plant, imp: Imperfections, seed: int) -> list[Path]:

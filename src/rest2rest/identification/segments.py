@@ -72,10 +72,11 @@ def pieces(log: Log) -> list[Log]:
             for i, (a, b) in enumerate(zip(edges[:-1], edges[1:]))]
 
 
-def spans(th1: np.ndarray) -> list[tuple[int, int]]:
+def spans(th1: np.ndarray, th2: np.ndarray) -> list[tuple[int, int]]:
     """The spans [a, b) of a pulse log between its stretches of at least QUIET_SAMPLES samples with disk 1
-    stuck (th1 constant): a span keeps the first RING_SAMPLES of the stretch after it and starts at the
-    stretch's last sample (disk 1 at rest, the torque that moves it next held from there)."""
+    stuck (th1 constant).  A span keeps of the stretch after it the first RING_SAMPLES (disk 2 ringing),
+    or up to the first sample from which disk 2 too holds still, if that comes first; the next span
+    starts at the stretch's last sample (disk 1 at rest, the torque that moves it next held from there)."""
     same = np.r_[False, th1[1:] == th1[:-1]]  # sample i shows the angle of sample i - 1
     edges = np.flatnonzero(np.diff(np.r_[0, same.astype(np.int8), 0]))
     out, a = [], 0
@@ -83,7 +84,9 @@ def spans(th1: np.ndarray) -> list[tuple[int, int]]:
         if hi - lo < QUIET_SAMPLES:
             continue
         if lo > a:
-            out.append((a, min(lo + RING_SAMPLES, hi)))
+            moved2 = np.flatnonzero(th2[lo:hi] != th2[hi - 1])
+            still = lo + (int(moved2[-1]) + 1 if moved2.size else 0)  # nothing moves from here to hi - 1
+            out.append((a, min(lo + RING_SAMPLES, still + 1)))
         a = hi - 1
     if a < th1.size - 1:
         out.append((a, th1.size))
@@ -108,7 +111,7 @@ def _bounds(u: np.ndarray) -> list[tuple[int, int]]:
 
 def segment_bounds(log: Log) -> list[tuple[int, int]]:
     """The candidate segments [a, b) of a pulse log: those of each span (`spans`, `_bounds`), in order."""
-    return [(a + lo, a + hi) for a, b in spans(log.th1) for lo, hi in _bounds(log.u[a:b])]
+    return [(a + lo, a + hi) for a, b in spans(log.th1, log.th2) for lo, hi in _bounds(log.u[a:b])]
 
 
 class Candidate(NamedTuple):
@@ -124,9 +127,9 @@ class Candidate(NamedTuple):
 
 
 # what a segment that fails each check does not determine, and why
-LACKS = {"disk2": "J2, k, beta: disk 2 never moves",
-         "slide": "J1, fc: disk 1 does not slide under every torque pulse",
-         "direction": "fc, u0: disk 1 slides in one direction only"}
+LACKS = {"slide": "J1, fc: disk 1 does not slide under every torque pulse",
+         "direction": "fc, u0: disk 1 slides in one direction only",
+         "disk2": "J2, k, beta: disk 2 never moves"}
 
 
 def candidate(log: Log, a: int, b: int) -> Candidate:
@@ -137,9 +140,9 @@ def candidate(log: Log, a: int, b: int) -> Candidate:
     moving1 = tuple(int(np.sign(u[lo:hi][u[lo:hi] != 0][:1].sum())) * int(step1[lo:hi].sum())
                     for lo, hi in zip(edges[:-1], edges[1:]))
     moving2 = int(np.count_nonzero(th2[1:] != th2[:-1]))
-    lacks = ("disk2" if moving2 < MIN_MOVING else
-             "slide" if min(abs(m) for m in moving1) < MIN_MOVING else
-             "direction" if not (max(moving1) > 0 > min(moving1)) else "")
+    lacks = ("slide" if min(abs(m) for m in moving1) < MIN_MOVING else
+             "direction" if not (max(moving1) > 0 > min(moving1)) else
+             "disk2" if moving2 < MIN_MOVING else "")
     return Candidate(a=a, b=b, moving1=moving1, moving2=moving2, lacks=lacks)
 
 
@@ -161,8 +164,9 @@ def _start_state(log: Log, a: int, span_start: bool) -> tuple | None:
     if a == 0:
         return log.x0
     if span_start:
-        lo = max(a - 2 * SG_WINDOW + 1, 0)
-        w2 = signal.savgol_filter(log.th2[lo: a + 1], SG_WINDOW, SG_ORDER, deriv=1, delta=log.dt, mode="interp")[-1]
+        window = log.th2[max(a - 2 * SG_WINDOW + 1, 0): a + 1]
+        w2 = (signal.savgol_filter(window, SG_WINDOW, SG_ORDER, deriv=1, delta=log.dt, mode="interp")[-1]
+              if np.any(window != window[-1]) else 0.0)  # encoder 2 did not step: at rest, exactly
         return (float(log.th1[a]), float(log.th2[a]), 0.0, float(w2))
     lo = max(a - SG_WINDOW, 0)
     w1, w2, _, _ = derivatives(part(log, lo, min(a + SG_WINDOW + 1, log.u.size), None, log.name))
@@ -181,7 +185,7 @@ def segments(log: Log, max_segments: int = MAX_SEGMENTS) -> list[Log]:
     _, chosen = selection(log, max_segments)
     if [(c.a, c.b) for c in chosen] == [(0, log.u.size)]:
         return [log]
-    starts = {a for a, _ in spans(log.th1)}
+    starts = {a for a, _ in spans(log.th1, log.th2)}
     return [part(log, c.a, c.b, _start_state(log, c.a, c.a in starts), log.name) for c in chosen]
 
 
