@@ -7,7 +7,7 @@ import pandas as pd
 import pytest
 from scipy import stats
 
-from rest2rest import artefacts
+from rest2rest import artefacts, simulation
 from rest2rest.bench import identification as study
 from rest2rest.identification import estimator, excitation, segments
 from rest2rest.identification import logs as log_io
@@ -442,3 +442,32 @@ def test_logs_that_do_not_determine_a_parameter_are_refused_in_one_line(tmp_path
     err = capsys.readouterr().err
     assert message in err and err.count("\n") == 1, err
     assert not out.exists()
+
+
+def test_the_event_guard_during_a_fit_is_a_rejected_step_and_ends_a_direct_simulation(monkeypatch):
+    log = log_io.read_log(SHIPPED / "pulses_1.csv", 8192)
+    start = {**estimator.equation_error([log]), "fs": 0.25}
+    calm = estimator.output_error(segments.pieces(log), start, 2 * np.pi / 8192)
+    real, calls = estimator.simulate_batch, []
+
+    def guarded(*args, **kwargs):  # the first step the optimiser tries meets too many events
+        calls.append(len(calls))
+        if len(calls) == 5:  # calls 1-4: the start's two pieces (each: the batch and the u0-perturbed plant)
+            raise simulation.TooManyEvents("simulation: too many events in one sample interval (degenerate input?)")
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(estimator, "simulate_batch", guarded)
+    fit = estimator.output_error(segments.pieces(log), start, 2 * np.pi / 8192)
+    assert len(calls) > 5 and fit.result.nfev > calm.result.nfev
+    for p in ("J1", "J2", "k", "fc"):
+        assert fit.values[p] == pytest.approx(calm.values[p], rel=1e-3)
+
+    def storm(*args, **kwargs):
+        raise simulation.TooManyEvents("simulation: too many events in one sample interval (degenerate input?)")
+
+    monkeypatch.setattr(estimator, "simulate_batch", storm)
+    with pytest.raises(Rest2restError, match="pulses_1: the simulator cannot follow the start values on the segment from 0 s"):
+        estimator.output_error(segments.pieces(log), start, 2 * np.pi / 8192)
+    monkeypatch.setattr(simulation, "_MAX_PIECES", 1)
+    with pytest.raises(Rest2restError, match=r"^simulation: too many events in one sample interval \(degenerate input\?\)$"):
+        simulation.simulate(TABLE1, np.full(50, 0.5), 0.005, 0.0)

@@ -7,16 +7,17 @@ both disks.  Counts exist only at this boundary: `read_log` validates a file, un
 The estimator (the paper's plant, method.md, plus a constant torque offset u0, N m, of the
 amplifier: the disk feels u + u0):
 
-0. segments: a pulse log is cut at each torque reversal into pieces, and the pieces are joined into
-   segments of at most SEGMENT_SAMPLES (`segment_bounds`; a shipped log is one segment); at most
-   MAX_SEGMENTS segments spread over the log are fitted, each from the measured state at its start.
-   The output error simulates every fitted sample per evaluation (~0.25 ms a sample), so this bounds
-   the fit's time; only reading and cutting grow with the log (method.md, Section 7, "Long logs");
+0. segments (rest2rest.identification.segments): a pulse log is cut into spans where disk 1 rests,
+   each span at its torque reversals into pieces, and the pieces are joined into segments of at most
+   SEGMENT_SAMPLES (a shipped log is one segment); at most MAX_SEGMENTS of the segments that determine
+   every parameter, spread over the log, are fitted, each from the measured state at its start.  The
+   output error simulates every fitted sample per evaluation (~0.25 ms a sample), so this bounds the
+   fit's time; only reading and cutting grow with the log (method.md, Section 7, "Long logs");
 1. start: equation-error least squares on the fitted segments.  Savitzky-Golay derivatives of the
    quantised angles give w, a; the sum of the two equations of motion on sliding samples,
    J1 a1 + J2 a2 + fc sign(w1) - u0 = u, and disk 2's equation on every sample,
    J2 a2 - k (th1 - th2) - beta (w1 - w2) = 0, are linear in [J1, J2, k, beta, fc, u0];
-2. fs from breakaway: in a breakaway log the torque ramps slowly from rest.  With the other
+2. fs from breakaway: in a breakaway log the torque ramps slowly from rest (simulated from the ramp's start).  With the other
    parameters fixed, the log is simulated for each candidate sample of breakaway j (fs just
    below |u_j + u0|) and the best match of the encoder angles picks j; fs lies in
    (|u_(j-1) + u0|, |u_j + u0|], estimated by the midpoint.  Several breakaways, forward and
