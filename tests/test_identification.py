@@ -233,10 +233,12 @@ def test_a_long_log_is_fitted_on_segments_spread_over_it_and_meets_the_targets(l
     truth, directory, _ = long_log
     logs = [log_io.read_log(p, 8192) for p in sorted(directory.glob("*.csv"))]
     pulse = next(log for log in logs if not log.breakaway)
-    bounds = segments.segment_bounds(pulse)
+    bounds = [groups for groups in segments.segment_bounds(pulse)]
+    assert all(len(groups) == 1 for groups in bounds)
+    bounds = [groups[0] for groups in bounds]
     assert len(bounds) == 10 and all(b - a <= segments.SEGMENT_SAMPLES for a, b in bounds)
     assert [a for a, _ in bounds] == [a for a, _ in sorted(bounds)] and bounds[-1][1] == LONG_LINES
-    chosen = segments.segments(pulse, 4)
+    chosen = [seg for seg, in segments.segments(pulse, 4)]
     assert len(chosen) == 4 and chosen[0].x0 is None and chosen[-1].u.size == bounds[-1][1] - bounds[-1][0]
     assert all(seg.x0[2] == 0.0 for seg in chosen[1:])  # each starts with disk 1 at rest, before a pulse
     result = estimator.identify(logs, 8192, max_segments=4, progress_after=0.0)
@@ -249,8 +251,8 @@ def test_a_long_log_is_fitted_on_segments_spread_over_it_and_meets_the_targets(l
 def test_the_residuals_of_a_long_log_are_those_of_its_fitted_segments(identified, long_log):
     _, directory, _ = long_log
     log = log_io.read_log(directory / "pulses_1.csv", 8192)
-    chosen = segments.segments(log)
-    assert {seg.start for seg in chosen} <= {a for a, _ in segments.segment_bounds(log)}
+    chosen = [stretch for seg in segments.segments(log) for stretch in seg]
+    assert {seg.start for seg in chosen} <= {a for groups in segments.segment_bounds(log) for a, _ in groups}
     fitted = np.zeros(log.u.size, bool)
     for seg in chosen:
         fitted[seg.start: seg.start + seg.u.size] = True
@@ -277,7 +279,7 @@ def test_residuals_of_logs_the_plant_was_not_identified_from_are_refused(identif
 
 def test_a_shipped_log_is_one_segment_cut_at_its_reversal():
     log = log_io.read_log(SHIPPED / "pulses_1.csv", 8192)
-    assert segments.segments(log) == [log] and segments.segment_bounds(log) == [(0, log.u.size)]
+    assert segments.segments(log) == [[log]] and segments.segment_bounds(log) == [[(0, log.u.size)]]
     fwd, bwd = segments.pieces(log)
     assert fwd.x0 is None and bwd.u[0] < 0 <= fwd.u.min() and fwd.u.size + bwd.u.size == log.u.size
 
@@ -369,7 +371,7 @@ def test_stretches_at_rest_and_joined_logs_keep_the_accuracy_targets(rested_trut
     fitted = result.diagnostics["segments"]
     assert len(fitted) == 3  # one segment per pulse log's worth of pulses: the rest is never fitted
     for seg in fitted:
-        assert seg["end_s"] - seg["start_s"] <= segments.SEGMENT_SAMPLES * excitation.DT
+        assert sum(b - a for a, b in seg["spans_s"]) <= 2 * segments.SEGMENT_SAMPLES * excitation.DT
 
 
 @pytest.mark.parametrize("variant", ["rest", "joined"])

@@ -291,8 +291,23 @@ def plant_section(plants: dict[str, artefacts.Artefact]) -> str:
                     "(the figure identification_residuals says what is left in them). beta is not in Table 1.")
         else:
             note = "The nominal plant of config.yaml (plant:), no uncertainty stated; beta is not in Table 1."
-        parts.append(f"<h2>Plant ({_e(source)})</h2><p class=\"note\">{note}</p>" + html_table(table, sig=4))
+        parts.append(f"<h2>Plant ({_e(source)})</h2><p class=\"note\">{note}</p>" + html_table(table, sig=4)
+                     + (fit_diagnostics(art.meta["fit_diagnostics"]) if "fit_diagnostics" in art.meta else ""))
     return "".join(parts)
+
+
+def fit_diagnostics(d: dict) -> str:
+    """The identification's fit diagnostics (estimator.diagnostics): the fitted segments' residuals against
+    the encoder's quantisation, the parameters' correlation matrix and its condition number."""
+    segs = pd.DataFrame([{"log": s["log"], "spans, s": ", ".join(f"{num(a)} .. {num(b)}" for a, b in s["spans_s"]),
+                          "rms th1, counts": s["rms_th1_counts"], "rms th2, counts": s["rms_th2_counts"],
+                          "rms / quantisation": s["rms_quantisation_steps"]} for s in d["segments"]])
+    corr = pd.DataFrame(d["correlation"], columns=d["parameters"]).assign(parameter=d["parameters"])
+    return (f"<p class=\"note\">Fit diagnostics: the {len(d['segments'])} fitted segments (stretches with disk 1 at "
+            "rest are cut out; the plant's metadata says why each was chosen) and their rms residuals, against the "
+            "rms of the encoder's quantisation (1/&radic;12 count); the parameters' correlation matrix from the fits' "
+            f"sensitivities, condition number {num(d['condition_number'])}.</p>"
+            + html_table(segs) + html_table(corr[["parameter", *d["parameters"]]], sig=2))
 
 
 def design_section(designs: dict[str, artefacts.Artefact]) -> str:

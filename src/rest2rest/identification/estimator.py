@@ -327,13 +327,13 @@ def identify(logs: list[Log], counts_per_rev: int, max_segments: int = MAX_SEGME
     refuse_uninformative(pulses, {name: f[0] for name, f in found.items()})
     fitted = {log.name: segments(log, max_segments) for log in pulses}
     units = [seg for log in pulses for seg in fitted[log.name]]  # each an independent estimate (below)
-    start = equation_error(units)
+    start = equation_error([stretch for seg in units for stretch in seg])
     start["fs"] = _fs_estimate(breakaways, start).fs
     fits = []
     for log in pulses:
         progress = Progress(log.name, progress_after)
         for i, seg in enumerate(fitted[log.name]):
-            fits.append(output_error(pieces(seg), start, rad))
+            fits.append(output_error([p for stretch in seg for p in pieces(stretch)], start, rad))
             if i + 1 < len(fitted[log.name]):
                 progress(f"{i + 1} of {len(fitted[log.name])} segments fitted")
     per_seg = {p: np.array([f.values[p] for f in fits]) for p in (*SHARED, "fc")}
@@ -345,10 +345,11 @@ def identify(logs: list[Log], counts_per_rev: int, max_segments: int = MAX_SEGME
     values["fc"] = float(per_seg["fc"][good].mean())
     fs_found = _fs_estimate(breakaways, values)
     fs_se = fs_found.std_error
-    trend = friction_trend([seg.name for seg in units], per_seg["fc"], good,
+    trend = friction_trend([seg[0].name for seg in units], per_seg["fc"], good,
                            [log.name for log in breakaways], np.array(fs_found.per_log))
     d, d_var, s_mean = trend.slope, trend.slope_var, trend.mean_index
-    sp, sb = (np.array([session_index(log.name) or 0.0 for log in group]) for group in (units, breakaways))
+    sp, sb = (np.array([session_index(name) or 0.0 for name in group])
+              for group in ([seg[0].name for seg in units], [log.name for log in breakaways]))
     fc_l = per_seg["fc"][good] * np.exp(d * (s_mean - sp[good]))  # each log's fc moved to the session mean
     fs_b = np.array(fs_found.per_log) * np.exp(d * (s_mean - sb))
     values["fc"], values["fs"] = float(fc_l.mean()), float(fs_b.mean())
@@ -371,8 +372,9 @@ def identify(logs: list[Log], counts_per_rev: int, max_segments: int = MAX_SEGME
     q["fs"] = stats.t.ppf(0.975, len(fs_values) - 1) if len(fs_values) > 1 else Z95
     ci = {p: (values[p] - q[p] * se[p], values[p] + q[p] * se[p]) for p in (*PARAMETERS, "u0")}
     Plant(**{p: values[p] for p in PARAMETERS})  # refuses a non-physical result (fs < fc, ...)
-    residuals = [_residuals(seg, [values], rad)[0] for seg in units]
-    rms = {log.name: float(np.sqrt(np.mean(np.hstack([r for r, seg in zip(residuals, units) if seg.name == log.name]) ** 2)))
+    residuals = [[_residuals(stretch, [values], rad)[0] for stretch in seg] for seg in units]
+    rms = {log.name: float(np.sqrt(np.mean(np.hstack([r for rs, seg in zip(residuals, units) if seg[0].name == log.name
+                                                      for r in rs]) ** 2)))
            for log in pulses if fitted[log.name]}
     diag = diagnostics(pulses, units, fits, residuals, values, found)
     refuse_bad_fit(units, fits, residuals, values, ci, diag, rad)
@@ -387,8 +389,8 @@ NOT_A_FIT = 0.05  # a fit whose rms residual exceeds this fraction of the rms mo
 DIAGNOSED = (*SHARED, "fc")  # the parameters of the correlation matrix and the condition number
 
 
-def diagnostics(pulses: list[Log], units: list[Log], fits: list[LogFit], residuals: list[np.ndarray], values: dict,
-                found: dict) -> dict:
+def diagnostics(pulses: list[Log], units: list[list[Log]], fits: list[LogFit], residuals: list[list[np.ndarray]],
+                values: dict, found: dict) -> dict:
     """What says whether the fit is a fit, for the plant artefact's metadata and the report.
 
     segments: each fitted segment (log, time span s, why chosen, rms residual of th1, th2 in counts and in
@@ -399,11 +401,13 @@ def diagnostics(pulses: list[Log], units: list[Log], fits: list[LogFit], residua
     chosen = [c for _, picked in found.values() for c in picked]  # in the order of units
     eligible = {name: sum(not c.lacks for c in candidates) for name, (candidates, _) in found.items()}
     rows = []
-    for seg, c, fit, r in zip(units, chosen, fits, residuals):
-        r1, r2 = np.split(r, 2)
-        rows.append({"log": seg.name, "start_s": round(seg.start * seg.dt, 9), "end_s": round((seg.start + seg.u.size) * seg.dt, 9),
+    for seg, c, fit, rs in zip(units, chosen, fits, residuals):
+        r1, r2 = (np.hstack([np.split(r, 2)[i] for r in rs]) for i in (0, 1))
+        r = np.r_[r1, r2]
+        rows.append({"log": seg[0].name, "spans_s": [[round(x.start * x.dt, 9), round((x.start + x.u.size) * x.dt, 9)]
+                                                     for x in seg],
                      "why": (f"disk 1 steps in {', '.join(f'{m:+d}' for m in c.moving1)} samples of its pieces (sign: "
-                             f"torque direction), disk 2 in {c.moving2}; one of the {eligible[seg.name]} eligible "
+                             f"torque direction), disk 2 in {c.moving2}; one of the {eligible[seg[0].name]} eligible "
                              "segments, spread over the log"),
                      "rms_th1_counts": float(np.sqrt(np.mean(r1**2))), "rms_th2_counts": float(np.sqrt(np.mean(r2**2))),
                      "rms_quantisation_steps": float(np.sqrt(np.mean(r**2)) / QUANTISATION_RMS),
@@ -414,7 +418,8 @@ def diagnostics(pulses: list[Log], units: list[Log], fits: list[LogFit], residua
         lacks = [c.lacks for c in candidates if c.lacks]
         skipped[log.name] = {"candidates": len(candidates), "eligible": eligible[log.name], "fitted": len(picked),
                              "not_eligible": {LACKS[k]: lacks.count(k) for k in dict.fromkeys(lacks)},
-                             "disk1_at_rest_cut_out_s": round((log.u.size - sum(c.b - c.a for c in candidates)) * log.dt, 9)}
+                             "disk1_at_rest_cut_out_s": round((log.u.size - sum(b - a for c in candidates for a, b in c.groups))
+                                                                 * log.dt, 9)}
     G = np.vstack([f.sensitivity for f in fits])
     info = G.T @ G
     norm = np.sqrt(np.diag(info))
@@ -430,12 +435,12 @@ def diagnostics(pulses: list[Log], units: list[Log], fits: list[LogFit], residua
             "quantisation_se": {p: float(se_q[i] / (abs(values[p]) if p != "u0" else 1.0)) for i, p in enumerate(DIAGNOSED)}}
 
 
-def refuse_bad_fit(units: list[Log], fits: list[LogFit], residuals: list[np.ndarray], values: dict, ci: dict,
-                   diag: dict, rad: float) -> None:
+def refuse_bad_fit(units: list[list[Log]], fits: list[LogFit], residuals: list[list[np.ndarray]], values: dict,
+                   ci: dict, diag: dict, rad: float) -> None:
     """One-line refusals of a result that cannot be right: a parameter the logs do not determine (quantisation
     alone leaves it more than DETERMINED uncertain), a segment's fit at a bound, an rms residual above NOT_A_FIT
     of the motion, a 95 % interval wider than the estimate."""
-    names = ", ".join(dict.fromkeys(seg.name for seg in units))
+    names = ", ".join(dict.fromkeys(seg[0].name for seg in units))
     for p, rel in diag["quantisation_se"].items():
         if p != "u0" and not rel <= DETERMINED:
             raise Rest2restError(f"identification: the pulse log(s) {names} do not determine {p} (quantisation alone "
@@ -443,10 +448,10 @@ def refuse_bad_fit(units: list[Log], fits: list[LogFit], residuals: list[np.ndar
     for seg, fit in zip(units, fits):
         at = [p for p, a in zip(SHARED, fit.result.active_mask) if a] + (["fc"] if fit.result.active_mask[len(SHARED):].any() else [])
         if at:
-            raise Rest2restError(f"identification: not a fit: {', '.join(at)} at its bound on pulse log {seg.name} "
-                                 f"from {seg.start * seg.dt:g} s")
-    motion = np.hstack([np.r_[seg.th1 - seg.th1[0], seg.th2 - seg.th2[0]] for seg in units]) / rad
-    r = np.hstack(residuals)
+            raise Rest2restError(f"identification: not a fit: {', '.join(at)} at its bound on pulse log {seg[0].name} "
+                                 f"from {seg[0].start * seg[0].dt:g} s")
+    motion = np.hstack([np.r_[x.th1 - x.th1[0], x.th2 - x.th2[0]] for seg in units for x in seg]) / rad
+    r = np.hstack([r for rs in residuals for r in rs])
     if not np.sqrt(np.mean(r**2)) <= NOT_A_FIT * np.sqrt(np.mean(motion**2)):
         raise Rest2restError(f"identification: not a fit: rms residual {np.sqrt(np.mean(r**2)):.3g} counts on {names}, "
                              f"more than {100 * NOT_A_FIT:g} % of the disks' rms motion ({np.sqrt(np.mean(motion**2)):.3g} counts)")
@@ -536,7 +541,7 @@ def fit_residuals(plant_path, log_paths) -> dict[str, Residuals]:
         if log.breakaway:
             continue
         th1, th2 = np.full(log.u.size, np.nan), np.full(log.u.size, np.nan)
-        for seg in segments(log):
+        for seg in (stretch for chosen in segments(log) for stretch in chosen):
             r = _residuals(seg, [values], rad)[0]
             th1[seg.start: seg.start + seg.u.size], th2[seg.start: seg.start + seg.u.size] = np.split(r, 2)
         out[log.name] = Residuals(t=np.arange(log.u.size) * log.dt, th1=th1, th2=th2)

@@ -3,12 +3,13 @@
 A rig logs before, between and after the excitation: stretches in which disk 1 sticks carry nothing
 about J1, fc or u0, and once disk 2 has stopped ringing nothing about J2, k or beta either.  A pulse
 log is cut into spans at every stretch of QUIET_SAMPLES or more samples with disk 1 stuck (its first
-RING_SAMPLES, disk 2's ringing after the stop, stay with the span before); each span is cut into
-segments (`segment_bounds`) and each segment simulated from the measured state at its start.  A
-segment is eligible when it determines every parameter: disk 1 slides in every piece (each has its
-own fc), in both directions (u0 apart from fc), and disk 2 moves (J2, k, beta).  At most
-max_segments eligible segments, spread evenly over the log, are fitted (`choose`); each is an
-independent estimate (its own ripple phase and friction), so spreading them samples the session.
+RING_SAMPLES, disk 2's ringing after the stop, stay with the span before); the spans are cut into
+units, and the units joined into segments that hold both torque directions (`segment_bounds`), each
+contiguous stretch of a segment simulated from the measured state at its start.  A segment is
+eligible when it determines every parameter: disk 1 slides in every piece (each has its own fc), in
+both directions (u0 apart from fc), and disk 2 moves (J2, k, beta).  At most max_segments eligible
+segments, spread evenly over the log, are fitted (`choose`); each is an independent estimate (its
+own ripple phase and friction), so spreading them samples the session.
 """
 
 from __future__ import annotations
@@ -94,8 +95,8 @@ def spans(th1: np.ndarray, th2: np.ndarray) -> list[tuple[int, int]]:
 
 
 def _bounds(u: np.ndarray) -> list[tuple[int, int]]:
-    """The segments [a, b) of a span: consecutive pieces (cut at `cuts`, and every SEGMENT_SAMPLES
-    within a longer piece) joined while they fit in SEGMENT_SAMPLES; a shorter span is one segment."""
+    """The units [a, b) of a span: consecutive pieces (cut at `cuts`, and every SEGMENT_SAMPLES
+    within a longer piece) joined while they fit in SEGMENT_SAMPLES; a shorter span is one unit."""
     edges = [0, *cuts(u), u.size]
     starts = []
     for a, b in zip(edges[:-1], edges[1:]):
@@ -109,18 +110,39 @@ def _bounds(u: np.ndarray) -> list[tuple[int, int]]:
     return bounds + [(a, u.size)]
 
 
-def segment_bounds(log: Log) -> list[tuple[int, int]]:
-    """The candidate segments [a, b) of a pulse log: those of each span (`spans`, `_bounds`), in order."""
-    return [(a + lo, a + hi) for a, b in spans(log.th1, log.th2) for lo, hi in _bounds(log.u[a:b])]
+def segment_bounds(log: Log) -> list[list[tuple[int, int]]]:
+    """The candidate segments of a pulse log, in order, each a list of contiguous stretches [a, b).
+
+    The units of each span (`spans`, `_bounds`) are joined, across the rest between spans too, until a
+    segment holds both torque directions (u0 apart from fc) or would pass 2 SEGMENT_SAMPLES; a unit of
+    zero torque (disk 2 ringing alone) stays on its own."""
+    units = [(a + lo, a + hi) for a, b in spans(log.th1, log.th2) for lo, hi in _bounds(log.u[a:b])]
+    out, cur, dirs = [], [], set()
+    for a, b in units:
+        signs = set(np.sign(log.u[a:b][log.u[a:b] != 0][[0, -1]]).tolist()) if np.any(log.u[a:b]) else set()
+        if cur and (not signs or not dirs or {-1.0, 1.0} <= dirs
+                    or sum(y - x for x, y in cur) + b - a > 2 * SEGMENT_SAMPLES):
+            out.append(cur)
+            cur, dirs = [], set()
+        cur.append((a, b))
+        dirs |= signs
+    out.append(cur)
+    return [_contiguous(seg) for seg in out]
+
+
+def _contiguous(seg: list[tuple[int, int]]) -> list[tuple[int, int]]:
+    out = [seg[0]]
+    for a, b in seg[1:]:
+        out[-1:] = [(out[-1][0], b)] if a == out[-1][1] else [out[-1], (a, b)]
+    return out
 
 
 class Candidate(NamedTuple):
-    """A candidate segment [a, b) of a pulse log, the samples in which disk 1's encoder steps in each
-    of its pieces (sign: the piece's torque direction), disk 2's stepping samples, and why it is not
-    eligible ('' when it is)."""
+    """A candidate segment of a pulse log: its contiguous stretches [a, b), the samples in which disk 1's
+    encoder steps in each of its pieces (sign: the piece's torque direction), disk 2's stepping samples,
+    and why it is not eligible ('' when it is)."""
 
-    a: int
-    b: int
+    groups: tuple
     moving1: tuple
     moving2: int
     lacks: str
@@ -132,18 +154,20 @@ LACKS = {"slide": "J1, fc: disk 1 does not slide under every torque pulse",
          "disk2": "J2, k, beta: disk 2 never moves"}
 
 
-def candidate(log: Log, a: int, b: int) -> Candidate:
-    """The information check of the segment [a, b) of a pulse log (module docstring)."""
-    u, th1, th2 = log.u[a:b], log.th1[a:b], log.th2[a:b]
-    edges = [0, *cuts(u), u.size]
-    step1 = np.r_[False, th1[1:] != th1[:-1]]
-    moving1 = tuple(int(np.sign(u[lo:hi][u[lo:hi] != 0][:1].sum())) * int(step1[lo:hi].sum())
-                    for lo, hi in zip(edges[:-1], edges[1:]))
-    moving2 = int(np.count_nonzero(th2[1:] != th2[:-1]))
+def candidate(log: Log, groups: list[tuple[int, int]]) -> Candidate:
+    """The information check of a segment of a pulse log (module docstring)."""
+    moving1, moving2 = [], 0
+    for a, b in groups:
+        u, th1, th2 = log.u[a:b], log.th1[a:b], log.th2[a:b]
+        edges = [0, *cuts(u), u.size]
+        step1 = np.r_[False, th1[1:] != th1[:-1]]
+        moving1 += [int(np.sign(u[lo:hi][u[lo:hi] != 0][:1].sum())) * int(step1[lo:hi].sum())
+                    for lo, hi in zip(edges[:-1], edges[1:])]
+        moving2 += int(np.count_nonzero(th2[1:] != th2[:-1]))
     lacks = ("slide" if min(abs(m) for m in moving1) < MIN_MOVING else
              "direction" if not (max(moving1) > 0 > min(moving1)) else
              "disk2" if moving2 < MIN_MOVING else "")
-    return Candidate(a=a, b=b, moving1=moving1, moving2=moving2, lacks=lacks)
+    return Candidate(groups=tuple(groups), moving1=tuple(moving1), moving2=moving2, lacks=lacks)
 
 
 def choose(candidates: list[Candidate], max_segments: int) -> list[Candidate]:
@@ -156,11 +180,11 @@ def choose(candidates: list[Candidate], max_segments: int) -> list[Candidate]:
 
 
 def _start_state(log: Log, a: int, span_start: bool) -> tuple | None:
-    """The state a segment starting at sample a is simulated from (None at the log's start: rest at 0).
+    """The state a stretch starting at sample a is simulated from (None at the log's start: rest at 0).
 
     At a span's start disk 1 has been at rest for QUIET_SAMPLES, and the torque held from a moves it
     next: disk 2's velocity from a window that ends at a (one centred on a would see the pulse's kick).
-    Elsewhere: the velocities from a window centred on the cut, not from the edge of the segment."""
+    Elsewhere: the velocities from a window centred on the cut, not from the edge of the stretch."""
     if a == 0:
         return log.x0
     if span_start:
@@ -175,18 +199,19 @@ def _start_state(log: Log, a: int, span_start: bool) -> tuple | None:
 
 def selection(log: Log, max_segments: int = MAX_SEGMENTS) -> tuple[list[Candidate], list[Candidate]]:
     """(every candidate segment of a pulse log, the chosen ones) (module docstring)."""
-    found = [candidate(log, a, b) for a, b in segment_bounds(log)]
+    found = [candidate(log, groups) for groups in segment_bounds(log)]
     return found, choose(found, max_segments)
 
 
-def segments(log: Log, max_segments: int = MAX_SEGMENTS) -> list[Log]:
-    """The chosen segments of a pulse log (`selection`), each simulated from the measured state at its
-    start (the log itself when it is one segment of the whole log); [] when none is eligible."""
+def segments(log: Log, max_segments: int = MAX_SEGMENTS) -> list[list[Log]]:
+    """The chosen segments of a pulse log (`selection`), each a list of its contiguous stretches, each
+    simulated from the measured state at its start ([[log]] when one segment is the whole log); []
+    when none is eligible."""
     _, chosen = selection(log, max_segments)
-    if [(c.a, c.b) for c in chosen] == [(0, log.u.size)]:
-        return [log]
+    if [c.groups for c in chosen] == [((0, log.u.size),)]:
+        return [[log]]
     starts = {a for a, _ in spans(log.th1, log.th2)}
-    return [part(log, c.a, c.b, _start_state(log, c.a, c.a in starts), log.name) for c in chosen]
+    return [[part(log, a, b, _start_state(log, a, a in starts), log.name) for a, b in c.groups] for c in chosen]
 
 
 def refuse_uninformative(pulses: list[Log], found: dict[str, list[Candidate]]) -> None:
