@@ -321,18 +321,26 @@ def test_errors_past_the_first_chunk_name_their_line(long_log, tmp_path):
 
 def test_the_logs_benchmark_writes_the_sizes_it_ran(tmp_path):
     out = tmp_path / "logs.md"
-    assert run_cli("bench", "logs", "--lines", 200, 300, "--workdir", tmp_path / "work", "--out", out) == 0
+    shipped = _copy_logs(tmp_path, ["breakaway_fwd_1.csv", "breakaway_bwd_1.csv", "pulses_2.csv"])
+    assert run_cli("bench", "logs", "--lines", 300, 2700, "--kinds", "spread", "rest", "--shipped", shipped,
+                   "--workdir", tmp_path / "work", "--out", out) == 0
     rows = [line for line in out.read_text().splitlines() if line.startswith("|")]
     header = [h.strip() for h in rows[0].strip("|").split("|")]
     table = [dict(zip(header, (v.strip() for v in row.strip("|").split("|")))) for row in rows[2:]]
-    assert [int(r["lines"]) for r in table] == [200, 300]
-    for r in table:
-        written = (tmp_path / "work" / f"lines_{r['lines']}" / "pulses_1.csv").read_text().splitlines()
+    assert [(r["logs"], int(r["lines"])) for r in table] == [("shipped", 451), ("spread", 300), ("spread", 2700),
+                                                             ("rest", 300), ("rest", 2700)]
+    for r in table[1:]:
+        name = f"lines_{r['lines']}" if r["logs"] == "spread" else f"rest_{r['lines']}"
+        written = (tmp_path / "work" / name / "pulses_1.csv").read_text().splitlines()
         assert sum(1 for line in written if line[:1].isdigit()) == int(r["lines"])
+    for r in table:
         assert float(r["identify_peak_MB"]) >= float(r["floor_MB"]) > 0 and float(r["identify_s"]) > 0
-    assert float(table[0]["x_first_per_line"]) == 1
+    assert [float(r["x_first_per_line"]) for r in table if r["lines"] in ("451", "300")] == [1, 1, 1]
+    rest = log_io.read_log(tmp_path / "work" / "rest_2700" / "pulses_1.csv", 8192)
+    assert segments.segment_bounds(rest) != segments.segment_bounds(log_io.read_log(
+        tmp_path / "work" / "lines_2700" / "pulses_1.csv", 8192))  # the rest is cut out
     csv_copy = pd.read_csv(out.with_suffix(".csv"))
-    assert list(csv_copy["lines"]) == [200, 300]
+    assert list(csv_copy["lines"]) == [451, 300, 2700, 300, 2700]
 
 
 # --------------------------------------------------------------------------- logs as a rig writes them

@@ -777,11 +777,17 @@ def _bench_logs_args(p: argparse.ArgumentParser) -> None:
     sizes = _parameter_default(logs_benchmark, "sizes")
     p.description = ("Time `rest2rest identify` and the reading of a long log, and measure their peak memory (each "
                      "a child process, its peak resident set), on synthetic pulse logs of each size beside the four breakaway "
-                     "logs; write a markdown table (and .csv) with the time per line relative to the first size.")
+                     "logs, and on the shipped logs; write a markdown table (and .csv) with the time per line "
+                     "relative to the first size.")
     p.add_argument("--lines", type=int, nargs="+", default=list(sizes),
                    help=f"lines of the long pulse log, one run each; default {' '.join(map(str, sizes))}")
     p.add_argument("--seed", type=int, default=_parameter_default(logs_benchmark, "seed"),
                    help="seed of the synthetic logs; default %(default)s")
+    p.add_argument("--kinds", nargs="+", default=list(_parameter_default(logs_benchmark, "kinds")),
+                   help="synthetic pulse logs: spread (pulses over the whole log), rest (a few pulse cycles "
+                   "between stretches at rest); default " + " ".join(_parameter_default(logs_benchmark, "kinds")))
+    p.add_argument("--shipped", default=_parameter_default(logs_benchmark, "shipped"),
+                   help="directory of the logs of the first row (the shipped logs); '' for none; default %(default)s")
     p.add_argument("--workdir", help="directory kept with the generated logs; default a temporary one, removed")
     p.add_argument("--out", default="reports/benchmarks/logs.md", help="output markdown file; default %(default)s")
 
@@ -789,7 +795,7 @@ def _bench_logs_args(p: argparse.ArgumentParser) -> None:
 def _bench_logs(args) -> None:
     from .bench.logs import logs_benchmark, write_logs_benchmark
 
-    table = logs_benchmark(tuple(args.lines), args.seed, args.workdir)
+    table = logs_benchmark(tuple(args.lines), args.seed, args.workdir, tuple(args.kinds), args.shipped or None)
     write_logs_benchmark(table, args.out)
     print(table.to_string(index=False))
 

@@ -385,7 +385,7 @@ def identify(logs: list[Log], counts_per_rev: int, max_segments: int = MAX_SEGME
 
 QUANTISATION_RMS = 1.0 / math.sqrt(12.0)  # counts: the rms error of rounding an angle to the encoder's count
 DETERMINED = 0.05  # relative: a parameter that quantisation alone leaves this uncertain is not determined by the logs
-NOT_A_FIT = 0.05  # a fit whose rms residual exceeds this fraction of the rms motion (counts) is not a fit
+NOT_A_FIT = 0.3  # a fit whose rms residual exceeds this fraction of the rms motion (counts) is not a fit (good fits: up to 8 %)
 DIAGNOSED = (*SHARED, "fc")  # the parameters of the correlation matrix and the condition number
 
 
