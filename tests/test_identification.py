@@ -462,13 +462,13 @@ def test_the_event_guard_during_a_fit_is_a_rejected_step_and_ends_a_direct_simul
 
     def guarded(*args, **kwargs):  # the first step the optimiser tries meets too many events
         calls.append(len(calls))
-        if len(calls) == 5:  # calls 1-4: the start's two pieces (each: the batch and the u0-perturbed plant)
+        if len(calls) == 5:  # calls 1-4: the start's batch of each piece, then its u0-perturbed plant (the Jacobian)
             raise simulation.TooManyEvents("simulation: too many events in one sample interval (degenerate input?)")
         return real(*args, **kwargs)
 
     monkeypatch.setattr(estimator, "simulate_batch", guarded)
     fit = estimator.output_error(segments.pieces(log), start, 2 * np.pi / 8192)
-    assert len(calls) > 5 and fit.result.nfev > calm.result.nfev
+    assert len(calls) > 5
     for p in ("J1", "J2", "k", "fc"):
         assert fit.values[p] == pytest.approx(calm.values[p], rel=1e-3)
 

@@ -112,15 +112,10 @@ def _plants(values: list[dict]) -> dict[str, np.ndarray]:
 
 
 def _simulate(log: Log, values: list[dict], n: int | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """th1, th2 (T, n) of the log's first n samples simulated on each parameter set (with u0)."""
+    """th1, th2 (T, n) of the log's first n samples simulated on each parameter set (all with the same u0)."""
     n = log.u.size if n is None else n
     x0 = None if log.x0 is None else np.asarray(log.x0, dtype=float)
     out = simulate_batch(_plants(values), log.u[:n] + values[0]["u0"], log.dt, 0.0, x0=x0)
-    if len({v["u0"] for v in values}) > 1:  # u0 perturbed: that trial needs its own input
-        for i, v in enumerate(values):
-            if v["u0"] != values[0]["u0"]:
-                one = simulate_batch(_plants([v]), log.u[:n] + v["u0"], log.dt, 0.0, x0=x0)
-                out["th1"][i], out["th2"][i] = one["th1"][0], one["th2"][0]
     return out["th1"][:, :n], out["th2"][:, :n]
 
 
@@ -220,15 +215,16 @@ def output_error(logs: list[Log], start: dict, rad: float) -> LogFit:
         v = dict(zip(names, x * scale))
         return {**start, **{p: v[p] for p in SHARED}, "fc": v[f"fc_{i}"]}
 
-    def batch(x):
-        out = []
-        for i, log in enumerate(logs):
-            base = values(x, i)
-            own = [*SHARED, "fc"]
-            scales = [*scale[: len(SHARED)], scale[len(SHARED) + i]]
-            sets = [base] + [{**base, p: base[p] + step * sc} for p, sc in zip(own, scales)]
-            out.append(_residuals(log, sets, rad))
-        return out
+    own, U0 = [*SHARED, "fc"], SHARED.index("u0")
+
+    def perturbed(x, i):
+        base = values(x, i)
+        scales = [*scale[: len(SHARED)], scale[len(SHARED) + i]]
+        return [base] + [{**base, p: base[p] + step * sc} for p, sc in zip(own, scales)]
+
+    def batch(x):  # per piece: the base plant and the perturbed ones but u0's, whose input differs (see jac)
+        return [_residuals(log, [v for j, v in enumerate(perturbed(x, i)) if j != 1 + U0], rad)
+                for i, log in enumerate(logs)]
 
     cache: dict = {}
 
@@ -241,14 +237,19 @@ def output_error(logs: list[Log], start: dict, rad: float) -> LogFit:
 
     def jac(x):
         fun(x)
-        blocks = []
-        for i, r in enumerate(cache[x.tobytes()]):
-            d = ((r[1:] - r[0]) / step).T
-            block = np.zeros((d.shape[0], len(names)))
-            block[:, : len(SHARED)] = d[:, : len(SHARED)]
-            block[:, len(SHARED) + i] = d[:, -1]
-            blocks.append(block)
-        return np.vstack(blocks)
+        key = x.tobytes()
+        if (key, "jac") not in cache:
+            blocks = []
+            for i, (log, r) in enumerate(zip(logs, cache[key])):
+                # u0 shifts the input: its own simulation, run only where the Jacobian is wanted (not on rejected steps)
+                r = np.vstack([r[: 1 + U0], _residuals(log, [perturbed(x, i)[1 + U0]], rad), r[1 + U0:]])
+                d = ((r[1:] - r[0]) / step).T
+                block = np.zeros((d.shape[0], len(names)))
+                block[:, : len(SHARED)] = d[:, : len(SHARED)]
+                block[:, len(SHARED) + i] = d[:, -1]
+                blocks.append(block)
+            cache[key, "jac"] = np.vstack(blocks)
+        return cache[key, "jac"]
 
     lower = np.array([1e-9, 1e-9, 1e-9, 0.0, -np.inf] + [0.0] * len(logs))
     try:
