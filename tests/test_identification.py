@@ -1,13 +1,15 @@
 """Identification: log validation, counter unwrapping, accuracy on random truths, the artefact and the CLI."""
 
+import re
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pandas as pd
 import pytest
 from scipy import stats
 
-from rest2rest import artefacts, simulation
+from rest2rest import artefacts, report, simulation
 from rest2rest.bench import identification as study
 from rest2rest.identification import estimator, excitation, segments
 from rest2rest.identification import logs as log_io
@@ -416,6 +418,8 @@ def test_the_plant_artefact_holds_the_fit_diagnostics(identified):
     assert corr.shape == (6, 6) and np.allclose(np.diag(corr), 1) and np.allclose(corr, corr.T)
     assert np.all(np.abs(corr) <= 1 + 1e-9) and 1 <= d["condition_number"] < 1e3
     assert all(0 < se < estimator.DETERMINED for p, se in d["quantisation_se"].items() if p != "u0")
+    html = report.plant_section({"plant": artefacts.read(identified)})
+    assert f"condition number {report.num(d['condition_number'])}" in html and html.count("<table>") == 3
 
 
 def _write(directory: Path, frames: dict) -> Path:
@@ -481,3 +485,34 @@ def test_the_event_guard_during_a_fit_is_a_rejected_step_and_ends_a_direct_simul
     monkeypatch.setattr(simulation, "_MAX_PIECES", 1)
     with pytest.raises(Rest2restError, match=r"^simulation: too many events in one sample interval \(degenerate input\?\)$"):
         simulation.simulate(TABLE1, np.full(50, 0.5), 0.005, 0.0)
+
+
+@pytest.mark.parametrize(("symptom", "message"), [
+    ("quantisation", "the pulse log(s) pulses_1 do not determine k (quantisation alone leaves it +-20 %"),
+    ("bound", "not a fit: beta at its bound on pulse log pulses_1 from 0 s"),
+    ("residual", "not a fit: rms residual"),
+    ("interval", "not a fit: the 95 % interval of J2 (-0.01 .. 0.03 kg m^2) is wider than the estimate 0.0113"),
+])
+def test_a_result_that_cannot_be_right_is_refused(symptom, message):
+    log = log_io.read_log(SHIPPED / "pulses_1.csv", 8192)
+    values = {**TABLE1.as_dict(), "u0": 0.004}
+    active = np.zeros(len(estimator.SHARED) + 2, int)
+    residuals = [[np.ones(2 * log.u.size)]]
+    ci = {p: (0.99 * values[p], 1.01 * values[p]) for p in PARAMETERS}
+    diag = {"quantisation_se": {p: 1e-4 for p in estimator.DIAGNOSED}, "condition_number": 9.0}
+    if symptom == "quantisation":
+        diag["quantisation_se"]["k"] = 0.2
+    elif symptom == "bound":
+        active[estimator.SHARED.index("beta")] = -1
+    elif symptom == "residual":
+        residuals = [[np.r_[log.th1 - log.th1[0], log.th2 - log.th2[0]] / (2 * np.pi / 8192)]]
+    else:
+        ci["J2"] = (-0.01, 0.03)
+    fit = estimator.LogFit(values=values, covariance=None, fc_pieces=None, sensitivity=None,
+                           result=SimpleNamespace(active_mask=active))
+    estimator.refuse_bad_fit([[log]], [fit._replace(result=SimpleNamespace(active_mask=0 * active))], [[np.ones(2 * log.u.size)]],
+                             values, {p: (0.99 * values[p], 1.01 * values[p]) for p in PARAMETERS},
+                             {"quantisation_se": {p: 1e-4 for p in estimator.DIAGNOSED}, "condition_number": 9.0},
+                             2 * np.pi / 8192)  # the healthy case passes
+    with pytest.raises(Rest2restError, match=re.escape(message)):
+        estimator.refuse_bad_fit([[log]], [fit], residuals, values, ci, diag, 2 * np.pi / 8192)
