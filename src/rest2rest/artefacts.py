@@ -5,7 +5,7 @@ version and carries its provenance (package version, hash of the configuration s
 stage used, hashes of its input files) and its scalar metadata.  Nothing time-, host- or
 run-dependent goes in, so identical runs write byte-identical files.  Writes go to a
 temporary file in the target directory and are renamed into place, so a failed stage
-leaves no partial artefact.
+leaves no partial artefact and keeps the previous good one.
 """
 
 from __future__ import annotations
@@ -91,7 +91,8 @@ def _temporary_prefix(path: Path) -> str:
 def atomic_path(path: str | Path):
     """A temporary path beside `path`, renamed onto it when the block succeeds and removed
     when it fails or is interrupted, so readers never see a partial file.  The file gets the
-    usual mode (0666 less the umask), not mkstemp's private 0600.
+    usual mode (0666 less the umask), not mkstemp's private 0600.  Inside `together` the rename
+    waits for the whole set.
 
     Every write of the project goes through here, so this is where bad output paths are refused
     in one line naming the path (an empty path, a directory, anything but a regular file at the
@@ -103,7 +104,8 @@ def atomic_path(path: str | Path):
         raise Rest2restError(f"{str(path)!r}: not a file path")
     if os.path.lexists(path) and not path.is_file():
         raise Rest2restError(f"{path}: exists and is not a regular file; refusing to replace it")
-    if (written := _TOGETHER.get()) is not None and path.resolve() in written:
+    pending = _TOGETHER.get()
+    if pending is not None and path.resolve() in (target.resolve() for _, target in pending):
         raise Rest2restError(f"{path}: two outputs of one command on the same path")
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -113,18 +115,21 @@ def atomic_path(path: str | Path):
     except OSError as exc:
         raise Rest2restError(f"{path}: cannot write here ({exc.strerror or exc})") from None
     os.close(fd)
+    staged = False
     try:
         yield tmp
         umask = os.umask(0)
         os.umask(umask)
         os.chmod(tmp, 0o666 & ~umask)
-        os.replace(tmp, path)
-        if (written := _TOGETHER.get()) is not None:
-            written.append(path.resolve())
+        if pending is None:
+            os.replace(tmp, path)
+        else:
+            pending.append((tmp, path))
+            staged = True
     except OSError as exc:
         raise Rest2restError(f"{path}: cannot write ({exc.strerror or exc})") from None
     finally:
-        if os.path.exists(tmp):
+        if not staged and os.path.exists(tmp):
             os.unlink(tmp)
 
 
@@ -133,22 +138,34 @@ _TOGETHER: contextvars.ContextVar[list | None] = contextvars.ContextVar("togethe
 
 @contextmanager
 def together(directory: str | Path | None = None):
-    """Files that one command writes as a set (a directory of logs, the statistics tables): when the
-    block fails or is interrupted, the files it wrote are removed, and `directory` too if the block
-    made it and left it empty, so that no partial set is left to be read as a whole one."""
+    """Files that one command writes as a set (a directory of logs, the statistics tables, a command's
+    two outputs): each is written to its temporary file, and all are renamed into place only when
+    the block succeeds.  When it fails or is interrupted, the temporary files are removed, and
+    `directory` too if the block made it and left it empty: the previous set, if any, stays whole
+    and no partial set is left to be read as a whole one."""
     made = directory is not None and not os.path.lexists(directory)
-    written: list[Path] = []
-    token = _TOGETHER.set(written)
+    pending: list[tuple[str, Path]] = []
+    token = _TOGETHER.set(pending)
     try:
         yield
-    except BaseException:
-        for path in written:
-            path.unlink(missing_ok=True)
+        _TOGETHER.reset(token)
+        token = None
+        for tmp, path in pending:
+            if os.path.lexists(path) and not path.is_file():  # made meanwhile: refuse before any rename
+                raise Rest2restError(f"{path}: exists and is not a regular file; refusing to replace it")
+        for tmp, path in pending:
+            try:
+                os.replace(tmp, path)
+            except OSError as exc:
+                raise Rest2restError(f"{path}: cannot write ({exc.strerror or exc})") from None
+    finally:
+        if token is not None:
+            _TOGETHER.reset(token)
+        for tmp, _ in pending:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
         if made and os.path.isdir(directory) and not os.listdir(directory):
             os.rmdir(directory)
-        raise
-    finally:
-        _TOGETHER.reset(token)
 
 
 def write(path: str | Path, kind: str, frame: pd.DataFrame, meta: dict, prov: dict) -> None:

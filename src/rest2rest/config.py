@@ -44,11 +44,22 @@ def _schema_error(error: jsonschema.ValidationError) -> None:
     raise Rest2restError(f"config: {where}: {error.message}")
 
 
+def check_workflow_path(path: str, where: str) -> None:
+    """A path the workflow passes to a command, refused when it can never work there: braces
+    (Snakemake reads them as a wildcard) or a leading - (the command reads it as an option).  Any
+    other character is quoted (the rules' :q)."""
+    if "{" in path or "}" in path:
+        raise Rest2restError(f"{where}: {path!r}: braces in a path are read by Snakemake as a wildcard; rename it")
+    if path.startswith("-"):
+        raise Rest2restError(f"{where}: {path!r}: a path starting with - is read as an option; write ./{path}")
+
+
 def check_relations(config: dict) -> None:
-    """What the schema cannot say: a physical plant (fs >= fc), a design that can break disk 1
+    """What the schema cannot say: a log directory the workflow can pass on, a physical plant (fs >= fc), a design that can break disk 1
     away (umax > fs + epsilon) for every variant, the spread's bounds (defined once, in Spread) and
     its clock vs dt, the rig link's bandwidth vs dt, and a settle window long enough for the
     statistics (one ringing period of disk 2, over which they take the steady state)."""
+    check_workflow_path(config["identification"]["logs"], "identification.logs")
     plant = Plant.from_mapping(config["plant"])
     design = config["design"]
     for variant in design["variants"]:

@@ -18,6 +18,7 @@ import math
 import os
 import re
 from pathlib import Path
+from urllib.parse import quote
 
 import pandas as pd
 
@@ -633,7 +634,8 @@ def sweeps_section(sweeps, out) -> str:
     """Links to the sweep pages run beside this report (README, "Sweeps and clusters")."""
     if not sweeps:
         return ""
-    links = "".join(f'<li><a href="{_e(os.path.relpath(p, Path(out).parent))}">{_e(Path(p).stem.removeprefix("sweep_"))}'
+    # quote: a blank, # or ? in a sweep's name is part of the file name, not of the URL's syntax.
+    links = "".join(f'<li><a href="{_e(quote(os.path.relpath(p, Path(out).parent)))}">{_e(Path(p).stem.removeprefix("sweep_"))}'
                     "</a></li>" for p in sweeps)
     return ("<h2>Sweeps</h2><p>Parameter sweeps run beside this report (README, \"Sweeps and clusters\"), each on "
             f"its own page:</p><ul>{links}</ul>")

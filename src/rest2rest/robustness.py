@@ -242,10 +242,11 @@ def run_sensitivity(plant_path, design_paths, grid: Grid, settle: float, tol: To
     widths.insert(2, "N", [meta["designs"][n]["N"] for n in widths["design"]])
     widths.insert(3, "tf", [meta["designs"][n]["tf"] for n in widths["design"]])
     widths = widths[list(INSENSITIVITY_COLUMNS)]
-    artefacts.write(out, "sensitivity_curves", table, {**meta, "insensitivity": widths.to_dict(orient="records")},
-                    prov)
-    if insensitivity_out is not None:
-        artefacts.write(insensitivity_out, "insensitivity", widths, meta, prov)
+    with artefacts.together():  # both or neither, on two paths
+        artefacts.write(out, "sensitivity_curves", table, {**meta, "insensitivity": widths.to_dict(orient="records")},
+                        prov)
+        if insensitivity_out is not None:
+            artefacts.write(insensitivity_out, "insensitivity", widths, meta, prov)
     return widths
 
 

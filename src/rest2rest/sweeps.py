@@ -147,9 +147,23 @@ def parse_value(text: str, kind: str):
         if not math.isfinite(value):
             raise ValueError(f"{text!r} is not a finite number")
         return value
-    if re.search(r"[\s/~]", text):
-        raise ValueError(f"{text!r} cannot be part of a directory name (no blank, / or ~)")
+    if re.search(r"[\s/~{}\x00-\x1f\x7f]", text):
+        raise ValueError(f"{text!r} cannot be part of a directory name (no blank, /, ~, braces or control character)")
     return text
+
+
+# A sweep's name is a path component of every file it makes, and Snakemake reads braces in a path
+# as a wildcard: names with braces, a backslash or a control character cannot work.
+_BAD_NAME = re.compile(r"[{}\\\x00-\x1f\x7f]")
+
+
+def check_name(path: Path) -> str:
+    """The sweep's name (the table's file name without .tsv), refused in one line when it cannot
+    be a directory and wildcard value; any other character ($, quotes, blanks, non-ASCII) is quoted."""
+    if _BAD_NAME.search(path.stem):
+        raise Rest2restError(f"{path}: a sweep's name cannot hold braces, a backslash or a control character "
+                             "(it names the sweep's directories); rename the file")
+    return path.stem
 
 
 def _merge(base: dict, over: dict) -> dict:
@@ -240,6 +254,7 @@ def load_sweep(path, config: dict, schema_path) -> Sweep:
     wrong type, a row with more or fewer cells than the header, a combination given twice, and a
     combination the config's checks refuse."""
     path = Path(path)
+    name = check_name(path)
     schema = yaml.safe_load(Path(schema_path).read_text())
     base = _settings(path, config, schema_path)
     lines = _table_lines(path)
@@ -296,7 +311,7 @@ def load_sweep(path, config: dict, schema_path) -> Sweep:
             raise Rest2restError(f"{where}, {columns}: {what}") from None
         rows.append(row)
         configs.append(combination)
-    return Sweep(name=path.stem, path=path, keys=tuple(keys), ids=tuple(ids[k] for k in keys), rows=tuple(rows),
+    return Sweep(name=name, path=path, keys=tuple(keys), ids=tuple(ids[k] for k in keys), rows=tuple(rows),
                  configs=tuple(configs))
 
 
@@ -511,8 +526,9 @@ def run_plots(summary_path, tf_out, tradeoff_out) -> None:
     from .figures import save
 
     summary = artefacts.read(summary_path, KIND)
-    save(tf_figure(summary), tf_out)
-    save(tradeoff_figure(summary), tradeoff_out)
+    with artefacts.together():  # both or neither, on two paths
+        save(tf_figure(summary), tf_out)
+        save(tradeoff_figure(summary), tradeoff_out)
 
 
 # --------------------------------------------------------------------------- the sweep's page

@@ -12,7 +12,7 @@ import yaml
 from snakemake.settings.types import DeploymentMethod
 
 from rest2rest import yamlio
-from rest2rest.config import validate_config
+from rest2rest.config import check_workflow_path, validate_config
 from rest2rest.design import spec
 from rest2rest.errors import Rest2restError
 from rest2rest.identification.logs import log_files
@@ -92,7 +92,8 @@ def check_config():
                 ) from None
             raise
         if config["design"]["plant"] == "identified":
-            log_files(config["identification"]["logs"])  # refuses a missing or empty log directory
+            for log in log_files(config["identification"]["logs"]):  # refuses a missing or empty log directory
+                check_workflow_path(str(log), "identification.logs")
     except Rest2restError as error:
         sys.exit(f"rest2rest: {error}")  # one line, no traceback
 
@@ -118,7 +119,8 @@ else:
 
 
 def r2r(command):
-    """The shell command of a rule: `rest2rest COMMAND` run as R2R."""
+    """The shell command of a rule: `rest2rest COMMAND` run as R2R.  Every field in COMMAND is
+    quoted by Snakemake's :q (a list: each element), so no path or value is read by the shell."""
     return f"{R2R} {command}"
 
 
@@ -149,27 +151,27 @@ def trials_file():
 
 
 def rig_settings(wildcards):
-    """trials.rig (and identification.counts_per_rev) as the sorted, shell-quoted KEY=VALUE pairs
-    of `rest2rest trials --rig` (RigSettings.as_pairs: tuples as comma-separated numbers)."""
+    """trials.rig (and identification.counts_per_rev) as the sorted KEY=VALUE pairs of
+    `rest2rest trials --rig` (RigSettings.as_pairs: tuples as comma-separated numbers)."""
     s = RigSettings.from_config(config["trials"]["rig"], config["identification"]["counts_per_rev"])
-    return " ".join(shlex.quote(pair) for pair in s.as_pairs())
+    return list(s.as_pairs())
 
 
 def minimax_args(m=None):
-    """design.minimax (default: the config's) as the options of `rest2rest design --variant minimax`
-    and `pareto` (box sorted)."""
+    """design.minimax (default: the config's) as the option words of `rest2rest design --variant
+    minimax` and `pareto` (box sorted)."""
     m = m or config["design"]["minimax"]
-    box = " ".join(f"{k}={v}" for k, v in sorted(m["box"].items()))
-    return f"--box {box} --scenarios {m['scenarios']} --scenario-points {m['points']} --tf-factor {m['tf_factor']}"
+    box = [f"{k}={v}" for k, v in sorted(m["box"].items())]
+    return ["--box", *box, "--scenarios", m["scenarios"], "--scenario-points", m["points"], "--tf-factor", m["tf_factor"]]
 
 
 def design_options(variant, design):
-    """The design command's options that belong to one variant, from a design config section: the
+    """The design command's option words that belong to one variant, from a design config section: the
     LPs' objective, robust's robust_to, minimax's box; so that no other design's command changes with them."""
-    options = f" --objective {design['objective']}" if variant in spec.LP_VARIANTS else ""
+    options = ["--objective", design["objective"]] if variant in spec.LP_VARIANTS else []
     if variant == "robust":
-        options += " --robust-to " + " ".join(sorted(design["robust_to"], key=spec.ROBUST_TO.index))
-    return options + (f" {minimax_args(design['minimax'])}" if variant == spec.MINIMAX else "")
+        options += ["--robust-to", *sorted(design["robust_to"], key=spec.ROBUST_TO.index)]
+    return options + (minimax_args(design["minimax"]) if variant == spec.MINIMAX else [])
 
 
 def variant_options(wildcards):
@@ -284,9 +286,9 @@ def sweep_summary_inputs(wildcards):
 
 
 def sweep_summary_args(wildcards):
-    """The --combination DIR KEY=VALUE... options of `rest2rest sweep-summary` for every combination of {sweep}."""
+    """The --combination DIR KEY=VALUE... option words of `rest2rest sweep-summary` for every combination of {sweep}."""
     words = []
     for combination, (_, parameters) in SWEEPS[wildcards.sweep].items():
         directory = SWEEP_DIR.format(sweep=wildcards.sweep, combination=combination)
         words += ["--combination", directory, *parameter_args(parameters)]
-    return " ".join(map(shlex.quote, words))
+    return words

@@ -18,9 +18,9 @@ rule design:
         "../envs/rest2rest.yaml"
     shell:
         r2r(
-            "design --plant {input.plant} --variant {wildcards.variant} --dt {params.dt}"
-            " --umax {params.umax} --xf {params.xf} --epsilon {params.epsilon}"
-            " --max-tf {params.max_tf}{params.variant} --out {output.design} > {log} 2>&1"
+            "design --plant {input.plant:q} --variant {wildcards.variant:q} --dt {params.dt:q}"
+            " --umax {params.umax:q} --xf {params.xf:q} --epsilon {params.epsilon:q}"
+            " --max-tf {params.max_tf:q} {params.variant:q} --out {output.design:q} > {log:q} 2>&1"
         )
 
 
@@ -41,5 +41,5 @@ rule input_profiles_figure:
         "../envs/rest2rest.yaml"
     shell:
         r2r(
-            "plot-profiles --designs {input.designs} --out {output.figure} > {log} 2>&1"
+            "plot-profiles --designs {input.designs:q} --out {output.figure:q} > {log:q} 2>&1"
         )

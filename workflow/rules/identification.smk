@@ -1,6 +1,7 @@
 # The encoder logs are listed when the workflow is parsed, so adding, removing or editing one
 # reruns the identification and everything downstream of it.
-LOGS = sorted(glob.glob(os.path.join(config["identification"]["logs"], "*.csv")))
+# glob.escape: a [ or * in the directory's name is the name, not a pattern.
+LOGS = sorted(glob.glob(os.path.join(glob.escape(config["identification"]["logs"]), "*.csv")))
 
 
 rule identify:
@@ -18,8 +19,8 @@ rule identify:
         "../envs/rest2rest.yaml"
     shell:
         r2r(
-            "identify --logs {input.logs} --counts-per-rev {params.counts_per_rev}"
-            " --out {output.plant} > {log} 2>&1"
+            "identify --logs {input.logs:q} --counts-per-rev {params.counts_per_rev:q}"
+            " --out {output.plant:q} > {log:q} 2>&1"
         )
 
 
@@ -41,5 +42,5 @@ rule identification_residuals_figure:
         "../envs/rest2rest.yaml"
     shell:
         r2r(
-            "plot-identification --plant {input.plant} --logs {input.logs} --out {output.figure} > {log} 2>&1"
+            "plot-identification --plant {input.plant:q} --logs {input.logs:q} --out {output.figure:q} > {log:q} 2>&1"
         )

@@ -16,6 +16,6 @@ rule nominal_plant:
         "../envs/rest2rest.yaml"
     shell:
         r2r(
-            "plant --J1 {params.J1} --J2 {params.J2} --k {params.k} --fc {params.fc}"
-            " --fs {params.fs} --beta {params.beta} --out {output.plant} > {log} 2>&1"
+            "plant --J1 {params.J1:q} --J2 {params.J2:q} --k {params.k:q} --fc {params.fc:q}"
+            " --fs {params.fs:q} --beta {params.beta:q} --out {output.plant:q} > {log:q} 2>&1"
         )

@@ -25,7 +25,7 @@ rule report:
         page="reports/index.html",
     params:
         # The sweep pages run so far, linked (a param, not an input: rule all never runs a sweep).
-        sweeps=lambda wildcards: " ".join(sorted(glob.glob("reports/sweep_*.html"))),
+        sweeps=lambda wildcards: sorted(glob.glob("reports/sweep_*.html")),
     log:
         "logs/report/index.log",
     benchmark:
@@ -34,6 +34,6 @@ rule report:
         "../envs/rest2rest.yaml"
     shell:
         r2r(
-            "report --artefacts {input.artefacts} --figures {input.figures} --sweeps {params.sweeps}"
-            " --out {output.page} > {log} 2>&1"
+            "report --artefacts {input.artefacts:q} --figures {input.figures:q} --sweeps {params.sweeps:q}"
+            " --out {output.page:q} > {log:q} 2>&1"
         )

@@ -10,7 +10,7 @@ rule sensitivity_curves:
         curves="results/robustness/curves.parquet",
         insensitivity="results/robustness/insensitivity.parquet",
     params:
-        parameters=" ".join(sorted(config["robustness"]["parameters"])),
+        parameters=sorted(config["robustness"]["parameters"]),
         span=config["robustness"]["span"],
         points=config["robustness"]["points"],
         settle=config["robustness"]["settle"],
@@ -24,10 +24,10 @@ rule sensitivity_curves:
         "../envs/rest2rest.yaml"
     shell:
         r2r(
-            "sensitivity --plant {input.plant} --designs {input.designs} --parameters {params.parameters}"
-            " --span {params.span} --points {params.points} --settle {params.settle}"
-            " --tolerance-pct {params.position_pct} --tolerance-energy {params.energy}"
-            " --out {output.curves} --insensitivity {output.insensitivity} > {log} 2>&1"
+            "sensitivity --plant {input.plant:q} --designs {input.designs:q} --parameters {params.parameters:q}"
+            " --span {params.span:q} --points {params.points:q} --settle {params.settle:q}"
+            " --tolerance-pct {params.position_pct:q} --tolerance-energy {params.energy:q}"
+            " --out {output.curves:q} --insensitivity {output.insensitivity:q} > {log:q} 2>&1"
         )
 
 
@@ -38,6 +38,7 @@ rule sensitivity_map:
     output:
         surface=f"results/robustness/map_{MAP_X}_{MAP_Y}.parquet",
     params:
+        grid=[MAP_X, MAP_Y],
         span=config["robustness"]["span"],
         points=config["robustness"]["points"],
         settle=config["robustness"]["settle"],
@@ -49,8 +50,8 @@ rule sensitivity_map:
         "../envs/rest2rest.yaml"
     shell:
         r2r(
-            f"sensitivity --plant {{input.plant}} --designs {{input.designs}} --grid {MAP_X} {MAP_Y}"
-            " --span {params.span} --points {params.points} --settle {params.settle} --out {output.surface} > {log} 2>&1"
+            "sensitivity --plant {input.plant:q} --designs {input.designs:q} --grid {params.grid:q}"
+            " --span {params.span:q} --points {params.points:q} --settle {params.settle:q} --out {output.surface:q} > {log:q} 2>&1"
         )
 
 
@@ -67,7 +68,7 @@ rule pareto:
         epsilon=config["design"]["epsilon"],
         max_tf=config["design"]["max_tf"],
         minimax=minimax_args(),
-        factors=" ".join(map(str, sorted(config["design"]["minimax"]["pareto"]["factors"]))),
+        factors=sorted(config["design"]["minimax"]["pareto"]["factors"]),
         check_points=config["design"]["minimax"]["pareto"]["check_points"],
         settle=config["robustness"]["settle"],
     log:
@@ -78,10 +79,10 @@ rule pareto:
         "../envs/rest2rest.yaml"
     shell:
         r2r(
-            "pareto --plant {input.plant} --dt {params.dt} --umax {params.umax} --xf {params.xf}"
-            " --epsilon {params.epsilon} --max-tf {params.max_tf} {params.minimax} --factors {params.factors}"
-            " --check-points {params.check_points} --settle {params.settle} --designs {input.designs}"
-            " --out {output.pareto} > {log} 2>&1"
+            "pareto --plant {input.plant:q} --dt {params.dt:q} --umax {params.umax:q} --xf {params.xf:q}"
+            " --epsilon {params.epsilon:q} --max-tf {params.max_tf:q} {params.minimax:q} --factors {params.factors:q}"
+            " --check-points {params.check_points:q} --settle {params.settle:q} --designs {input.designs:q}"
+            " --out {output.pareto:q} > {log:q} 2>&1"
         )
 
 
@@ -102,7 +103,7 @@ rule sensitivity_curves_figure:
         "../envs/rest2rest.yaml"
     shell:
         r2r(
-            "plot-sensitivity --curves {input.curves} --out {output.figure} > {log} 2>&1"
+            "plot-sensitivity --curves {input.curves:q} --out {output.figure:q} > {log:q} 2>&1"
         )
 
 
@@ -123,7 +124,7 @@ rule sensitivity_map_figure:
         "../envs/rest2rest.yaml"
     shell:
         r2r(
-            "plot-sensitivity --map {input.surface} --out {output.figure} > {log} 2>&1"
+            "plot-sensitivity --map {input.surface:q} --out {output.figure:q} > {log:q} 2>&1"
         )
 
 
@@ -144,5 +145,5 @@ rule pareto_figure:
         "../envs/rest2rest.yaml"
     shell:
         r2r(
-            "plot-sensitivity --pareto {input.pareto} --out {output.figure} > {log} 2>&1"
+            "plot-sensitivity --pareto {input.pareto:q} --out {output.figure:q} > {log:q} 2>&1"
         )

@@ -16,8 +16,8 @@ rule statistics:
         "../envs/rest2rest.yaml"
     shell:
         r2r(
-            "statistics --trials {input.trials} --design {input.design}"
-            " --rest-band {params.rest_band} --out-dir {params.out_dir} > {log} 2>&1"
+            "statistics --trials {input.trials:q} --design {input.design:q}"
+            " --rest-band {params.rest_band:q} --out-dir {params.out_dir:q} > {log:q} 2>&1"
         )
 
 
@@ -38,8 +38,8 @@ rule comparison:
         "../envs/rest2rest.yaml"
     shell:
         r2r(
-            "compare --stats {input.stats} --samples {params.samples} --seed {params.seed}"
-            " --out {output.comparison} --paper {output.paper} > {log} 2>&1"
+            "compare --stats {input.stats:q} --samples {params.samples:q} --seed {params.seed:q}"
+            " --out {output.comparison:q} --paper {output.paper:q} > {log:q} 2>&1"
         )
 
 
@@ -61,7 +61,7 @@ rule extreme_trials_figure:
         "../envs/rest2rest.yaml"
     shell:
         r2r(
-            "plot-extremes --trials {input.trials} --stats {input.stats} --out {output.figure} > {log} 2>&1"
+            "plot-extremes --trials {input.trials:q} --stats {input.stats:q} --out {output.figure:q} > {log:q} 2>&1"
         )
 
 
@@ -84,8 +84,8 @@ rule positions_figure:
         "../envs/rest2rest.yaml"
     shell:
         r2r(
-            "plot-positions --positions {input.positions} --outliers {input.outliers}"
-            " --out {output.figure} > {log} 2>&1"
+            "plot-positions --positions {input.positions:q} --outliers {input.outliers:q}"
+            " --out {output.figure:q} > {log:q} 2>&1"
         )
 
 
@@ -106,5 +106,5 @@ rule spring_torque_figure:
         "../envs/rest2rest.yaml"
     shell:
         r2r(
-            "plot-spring --spring {input.spring} --out {output.figure} > {log} 2>&1"
+            "plot-spring --spring {input.spring:q} --out {output.figure:q} > {log:q} 2>&1"
         )

@@ -58,9 +58,9 @@ use rule trials_sim as sweep_trials with:
         n_trials=sweep_value("trials", "count"),
         seed=sweep_value("trials", "seed"),
         settle=sweep_value("trials", "settle"),
-        model_error=lambda w: " ".join(
+        model_error=lambda w: [
             f"{k}={v}" for k, v in sorted(sweep_config(w)["trials"]["spread"]["model_error"].items())
-        ),
+        ],
         friction_drift=sweep_value("trials", "spread", "friction_drift"),
         ripple_amplitude=sweep_value("trials", "spread", "ripple", "amplitude"),
         ripple_sectors=sweep_value("trials", "spread", "ripple", "sectors"),
@@ -111,7 +111,7 @@ use rule sensitivity_curves as sweep_sensitivity with:
         curves=sweep_path("curves"),
         insensitivity=sweep_path("insensitivity"),
     params:
-        parameters=lambda w: " ".join(sorted(sweep_config(w)["robustness"]["parameters"])),
+        parameters=lambda w: sorted(sweep_config(w)["robustness"]["parameters"]),
         span=sweep_value("robustness", "span"),
         points=sweep_value("robustness", "points"),
         settle=sweep_value("robustness", "settle"),
@@ -138,7 +138,7 @@ rule sweep_summary:
         "../envs/rest2rest.yaml"
     shell:
         r2r(
-            "sweep-summary --sweep {wildcards.sweep} {params.combinations} --out {output.summary} > {log} 2>&1"
+            "sweep-summary --sweep={wildcards.sweep:q} {params.combinations:q} --out {output.summary:q} > {log:q} 2>&1"
         )
 
 
@@ -156,7 +156,7 @@ rule sweep_figures:
         "../envs/rest2rest.yaml"
     shell:
         r2r(
-            "plot-sweep --summary {input.summary} --tf {output.tf} --tradeoff {output.tradeoff} > {log} 2>&1"
+            "plot-sweep --summary {input.summary:q} --tf {output.tf:q} --tradeoff {output.tradeoff:q} > {log:q} 2>&1"
         )
 
 
@@ -174,7 +174,7 @@ rule sweep_report:
         "../envs/rest2rest.yaml"
     shell:
         r2r(
-            "sweep-report --summary {input.summary} --figures {input.figures} --out {output.page} > {log} 2>&1"
+            "sweep-report --summary {input.summary:q} --figures {input.figures:q} --out {output.page:q} > {log:q} 2>&1"
         )
 
 

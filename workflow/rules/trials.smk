@@ -9,7 +9,7 @@ rule trials_sim:
         n_trials=config["trials"]["count"],
         seed=config["trials"]["seed"],
         settle=config["trials"]["settle"],
-        model_error=" ".join(f"{k}={v}" for k, v in sorted(config["trials"]["spread"]["model_error"].items())),
+        model_error=[f"{k}={v}" for k, v in sorted(config["trials"]["spread"]["model_error"].items())],
         friction_drift=config["trials"]["spread"]["friction_drift"],
         ripple_amplitude=config["trials"]["spread"]["ripple"]["amplitude"],
         ripple_sectors=config["trials"]["spread"]["ripple"]["sectors"],
@@ -24,12 +24,12 @@ rule trials_sim:
         "../envs/rest2rest.yaml"
     shell:
         r2r(
-            "trials --backend sim --plant {input.plant} --profile {input.design}"
-            " --count {params.n_trials} --seed {params.seed} --settle {params.settle}"
-            " --model-error {params.model_error} --friction-drift {params.friction_drift}"
-            " --ripple-amplitude {params.ripple_amplitude} --ripple-sectors {params.ripple_sectors}"
-            " --encoder-counts {params.encoder_counts} --clock-scale {params.clock_scale}"
-            " --clock-jitter {params.clock_jitter} --out {output.trials} > {log} 2>&1"
+            "trials --backend sim --plant {input.plant:q} --profile {input.design:q}"
+            " --count {params.n_trials:q} --seed {params.seed:q} --settle {params.settle:q}"
+            " --model-error {params.model_error:q} --friction-drift {params.friction_drift:q}"
+            " --ripple-amplitude {params.ripple_amplitude:q} --ripple-sectors {params.ripple_sectors:q}"
+            " --encoder-counts {params.encoder_counts:q} --clock-scale {params.clock_scale:q}"
+            " --clock-jitter {params.clock_jitter:q} --out {output.trials:q} > {log:q} 2>&1"
         )
 
 
@@ -67,7 +67,7 @@ rule trials_rig:
         "../envs/rest2rest.yaml"
     shell:
         r2r(
-            "trials --backend rig --plant {input.plant} --profile {input.design}"
-            " --count {params.n_trials} --settle {params.settle} --rig {params.rig}"
-            " --journal {params.journal} --out {output.trials} 2>&1 | tee -i {log}"
+            "trials --backend rig --plant {input.plant:q} --profile {input.design:q}"
+            " --count {params.n_trials:q} --settle {params.settle:q} --rig {params.rig:q}"
+            " --journal {params.journal:q} --out {output.trials:q} 2>&1 | tee -i {log:q}"
         )

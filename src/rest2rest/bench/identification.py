@@ -95,7 +95,8 @@ def write_study(table: pd.DataFrame, out) -> None:
             + _verdict(summary, n) + "\n\n"
             + summary.to_markdown(index=False, floatfmt=".3g") + "\n\n## Every truth\n\n"
             + table.to_markdown(index=False, floatfmt=".4g") + "\n")
-    with artefacts.atomic_path(out) as tmp:
-        Path(tmp).write_text(text)
-    with artefacts.atomic_path(out.with_suffix(".csv")) as tmp:
-        table.to_csv(tmp, index=False)
+    with artefacts.together():  # both or neither; an `out` ending in .csv is refused
+        with artefacts.atomic_path(out) as tmp:
+            Path(tmp).write_text(text)
+        with artefacts.atomic_path(out.with_suffix(".csv")) as tmp:
+            table.to_csv(tmp, index=False)
