@@ -219,6 +219,7 @@ def _design(args) -> None:
     from . import artefacts
     from .design.lp import design, design_table
     from .design.spec import MINIMAX, DesignSpec
+    from .design.terminal import check_terminal
     from .plant_io import load_plant
 
     plant = load_plant(args.plant)
@@ -226,6 +227,7 @@ def _design(args) -> None:
                       objective=args.objective, max_tf=args.max_tf, robust_to=tuple(args.robust_to))
     minimax = _minimax(args) if spec.variant == MINIMAX else None
     result = design(plant, spec, minimax)
+    check_terminal(result)
     frame, meta = design_table(result)
     config = {"design": spec.settings()} | ({"minimax": asdict(minimax)} if minimax else {})
     prov = artefacts.provenance(config, {"plant": args.plant})

@@ -165,9 +165,7 @@ def _designs(model: Plant, paths) -> list[_Design]:
     """The designs, refused unless all were made on `model` at one dt, with distinct variants."""
     designs = []
     for path in map(Path, paths):
-        u, meta = read_profile(path)
-        if meta.get("plant") != model.as_dict():
-            raise Rest2restError(f"{path}: made on another plant than the one given ({meta.get('plant')})")
+        u, meta = read_profile(path, model)
         designs.append(_Design(name=str(meta.get("variant")), path=path, u=u, meta=meta))
     if len({d.meta["dt"] for d in designs}) > 1:
         raise Rest2restError("designs: of different dt " + ", ".join(f"{d.path}: {d.meta['dt']} s" for d in designs))

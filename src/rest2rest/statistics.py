@@ -90,6 +90,9 @@ def design_context(design: artefacts.Artefact, batch: artefacts.Artefact, design
     if batch.provenance.get("inputs", {}).get("profile") != artefacts.file_hash(design_path):
         raise Rest2restError(f"{batch_path}: the batch was not run with the profile of {design_path}")
     m = design.meta
+    if batch.meta.get("nominal_plant") != m.get("plant"):
+        raise Rest2restError(f"{batch_path}: run on another plant ({batch.meta.get('nominal_plant')}) than "
+                             f"{design_path} was designed on ({m.get('plant')})")
     return {"variant": variant, "dt": m["dt"], "N": m["N"], "tf": m["tf"], "xf": m["xf"], "plant": m["plant"]}
 
 

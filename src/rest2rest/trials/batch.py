@@ -21,9 +21,10 @@ TIMING_COLUMNS = ("t_send", "t_reply", "late")
 SETTLE = 1.0  # s, the default window logged after the profile ends (config trials.settle)
 
 
-def read_design(path: str | Path) -> artefacts.Artefact:
+def read_design(path: str | Path, plant: Plant | None = None) -> artefacts.Artefact:
     """A design artefact, checked for what its readers rely on: columns t and u, metadata N, dt (s),
-    tf = N dt, xf > 0 (rad), umax (N m) with u in [0, umax], a known variant and a valid plant."""
+    tf = N dt, xf > 0 (rad), umax (N m) with u in [0, umax], a known variant and a valid plant, and
+    with `plant` (the reader's model) made on that plant: a design of another plant is refused."""
     art = artefacts.read(path, "design")
     artefacts.require_columns(art, path, ("t", "u"))
     artefacts.require_meta(art, path, {"N": int, "dt": float, "tf": float, "xf": float, "umax": float, "plant": dict,
@@ -42,15 +43,17 @@ def read_design(path: str | Path) -> artefacts.Artefact:
         Plant(**m["plant"])
     except (Rest2restError, TypeError) as exc:
         raise Rest2restError(f"{path}: design metadata plant: {exc}") from None
+    if plant is not None and m["plant"] != plant.as_dict():
+        raise Rest2restError(f"{path}: made on another plant ({m['plant']}) than the one given ({plant.as_dict()})")
     u = art.frame["u"].to_numpy(dtype=float)[:N]
     if u.min() < 0 or u.max() > m["umax"] * (1 + 1e-9):
         raise Rest2restError(f"{path}: column 'u' leaves [0, umax = {m['umax']:g}] N m (from {u.min():.4g} to {u.max():.4g})")
     return art
 
 
-def read_profile(path: str | Path) -> tuple[np.ndarray, dict]:
-    """The input profile u (N,) N m of a checked design artefact (read_design), and its metadata."""
-    art = read_design(path)
+def read_profile(path: str | Path, plant: Plant | None = None) -> tuple[np.ndarray, dict]:
+    """The input profile u (N,) N m of a checked design artefact (read_design, on `plant` if given), and its metadata."""
+    art = read_design(path, plant)
     return art.frame["u"].to_numpy(dtype=float)[: art.meta["N"]], art.meta
 
 

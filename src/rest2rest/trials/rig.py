@@ -1076,7 +1076,7 @@ def run_rig_trials(plant_path, profile_path, settle: float, count: int, s: RigSe
     if isinstance(settle, bool) or not isinstance(settle, (int, float)) or not 0 <= settle <= 60:
         raise Rest2restError(f"settle: must be a number of seconds in [0, 60], got {settle!r}")
     nominal = load_plant(plant_path)
-    u, design_meta = read_profile(profile_path)
+    u, design_meta = read_profile(profile_path, nominal)
     trials, failures, journal = run_batch(profile_path, u, design_meta, settle, count, s, journal_root, progress,
                                           opener, prompt, isolate, refuse_slow)
     dt = design_meta["dt"]

@@ -99,7 +99,7 @@ def run_trials(plant_path, profile_path, settle: float, spread: Spread, count: i
     """`rest2rest trials --backend sim`: the simulated batch of one design; writes a 'trials' artefact."""
     check_batch(count, seed)
     nominal = load_plant(plant_path)
-    u, design_meta = read_profile(profile_path)
+    u, design_meta = read_profile(profile_path, nominal)
     dt = design_meta["dt"]
     out, d = simulate_trials(nominal, u, dt, settle, spread, count, seed)
     frame = trials_frame(out, u)
