@@ -1,0 +1,196 @@
+"""Hostile input, class by class (issue 23): every case ends clean (non-zero exit, one line naming
+the problem, nothing left beside the output, no good file lost) or works.  Each test's name starts
+with the class it covers: shell (no command from a file name), kept (no good file lost),
+meaningless (no exit 0 with a result that cannot be right), traceback, size, option."""
+
+from __future__ import annotations
+
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+from rest2rest import artefacts
+from rest2rest.cli import main
+from rest2rest.config import check_workflow_path
+from rest2rest.errors import Rest2restError
+from rest2rest.plant import TABLE1
+from rest2rest.sweeps import load_sweep
+
+ROOT = Path(__file__).resolve().parents[1]
+SCHEMA = ROOT / "workflow/schemas/config.schema.yaml"
+# $(), backticks, ;, quotes, a blank, non-ASCII and a leading dash: each a name that must work, quoted.
+HOSTILE = ["x$(touch INJ)", "x`touch INJ`", "x;touch INJ", "q'\"q", "a b", "é✓", "-dash"]
+
+
+def _cli(capsys, *args) -> tuple[int, str]:
+    code = main([str(a) for a in args])
+    return code, capsys.readouterr().err
+
+
+def _one_line(err: str, *parts: str) -> None:
+    assert err.count("\n") == 1 and "Traceback" not in err, err
+    for part in parts:
+        assert part in err, err
+
+
+# --------------------------------------------------------------------------- shell
+
+
+def _shell_commands() -> list[str]:
+    """The text of every rule's command: the r2r(...) calls of workflow/rules."""
+    found = []
+    for smk in sorted((ROOT / "workflow/rules").glob("*.smk")):
+        found += re.findall(r"r2r\(\n(.*?)\n\s*\)", smk.read_text(), flags=re.S)
+    return found
+
+
+def test_shell_every_field_of_every_rule_command_is_quoted():
+    commands = _shell_commands()
+    assert len(commands) >= 20  # every rule that runs the package
+    for command in commands:
+        fields = re.findall(r"(?<!\{)\{([^{}]*)\}(?!\})", command)
+        assert fields and all(f.endswith(":q") for f in fields), command
+    rules = "".join(p.read_text() for p in (ROOT / "workflow/rules").glob("*.smk"))
+    assert rules.count("shell:") == len(commands)  # no command built another way
+
+
+@pytest.fixture(scope="module")
+def hostile_sweeps(tmp_path_factory) -> Path:
+    """A workflow copy with one sweep per hostile name (a nominal plant and the rigid design only)."""
+    root = tmp_path_factory.mktemp("hostile")
+    for item in ("Snakefile", "workflow", "config", "profiles", "data"):
+        source = ROOT / item
+        (shutil.copytree if source.is_dir() else shutil.copy)(source, root / item)
+    sweeps = root / "config/sweeps"
+    for old in sweeps.iterdir():
+        old.unlink()
+    for name in HOSTILE:
+        (sweeps / f"{name}.tsv").write_text("design.umax\n0.6\n")
+        (sweeps / f"{name}.yaml").write_text("design: {plant: nominal, variants: [rigid]}\n")
+    return root
+
+
+def _snakemake(workdir: Path, *args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([str(Path(sys.executable).parent / "snakemake"), *args], cwd=workdir,
+                          capture_output=True, text=True)
+
+
+def test_shell_hostile_sweep_names_run_their_rules_and_nothing_else(hostile_sweeps):
+    targets = [f"results/sweeps/{name}/umax~0.6/design/rigid.parquet" for name in HOSTILE]
+    proc = _snakemake(hostile_sweeps, "--cores", "2", *targets)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    for target in targets:
+        assert artefacts.read(hostile_sweeps / target, "design").meta["variant"] == "rigid"
+    assert not list(hostile_sweeps.rglob("INJ"))
+
+
+def test_shell_a_sweep_name_that_cannot_work_is_refused_at_load(hostile_sweeps, tmp_path):
+    (hostile_sweeps / "config/sweeps/{x}.tsv").write_text("design.umax\n0.6\n")
+    try:
+        proc = _snakemake(hostile_sweeps, "--cores", "1", "--dry-run")
+    finally:
+        (hostile_sweeps / "config/sweeps/{x}.tsv").unlink()
+    assert proc.returncode != 0
+    _one_line(proc.stderr.strip() + "\n", "rest2rest: config/sweeps/{x}.tsv: a sweep's name cannot hold braces")
+
+
+@pytest.mark.parametrize(("name", "message"), [("{x}", "cannot hold braces"), ("a\\b", "a backslash"),
+                                               ("a\tb", "a control character")])
+def test_shell_sweep_names_with_braces_backslashes_or_controls_are_refused(tmp_path, name, message):
+    config = yaml.safe_load((ROOT / "config/config.yaml").read_text())
+    path = tmp_path / f"{name}.tsv"
+    path.write_text("design.umax\n0.6\n")
+    with pytest.raises(Rest2restError, match=re.escape(message)):
+        load_sweep(path, config, SCHEMA)
+
+
+@pytest.mark.parametrize(("path", "message"), [("lo{g}s", "braces in a path"), ("-logs", "write ./-logs")])
+def test_shell_log_directories_that_cannot_work_are_refused(path, message):
+    with pytest.raises(Rest2restError, match=re.escape(message)):
+        check_workflow_path(path, "identification.logs")
+    for name in HOSTILE[:-1]:  # every other character is quoted by the rules
+        check_workflow_path(name, "identification.logs")
+
+
+# --------------------------------------------------------------------------- kept
+
+
+@pytest.fixture(scope="module")
+def rigid(tmp_path_factory):
+    """A plant file, a rigid design on it (closed form: quick) and a plant it was not made on."""
+    root = tmp_path_factory.mktemp("rigid")
+    plant, other = root / "plant.yaml", root / "other.yaml"
+    plant.write_text(yaml.safe_dump(TABLE1.as_dict()))
+    other.write_text(yaml.safe_dump({**TABLE1.as_dict(), "k": 1.7}))
+    design = root / "rigid.parquet"
+    assert main(["design", "--plant", str(plant), "--variant", "rigid", "--dt", "0.005", "--umax", "0.6", "--xf", "1",
+                 "--out", str(design)]) == 0
+    return plant, other, design
+
+
+def _sensitivity(plant, design, out, *extra):
+    return ("sensitivity", "--plant", plant, "--designs", design, "--parameters", "k", "--span", "0.2",
+            "--points", "3", "--out", out, *extra)
+
+
+def test_kept_a_failed_second_output_keeps_both_previous_files(rigid, tmp_path, capsys):
+    plant, _, design = rigid
+    curves, widths = tmp_path / "curves.parquet", tmp_path / "ins.parquet"
+    assert _cli(capsys, *_sensitivity(plant, design, curves, "--insensitivity", widths))[0] == 0
+    before = curves.read_bytes(), widths.read_bytes()
+    (tmp_path / "dir").mkdir()
+    code, err = _cli(capsys, *_sensitivity(plant, design, curves, "--insensitivity", tmp_path / "dir"))
+    assert code == 2
+    _one_line(err, "dir: exists and is not a regular file")
+    code, err = _cli(capsys, *_sensitivity(plant, design, curves, "--insensitivity", curves))
+    assert code == 2
+    _one_line(err, "curves.parquet: two outputs of one command on the same path")
+    assert (curves.read_bytes(), widths.read_bytes()) == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["curves.parquet", "dir", "ins.parquet"]
+
+
+def test_kept_a_set_that_cannot_be_written_leaves_the_previous_set(tmp_path):
+    frame = __import__("pandas").DataFrame({"x": [1.0]})
+    with artefacts.together(tmp_path):
+        artefacts.write(tmp_path / "a.parquet", "plant", frame, {"v": 1}, {})
+        artefacts.write(tmp_path / "b.parquet", "plant", frame, {"v": 1}, {})
+    before = {p.name: p.read_bytes() for p in tmp_path.iterdir()}
+    with pytest.raises(Rest2restError, match="two outputs of one command on the same path"):
+        with artefacts.together(tmp_path):
+            artefacts.write(tmp_path / "a.parquet", "plant", frame, {"v": 2}, {})
+            artefacts.write(tmp_path / "a.parquet", "plant", frame, {"v": 2}, {})
+    with pytest.raises(KeyboardInterrupt):
+        with artefacts.together(tmp_path):
+            artefacts.write(tmp_path / "a.parquet", "plant", frame, {"v": 3}, {})
+            raise KeyboardInterrupt
+    assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == before
+
+
+# --------------------------------------------------------------------------- meaningless
+
+
+@pytest.mark.parametrize(("variant", "dt", "xf"), [("rigid", 0.5, 1), ("zv", 0.5, 1), ("zvd", 1, 1),
+                                                   ("rigid", 0.005, 1e-6), ("zv", 0.2, 0.01)])
+def test_meaningless_a_baseline_off_its_own_terminal_condition_is_refused(rigid, tmp_path, capsys, variant, dt, xf):
+    plant, _, _ = rigid
+    out = tmp_path / "d.parquet"
+    code, err = _cli(capsys, "design", "--plant", plant, "--variant", variant, "--dt", dt, "--umax", "0.6",
+                     "--xf", xf, "--out", out)
+    assert code == 2
+    _one_line(err, f"the {variant} design at dt = {dt:g} s", "not at xf")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_meaningless_trials_of_a_design_on_another_plant_are_refused(rigid, tmp_path, capsys):
+    _, other, design = rigid
+    out = tmp_path / "t.parquet"
+    code, err = _cli(capsys, "trials", "--backend", "sim", "--plant", other, "--profile", design, "--count", "2",
+                     "--seed", "0", "--out", out)
+    assert code == 2
+    _one_line(err, "rigid.parquet: made on another plant")
+    assert list(tmp_path.iterdir()) == []
