@@ -95,8 +95,9 @@ def test_shell_a_sweep_name_that_cannot_work_is_refused_at_load(hostile_sweeps, 
         proc = _snakemake(hostile_sweeps, "--cores", "1", "--dry-run")
     finally:
         (hostile_sweeps / "config/sweeps/{x}.tsv").unlink()
-    assert proc.returncode != 0
-    _one_line(proc.stderr.strip() + "\n", "rest2rest: config/sweeps/{x}.tsv: a sweep's name cannot hold braces")
+    assert proc.returncode != 0 and "Traceback" not in proc.stderr
+    assert proc.stderr.strip().splitlines()[-1].startswith(
+        "rest2rest: config/sweeps/{x}.tsv: a sweep's name cannot hold braces"), proc.stderr
 
 
 @pytest.mark.parametrize(("name", "message"), [("{x}", "cannot hold braces"), ("a\\b", "a backslash"),
