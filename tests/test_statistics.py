@@ -296,7 +296,7 @@ def test_comparison_needs_both_variants_once(batches, tmp_path, capsys):
     assert run_cli("compare", "--stats", one, one, "--out", out, "--paper", tmp_path / "p.parquet") == 2
     assert "a second nonrobust batch" in capsys.readouterr().err
     assert run_cli("compare", "--stats", one, "--samples", 10, "--out", out, "--paper", tmp_path / "p.parquet") == 2
-    assert "--samples: must be an integer >= 100" in capsys.readouterr().err
+    assert "--samples: must be an integer in [100, 1000000]" in capsys.readouterr().err
     assert not out.exists()
 
 

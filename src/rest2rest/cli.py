@@ -218,10 +218,16 @@ def _design(args) -> None:
 
     from . import artefacts
     from .design.lp import design, design_table
-    from .design.spec import MINIMAX, DesignSpec
+    from .design.spec import LP_VARIANTS, MINIMAX, DesignSpec
     from .design.terminal import check_terminal
     from .plant_io import load_plant
 
+    if args.variant not in LP_VARIANTS:
+        _refuse_unused(args, ("objective",), f"an option of the LPs ({', '.join(LP_VARIANTS)}) only, not of {args.variant}")
+    if args.variant != "robust":
+        _refuse_unused(args, ("robust_to",), f"an option of robust only, not of {args.variant}")
+    if args.variant != MINIMAX:
+        _refuse_unused(args, ("box", "scenarios", "scenario_points", "tf_factor"), f"options of minimax only, not of {args.variant}")
     plant = load_plant(args.plant)
     spec = DesignSpec(variant=args.variant, dt=args.dt, umax=args.umax, xf=args.xf, epsilon=args.epsilon,
                       objective=args.objective, max_tf=args.max_tf, robust_to=tuple(args.robust_to))
@@ -457,12 +463,19 @@ def _model_error(items: list[str]) -> dict[str, float]:
     return errors
 
 
+# The options of trials --backend sim only (the drawn spread).
+SIM_ONLY = ("seed", "model_error", "friction_drift", "ripple_amplitude", "ripple_sectors", "encoder_counts",
+            "clock_scale", "clock_jitter")
+
+
 def _trials(args) -> None:
     from .trials.sim import run_trials
     from .trials.spread import Spread
 
     if args.backend == "rig":
+        _refuse_unused(args, SIM_ONLY, "options of --backend sim only")
         return _rig_trials(args)
+    _refuse_unused(args, ("rig", "journal"), "options of --backend rig only")
     if args.seed is None:
         raise Rest2restError("--seed: required with --backend sim")
     spread = Spread(model_error=_model_error(args.model_error), friction_drift=args.friction_drift,
@@ -944,7 +957,19 @@ class _LazyParser(_Parser):
 
     def parse_known_args(self, args=None, namespace=None):
         self.declare()
-        return super().parse_known_args(args, namespace)
+        namespace, extras = super().parse_known_args(args, namespace)
+        # The options given a value other than their default, for _refuse_unused.
+        namespace.changed = getattr(namespace, "changed", set()) | {
+            a.dest for a in self._actions if a.option_strings and getattr(namespace, a.dest, a.default) != a.default}
+        return namespace, extras
+
+
+def _refuse_unused(args, dests: tuple[str, ...], why: str) -> None:
+    """Refuse options given where they do nothing (another design variant's, the other backend's),
+    so that a typo is not a silent no-op."""
+    unused = [f"--{d.replace('_', '-')}" for d in dests if d in args.changed]
+    if unused:
+        raise Rest2restError(f"{', '.join(unused)}: {why}")
 
 
 def _add_commands(parser: argparse.ArgumentParser, table, dest: str, metavar: str, help: str) -> None:

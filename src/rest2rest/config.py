@@ -13,6 +13,8 @@ from .design.spec import VARIANTS, DesignSpec
 from .errors import Rest2restError
 from .plant import Plant
 from .robustness import Grid, Tolerance, check_box_points
+from .statistics import check_samples
+from .trials.batch import check_settle
 from .trials.rig import check_config as check_rig
 from .trials.spread import check_config as check_spread
 
@@ -68,6 +70,12 @@ def check_relations(config: dict) -> None:
                    robust_to=tuple(design["robust_to"])).check(plant)
     minimax(design["minimax"])
     trials = config["trials"]
+    for key, check in (("trials.settle", lambda: check_settle(trials["settle"])),
+                       ("statistics.bootstrap.samples", lambda: check_samples(config["statistics"]["bootstrap"]["samples"]))):
+        try:
+            check()
+        except Rest2restError as exc:
+            raise Rest2restError(f"{key}: {str(exc).split(': ', 1)[1]}") from None
     check_spread(trials["spread"], design["dt"])
     if trials["backend"] == "rig":
         check_rig(trials["rig"], config["identification"]["counts_per_rev"], design["dt"], design["umax"])

@@ -465,10 +465,23 @@ def read_trial_stats(paths) -> dict[str, tuple[artefacts.Artefact, Path]]:
     return found
 
 
+# Bootstrap resamples of the comparison (CLI and config statistics.bootstrap.samples alike).
+SAMPLES_RANGE = (100, 1_000_000)
+
+
+def check_samples(samples) -> None:
+    """Refuse a number of bootstrap resamples outside SAMPLES_RANGE, before any is drawn."""
+    lo, hi = SAMPLES_RANGE
+    if isinstance(samples, bool) or not isinstance(samples, int) or not lo <= samples <= hi:
+        raise Rest2restError(f"samples: must be an integer in [{lo}, {hi}], got {samples!r}")
+
+
 def run_comparison(stats_paths, samples: int, seed: int, out_comparison, out_paper) -> tuple[pd.DataFrame, pd.DataFrame]:
     """`rest2rest compare`: the comparison and paper-claims artefacts from both variants' trial statistics."""
-    if isinstance(samples, bool) or not isinstance(samples, int) or samples < 100:
-        raise Rest2restError(f"--samples: must be an integer >= 100, got {samples!r}")
+    try:
+        check_samples(samples)
+    except Rest2restError as exc:
+        raise Rest2restError(f"--{exc}") from None
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise Rest2restError(f"--seed: must be an integer >= 0, got {seed!r}")
     found = read_trial_stats(stats_paths)

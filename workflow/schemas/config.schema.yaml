@@ -66,7 +66,7 @@ properties:
       backend: {enum: [sim, rig], description: "where trials run: the simulator or the test bed"}
       count: {type: integer, minimum: 1, maximum: 100000, description: "trials per design"}
       seed: {type: integer, minimum: 0, description: "seed of the spread draws"}
-      settle: {type: number, minimum: 0, maximum: 60, description: "window after the profile, s"}
+      settle: {type: number, description: "window after the profile, s; in [0, 60], checked by rest2rest.trials.batch"}
       spread:
         description: >-
           magnitudes of the sim backend's trial spread; their bounds are defined once, in
@@ -185,5 +185,5 @@ properties:
         additionalProperties: false
         required: [samples, seed]
         properties:
-          samples: {type: integer, minimum: 100, maximum: 1000000, description: "bootstrap resamples"}
+          samples: {type: integer, description: "bootstrap resamples; in [100, 10^6], checked by rest2rest.statistics"}
           seed: {type: integer, minimum: 0, description: "seed of the bootstrap draws"}

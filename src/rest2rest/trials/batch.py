@@ -64,6 +64,16 @@ def check_integer(name: str, value, lo: int, hi: int | None = None) -> None:
         raise Rest2restError(f"{name}: must be an integer {bounds}, got {value!r}")
 
 
+# The longest settle window of a batch, s (CLI and config trials.settle alike), checked before anything is drawn.
+MAX_SETTLE = 60.0
+
+
+def check_settle(settle) -> None:
+    """Refuse a settle window (s) that is not a number in [0, MAX_SETTLE]."""
+    if isinstance(settle, bool) or not isinstance(settle, (int, float)) or not 0 <= settle <= MAX_SETTLE:
+        raise Rest2restError(f"settle: must be a number of seconds in [0, {MAX_SETTLE:g}], got {settle!r}")
+
+
 def check_batch(count, seed) -> None:
     """Refuse a trial count below 1 or a negative seed."""
     check_integer("count", count, 1)

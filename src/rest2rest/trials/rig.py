@@ -48,7 +48,7 @@ from ..errors import Rest2restError
 from ..plant_io import load_plant
 from . import counter as counter_protocol
 from . import realtime, watchdog
-from .batch import TIMING_COLUMNS, TRIAL_COLUMNS, check_batch, read_profile, write_batch
+from .batch import TIMING_COLUMNS, TRIAL_COLUMNS, check_batch, check_settle, read_profile, write_batch
 from .protocol import BITS_PER_BYTE, COMMANDS, EPICS_ANO, STATUS_DISABLED, STATUS_ESTOP, STATUS_LIMIT_HIGH, STATUS_LIMIT_LOW, \
     STATUS_MOVING, CurrentMap, ProtocolError, command_bytes, exchange_bytes, parse_reply, reply_size, status_faults, \
     tick_time
@@ -121,14 +121,10 @@ class RigSettings:
         for name in ("timeout", "kt", "max_current", "home_current", "max_speed", "late_tolerance"):
             if not getattr(self, name) > 0:
                 raise Rest2restError(f"trials.rig.{name}: must be > 0, got {getattr(self, name)!r}")
-        for name in ("baud", "counter_baud", "probe_rounds"):
-            if not getattr(self, name) >= 1:
-                raise Rest2restError(f"trials.rig.{name}: must be >= 1, got {getattr(self, name)!r}")
-        for name in ("reply_latency", "counter_latency"):
-            if not getattr(self, name) >= 0:
-                raise Rest2restError(f"trials.rig.{name}: must be >= 0, got {getattr(self, name)!r}")
-        if not 0 <= self.rt_priority <= 99:
-            raise Rest2restError(f"trials.rig.rt_priority: must be in [0, 99], got {self.rt_priority!r}")
+        for name, (lo, hi) in _BOUNDS.items():  # the schema's bounds, for the CLI's --rig as for the config
+            if not lo <= getattr(self, name) <= hi:
+                bounds = f">= {lo}" if hi == math.inf else f"in [{lo}, {hi}]"
+                raise Rest2restError(f"trials.rig.{name}: must be {bounds}, got {getattr(self, name)!r}")
         if self.sd is not None and self.sd < 0:
             raise Rest2restError(f"trials.rig.sd: must be >= 0 or null, got {self.sd!r}")
         if self.between not in BETWEEN:
@@ -201,6 +197,14 @@ class RigSettings:
         """What shapes a trial's data: a change starts a new journal instead of resuming an old one."""
         return {k: getattr(self, k) for k in ("kt", "ano_amps", "ano_codes", "ano_zero", "velocity", "pwm_limit",
                                               "counts_per_rev")}
+
+
+# Closed bounds of RigSettings fields (config/README.md; the schema states the same).
+_BOUNDS = {"baud": (300, math.inf), "counter_baud": (300, math.inf), "node": (0, 9999), "timeout": (0, 10),
+           "reply_latency": (0, 1), "counter_latency": (0, 1), "status_every": (0, math.inf),
+           "late_tolerance": (0, 1), "max_late_ticks": (0, math.inf), "probe_rounds": (1, 10000),
+           "rt_priority": (0, 99), "ano_zero": (0, math.inf), "velocity": (1, math.inf), "pwm_limit": (0, math.inf),
+           "counts_per_rev": (4, math.inf)}
 
 
 def _optional_int(text: str) -> int | None:
@@ -1073,8 +1077,7 @@ def run_rig_trials(plant_path, profile_path, settle: float, count: int, s: RigSe
     """`rest2rest trials --backend rig`: run or resume the batch; writes the 'trials' artefact once all
     are done, with the link probe and the scheduling of its last run (and of every run) in the metadata."""
     check_batch(count, 0)
-    if isinstance(settle, bool) or not isinstance(settle, (int, float)) or not 0 <= settle <= 60:
-        raise Rest2restError(f"settle: must be a number of seconds in [0, 60], got {settle!r}")
+    check_settle(settle)
     nominal = load_plant(plant_path)
     u, design_meta = read_profile(profile_path, nominal)
     trials, failures, journal = run_batch(profile_path, u, design_meta, settle, count, s, journal_root, progress,

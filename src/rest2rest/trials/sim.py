@@ -14,7 +14,7 @@ from ..encoder import quantise
 from ..plant import PARAMETERS, Plant
 from ..plant_io import load_plant
 from ..simulation import simulate, simulate_batch
-from .batch import check_batch, read_profile, write_batch
+from .batch import check_batch, check_settle, read_profile, write_batch
 from .spread import Draw, Spread, draw
 
 def simulate_trials(nominal: Plant, u, dt: float, settle: float, spread: Spread, count: int, seed: int):
@@ -85,6 +85,7 @@ def trial_records(d: Draw) -> list[dict]:
 
 def run_simulation(plant_path, profile_path, settle: float, out_path) -> pd.DataFrame:
     """`rest2rest simulate`: one noiseless simulation of a design profile; writes a 'simulation' artefact."""
+    check_settle(settle)
     plant = load_plant(plant_path)
     u, design_meta = read_profile(profile_path)
     frame = simulation_frame(simulate(plant, u, design_meta["dt"], settle), u)
@@ -98,6 +99,7 @@ def run_simulation(plant_path, profile_path, settle: float, out_path) -> pd.Data
 def run_trials(plant_path, profile_path, settle: float, spread: Spread, count: int, seed: int, out_path) -> pd.DataFrame:
     """`rest2rest trials --backend sim`: the simulated batch of one design; writes a 'trials' artefact."""
     check_batch(count, seed)
+    check_settle(settle)
     nominal = load_plant(plant_path)
     u, design_meta = read_profile(profile_path, nominal)
     dt = design_meta["dt"]
