@@ -6,6 +6,7 @@ meaningless (no exit 0 with a result that cannot be right), traceback, size, opt
 from __future__ import annotations
 
 import re
+import shlex
 import shutil
 import subprocess
 import sys
@@ -195,3 +196,49 @@ def test_meaningless_trials_of_a_design_on_another_plant_are_refused(rigid, tmp_
     assert code == 2
     _one_line(err, "rigid.parquet: made on another plant")
     assert list(tmp_path.iterdir()) == []
+
+
+def test_meaningless_an_override_of_the_minimax_box_replaces_it(hostile_sweeps):
+    """design.minimax.box is a set of choices: an override file's box is the box (no entry of the
+    first file's kept); every other mapping merges key by key."""
+    (hostile_sweeps / "box.yaml").write_text("design:\n  minimax:\n    box: {J1: 0.05}\n    points: 5\n")
+    proc = _snakemake(hostile_sweeps, "-n", "-p", "results/design/minimax.parquet", "--configfile",
+                      "config/config.yaml", "box.yaml")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    (command,) = [shlex.split(line) for line in proc.stdout.splitlines() if " design --plant " in line]
+    assert command[command.index("--box") + 1:command.index("--scenarios")] == ["J1=0.05"]
+    assert command[command.index("--scenario-points") + 1] == "5"
+    assert command[command.index("--tf-factor") + 1] == "1.1"  # merged: the first file's value kept
+    (hostile_sweeps / "box.yaml").write_text("design:\n  minimax:\n    box: {}\n")
+    proc = _snakemake(hostile_sweeps, "-n", "--configfile", "config/config.yaml", "box.yaml")
+    assert proc.returncode != 0 and "Traceback" not in proc.stderr
+    assert proc.stderr.strip().splitlines()[-1].startswith("rest2rest: config: design.minimax.box"), proc.stderr
+
+
+def _sweep(tmp_path, settings: bytes | str):
+    config = yaml.safe_load((ROOT / "config/config.yaml").read_text())
+    (tmp_path / "s.tsv").write_text("design.umax\n0.6\n")
+    (tmp_path / "s.yaml").write_bytes(settings if isinstance(settings, bytes) else settings.encode())
+    return load_sweep(tmp_path / "s.tsv", config, SCHEMA)
+
+
+def test_meaningless_a_sweep_box_replaces_the_configs(tmp_path):
+    (combination,) = _sweep(tmp_path, "design: {minimax: {box: {J1: 0.05}}}\n").configs
+    assert combination["design"]["minimax"]["box"] == {"J1": 0.05}
+    assert combination["design"]["minimax"]["points"] == 3  # merged
+
+
+@pytest.mark.parametrize(("settings", "message"), [
+    ("trials: null\n", "s.yaml: trials: must be a mapping"),
+    ("trials: [1, 2]\n", "s.yaml: trials: must be a mapping"),
+    (b"design: {umax: 0.6}\n# \xff\xfe\n", "s.yaml: cannot be read"),
+    ("design: {umax: 0.6}\ndesign: {dt: 0.01}\n", "s.yaml: not valid YAML (line 2): key 'design' given twice"),
+])
+def test_traceback_a_bad_sweep_settings_file_is_one_line(tmp_path, settings, message):
+    with pytest.raises(Rest2restError, match=re.escape(message)):
+        _sweep(tmp_path, settings)
+
+
+def test_traceback_a_sweep_settings_file_reads_numbers_as_the_config_does(tmp_path):
+    (combination,) = _sweep(tmp_path, "design: {epsilon: 1e-3}\n").configs
+    assert combination["design"]["epsilon"] == 0.001

@@ -1,6 +1,7 @@
 """Parameter sweeps: the table's checks and names, and a small sweep through the workflow."""
 
 import os
+import shlex
 import shutil
 import subprocess
 import sys
@@ -245,8 +246,9 @@ def test_each_sweep_design_command_carries_its_variants_settings_from_the_combin
         "  minimax:\n    box: {fc: 0.02}\n")
     proc = snakemake(tmp_path, "-n", "-p", "sweeps")
     assert proc.returncode == 0, proc.stderr[-3000:]
-    commands = {line.split(" --variant ")[1].split()[0]: line for line in proc.stdout.splitlines()
-                if " design --plant results/sweeps/tiny/umax~0.8/" in line}
+    words = [shlex.split(line) for line in proc.stdout.splitlines() if " design --plant " in line]
+    commands = {w[w.index("--variant") + 1]: " ".join(w) + " " for w in words
+                if w[w.index("--plant") + 1].startswith("results/sweeps/tiny/umax~0.8/")}
     assert sorted(commands) == ["minimax", "robust", "zv"]
     assert " --objective spring_torque --robust-to k J2 " in commands["robust"]
     assert " --box fc=0.02 " in commands["minimax"] and "--objective" not in commands["minimax"]

@@ -19,6 +19,26 @@ from .trials.rig import check_config as check_rig
 from .trials.spread import check_config as check_spread
 
 
+# Mappings that are a set of choices, not of settings: an override file's value replaces the whole
+# mapping (box: {J1: 0.05} boxes J1 alone); every other mapping merges key by key.
+REPLACED = (("design", "minimax", "box"),)
+
+
+def replace_choices(config: dict, override: dict) -> dict:
+    """config (merged with override key by key, as Snakemake merges a second --configfile) with
+    each REPLACED mapping that override sets taken whole from override."""
+    for keys in REPLACED:
+        node, source = config, override
+        for key in keys[:-1]:
+            node, source = node.get(key), source.get(key) if isinstance(source, dict) else None
+            if not isinstance(node, dict) or not isinstance(source, dict):
+                break
+        else:
+            if keys[-1] in source:
+                node[keys[-1]] = source[keys[-1]]
+    return config
+
+
 def validate_config(config: dict, schema_path: str | Path) -> None:
     """Check config against the JSON schema and the relations between its keys.
 

@@ -31,10 +31,9 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-import yaml
 
-from . import artefacts
-from .config import validate_config
+from . import artefacts, yamlio
+from .config import replace_choices, validate_config
 from .errors import Rest2restError
 from .statistics import COMPARED
 
@@ -167,11 +166,16 @@ def check_name(path: Path) -> str:
 
 
 def _merge(base: dict, over: dict) -> dict:
-    """base with over merged in, mapping by mapping (as a second --configfile is)."""
+    """base with over merged in, mapping by mapping (as a second --configfile is), except that a
+    mapping of choices (rest2rest.config.REPLACED) is replaced whole."""
+    return replace_choices(_merged(base, over), over)
+
+
+def _merged(base: dict, over: dict) -> dict:
     out = copy.deepcopy(base)
     for key, value in over.items():
         if isinstance(value, dict) and isinstance(out.get(key), dict):
-            out[key] = _merge(out[key], value)
+            out[key] = _merged(out[key], value)
         else:
             out[key] = copy.deepcopy(value)
     return out
@@ -233,12 +237,15 @@ def _settings(path: Path, config: dict, schema_path) -> dict:
     if not settings.exists():
         return _merge(config, {"trials": {"backend": BACKEND}})
     try:
-        over = yaml.safe_load(settings.read_text(encoding="utf-8")) or {}
-    except (OSError, yaml.YAMLError) as exc:
-        raise Rest2restError(f"{settings}: not a YAML file ({str(exc).splitlines()[0]})") from None
+        text = settings.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise Rest2restError(f"{settings}: cannot be read ({exc})") from None
+    over = yamlio.load(text, str(settings)) or {}  # the config's reader: 1e-3 a number, a key twice an error
     if not isinstance(over, dict):
         raise Rest2restError(f"{settings}: must be a mapping of config keys, got {type(over).__name__}")
     merged = _merge(config, over)
+    if not isinstance(merged.get("trials"), dict):
+        raise Rest2restError(f"{settings}: trials: must be a mapping of the trials keys, got {merged.get('trials')!r}")
     merged["trials"]["backend"] = BACKEND
     try:
         validate_config(merged, schema_path)
@@ -255,7 +262,7 @@ def load_sweep(path, config: dict, schema_path) -> Sweep:
     combination the config's checks refuse."""
     path = Path(path)
     name = check_name(path)
-    schema = yaml.safe_load(Path(schema_path).read_text())
+    schema = yamlio.load(Path(schema_path).read_text(), str(schema_path))
     base = _settings(path, config, schema_path)
     lines = _table_lines(path)
     if not lines:

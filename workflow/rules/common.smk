@@ -2,6 +2,7 @@
 # helpers.  The Snakefile includes this file first; the other .smk files take their imports,
 # names and helpers from it alone, and upstream paths from rules.X.output.
 
+import copy
 import glob
 import os
 import shlex
@@ -12,7 +13,7 @@ import yaml
 from snakemake.settings.types import DeploymentMethod
 
 from rest2rest import yamlio
-from rest2rest.config import check_workflow_path, validate_config
+from rest2rest.config import check_workflow_path, replace_choices, validate_config
 from rest2rest.design import spec
 from rest2rest.errors import Rest2restError
 from rest2rest.identification.logs import log_files
@@ -73,8 +74,12 @@ def check_config():
     schema_path = workflow.source_path("../schemas/config.schema.yaml")
     overrides = dict(workflow.config_settings.config)
     try:
-        for path in workflow.configfiles:  # a key given twice, which Snakemake's reader keeps silently
-            yamlio.load(Path(path).read_text(), str(path))
+        # The Snakefile's configfile, then those of --configfile over it, in order (Snakemake's precedence).
+        given = list(workflow.config_settings.configfiles)
+        for path in workflow.configfiles[len(given):] + given:  # a key given twice: Snakemake's reader keeps it silently
+            override = yamlio.load(Path(path).read_text(), str(path))
+            if isinstance(override, dict):  # a mapping of choices replaced, not merged (config.REPLACED)
+                replace_choices(config, copy.deepcopy(override))
         check_command_line_config(overrides, yamlio.load(Path(schema_path).read_text(), schema_path))
         # Numbers as YAML 1.2 reads them: 1e-3 in a file, and the text Snakemake makes of --config values.
         config.update(yamlio.numbers(config))
