@@ -669,7 +669,7 @@ def test_robust_to_must_name_distinct_stiffness_or_inertias(robust_to):
 
 
 @pytest.mark.parametrize(("changes", "message"), [
-    ({"k": 1e300}, "half periods per sample"),
+    ({"k": 1e12}, "half periods per sample"),
     ({"J1": 1e-300}, "half periods per sample"),
     ({"dt": 1e-9}, "samples at dt = 1e-09 s exceed the 100000"),
 ])

@@ -242,3 +242,47 @@ def test_traceback_a_bad_sweep_settings_file_is_one_line(tmp_path, settings, mes
 def test_traceback_a_sweep_settings_file_reads_numbers_as_the_config_does(tmp_path):
     (combination,) = _sweep(tmp_path, "design: {epsilon: 1e-3}\n").configs
     assert combination["design"]["epsilon"] == 0.001
+
+
+# --------------------------------------------------------------------------- traceback
+
+
+def _design_of(plant, out) -> tuple:
+    return ("design", "--plant", plant, "--variant", "rigid", "--dt", "0.005", "--umax", "0.6", "--xf", "1",
+            "--out", out)
+
+
+@pytest.mark.parametrize(("name", "value"), [("J1", 1e300), ("J2", 1e308), ("k", -1e300), ("beta", 1e308),
+                                             ("fc", 1e300)])
+def test_traceback_a_plant_value_off_any_scale_is_one_line(tmp_path, capsys, name, value):
+    values = {**TABLE1.as_dict(), name: value, **({"fs": value} if name == "fc" else {})}
+    plant_yaml = tmp_path / "p.yaml"
+    plant_yaml.write_text(yaml.safe_dump(values))
+    code, err = _cli(capsys, *_design_of(plant_yaml, tmp_path / "d.parquet"))
+    assert code == 2
+    _one_line(err, f"p.yaml: plant.{name}:")
+    frame = __import__("rest2rest.plant_io", fromlist=["plant_frame"]).plant_frame(TABLE1)
+    frame.loc[frame["name"] == name, "estimate"] = value
+    artefacts.write(tmp_path / "p.parquet", "plant", frame, {}, {})
+    code, err = _cli(capsys, *_design_of(tmp_path / "p.parquet", tmp_path / "d.parquet"))
+    assert code == 2
+    _one_line(err, f"p.parquet: plant.{name}:")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["p.parquet", "p.yaml"]
+
+
+def test_traceback_a_plant_artefact_without_its_name_column_is_one_line(tmp_path, capsys):
+    frame = __import__("rest2rest.plant_io", fromlist=["plant_frame"]).plant_frame(TABLE1).drop(columns="name")
+    artefacts.write(tmp_path / "p.parquet", "plant", frame, {}, {})
+    code, err = _cli(capsys, *_design_of(tmp_path / "p.parquet", tmp_path / "d.parquet"))
+    assert code == 2
+    _one_line(err, "p.parquet: 'plant' artefact lacks column(s) name")
+
+
+@pytest.mark.parametrize("name", ["p.yaml", "p.parquet"])
+def test_traceback_an_input_that_is_a_fifo_is_refused_not_waited_on(tmp_path, capsys, name):
+    import os
+
+    os.mkfifo(tmp_path / name)
+    code, err = _cli(capsys, *_design_of(tmp_path / name, tmp_path / "d.parquet"))
+    assert code == 2
+    _one_line(err, f"{name}: not a regular file")

@@ -183,8 +183,16 @@ def write(path: str | Path, kind: str, frame: pd.DataFrame, meta: dict, prov: di
         pq.write_table(table, tmp, compression="zstd")
 
 
+def require_regular(path: str | Path) -> None:
+    """Refuse an input that exists but is not a regular file (a FIFO would block the read, a
+    directory or device is no input); a missing one is left to the reader to name."""
+    if os.path.exists(path) and not os.path.isfile(path):
+        raise Rest2restError(f"{path}: not a regular file")
+
+
 def read(path: str | Path, kind: str | None = None) -> Artefact:
     """Read an artefact; refuse a wrong kind or schema version with a one-line error."""
+    require_regular(path)
     try:
         table = pq.read_table(path)
     except FileNotFoundError:

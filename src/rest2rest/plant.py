@@ -30,6 +30,11 @@ def display_order(names) -> list[str]:
     return [p for p in DISPLAY_ORDER if p in names] + sorted(names - set(DISPLAY_ORDER))
 
 
+# The largest magnitude of a plant parameter, SI units: far beyond any bench rig, and small enough
+# that the products a design or simulation forms (J1 + J2, xf J, tf / dt) stay finite and sized.
+MAX_PARAMETER = 1e12
+
+
 @dataclass(frozen=True)
 class Plant:
     """Physical parameters.
@@ -51,6 +56,9 @@ class Plant:
             value = getattr(self, name)
             if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
                 raise Rest2restError(f"plant.{name}: must be a finite number, got {value!r}")
+            if abs(value) > MAX_PARAMETER:
+                raise Rest2restError(f"plant.{name}: {value:g} is beyond {MAX_PARAMETER:g} (SI units), off any "
+                                     "scale a design or simulation can work at")
         for name in ("J1", "J2", "k"):
             if getattr(self, name) <= 0:
                 raise Rest2restError(f"plant.{name}: must be > 0, got {getattr(self, name)}")

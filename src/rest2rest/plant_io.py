@@ -17,13 +17,16 @@ def load_plant(path: str | Path) -> Plant:
     if path.suffix == ".parquet":
         art = artefacts.read(path, "plant")
         artefacts.require_columns(art, path, ("estimate",))
-        twice = art.frame["name"][art.frame["name"].duplicated()].tolist() if "name" in art.frame else []
+        if "name" not in art.frame:
+            raise Rest2restError(f"{path}: 'plant' artefact lacks column(s) name")
+        twice = art.frame["name"][art.frame["name"].duplicated()].tolist()
         if twice:
             raise Rest2restError(f"{path}: parameter {twice[0]} given twice")
         values = dict(zip(art.frame["name"], art.frame["estimate"].astype(float)))
         return Plant.from_mapping(values, source=str(path))
     if path.suffix not in (".yaml", ".yml"):
         raise Rest2restError(f"{path}: a plant is a .yaml file or a plant .parquet artefact")
+    artefacts.require_regular(path)
     try:
         text = path.read_text()
     except FileNotFoundError:
