@@ -286,3 +286,21 @@ def test_traceback_an_input_that_is_a_fifo_is_refused_not_waited_on(tmp_path, ca
     code, err = _cli(capsys, *_design_of(tmp_path / name, tmp_path / "d.parquet"))
     assert code == 2
     _one_line(err, f"{name}: not a regular file")
+
+
+@pytest.mark.parametrize("damage", ["drop", "empty", "text"])
+@pytest.mark.parametrize("source", ["curves", "map"])
+def test_traceback_a_damaged_robustness_artefact_of_the_right_kind_is_one_line(rigid, tmp_path, capsys, source, damage):
+    plant, _, design = rigid
+    made = tmp_path / f"{source}.parquet"
+    grid = ("--grid", "k", "fc") if source == "map" else ()
+    assert _cli(capsys, "sensitivity", "--plant", plant, "--designs", design, "--span", "0.2", "--points", "3", *grid,
+                "--out", made)[0] == 0
+    art = artefacts.read(made)
+    frame = {"drop": art.frame.drop(columns="th1_final_err_pct"), "empty": art.frame.iloc[:0],
+             "text": art.frame.assign(rel_error="x") if source == "curves" else art.frame.iloc[:-1]}[damage]
+    artefacts.write(made, art.kind, frame, art.meta, art.provenance)
+    code, err = _cli(capsys, "plot-sensitivity", f"--{source}", made, "--out", tmp_path / "f.png")
+    assert code == 2
+    _one_line(err, f"{source}.parquet: ")
+    assert not (tmp_path / "f.png").exists()

@@ -386,14 +386,14 @@ def _plot_sensitivity_args(p: argparse.ArgumentParser) -> None:
 
 
 def _plot_sensitivity(args) -> None:
-    from . import artefacts
     from .figures import pareto, save, sensitivity_curves, sensitivity_map
+    from .robustness import read_table
 
     kinds = {"curves": ("sensitivity_curves", sensitivity_curves), "map": ("sensitivity_map", sensitivity_map),
              "pareto": ("pareto", pareto)}
     source = next(name for name in kinds if getattr(args, name) is not None)
     kind, figure = kinds[source]
-    save(figure(artefacts.read(getattr(args, source), kind)), args.out)
+    save(figure(read_table(getattr(args, source), kind)), args.out)
 
 
 # trials -----------------------------------------------------------------------------------------

@@ -248,6 +248,38 @@ def run_sensitivity(plant_path, design_paths, grid: Grid, settle: float, tol: To
     return widths
 
 
+def read_table(path, kind: str) -> artefacts.Artefact:
+    """A sensitivity_curves, sensitivity_map or pareto artefact, checked for what its figure reads:
+    every column (text where named, numeric elsewhere), at least one row, a square grid per design
+    (map), and its metadata (tolerance; pareto: the minimax box and check_points)."""
+    art = artefacts.read(path, kind)
+    columns = {"sensitivity_curves": CURVE_COLUMNS, "sensitivity_map": MAP_COLUMNS, "pareto": PARETO_COLUMNS}[kind]
+    f = art.frame
+    missing = [c for c in columns if c not in f.columns]
+    if missing:
+        raise Rest2restError(f"{path}: {kind!r} artefact lacks column(s) {', '.join(missing)}")
+    if f.empty:
+        raise Rest2restError(f"{path}: {kind!r} artefact has no rows")
+    for column in columns:
+        text = column in ("design", "parameter", "parameter_x", "parameter_y")
+        if text != (pd.api.types.is_object_dtype(f[column]) or pd.api.types.is_string_dtype(f[column])):
+            raise Rest2restError(f"{path}: column {column!r} is not {'text' if text else 'numeric'} ({f[column].dtype})")
+    if kind == "pareto":
+        artefacts.require_meta(art, path, {"minimax": dict, "check_points": int})
+        if not isinstance(art.meta["minimax"].get("box"), dict):
+            raise Rest2restError(f"{path}: 'pareto' metadata minimax.box must be a mapping")
+        return art
+    artefacts.require_meta(art, path, {"tolerance": dict})
+    tol = art.meta["tolerance"]
+    if not all(isinstance(tol.get(k), (int, float)) and not isinstance(tol.get(k), bool) for k in ("position_pct", "energy")):
+        raise Rest2restError(f"{path}: {kind!r} metadata tolerance must hold position_pct and energy, got {tol!r}")
+    if kind == "sensitivity_map":
+        for design, n in f.groupby("design").size().items():
+            if round(math.sqrt(n)) ** 2 != n:
+                raise Rest2restError(f"{path}: the map of {design} has {n} points, not a square grid")
+    return art
+
+
 # --------------------------------------------------------------------------- the time-robustness trade-off
 
 
