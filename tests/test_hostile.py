@@ -304,3 +304,30 @@ def test_traceback_a_damaged_robustness_artefact_of_the_right_kind_is_one_line(r
     assert code == 2
     _one_line(err, f"{source}.parquet: ")
     assert not (tmp_path / "f.png").exists()
+
+
+# --------------------------------------------------------------------------- size
+
+
+def test_size_a_grid_is_simulated_in_blocks_of_bounded_memory_with_the_same_outcome(monkeypatch):
+    """Any accepted grid fits in memory: plants go through the simulator in blocks of at most
+    BLOCK_BYTES, and the outcome does not depend on the block size."""
+    import numpy as np
+
+    from rest2rest import robustness
+    from rest2rest.design.lp import design
+    from rest2rest.design.spec import DesignSpec
+    from rest2rest.plant import scaled_plants
+
+    d = design(TABLE1, DesignSpec(variant="rigid", dt=0.005, umax=0.6, xf=1.0))
+    meta = {"dt": 0.005, "xf": 1.0, "N": d.N}
+    plants = scaled_plants(TABLE1, {"k": np.linspace(0.8, 1.2, 7), "fc": np.linspace(0.9, 1.1, 7)})
+    whole = robustness.batch_outcome(plants, d.u, meta, 1.0)
+    calls = []
+    original = robustness.simulate_batch
+    monkeypatch.setattr(robustness, "simulate_batch", lambda p, *a, **k: calls.append(p["k"].size) or original(p, *a, **k))
+    monkeypatch.setattr(robustness, "BLOCK_BYTES", 3 * robustness.BYTES_PER_SAMPLE * (d.N + 201))
+    blocked = robustness.batch_outcome(plants, d.u, meta, 1.0)
+    assert calls == [3, 3, 1]
+    for key, value in whole.items():
+        np.testing.assert_array_equal(blocked[key], value)

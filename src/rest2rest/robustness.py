@@ -175,10 +175,29 @@ def _designs(model: Plant, paths) -> list[_Design]:
     return designs
 
 
+# The batch simulator and outcome() hold about BYTES_PER_SAMPLE bytes per plant and output sample
+# (201 x 201 plants over 315 samples peaked at 1.4 GB): plants are simulated in blocks of at most
+# BLOCK_BYTES, so that any grid the bounds accept fits in memory, however many plants it has.
+BYTES_PER_SAMPLE = 200
+BLOCK_BYTES = 256 * 2**20
+
+
+def batch_outcome(plants: dict[str, np.ndarray], u: np.ndarray, meta: dict, settle: float) -> dict[str, np.ndarray]:
+    """outcome() of u (N,) N m on every plant (arrays (T,)), simulated block by block; meta: the
+    design's dt (s), xf (rad) and N."""
+    dt = meta["dt"]
+    samples = u.size + math.ceil(settle / dt) + 1
+    block = max(1, BLOCK_BYTES // (BYTES_PER_SAMPLE * samples))
+    size = next(iter(plants.values())).size
+    parts = []
+    for start in range(0, size, block):
+        part = {p: v[start:start + block] for p, v in plants.items()}
+        parts.append(outcome(simulate_batch(part, u, dt, settle), part, meta["xf"], meta["N"], dt))
+    return {k: np.concatenate([part[k] for part in parts]) for k in parts[0]}
+
+
 def _simulate(d: _Design, plants: dict, settle: float) -> dict[str, np.ndarray]:
-    dt = d.meta["dt"]
-    out = simulate_batch(plants, d.u, dt, settle)
-    return outcome(out, plants, d.meta["xf"], d.meta["N"], dt)
+    return batch_outcome(plants, d.u, d.meta, settle)
 
 
 def _check_settle(settle, model: Plant, span: float) -> None:
@@ -294,7 +313,7 @@ def box_outcome(model: Plant, u: np.ndarray, meta: dict, box: dict, points: int,
     axes = [np.linspace(-box[p], box[p], points) for p in sorted(box)]
     grid = np.array(np.meshgrid(*axes, indexing="ij")).reshape(len(box), -1)
     plants = scaled_plants(model, {p: 1.0 + grid[i] for i, p in enumerate(sorted(box))})
-    result = outcome(simulate_batch(plants, u, meta["dt"], settle), plants, meta["xf"], meta["N"], meta["dt"])
+    result = batch_outcome(plants, u, meta, settle)
     energy = result["residual_vibration_energy"]
     return {"worst_th1_err_pct": float(np.abs(result["th1_final_err_pct"]).max()),
             "worst_residual_energy": float(np.nanmax(energy)) if np.isfinite(energy).any() else math.nan,
