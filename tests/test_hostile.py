@@ -331,3 +331,67 @@ def test_size_a_grid_is_simulated_in_blocks_of_bounded_memory_with_the_same_outc
     assert calls == [3, 3, 1]
     for key, value in whole.items():
         np.testing.assert_array_equal(blocked[key], value)
+
+
+def test_traceback_the_rig_emulator_on_a_port_in_use_or_an_unknown_host_is_one_line(capsys):
+    import signal
+    import socket
+
+    busy = socket.create_server(("127.0.0.1", 0))
+    previous = signal.getsignal(signal.SIGTERM)
+    try:
+        for address in (f"127.0.0.1:{busy.getsockname()[1]}", "no-such-host.invalid:5000"):
+            code, err = _cli(capsys, "rig-emulator", "--config", ROOT / "config/config.yaml", "--tcp", address)
+            assert code == 2
+            _one_line(err, f"--tcp: cannot serve on {address}")
+    finally:
+        busy.close()
+        signal.signal(signal.SIGTERM, previous)
+
+
+@pytest.mark.parametrize("journal", ["file", "file/raw"])
+def test_traceback_a_rig_journal_that_cannot_be_a_directory_is_refused_before_the_port_opens(rigid, tmp_path, capsys,
+                                                                                          journal):
+    plant, _, design = rigid
+    (tmp_path / "file").write_text("not a directory")
+    code, err = _cli(capsys, "trials", "--backend", "rig", "--plant", plant, "--profile", design, "--count", "1",
+                     "--rig", "port=socket://127.0.0.1:1", "--journal", tmp_path / journal, "--out", tmp_path / "t.parquet")
+    assert code == 2
+    _one_line(err, f"--journal: {tmp_path / 'file'}: not a directory")
+
+
+# --------------------------------------------------------------------------- option
+
+
+@pytest.mark.parametrize(("args", "message"), [
+    (("--variant", "zv", "--tf-factor", "0.3"), "--tf-factor: options of minimax only, not of zv"),
+    (("--variant", "rigid", "--box", "k=0.1"), "--box: options of minimax only, not of rigid"),
+    (("--variant", "zvd", "--objective", "spring_torque"), "--objective: an option of the LPs (nonrobust, robust) only"),
+    (("--variant", "nonrobust", "--robust-to", "J1"), "--robust-to: an option of robust only, not of nonrobust"),
+])
+def test_option_of_another_design_variant_is_refused(rigid, tmp_path, capsys, args, message):
+    plant, _, _ = rigid
+    code, err = _cli(capsys, "design", "--plant", plant, *args, "--dt", "0.005", "--umax", "0.6", "--xf", "1",
+                     "--out", tmp_path / "d.parquet")
+    assert code == 2
+    _one_line(err, message)
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize(("backend", "extra", "message"), [
+    ("sim", ("--seed", "0", "--rig", "port=/dev/null"), "--rig: options of --backend rig only"),
+    ("sim", ("--seed", "0", "--journal", "j"), "--journal: options of --backend rig only"),
+    ("rig", ("--encoder-counts", "1024", "--journal", "j", "--rig", "port=x"), "--encoder-counts: options of --backend sim only"),
+    ("rig", ("--journal", "j", "--rig", "port=x", "node=-1"), "trials.rig.node: must be in [0, 9999], got -1"),
+    ("rig", ("--journal", "j", "--rig", "port=x", "counts_per_rev=1"), "trials.rig.counts_per_rev: must be >= 4, got 1"),
+    ("rig", ("--rig", "port=x"), "--journal: required with --backend rig"),
+    ("sim", ("--seed", "0", "--encoder-counts", "1"), "spread.encoder_counts: must be an integer >= 4, got 1"),
+])
+def test_option_of_the_other_backend_or_off_the_configs_bounds_is_refused(rigid, tmp_path, capsys, backend, extra,
+                                                                        message):
+    plant, _, design = rigid
+    code, err = _cli(capsys, "trials", "--backend", backend, "--plant", plant, "--profile", design, "--count", "1",
+                     *extra, "--out", tmp_path / "t.parquet")
+    assert code == 2
+    _one_line(err, message)
+    assert list(tmp_path.iterdir()) == []

@@ -486,11 +486,26 @@ def _trials(args) -> None:
     print(f"{args.count} trials: final th1 (encoder) {final.min():.4f} .. {final.max():.4f} rad")
 
 
+def _check_directory(path: str, option: str) -> None:
+    """Refuse a directory to be written that cannot be: it, or its nearest existing parent, is not a
+    directory or is not writable."""
+    from pathlib import Path
+
+    for q in (Path(path), *Path(path).parents):
+        if q.exists():
+            if not q.is_dir():
+                raise Rest2restError(f"{option}: {q}: not a directory")
+            if not os.access(q, os.W_OK | os.X_OK):
+                raise Rest2restError(f"{option}: {q}: no permission to write")
+            return
+
+
 def _rig_trials(args) -> None:
     from .trials.rig import RigSettings, run_rig_trials
 
     if args.journal is None:
         raise Rest2restError("--journal: required with --backend rig")
+    _check_directory(args.journal, "--journal")  # before the port opens and the link is probed
     frame = run_rig_trials(args.plant, args.profile, args.settle, args.count, RigSettings.from_pairs(args.rig),
                            args.out, args.journal)
     final = frame.groupby("trial")["th1"].last()

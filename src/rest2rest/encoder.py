@@ -10,6 +10,9 @@ import math
 import numpy as np
 
 COUNTS_PER_REV = 8192  # 2048 cycles in quadrature
+# The fewest counts per revolution of any encoder here (sim spread, rig, identification): one
+# quadrature cycle.  Fewer reads every move of less than a turn as no move at all.
+MIN_COUNTS_PER_REV = 4
 
 
 def rad_per_count(counts_per_rev: int = COUNTS_PER_REV) -> float:

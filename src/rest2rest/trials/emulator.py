@@ -632,6 +632,14 @@ def serve_pty(emulator: Emulator, announce=_announce, stop: threading.Event | No
             _release(fd)
 
 
+def _server(host: str, port: int) -> socket.socket:
+    """A listening socket at host:port; a port in use or a host that does not resolve is one line."""
+    try:
+        return socket.create_server((host, port))
+    except OSError as exc:  # socket.gaierror is one
+        raise Rest2restError(f"--tcp: cannot serve on {host}:{port} ({exc.strerror or exc})") from None
+
+
 def serve_tcp(emulator: Emulator, host: str, port: int, announce=_announce,
               stop: threading.Event | None = None, counter: bool = False) -> None:
     """Serve `emulator` on TCP, announcing "rig-emulator: serving on socket://HOST:PORT" (the
@@ -639,9 +647,9 @@ def serve_tcp(emulator: Emulator, host: str, port: int, announce=_announce,
     ("rig-emulator: counter on socket://HOST:PORT").  One client per link at a time; after a client
     leaves, or a disconnect fault closes it, the next is accepted, the emulator state kept.  Returns
     once `stop` is set."""
-    servers = [_hold(socket.create_server((host, port)))]
+    servers = [_hold(_server(host, port))]
     if counter:
-        servers.append(_hold(socket.create_server((host, 0))))
+        servers.append(_hold(_server(host, 0)))
     handlers = {servers[0]: emulator.handle}
     if counter:
         handlers[servers[1]] = emulator.handle_counter

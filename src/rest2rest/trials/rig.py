@@ -43,7 +43,7 @@ import numpy as np
 import pandas as pd
 
 from .. import artefacts
-from ..encoder import COUNTS_PER_REV, rad_per_count
+from ..encoder import COUNTS_PER_REV, MIN_COUNTS_PER_REV, rad_per_count
 from ..errors import Rest2restError
 from ..plant_io import load_plant
 from . import counter as counter_protocol
@@ -204,7 +204,7 @@ _BOUNDS = {"baud": (300, math.inf), "counter_baud": (300, math.inf), "node": (0,
            "reply_latency": (0, 1), "counter_latency": (0, 1), "status_every": (0, math.inf),
            "late_tolerance": (0, 1), "max_late_ticks": (0, math.inf), "probe_rounds": (1, 10000),
            "rt_priority": (0, 99), "ano_zero": (0, math.inf), "velocity": (1, math.inf), "pwm_limit": (0, math.inf),
-           "counts_per_rev": (4, math.inf)}
+           "counts_per_rev": (MIN_COUNTS_PER_REV, math.inf)}
 
 
 def _optional_int(text: str) -> int | None:

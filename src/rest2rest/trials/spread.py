@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..encoder import COUNTS_PER_REV
+from ..encoder import COUNTS_PER_REV, MIN_COUNTS_PER_REV
 from ..errors import Rest2restError
 from ..plant import PARAMETERS, Plant
 from .batch import check_batch, check_integer
@@ -80,7 +80,7 @@ class Spread:
         _number("spread.clock_scale", self.clock_scale, 0.0, MAX_CLOCK_SCALE)
         _number("spread.clock_jitter", self.clock_jitter, 0.0, math.inf)
         check_integer("spread.ripple_sectors", self.ripple_sectors, 2, MAX_SECTORS)
-        check_integer("spread.encoder_counts", self.encoder_counts, 1)
+        check_integer("spread.encoder_counts", self.encoder_counts, MIN_COUNTS_PER_REV)
 
     @classmethod
     def from_config(cls, spread: dict) -> "Spread":
