@@ -10,6 +10,7 @@ import shlex
 import shutil
 import subprocess
 import sys
+import warnings
 from pathlib import Path
 
 import pytest
@@ -395,3 +396,19 @@ def test_option_of_the_other_backend_or_off_the_configs_bounds_is_refused(rigid,
     assert code == 2
     _one_line(err, message)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_meaningless_statistics_that_overflow_are_refused(rigid, tmp_path, capsys):
+    plant, _, design = rigid
+    batch = tmp_path / "t.parquet"
+    assert _cli(capsys, "trials", "--backend", "sim", "--plant", plant, "--profile", design, "--count", "2",
+                "--seed", "0", "--out", batch)[0] == 0
+    art = artefacts.read(batch)
+    frame = art.frame.assign(th1=art.frame["th1"] * 1e300)
+    artefacts.write(batch, art.kind, frame, art.meta, art.provenance)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a RuntimeWarning would be a second line on stderr
+        code, err = _cli(capsys, "statistics", "--trials", batch, "--design", design, "--out-dir", tmp_path / "stats")
+    assert code == 2
+    _one_line(err, "t.parquet: trial 0: ", "overflows to infinity")
+    assert not (tmp_path / "stats").exists()

@@ -224,7 +224,7 @@ def trial_table(t, th1, th2, true: dict, ctx: dict, rest_band: float) -> pd.Data
     else:
         true_figures = {c: nan for c in ("th1_ss_true", "th2_ss_true", "err1_pct_true", "err2_pct_true",
                                          "residual_vibration_true", "max_spring_torque_true")}
-    return pd.DataFrame({
+    table = pd.DataFrame({
         "trial": np.arange(T, dtype=np.int32),
         "th1_ss": ss1, "th2_ss": ss2,
         "err1_pct": 100.0 * (ss1 - xf) / xf, "err2_pct": 100.0 * (ss2 - xf) / xf,
@@ -239,6 +239,11 @@ def trial_table(t, th1, th2, true: dict, ctx: dict, rest_band: float) -> pd.Data
         "ringing_at_end": np.abs(th2[:, window] - ss2[:, None]).max(axis=1),
         **true_figures,
     })
+    infinite = np.argwhere(np.isinf(table.to_numpy(dtype=float)))  # NaN has a meaning here (not at rest); inf none
+    if infinite.size:
+        row, column = infinite[0]
+        raise Rest2restError(f"trial {row}: {table.columns[column]} overflows to infinity (positions off any scale)")
+    return table
 
 
 def extreme_trials(trials: pd.DataFrame) -> dict:
@@ -430,7 +435,8 @@ def run_statistics(trials_path, design_path, rest_band: float, out: dict[str, Pa
     ctx = design_context(design, batch, design_path, trials_path)
     t, th1, th2, true = batch_matrices(batch, trials_path, ctx["dt"])
     try:
-        per_trial = trial_table(t, th1, th2, true, ctx, rest_band)
+        with np.errstate(over="ignore", invalid="ignore"):  # an overflow is refused by trial_table, in one line
+            per_trial = trial_table(t, th1, th2, true, ctx, rest_band)
     except Rest2restError as exc:
         raise Rest2restError(f"{trials_path}: {exc}") from None
     th = {1: th1, 2: th2}
