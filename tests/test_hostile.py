@@ -412,3 +412,70 @@ def test_meaningless_statistics_that_overflow_are_refused(rigid, tmp_path, capsy
     assert code == 2
     _one_line(err, "t.parquet: trial 0: ", "overflows to infinity")
     assert not (tmp_path / "stats").exists()
+
+
+def test_kept_statistics_that_cannot_write_one_table_keep_the_previous_four(rigid, tmp_path, capsys):
+    plant, _, design = rigid
+    batch, stats = tmp_path / "t.parquet", tmp_path / "stats"
+    assert _cli(capsys, "trials", "--backend", "sim", "--plant", plant, "--profile", design, "--count", "2",
+                "--seed", "0", "--out", batch)[0] == 0
+    assert _cli(capsys, "statistics", "--trials", batch, "--design", design, "--out-dir", stats)[0] == 0
+    before = {p.name: p.read_bytes() for p in stats.iterdir()}
+    (stats / "spring.parquet").unlink()
+    (stats / "spring.parquet").mkdir()
+    code, err = _cli(capsys, "statistics", "--trials", batch, "--design", design, "--rest-band", "0.03",
+                     "--out-dir", stats)
+    assert code == 2
+    _one_line(err, "spring.parquet: exists and is not a regular file")
+    assert {p.name: p.read_bytes() for p in stats.iterdir() if p.is_file()} == {
+        k: v for k, v in before.items() if k != "spring.parquet"}
+
+
+def test_meaningless_statistics_of_a_batch_run_on_another_plant_are_refused(rigid, tmp_path, capsys):
+    """A batch run (with a plant check bypassed, as by a tampered file) on another plant than the design's."""
+    plant, other, design = rigid
+    batch = tmp_path / "t.parquet"
+    assert _cli(capsys, "trials", "--backend", "sim", "--plant", plant, "--profile", design, "--count", "2",
+                "--seed", "0", "--out", batch)[0] == 0
+    art = artefacts.read(batch)
+    meta = {**art.meta, "nominal_plant": {**art.meta["nominal_plant"], "k": 1.7}}
+    artefacts.write(batch, art.kind, art.frame, meta, art.provenance)
+    code, err = _cli(capsys, "statistics", "--trials", batch, "--design", design, "--out-dir", tmp_path / "stats")
+    assert code == 2
+    _one_line(err, "t.parquet: run on another plant")
+
+
+def test_size_bootstrap_resamples_have_one_bound_for_the_cli_and_the_config(tmp_path, capsys):
+    from rest2rest.config import validate_config
+
+    code, err = _cli(capsys, "compare", "--stats", tmp_path / "a.parquet", tmp_path / "b.parquet", "--samples",
+                     "100000000", "--out", tmp_path / "c.parquet", "--paper", tmp_path / "p.parquet")
+    assert code == 2
+    _one_line(err, "--samples: must be an integer in [100, 1000000], got 100000000")
+    config = yaml.safe_load((ROOT / "config/config.yaml").read_text())
+    config["statistics"]["bootstrap"]["samples"] = 10**8
+    with pytest.raises(Rest2restError, match=re.escape("statistics.bootstrap.samples: must be an integer in [100, "
+                                                       "1000000], got 100000000")):
+        validate_config(config, SCHEMA)
+
+
+def test_size_a_settle_window_has_one_bound_for_the_cli_and_the_config(rigid, tmp_path, capsys):
+    from rest2rest.config import validate_config
+
+    plant, _, design = rigid
+    for command in (("trials", "--backend", "sim", "--count", "2", "--seed", "0"), ("simulate",)):
+        code, err = _cli(capsys, *command, "--plant", plant, "--profile", design, "--settle", "1e6",
+                         "--out", tmp_path / "t.parquet")
+        assert code == 2
+        _one_line(err, "settle: must be a number of seconds in [0, 60], got 1000000.0")
+    config = yaml.safe_load((ROOT / "config/config.yaml").read_text())
+    config["trials"]["settle"] = 1e6
+    with pytest.raises(Rest2restError, match=re.escape("trials.settle: must be a number of seconds in [0, 60]")):
+        validate_config(config, SCHEMA)
+
+
+def test_shell_a_sweep_link_is_a_url_whatever_the_name():
+    from rest2rest.report import sweeps_section
+
+    page = sweeps_section(["reports/sweep_a b#1.html"], "reports/index.html")
+    assert 'href="sweep_a%20b%231.html"' in page and ">a b#1</a>" in page
