@@ -13,8 +13,30 @@ from .design.spec import VARIANTS, DesignSpec
 from .errors import Rest2restError
 from .plant import Plant
 from .robustness import Grid, Tolerance, check_box_points
+from .statistics import check_samples
+from .trials.batch import check_settle
 from .trials.rig import check_config as check_rig
 from .trials.spread import check_config as check_spread
+
+
+# Mappings that are a set of choices, not of settings: an override file's value replaces the whole
+# mapping (box: {J1: 0.05} boxes J1 alone); every other mapping merges key by key.
+REPLACED = (("design", "minimax", "box"),)
+
+
+def replace_choices(config: dict, override: dict) -> dict:
+    """config (merged with override key by key, as Snakemake merges a second --configfile) with
+    each REPLACED mapping that override sets taken whole from override."""
+    for keys in REPLACED:
+        node, source = config, override
+        for key in keys[:-1]:
+            node, source = node.get(key), source.get(key) if isinstance(source, dict) else None
+            if not isinstance(node, dict) or not isinstance(source, dict):
+                break
+        else:
+            if keys[-1] in source:
+                node[keys[-1]] = source[keys[-1]]
+    return config
 
 
 def validate_config(config: dict, schema_path: str | Path) -> None:
@@ -44,11 +66,22 @@ def _schema_error(error: jsonschema.ValidationError) -> None:
     raise Rest2restError(f"config: {where}: {error.message}")
 
 
+def check_workflow_path(path: str, where: str) -> None:
+    """A path the workflow passes to a command, refused when it can never work there: braces
+    (Snakemake reads them as a wildcard) or a leading - (the command reads it as an option).  Any
+    other character is quoted (the rules' :q)."""
+    if "{" in path or "}" in path:
+        raise Rest2restError(f"{where}: {path!r}: braces in a path are read by Snakemake as a wildcard; rename it")
+    if path.startswith("-"):
+        raise Rest2restError(f"{where}: {path!r}: a path starting with - is read as an option; write ./{path}")
+
+
 def check_relations(config: dict) -> None:
-    """What the schema cannot say: a physical plant (fs >= fc), a design that can break disk 1
+    """What the schema cannot say: a log directory the workflow can pass on, a physical plant (fs >= fc), a design that can break disk 1
     away (umax > fs + epsilon) for every variant, the spread's bounds (defined once, in Spread) and
     its clock vs dt, the rig link's bandwidth vs dt, and a settle window long enough for the
     statistics (one ringing period of disk 2, over which they take the steady state)."""
+    check_workflow_path(config["identification"]["logs"], "identification.logs")
     plant = Plant.from_mapping(config["plant"])
     design = config["design"]
     for variant in design["variants"]:
@@ -57,6 +90,12 @@ def check_relations(config: dict) -> None:
                    robust_to=tuple(design["robust_to"])).check(plant)
     minimax(design["minimax"])
     trials = config["trials"]
+    for key, check in (("trials.settle", lambda: check_settle(trials["settle"])),
+                       ("statistics.bootstrap.samples", lambda: check_samples(config["statistics"]["bootstrap"]["samples"]))):
+        try:
+            check()
+        except Rest2restError as exc:
+            raise Rest2restError(f"{key}: {str(exc).split(': ', 1)[1]}") from None
     check_spread(trials["spread"], design["dt"])
     if trials["backend"] == "rig":
         check_rig(trials["rig"], config["identification"]["counts_per_rev"], design["dt"], design["umax"])

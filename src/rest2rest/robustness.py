@@ -166,9 +166,7 @@ def _designs(model: Plant, paths) -> list[_Design]:
     """The designs, refused unless all were made on `model` at one dt, with distinct variants."""
     designs = []
     for path in map(Path, paths):
-        u, meta = read_profile(path)
-        if meta.get("plant") != model.as_dict():
-            raise Rest2restError(f"{path}: made on another plant than the one given ({meta.get('plant')})")
+        u, meta = read_profile(path, model)
         designs.append(_Design(name=str(meta.get("variant")), path=path, u=u, meta=meta))
     if len({d.meta["dt"] for d in designs}) > 1:
         raise Rest2restError("designs: of different dt " + ", ".join(f"{d.path}: {d.meta['dt']} s" for d in designs))
@@ -178,10 +176,29 @@ def _designs(model: Plant, paths) -> list[_Design]:
     return designs
 
 
+# The batch simulator and outcome() hold about BYTES_PER_SAMPLE bytes per plant and output sample
+# (201 x 201 plants over 315 samples peaked at 1.4 GB): plants are simulated in blocks of at most
+# BLOCK_BYTES, so that any grid the bounds accept fits in memory, however many plants it has.
+BYTES_PER_SAMPLE = 200
+BLOCK_BYTES = 256 * 2**20
+
+
+def batch_outcome(plants: dict[str, np.ndarray], u: np.ndarray, meta: dict, settle: float) -> dict[str, np.ndarray]:
+    """outcome() of u (N,) N m on every plant (arrays (T,)), simulated block by block; meta: the
+    design's dt (s), xf (rad) and N."""
+    dt = meta["dt"]
+    samples = u.size + math.ceil(settle / dt) + 1
+    block = max(1, BLOCK_BYTES // (BYTES_PER_SAMPLE * samples))
+    size = next(iter(plants.values())).size
+    parts = []
+    for start in range(0, size, block):
+        part = {p: v[start:start + block] for p, v in plants.items()}
+        parts.append(outcome(simulate_batch(part, u, dt, settle), part, meta["xf"], meta["N"], dt))
+    return {k: np.concatenate([part[k] for part in parts]) for k in parts[0]}
+
+
 def _simulate(d: _Design, plants: dict, settle: float) -> dict[str, np.ndarray]:
-    dt = d.meta["dt"]
-    out = simulate_batch(plants, d.u, dt, settle)
-    return outcome(out, plants, d.meta["xf"], d.meta["N"], dt)
+    return batch_outcome(plants, d.u, d.meta, settle)
 
 
 def _check_settle(settle, model: Plant, span: float) -> None:
@@ -243,11 +260,44 @@ def run_sensitivity(plant_path, design_paths, grid: Grid, settle: float, tol: To
     widths.insert(2, "N", [meta["designs"][n]["N"] for n in widths["design"]])
     widths.insert(3, "tf", [meta["designs"][n]["tf"] for n in widths["design"]])
     widths = widths[list(INSENSITIVITY_COLUMNS)]
-    artefacts.write(out, "sensitivity_curves", table, {**meta, "insensitivity": widths.to_dict(orient="records")},
-                    prov)
-    if insensitivity_out is not None:
-        artefacts.write(insensitivity_out, "insensitivity", widths, meta, prov)
+    with artefacts.together():  # both or neither, on two paths
+        artefacts.write(out, "sensitivity_curves", table, {**meta, "insensitivity": widths.to_dict(orient="records")},
+                        prov)
+        if insensitivity_out is not None:
+            artefacts.write(insensitivity_out, "insensitivity", widths, meta, prov)
     return widths
+
+
+def read_table(path, kind: str) -> artefacts.Artefact:
+    """A sensitivity_curves, sensitivity_map or pareto artefact, checked for what its figure reads:
+    every column (text where named, numeric elsewhere), at least one row, a square grid per design
+    (map), and its metadata (tolerance; pareto: the minimax box and check_points)."""
+    art = artefacts.read(path, kind)
+    columns = {"sensitivity_curves": CURVE_COLUMNS, "sensitivity_map": MAP_COLUMNS, "pareto": PARETO_COLUMNS}[kind]
+    f = art.frame
+    missing = [c for c in columns if c not in f.columns]
+    if missing:
+        raise Rest2restError(f"{path}: {kind!r} artefact lacks column(s) {', '.join(missing)}")
+    if f.empty:
+        raise Rest2restError(f"{path}: {kind!r} artefact has no rows")
+    for column in columns:
+        text = column in ("design", "parameter", "parameter_x", "parameter_y")
+        if text != (pd.api.types.is_object_dtype(f[column]) or pd.api.types.is_string_dtype(f[column])):
+            raise Rest2restError(f"{path}: column {column!r} is not {'text' if text else 'numeric'} ({f[column].dtype})")
+    if kind == "pareto":
+        artefacts.require_meta(art, path, {"minimax": dict, "check_points": int})
+        if not isinstance(art.meta["minimax"].get("box"), dict):
+            raise Rest2restError(f"{path}: 'pareto' metadata minimax.box must be a mapping")
+        return art
+    artefacts.require_meta(art, path, {"tolerance": dict})
+    tol = art.meta["tolerance"]
+    if not all(isinstance(tol.get(k), (int, float)) and not isinstance(tol.get(k), bool) for k in ("position_pct", "energy")):
+        raise Rest2restError(f"{path}: {kind!r} metadata tolerance must hold position_pct and energy, got {tol!r}")
+    if kind == "sensitivity_map":
+        for design, n in f.groupby("design").size().items():
+            if round(math.sqrt(n)) ** 2 != n:
+                raise Rest2restError(f"{path}: the map of {design} has {n} points, not a square grid")
+    return art
 
 
 # --------------------------------------------------------------------------- the time-robustness trade-off
@@ -264,7 +314,7 @@ def box_outcome(model: Plant, u: np.ndarray, meta: dict, box: dict, points: int,
     axes = [np.linspace(-box[p], box[p], points) for p in sorted(box)]
     grid = np.array(np.meshgrid(*axes, indexing="ij")).reshape(len(box), -1)
     plants = scaled_plants(model, {p: 1.0 + grid[i] for i, p in enumerate(sorted(box))})
-    result = outcome(simulate_batch(plants, u, meta["dt"], settle), plants, meta["xf"], meta["N"], meta["dt"])
+    result = batch_outcome(plants, u, meta, settle)
     energy = result["residual_vibration_energy"]
     return {"worst_th1_err_pct": float(np.abs(result["th1_final_err_pct"]).max()),
             "worst_residual_energy": float(np.nanmax(energy)) if np.isfinite(energy).any() else math.nan,

@@ -90,6 +90,9 @@ def design_context(design: artefacts.Artefact, batch: artefacts.Artefact, design
     if batch.provenance.get("inputs", {}).get("profile") != artefacts.file_hash(design_path):
         raise Rest2restError(f"{batch_path}: the batch was not run with the profile of {design_path}")
     m = design.meta
+    if batch.meta.get("nominal_plant") != m.get("plant"):
+        raise Rest2restError(f"{batch_path}: run on another plant ({batch.meta.get('nominal_plant')}) than "
+                             f"{design_path} was designed on ({m.get('plant')})")
     return {"variant": variant, "dt": m["dt"], "N": m["N"], "tf": m["tf"], "xf": m["xf"], "plant": m["plant"]}
 
 
@@ -221,7 +224,7 @@ def trial_table(t, th1, th2, true: dict, ctx: dict, rest_band: float) -> pd.Data
     else:
         true_figures = {c: nan for c in ("th1_ss_true", "th2_ss_true", "err1_pct_true", "err2_pct_true",
                                          "residual_vibration_true", "max_spring_torque_true")}
-    return pd.DataFrame({
+    table = pd.DataFrame({
         "trial": np.arange(T, dtype=np.int32),
         "th1_ss": ss1, "th2_ss": ss2,
         "err1_pct": 100.0 * (ss1 - xf) / xf, "err2_pct": 100.0 * (ss2 - xf) / xf,
@@ -236,6 +239,11 @@ def trial_table(t, th1, th2, true: dict, ctx: dict, rest_band: float) -> pd.Data
         "ringing_at_end": np.abs(th2[:, window] - ss2[:, None]).max(axis=1),
         **true_figures,
     })
+    infinite = np.argwhere(np.isinf(table.to_numpy(dtype=float)))  # NaN has a meaning here (not at rest); inf none
+    if infinite.size:
+        row, column = infinite[0]
+        raise Rest2restError(f"trial {row}: {table.columns[column]} overflows to infinity (positions off any scale)")
+    return table
 
 
 def extreme_trials(trials: pd.DataFrame) -> dict:
@@ -427,7 +435,8 @@ def run_statistics(trials_path, design_path, rest_band: float, out: dict[str, Pa
     ctx = design_context(design, batch, design_path, trials_path)
     t, th1, th2, true = batch_matrices(batch, trials_path, ctx["dt"])
     try:
-        per_trial = trial_table(t, th1, th2, true, ctx, rest_band)
+        with np.errstate(over="ignore", invalid="ignore"):  # an overflow is refused by trial_table, in one line
+            per_trial = trial_table(t, th1, th2, true, ctx, rest_band)
     except Rest2restError as exc:
         raise Rest2restError(f"{trials_path}: {exc}") from None
     th = {1: th1, 2: th2}
@@ -462,10 +471,23 @@ def read_trial_stats(paths) -> dict[str, tuple[artefacts.Artefact, Path]]:
     return found
 
 
+# Bootstrap resamples of the comparison (CLI and config statistics.bootstrap.samples alike).
+SAMPLES_RANGE = (100, 1_000_000)
+
+
+def check_samples(samples) -> None:
+    """Refuse a number of bootstrap resamples outside SAMPLES_RANGE, before any is drawn."""
+    lo, hi = SAMPLES_RANGE
+    if isinstance(samples, bool) or not isinstance(samples, int) or not lo <= samples <= hi:
+        raise Rest2restError(f"samples: must be an integer in [{lo}, {hi}], got {samples!r}")
+
+
 def run_comparison(stats_paths, samples: int, seed: int, out_comparison, out_paper) -> tuple[pd.DataFrame, pd.DataFrame]:
     """`rest2rest compare`: the comparison and paper-claims artefacts from both variants' trial statistics."""
-    if isinstance(samples, bool) or not isinstance(samples, int) or samples < 100:
-        raise Rest2restError(f"--samples: must be an integer >= 100, got {samples!r}")
+    try:
+        check_samples(samples)
+    except Rest2restError as exc:
+        raise Rest2restError(f"--{exc}") from None
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise Rest2restError(f"--seed: must be an integer >= 0, got {seed!r}")
     found = read_trial_stats(stats_paths)

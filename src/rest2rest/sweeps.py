@@ -31,10 +31,9 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-import yaml
 
-from . import artefacts
-from .config import validate_config
+from . import artefacts, yamlio
+from .config import replace_choices, validate_config
 from .errors import Rest2restError
 from .statistics import COMPARED
 
@@ -147,17 +146,36 @@ def parse_value(text: str, kind: str):
         if not math.isfinite(value):
             raise ValueError(f"{text!r} is not a finite number")
         return value
-    if re.search(r"[\s/~]", text):
-        raise ValueError(f"{text!r} cannot be part of a directory name (no blank, / or ~)")
+    if re.search(r"[\s/~{}\x00-\x1f\x7f]", text):
+        raise ValueError(f"{text!r} cannot be part of a directory name (no blank, /, ~, braces or control character)")
     return text
 
 
+# A sweep's name is a path component of every file it makes, and Snakemake reads braces in a path
+# as a wildcard: names with braces, a backslash or a control character cannot work.
+_BAD_NAME = re.compile(r"[{}\\\x00-\x1f\x7f]")
+
+
+def check_name(path: Path) -> str:
+    """The sweep's name (the table's file name without .tsv), refused in one line when it cannot
+    be a directory and wildcard value; any other character ($, quotes, blanks, non-ASCII) is quoted."""
+    if _BAD_NAME.search(path.stem):
+        raise Rest2restError(f"{path}: a sweep's name cannot hold braces, a backslash or a control character "
+                             "(it names the sweep's directories); rename the file")
+    return path.stem
+
+
 def _merge(base: dict, over: dict) -> dict:
-    """base with over merged in, mapping by mapping (as a second --configfile is)."""
+    """base with over merged in, mapping by mapping (as a second --configfile is), except that a
+    mapping of choices (rest2rest.config.REPLACED) is replaced whole."""
+    return replace_choices(_merged(base, over), over)
+
+
+def _merged(base: dict, over: dict) -> dict:
     out = copy.deepcopy(base)
     for key, value in over.items():
         if isinstance(value, dict) and isinstance(out.get(key), dict):
-            out[key] = _merge(out[key], value)
+            out[key] = _merged(out[key], value)
         else:
             out[key] = copy.deepcopy(value)
     return out
@@ -219,12 +237,15 @@ def _settings(path: Path, config: dict, schema_path) -> dict:
     if not settings.exists():
         return _merge(config, {"trials": {"backend": BACKEND}})
     try:
-        over = yaml.safe_load(settings.read_text(encoding="utf-8")) or {}
-    except (OSError, yaml.YAMLError) as exc:
-        raise Rest2restError(f"{settings}: not a YAML file ({str(exc).splitlines()[0]})") from None
+        text = settings.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise Rest2restError(f"{settings}: cannot be read ({exc})") from None
+    over = yamlio.load(text, str(settings)) or {}  # the config's reader: 1e-3 a number, a key twice an error
     if not isinstance(over, dict):
         raise Rest2restError(f"{settings}: must be a mapping of config keys, got {type(over).__name__}")
     merged = _merge(config, over)
+    if not isinstance(merged.get("trials"), dict):
+        raise Rest2restError(f"{settings}: trials: must be a mapping of the trials keys, got {merged.get('trials')!r}")
     merged["trials"]["backend"] = BACKEND
     try:
         validate_config(merged, schema_path)
@@ -240,7 +261,8 @@ def load_sweep(path, config: dict, schema_path) -> Sweep:
     wrong type, a row with more or fewer cells than the header, a combination given twice, and a
     combination the config's checks refuse."""
     path = Path(path)
-    schema = yaml.safe_load(Path(schema_path).read_text())
+    name = check_name(path)
+    schema = yamlio.load(Path(schema_path).read_text(), str(schema_path))
     base = _settings(path, config, schema_path)
     lines = _table_lines(path)
     if not lines:
@@ -296,7 +318,7 @@ def load_sweep(path, config: dict, schema_path) -> Sweep:
             raise Rest2restError(f"{where}, {columns}: {what}") from None
         rows.append(row)
         configs.append(combination)
-    return Sweep(name=path.stem, path=path, keys=tuple(keys), ids=tuple(ids[k] for k in keys), rows=tuple(rows),
+    return Sweep(name=name, path=path, keys=tuple(keys), ids=tuple(ids[k] for k in keys), rows=tuple(rows),
                  configs=tuple(configs))
 
 
@@ -511,8 +533,9 @@ def run_plots(summary_path, tf_out, tradeoff_out) -> None:
     from .figures import save
 
     summary = artefacts.read(summary_path, KIND)
-    save(tf_figure(summary), tf_out)
-    save(tradeoff_figure(summary), tradeoff_out)
+    with artefacts.together():  # both or neither, on two paths
+        save(tf_figure(summary), tf_out)
+        save(tradeoff_figure(summary), tradeoff_out)
 
 
 # --------------------------------------------------------------------------- the sweep's page
