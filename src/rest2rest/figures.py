@@ -54,6 +54,9 @@ STEADY_RANGE = (0.85, 1.25)
 STEADY_LEAD = 0.1  # s shown before tf in the steady-state panels
 LINE = {"xf": {"color": "0.35", "ls": ":", "lw": 1.2}, "fs": {"color": "0.35", "ls": "--", "lw": 1.0},
         "umax": {"color": "0.35", "ls": (0, (1, 3)), "lw": 1.2}, "tf": {"ls": "-.", "lw": 1.1}}
+# The box plots' median bar and the mean line: told apart by colour and dash, not by width alone.
+MEDIAN = {"color": "k", "lw": 2.0}
+MEAN = {"color": "#e6007e", "lw": 1.2, "ls": (0, (4, 2))}  # magenta: no design has it
 
 
 def colour(variant: str) -> str:
@@ -197,10 +200,10 @@ def _boxes(frame, stride: int) -> list[dict]:
 
 def _box_panel(ax, f, stride: int, width: float, c: str) -> None:
     ax.bxp(_boxes(f, stride), positions=f["t"].iloc[::stride], widths=width, manage_ticks=False,
-           boxprops={"color": c}, medianprops={"color": "k", "lw": 1.4}, whiskerprops={"color": c},
+           boxprops={"color": c}, medianprops=MEDIAN, whiskerprops={"color": c},
            capprops={"color": c}, flierprops={"marker": ".", "markersize": 4, "markerfacecolor": "tab:red",
                                               "markeredgecolor": "tab:red"})
-    ax.plot(f["t"], f["mean"], color="k", lw=1.0)
+    ax.plot(f["t"], f["mean"], **MEAN)
     ax.plot(f["t"], f["max"], color="0.55", lw=0.9)
     ax.plot(f["t"], f["min"], color="0.55", lw=0.9)
 
@@ -248,8 +251,8 @@ def positions(stats: Artefact, outliers: Artefact):
         for ax in axes[-1]:
             ax.set_xlabel("time t (s)")
         handles = [Patch(facecolor="none", edgecolor=c, label="quartiles (box) and whiskers (1.5 IQR)"),
-                   Line2D([], [], color="k", lw=1.4, label="median (bar in the box)"),
-                   Line2D([], [], color="k", lw=1.0, label="mean"),
+                   Line2D([], [], **MEDIAN, label="median (bar in the box)"),
+                   Line2D([], [], **MEAN, label="mean (line through the boxes)"),
                    Line2D([], [], color="0.55", lw=0.9, label="max and min"),
                    Line2D([], [], ls="none", marker=".", color="tab:red", label="outliers"),
                    Line2D([], [], **LINE["xf"], label=f"target xf = {_g(xf)} rad"),
@@ -261,43 +264,47 @@ def positions(stats: Artefact, outliers: Artefact):
 
 def spring_torque(stats: list[Artefact]):
     """Figs. 9-10: the max and mean spring torque magnitude |k (th1 - th2)| (N m) across the trials
-    at each sample, each design's tf marked: the paper's pair in one panel, the other designs below
-    (with their own y-scale when they reach higher)."""
+    at each sample, one panel per design on shared axes (small multiples: two lines and tf per panel),
+    the paper's pair in the first row."""
     by_variant = {s.meta["variant"]: s for s in stats}
     order = _order(by_variant)
-    groups = [g for g in ([v for v in order if v in LP_VARIANTS], [v for v in order if v not in LP_VARIANTS]) if g]
-    tf_styles = ["-.", ":", (0, (5, 2, 1, 2, 1, 2)), (0, (8, 3))]
     count = by_variant[order[0]].meta["count"]
-    top = 1.05 * max(by_variant[v].frame["max"].max() for v in groups[0])
+    ncols = 1 if len(order) == 1 else 2
+    nrows = -(-len(order) // ncols)
+    top = 1.05 * max(s.frame["max"].max() for s in stats)
     with plt.rc_context(STYLE):
-        fig, axes = plt.subplots(len(groups), 1, figsize=(10.0, 3.3 * len(groups) + 0.9), sharex=True,
+        fig, axes = plt.subplots(nrows, ncols, figsize=(10.0, 2.4 * nrows + 1.0), sharex=True, sharey=True,
                                  squeeze=False, layout="constrained")
-        for ax, group in zip(axes[:, 0], groups):
-            for i, v in enumerate(group):
-                st = by_variant[v]
-                f, c = st.frame, colour(v)
-                ax.plot(f["t"], f["max"], color=c, lw=_weight(v), label=f"{v}: max (peak {f['max'].max():.3f} N m)")
-                ax.plot(f["t"], f["mean"], color=c, lw=0.6 * _weight(v) + 0.3, ls="--", label=f"{v}: mean")
-                ax.axvline(st.meta["tf"], color=c, ls=tf_styles[i % len(tf_styles)], lw=1.3,
-                           label=f"{v}: tf = {st.meta['tf']:.3f} s")
-            high = 1.05 * max(by_variant[v].frame["max"].max() for v in group)
-            ax.set_ylim(0.0, max(top, high))
+        for ax in axes.flat[len(order):]:
+            ax.set_visible(False)
+        for ax, v in zip(axes.flat, order):
+            st = by_variant[v]
+            f, c = st.frame, colour(v)
+            ax.plot(f["t"], f["max"], color=c, lw=1.5)
+            ax.plot(f["t"], f["mean"], color=c, lw=1.0, ls="--")
+            ax.axvline(st.meta["tf"], color="k", **LINE["tf"])
+            ax.set_ylim(0.0, top)
+            ax.set_title(f"{v}: highest {f['max'].max():.3f} N m, tf = {st.meta['tf']:.3f} s", loc="left")
+        for ax in axes[:, 0]:
             ax.set_ylabel("|k (th1 - th2)| (N m)")
-            ax.set_title("the paper's comparison" if group[0] in LP_VARIANTS else
-                         "the other designs" + (" (wider y-scale)" if high > top else " (same y-scale)"), loc="left")
-            ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0))
-        axes[-1, 0].set_xlabel("time t (s)")
-        fig.suptitle(f"Spring torque |k (th1 - th2)| from the encoders, across the {count} trials of each design:\n"
-                     "maximum (solid) and mean (dashed) at each sample, each design's final time tf marked",
+        for ax in axes[-1]:
+            ax.set_xlabel("time t (s)")
+        if len(order) % ncols:  # the last row's empty slot: the panel above it carries the time axis
+            axes[-2, -1].xaxis.set_tick_params(labelbottom=True)
+            axes[-2, -1].set_xlabel("time t (s)")
+        handles = [Line2D([], [], color="0.2", lw=1.5, label="max across the trials at each sample "
+                          "(its highest value: the largest per-trial peak)"),
+                   Line2D([], [], color="0.2", lw=1.0, ls="--", label="mean across the trials"),
+                   Line2D([], [], color="k", **LINE["tf"], label="design final time tf")]
+        fig.legend(handles=handles, loc="outside lower center", ncol=3)
+        fig.suptitle(f"Spring torque |k (th1 - th2)| from the encoders, across the {count} trials of each design",
                      x=0.01, ha="left")
     return fig
 
 
-
-
 def sensitivity_curves(curves: Artefact):
     """How each design degrades with one model error: per parameter (columns), disk 1's final
-    error (% of xf) and the residual vibration energy (J, log scale; gaps where disk 1 had not
+    error (% of xf) and the residual vibration energy (mJ, log scale; gaps where disk 1 had not
     stopped for good) against the relative error e, one line per design, the tolerances shaded."""
     f, m = curves.frame, curves.meta
     parameters = display_order(f["parameter"])
@@ -311,20 +318,21 @@ def sensitivity_curves(curves: Artefact):
         for j, p in enumerate(parameters):
             top, bottom = axes[0, j], axes[1, j]
             top.axhspan(-tol["position_pct"], tol["position_pct"], color="0.88", lw=0)
-            bottom.axhspan(1e-12, tol["energy"], color="0.88", lw=0)
+            bottom.axhspan(1e-9, 1e3 * tol["energy"], color="0.88", lw=0)
             for ax in (top, bottom):
                 ax.axvline(0.0, color="0.5", lw=0.8)
             for design in designs:
                 g = f[(f["parameter"] == p) & (f["design"] == design)].sort_values("rel_error")
                 top.plot(100 * g["rel_error"], g["th1_final_err_pct"], color=colour(design), lw=_weight(design))
-                bottom.plot(100 * g["rel_error"], g["residual_vibration_energy"], color=colour(design), lw=_weight(design))
+                bottom.plot(100 * g["rel_error"], 1e3 * g["residual_vibration_energy"], color=colour(design),
+                            lw=_weight(design))
             top.set_title(f"true {p} = model {p} x (1 + e)", loc="left")
             bottom.set_xlabel(f"e, error in {p} (%)")
             bottom.set_yscale("log")
         axes[0, 0].set_ylabel("disk 1 final error (% of xf)")
-        axes[1, 0].set_ylabel("residual vibration energy (J)")
+        axes[1, 0].set_ylabel("residual vibration energy (mJ)")
         axes[0, 0].set_ylim(-limit, limit)
-        axes[1, 0].set_ylim(1e-9, 1.0)
+        axes[1, 0].set_ylim(1e-6, 1e3)
         handles = [Line2D([], [], color=colour(d), lw=_weight(d),
                           label=f"{d} (final error off the scale)" if d in off_scale else d) for d in designs]
         handles.append(Patch(color="0.88", label=f"tolerance: ±{_g(tol['position_pct'])} % of xf, "
@@ -363,31 +371,58 @@ def sensitivity_map(surface: Artefact):
     return fig
 
 
+def _label_away(ax, xs, ys, labels, colour_: str, gap: float = 10.0) -> None:
+    """Label each point of a polyline off the line (in display space, after layout): an inner point
+    on the side away from both neighbours, an end point (or one the line runs straight through)
+    square to the line, upwards; never down into the x axis."""
+    ax.figure.canvas.draw()  # the constrained layout fixes the axes' final transform
+    pts = ax.transData.transform(np.column_stack([xs, ys]))
+    bottom = ax.transAxes.transform((0.0, 0.0))[1]
+    for i, (text, p) in enumerate(zip(labels, pts)):
+        units = [(q - p) / np.hypot(*(q - p)) for q in (pts[j] for j in (i - 1, i + 1) if 0 <= j < len(pts))
+                 if np.hypot(*(q - p)) > 0]
+        towards = sum(units, np.zeros(2))
+        if len(units) == 2 and np.hypot(*towards) > 0.3:
+            away = -towards / np.hypot(*towards)
+        else:
+            normal = np.array([-units[0][1], units[0][0]]) if units else np.array([0.0, 1.0])
+            away = normal if normal[1] >= 0 else -normal
+        if away[1] < 0 and p[1] - bottom < gap + 16:  # no room below: the mirror image above
+            away = np.array([away[0], -away[1]])
+        ax.annotate(text, (xs[i], ys[i]), textcoords="offset points", xytext=tuple(gap * away),
+                    ha="left" if away[0] > 0.3 else "right" if away[0] < -0.3 else "center",
+                    va="bottom" if away[1] > 0.3 else "top" if away[1] < -0.3 else "center",
+                    fontsize=8, color=colour_)
+
+
 def pareto(front: Artefact):
     """The time-robustness trade-off over the minimax box: each design's worst final error of disk 1
     (% of xf) and worst residual vibration energy (mJ) on the check grid, against its tf (s); the
-    minimax designs as one line over their tf factors."""
+    minimax designs as one line over their tf factors, each point labelled with its factor."""
     f, m = front.frame, front.meta
     box = ", ".join(f"{p} ±{100 * e:g} %" for p, e in sorted(m["minimax"]["box"].items()))
+    mm = f[f["design"] == "minimax"].sort_values("tf")
+    panels = ((0, "worst_th1_err_pct", 1.0, "worst |final error| of disk 1 (% of xf)"),
+              (1, "worst_residual_energy", 1e3, "worst residual vibration energy (mJ)"))
     with plt.rc_context(STYLE):
-        fig, axes = plt.subplots(1, 2, figsize=(10.0, 4.2), sharex=True, layout="constrained")
-        for ax, column, scale, label in ((axes[0], "worst_th1_err_pct", 1.0, "worst |final error| of disk 1 (% of xf)"),
-                                         (axes[1], "worst_residual_energy", 1e3, "worst residual vibration energy (mJ)")):
-            mm = f[f["design"] == "minimax"].sort_values("tf")
+        fig, axes = plt.subplots(1, 2, figsize=(10.0, 4.4), sharex=True, layout="constrained")
+        for i, column, scale, label in panels:
+            ax = axes[i]
             ax.plot(mm["tf"], scale * mm[column], color=colour("minimax"), marker="o", lw=1.4, label="minimax")
-            for row in mm.itertuples(index=False):
-                ax.annotate(f"×{row.tf_factor:g}", (row.tf, scale * getattr(row, column)), textcoords="offset points",
-                            xytext=(-4, 8), ha="right", fontsize=8, color=colour("minimax"))
-            for design, g in f[f["design"] != "minimax"].groupby("design"):
-                ax.plot(g["tf"], scale * g[column], color=colour(design), marker="s", ls="none", markersize=7,
-                        label=design)
+            for design, g in f[f["design"] != "minimax"].groupby("design"):  # hollow: a minimax point may lie inside
+                ax.plot(g["tf"], scale * g[column], color=colour(design), marker="s", ls="none", markersize=10,
+                        mfc="none", mew=1.8, label=design)
             ax.set_xlabel("design tf (s)")
             ax.set_ylabel(label)
+            ax.margins(x=0.08, y=0.12)
             ax.set_ylim(bottom=0)
         handles, labels = axes[0].get_legend_handles_labels()
         fig.legend(handles, labels, loc="outside lower center", ncol=len(labels))
         fig.suptitle(f"Worst case on a {m['check_points']} x {m['check_points']} grid over {box} (exact simulator); "
                      "×: the minimax tf factor", x=0.01, ha="left")
+        for i, column, scale, _ in panels:
+            _label_away(axes[i], mm["tf"].to_numpy(), scale * mm[column].to_numpy(),
+                        [f"×{x:g}" for x in mm["tf_factor"]], colour("minimax"))
     return fig
 
 

@@ -40,7 +40,8 @@ DESIGN_FIGURES = (
     ("terminal_sensitivity_residual", "terminal sensitivity residual (s2, s2')", "rad^2/(N m), per s"),
     ("min_w1_samples", "least w1 at the samples", "rad/s"), ("min_w1_between", "least w1 between samples", "rad/s"),
     ("reverses_between_samples", "disk 1 reverses between samples", "-"),
-    ("max_spring_torque", "peak spring torque |k (th1 - th2)|", "N m"), ("lp_solves", "LPs solved", "-"),
+    ("max_spring_torque", "peak spring torque |k (th1 - th2)| predicted on the design model", "N m"),
+    ("lp_solves", "LPs solved", "-"),
 )
 # The per-trial figures (trial_stats columns): name, unit, scale applied for display.
 TRIAL_FIGURES = {
@@ -48,7 +49,7 @@ TRIAL_FIGURES = {
     "err2_pct": ("disk 2 steady-state error", "% of xf", 1.0),
     "residual_energy": ("energy at tf", "mJ", 1e3),
     "residual_vibration": ("disk 2 residual vibration after tf", "mrad", 1e3),
-    "max_spring_torque": ("peak spring torque", "N m", 1.0),
+    "max_spring_torque": ("peak spring torque of the trial (max over t)", "N m", 1.0),
     "w1_sign_changes": ("reversals of disk 1", "-", 1.0),
     "time_to_rest": ("time to rest", "s", 1.0),
     "ringing_at_end": ("disk 2 ringing in the last period", "mrad", 1e3),
@@ -56,7 +57,7 @@ TRIAL_FIGURES = {
 # The compared figures (statistics.COMPARED): name, display unit, scale from the artefact's unit.
 COMPARED_NAMES = {
     "steady_state_error_spread": ("spread of disk 1's steady-state error (std across trials)", "pp of xf", 1.0),
-    "max_spring_torque": ("peak spring torque (mean across trials)", "N m", 1.0),
+    "max_spring_torque": ("peak spring torque of each trial, mean across trials", "N m", 1.0),
     "residual_energy": ("energy at tf (mean across trials)", "mJ", 1e3),
     "residual_vibration": ("disk 2 residual vibration after tf (mean across trials)", "mrad", 1e3),
 }
@@ -84,18 +85,20 @@ CAPTIONS = {
         "the other designs follow, on the same limits unless their trials leave them (wider scale)."),
     "positions": (
         "The paper's Figs. 7-8: box plots of each disk's encoder position across the trials over time (box: "
-        "quartiles and median; whiskers: the most extreme trial within 1.5 IQR; red dots: outliers), with the mean "
-        "and the max and min across the trials. Left: the first 0.2 s, a box every 10 ms; middle: the whole record, a "
+        "quartiles, and the median as a black bar; whiskers: the most extreme trial within 1.5 IQR; red dots: "
+        "outliers), with the mean (magenta, dashed) and the max and min (grey) across the trials. Left: the first 0.2 s, a box every 10 ms; middle: the whole record, a "
         "box every 50 ms; right: the steady state from 0.1 s before tf, zoomed (right-hand axis: % of xf). The "
         "y-limits are the same for every design whose trials stay within them."),
     "spring_torque": (
         "The paper's Figs. 9-10: the maximum (solid) and mean (dashed) spring torque magnitude |k (th1 - th2)| across "
-        "the trials at each sample, N m, from the encoder positions and the design plant's k; each design's final "
-        "time tf as a vertical line of its colour. Top: nonrobust and robust; bottom: the other designs."),
+        "the trials at each sample, N m, from the encoder positions and the design plant's k, one panel per design on "
+        "shared axes (nonrobust and robust, the paper's comparison, first); dash-dotted: the design's final time tf. "
+        "A panel's title gives the highest value of its maximum, which is the largest of the trials' peaks (the "
+        "statistics' max; their mean is the comparison's figure, the design model's prediction the design table's)."),
     "sensitivity_curves": (
         "How each design degrades with one model error (exact simulator, from rest, the model plant with one parameter "
         "scaled by 1 + e; fs scales with fc): top, disk 1's final error, % of xf; bottom, the residual vibration "
-        "energy, J (log scale; gaps where disk 1 has not stopped for good). Shaded: the tolerances of the "
+        "energy, mJ (log scale; gaps where disk 1 has not stopped for good). Shaded: the tolerances of the "
         "insensitivity widths. The curves jump where a perturbed plant sticks mid-manoeuvre and breaks away again, "
         "which the designs' sliding model does not see."),
     "sensitivity_map": (
@@ -122,12 +125,13 @@ window.addEventListener('load', function () {
 </script>"""
 STYLE = """<style>
 body { font-family: sans-serif; max-width: 1240px; margin: 2em auto; padding: 0 1em; color: #222; line-height: 1.4; }
-table { border-collapse: collapse; margin: 0.5em 0 1.5em; font-size: 0.85em; max-width: 100%; }
+table { border-collapse: collapse; margin: 0.5em 0 1.5em; font-size: 0.85em; }
+div.scroll { overflow-x: auto; max-width: 100%; } /* a table wider than the window scrolls on its own */
 th, td { border: 1px solid #ccc; padding: 0.25em 0.5em; text-align: right; vertical-align: top; }
 th { background: #f3f3f3; } td.text, th.text { text-align: left; }
 td.holds { background: #dff0d8; text-align: center; } td.fails { background: #f2dede; text-align: center; }
 td small { color: #555; }
-figure { margin: 1em 0 2.5em; } figure img { max-width: 100%; height: auto; border: 1px solid #eee; }
+figure { margin: 1em 0 2.5em; overflow-x: auto; } figure img { max-width: 100%; height: auto; border: 1px solid #eee; }
 figcaption { max-width: 60em; font-size: 0.9em; }
 details { margin: 0.5em 0 1em; } summary { cursor: pointer; }
 .note { max-width: 60em; }
@@ -170,20 +174,22 @@ def html_table(frame: pd.DataFrame, sig: int = 3, raw: tuple = ()) -> str:
     """A DataFrame as an HTML table with a header row: numbers right-aligned with `sig` significant
     digits, text left; a `holds` column as coloured holds / does not hold; columns in `raw` hold HTML."""
     head = "".join(f'<th class="{"text" if frame[c].dtype == object else ""}">{_e(c)}</th>' for c in frame.columns)
+    # Column by column, not iterrows: a row of ints and floats would turn trial 1 into 1.00.
+    columns = [(c, frame[c].tolist()) for c in frame.columns]
     rows = []
-    for _, row in frame.iterrows():
+    for i in range(len(frame)):
         cells = []
-        for c in frame.columns:
-            v = row[c]
+        for c, values in columns:
+            v = values[i]
             if c == "holds":
                 cells.append('<td class="holds">holds</td>' if v else '<td class="fails">does not hold</td>')
                 continue
-            if hasattr(v, "item") and not isinstance(v, str):
-                v = v.item()
+            if v is pd.NA:  # a count column with a missing value (pandas Int64)
+                v = float("nan")
             cls = "text" if isinstance(v, str) else ""
             cells.append(f'<td class="{cls}">{v if c in raw else _e(num(v, sig))}</td>')
         rows.append("<tr>" + "".join(cells) + "</tr>")
-    return f"<table><thead><tr>{head}</tr></thead><tbody>{''.join(rows)}</tbody></table>"
+    return f'<div class="scroll"><table><thead><tr>{head}</tr></thead><tbody>{"".join(rows)}</tbody></table></div>'
 
 
 def load(paths) -> list[tuple[Path, artefacts.Artefact]]:
@@ -318,6 +324,9 @@ def batch_section(batches: dict[str, artefacts.Artefact]) -> str:
     keys = (("backend", "backend"), ("count", "trials"), ("seed", "seed"), ("settle", "settle window (s)"),
             ("dt", "dt (s)"), ("N", "N"), ("tf", "tf (s)"), ("samples_per_trial", "samples per trial"))
     rows = [{"design": v, **{label: batches[v].meta.get(k) for k, label in keys}} for v in _ordered(batches)]
+    for row in rows:  # a rig batch draws nothing
+        if row["seed"] is None:
+            row["seed"] = "n/a (rig)"
     out = "<h2>Trial batches</h2>" + html_table(pd.DataFrame(rows))
     rig = {v: a for v, a in sorted(batches.items()) if a.meta.get("backend") == "rig"}
     if rig:
@@ -458,7 +467,7 @@ def _trial_details(v: str, art: artefacts.Artefact, positions: artefacts.Artefac
         if sim and c in ("err1_pct", "w1_sign_changes"):
             columns[f"{c}_true"] = (f"{name} (true states)" + (f", {unit}" if unit != "-" else ""), scale)
     table = pd.DataFrame({label: (f[c] * scale if c not in ("trial", "w1_sign_changes", "w1_sign_changes_true")
-                                  else f[c].astype(int) if f[c].notna().all() else f[c])
+                                  else f[c].astype("Int64"))
                           for c, (label, scale) in columns.items() if c in f.columns})
     out = (f"<details><summary>{_e(v)}: every trial, and the positions at tf and at the end</summary>"
            f"<p>Extreme trials by |steady-state error| (the figure extreme_trials): disk 1 worst {ext['disk1']['worst']}, "
@@ -535,12 +544,12 @@ def robustness_section(curves: dict[str, artefacts.Artefact], widths: dict[str, 
                 + f". {WHY_FRICTION if top == 'fc' else ''}</p>"
                 "<p>Final-error slope at zero error, % of xf per % of parameter error (central difference over the "
                 "grid's neighbours of 0):</p>"
-                + "<table><thead><tr>" + "".join(f'<th class="{"text" if c == "parameter in error" else ""}">{_e(c)}</th>'
+                + '<div class="scroll"><table><thead><tr>' + "".join(f'<th class="{"text" if c == "parameter in error" else ""}">{_e(c)}</th>'
                                                  for c in shown.columns) + "</tr></thead><tbody>"
                 + "".join("<tr>" + "".join(f'<td class="text">{_e(r[c])}</td>' if c == "parameter in error" else
                                            f"<td>{r[c]:+.2f}</td>" for c in shown.columns) + "</tr>"
                           for _, r in shown.iterrows())
-                + "</tbody></table>")
+                + "</tbody></table></div>")
     return out
 
 
@@ -586,10 +595,24 @@ def caption(path: Path) -> str:
     return stem
 
 
-def figure_html(path: Path) -> str:
-    data = base64.b64encode(path.read_bytes()).decode()
-    return (f'<figure id="{_e(path.stem)}"><img alt="{_e(path.stem)}" src="data:image/png;base64,{data}">'
-            f"<figcaption><b>{_e(path.stem)}</b>: {_e(caption(path))}</figcaption></figure>")
+def physical_width(png: bytes) -> int:
+    """The width, CSS px (96 per inch), at which a PNG shows at the size it was drawn: pixels over
+    the dpi of its pHYs chunk (96 dpi if it has none).  Shown no narrower, a figure's text is at
+    least the point size it was drawn at (8 pt, the smallest of the figures)."""
+    width = int.from_bytes(png[16:20], "big")  # IHDR, right after the signature
+    at = png.find(b"pHYs")
+    per_metre = int.from_bytes(png[at + 4:at + 8], "big") if at > 0 and png[at + 12] == 1 else 0
+    return math.ceil(width * 96 / (per_metre * 0.0254)) if per_metre else width
+
+
+def figure_html(path: Path, text: str | None = None) -> str:
+    """A figure, embedded, with its caption (by its name unless given); it scrolls in its own box
+    rather than shrink below its drawn size in a narrow window."""
+    png = path.read_bytes()
+    data = base64.b64encode(png).decode()
+    return (f'<figure id="{_e(path.stem)}"><img alt="{_e(path.stem)}" style="min-width: {physical_width(png)}px" '
+            f'src="data:image/png;base64,{data}">'
+            f"<figcaption><b>{_e(path.stem)}</b>: {_e(caption(path) if text is None else text)}</figcaption></figure>")
 
 
 def _flatten(config: dict, prefix: str = "") -> dict[str, object]:
@@ -651,7 +674,7 @@ def render(artefact_paths, figure_paths, sweeps=(), out="reports/index.html") ->
             "<p class=\"note\">Reproduction of Kased &amp; Singh (ASME J. Vib. Acoust. 132, 2010) on the two-mass "
             "torsional oscillator: the paper's claims against this run, the robust-minus-nonrobust comparison, the "
             "plant, the designs, the trial batches and their statistics, the robustness to model error, the figures "
-            "and the provenance. SI units: rad, s, N m, J (mrad, mJ where marked).</p>"]
+            "and the provenance. SI units: rad, s, N m; energies in mJ everywhere, small angles in mrad where marked.</p>"]
     if paper:
         body.append(paper_section(paper["paper_claims"]))
     if comparison:

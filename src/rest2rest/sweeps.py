@@ -36,6 +36,7 @@ import yaml
 from . import artefacts
 from .config import validate_config
 from .errors import Rest2restError
+from .plant import UNITS as PLANT_UNITS
 from .statistics import COMPARED
 
 # Keys a sweep cannot vary: the identification is shared by every combination, a sweep's trials are
@@ -422,6 +423,10 @@ def run_summary(sweep: str, combinations: list[tuple[Path, dict]], out) -> pd.Da
 # --------------------------------------------------------------------------- figures
 
 MARKERS = "os^vD<>"  # one per value of the keys that tell a design's lines apart
+# Units of the swept keys outside plant: (whose units plant.UNITS holds), by the key's last part.
+KEY_UNITS = {"umax": "N m", "dt": "s", "xf": "rad", "epsilon": "N m, rad/s", "max_tf": "s", "settle": "s",
+             "friction_drift": "relative", "ripple_amplitude": "relative", "clock_scale": "relative",
+             "clock_jitter": "s", "span": "relative"}
 
 
 def _axes_columns(summary: artefacts.Artefact) -> tuple[str | None, list[str]]:
@@ -433,6 +438,21 @@ def _axes_columns(summary: artefacts.Artefact) -> tuple[str | None, list[str]]:
     return x, [k for k in varying if k != x]
 
 
+def key_unit(key: str) -> str:
+    """The unit of a swept config key, by its last part ('' where it has none, e.g. a count)."""
+    name = key.split(".")[-1]
+    if key.startswith(("trials.spread.model_error.", "design.minimax.box.")):
+        return "relative"
+    return PLANT_UNITS.get(name, "") if key.startswith("plant.") else KEY_UNITS.get(name, "")
+
+
+def key_label(key: str, short: bool = False) -> str:
+    """A swept key for axes and headers, with its unit: design.umax (N m), or umax (N m) if short."""
+    unit = key_unit(key)
+    name = key.split(".")[-1] if short else key
+    return f"{name} ({unit})" if unit and unit != "relative" else name
+
+
 def _series(frame: pd.DataFrame, by: list[str]):
     """(label, rows) per value combination of the columns `by`, in order of appearance."""
     if not by:
@@ -440,32 +460,42 @@ def _series(frame: pd.DataFrame, by: list[str]):
         return
     for values, g in frame.groupby(by, sort=False):
         values = values if isinstance(values, tuple) else (values,)
-        yield ", ".join(f"{k.split('.')[-1]} = {v:g}" if isinstance(v, float) else f"{k.split('.')[-1]} = {v}"
-                        for k, v in zip(by, values)), g
+        yield ", ".join(f"{k.split('.')[-1]} = {v:g}{' ' + key_unit(k) if key_unit(k) not in ('', 'relative') else ''}"
+                        if isinstance(v, float) else f"{k.split('.')[-1]} = {v}" for k, v in zip(by, values)), g
 
 
 def tf_figure(summary: artefacts.Artefact):
     """tf of every design against the sweep's first varying key (Umax), one line per value of the
-    other varying keys (dt), one panel per design."""
+    other varying keys (dt), one panel per design (three to a row); each panel's title says how far
+    apart its lines are, since they may lie on top of one another."""
     from .figures import STYLE, plt
 
     f = summary.frame
     x, by = _axes_columns(summary)
     designs = summary.meta["designs"]
+    ncols = min(3, len(designs))
+    nrows = math.ceil(len(designs) / ncols)
+    styles = ["-", "--", ":", "-."]
     with plt.rc_context(STYLE):
-        fig, axes = plt.subplots(1, len(designs), figsize=(3.0 * len(designs), 3.4), sharey=True, squeeze=False)
-        for ax, design in zip(axes[0], designs):
+        fig, axes = plt.subplots(nrows, ncols, figsize=(3.4 * ncols + 0.4, 2.6 * nrows + 0.8), sharex=True,
+                                 sharey=True, squeeze=False, layout="constrained")
+        for ax in axes.flat[len(designs):]:
+            ax.set_visible(False)
+        for ax, design in zip(axes.flat, designs):
             g = f[f["design"] == design]
             for i, (label, s) in enumerate(_series(g, by)):
                 xs = s[x] if x else np.arange(len(s))
-                ax.plot(xs, s["tf"], marker=MARKERS[i % len(MARKERS)], ms=4, lw=1.2, label=label or None)
-            ax.set_title(design, loc="left")
-            ax.set_xlabel(x or "combination")
-        axes[0, 0].set_ylabel("tf (s)")
+                ax.plot(xs, s["tf"], marker=MARKERS[i % len(MARKERS)], ms=7 - 1.5 * (i % 3), mfc="none", lw=1.2,
+                        ls=styles[i % len(styles)], label=label or None)
+            spread = (g.groupby(x)["tf"].agg(lambda t: t.max() - t.min()).max() if x and by else 0.0)
+            ax.set_title(f"{design}" + (f": lines within {1e3 * spread:.3g} ms" if by else ""), loc="left")
+        for ax in axes[-1]:
+            ax.set_xlabel(key_label(x) if x else "combination")
+        for ax in axes[:, 0]:
+            ax.set_ylabel("tf (s)")
         handles, labels = axes[0, 0].get_legend_handles_labels()
         if labels:
-            fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 6), fontsize=8)
-        fig.tight_layout(rect=(0, 0.08 if labels else 0, 1, 1))
+            fig.legend(handles, labels, loc="outside lower center", ncol=min(len(labels), 6))
     return fig
 
 
@@ -522,51 +552,85 @@ CAPTIONS = {
     "tradeoff": ("What robustness costs in time: tf against the spread of disk 1's error across the trials and "
                  "against each insensitivity width, one point per combination and design."),
 }
-PAGE_COLUMNS = ("combination", "design", "N", "tf", "steady_state_error_spread", "max_spring_torque",
-                "residual_vibration", "not_at_rest")
+# The Designs table: summary column -> header with unit, and the scale from the summary's unit.
+PAGE_COLUMNS = {"N": ("N", 1.0), "tf": ("tf, s", 1.0),
+                "steady_state_error_spread": ("spread of disk 1's error across the trials, pp of xf", 1.0),
+                "max_spring_torque": ("peak spring torque, mean of the trials', N m", 1.0),
+                "residual_vibration": ("disk 2 residual vibration, mean of the trials', mrad", 1e3),
+                "not_at_rest": ("trials not at rest", 1.0)}
+# The comparison's figures (statistics.COMPARED) and what they are measured on, as short headers.
+CMP_NAMES = {"steady_state_error_spread": "steady-state error spread", "max_spring_torque": "peak spring torque",
+             "residual_energy": "energy at tf", "residual_vibration": "residual vibration"}
+CMP_BASES = {"encoder": "encoders", "true_states": "true states"}
 
 
 def _e(value) -> str:
     return html.escape(str(value))
 
 
-def render_page(summary_path, figure_paths) -> str:
-    """The sweep's page: its combinations, the summary's main columns, the figures (embedded) and the inputs."""
-    import base64
+def _cmp_header(column: str) -> str:
+    """cmp_max_spring_torque_encoder_pct -> 'peak spring torque, encoders'."""
+    figure = column.removeprefix("cmp_").removesuffix("_pct")
+    for quantity, name in CMP_NAMES.items():
+        if figure.startswith(quantity):
+            basis = figure[len(quantity):].strip("_")
+            return f"{name}, {CMP_BASES.get(basis, basis)}" if basis else name
+    return figure
 
-    from .report import STYLE, html_table
+
+def _designs_table(f: pd.DataFrame, keys: list[str], parameters: list[str]) -> pd.DataFrame:
+    """The summary's main columns with headers and units; widths in % of error, not fractions."""
+    table = {"design": f["design"], **{key_label(k, short=True): f[k] for k in keys}}
+    table.update({label: scale * f[c] if scale != 1.0 else f[c] for c, (label, scale) in PAGE_COLUMNS.items()
+                  if c in f.columns})
+    table.update({f"insensitivity width in {p}, % error": 100.0 * f[f"{p}_width"] for p in parameters})
+    return pd.DataFrame(table)
+
+
+def _comparison_table(f: pd.DataFrame, keys: list[str]) -> pd.DataFrame:
+    """Per combination, each compared figure's relative difference and its 95 % CI, % of nonrobust."""
+    rows = f.drop_duplicates("combination")
+    table = {key_label(k, short=True): rows[k] for k in keys}
+    for c in (c for c in f.columns if c.startswith("cmp_") and c.endswith("_pct") and "_ci_" not in c):
+        low, high = c.removesuffix("_pct") + "_ci_low_pct", c.removesuffix("_pct") + "_ci_high_pct"
+        table[f"{_cmp_header(c)}, % [95 % CI]"] = [f"{v:+.1f} [{lo:+.1f}, {hi:+.1f}]"
+                                                   for v, lo, hi in zip(rows[c], rows[low], rows[high])]
+    return pd.DataFrame(table)
+
+
+def render_page(summary_path, figure_paths) -> str:
+    """The sweep's page: its combinations, the summary's main columns, the figures (embedded) and the
+    inputs (collapsed)."""
+    from .report import STYLE, figure_html, html_table
 
     summary = artefacts.read(summary_path, KIND)
     f, m = summary.frame, summary.meta
     keys = m["keys"]
     body = [f"<h1>rest2rest sweep {_e(m['sweep'])}</h1>",
-            f"<p>{m['combinations']} combinations of {_e(', '.join(keys))}, each run through design, simulated "
-            f"trials, statistics and sensitivity curves; designs {_e(', '.join(m['designs']))}. The whole table is "
-            f"<code>{_e(summary_path)}</code>.</p>"]
-    body.append("<h2>Combinations</h2>" + html_table(f.drop_duplicates("combination")[["combination", *keys]]))
+            f"<p>{m['combinations']} combinations of {_e(', '.join(key_label(k) for k in keys))}, each run through "
+            f"design, simulated trials, statistics and sensitivity curves; designs {_e(', '.join(m['designs']))}. "
+            f"The whole table is <code>{_e(summary_path)}</code>.</p>"]
+    body.append("<h2>Combinations</h2>" + html_table(
+        f.drop_duplicates("combination")[["combination", *keys]].rename(columns={k: key_label(k) for k in keys})))
     body.append("<h2>Figures</h2>")
     for path in map(Path, figure_paths):
         if path.suffix != ".png" or not path.is_file():
             raise Rest2restError(f"{path}: not a .png figure file")
-        data = base64.b64encode(path.read_bytes()).decode()
-        caption = CAPTIONS.get(path.stem, path.stem)
-        body.append(f'<figure><img alt="{_e(path.stem)}" src="data:image/png;base64,{data}">'
-                    f"<figcaption><b>{_e(path.stem)}</b>: {_e(caption)}</figcaption></figure>")
-    main = [c for c in (*PAGE_COLUMNS[:2], *keys, *PAGE_COLUMNS[2:]) if c in f.columns]
-    widths = [f"{p}_width" for p in m["parameters"]]
+        body.append(figure_html(path, CAPTIONS.get(path.stem, path.stem)))
     tol = m["tolerance"]
-    within = (f"within {tol['position_pct']:g} % of xf and {tol['energy']:g} J" if tol else
+    within = (f"within {tol['position_pct']:g} % of xf and {1e3 * tol['energy']:g} mJ" if tol else
               "within each combination's tolerances (robustness.tolerance)")
-    body.append(f"<h2>Designs</h2><p>Insensitivity widths: the widest interval of relative error in each parameter "
-                f"{within} (0: missed without model error).</p>" + html_table(f[main + widths]))
-    cmp = [c for c in f.columns if c.startswith("cmp_") and c.endswith("_pct") and "_ci_" not in c]
-    if cmp:
-        body.append("<h2>Robust minus nonrobust</h2><p>Relative difference, % of nonrobust, per combination "
-                    "(bootstrap 95 % CIs in the summary).</p>"
-                    + html_table(f.drop_duplicates("combination")[["combination", *keys, *cmp]]))
+    body.append(f"<h2>Designs</h2><p>One row per combination and design. Insensitivity widths: the widest interval "
+                f"of relative error in each parameter {within}, in % of the parameter (0: missed without model "
+                "error).</p>" + html_table(_designs_table(f, keys, m["parameters"])))
+    if any(c.startswith("cmp_") for c in f.columns):
+        body.append("<h2>Robust minus nonrobust</h2><p>Relative difference, % of nonrobust, per combination, with its "
+                    "bootstrap 95 % CI; encoders: what a rig would measure, true states: the simulator's.</p>"
+                    + html_table(_comparison_table(f, keys)))
     inputs = pd.DataFrame(sorted(summary.provenance["inputs"].items()), columns=["input", "sha256"])
     body.append(f"<h2>Provenance</h2><p>rest2rest {_e(summary.provenance['package_version'])}; summary sha256 "
-                f"{artefacts.file_hash(summary_path)}</p>" + html_table(inputs))
+                f"{artefacts.file_hash(summary_path)}</p><details><summary>The sha256 of each of the "
+                f"{len(inputs)} inputs of the summary</summary>" + html_table(inputs) + "</details>")
     return (f"<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>rest2rest sweep "
             f"{_e(m['sweep'])}</title>{STYLE}</head><body>{''.join(body)}</body></html>\n")
 
