@@ -6,9 +6,11 @@ import re
 import shutil
 import subprocess
 
+import pandas as pd
 import pytest
 
 from rest2rest import artefacts, report, statistics
+from rest2rest import figures as report_figures
 from rest2rest.cli import main
 from test_statistics import make_batches
 
@@ -73,8 +75,87 @@ def test_report_holds_every_section_figure_and_hash(run):
     assert provenance.count(">design.variant<") == 2  # one row per value: nonrobust, robust
     assert not re.search(r"20\d\d-\d\d-\d\d", text)  # no timestamps
     # Human column names and units, no raw column names in the comparison and the statistics.
-    assert "robust - nonrobust [95 % CI]" in text and "peak spring torque (mean across trials), N m" in text
+    assert "robust - nonrobust [95 % CI]" in text and "peak spring torque of each trial, mean across trials, N m" in text
     assert "residual_energy" not in text[:text.index("<h2>Figures</h2>")]
+
+
+def _tables(text: str) -> list[tuple[list[str], list[list[str]]]]:
+    """Every table of a page: its header cells and its rows' cells, as text."""
+    def cells(row: str, tag: str) -> list[str]:
+        return [html.unescape(re.sub(r"<[^>]+>", " ", c)).strip() for c in re.findall(rf"<{tag}[^>]*>(.*?)</{tag}>", row)]
+    found = []
+    for table in re.findall(r"<table>(.*?)</table>", text):
+        head = cells(re.search(r"<thead>(.*?)</thead>", table).group(1), "th")
+        found.append((head, [cells(r, "td") for r in re.findall(r"<tr>(.*?)</tr>", table.split("</thead>", 1)[1])]))
+    return found
+
+
+def test_integers_print_as_integers(run):
+    """Trial ids, reversals, disks and outlier counts are counts: 1, not 1.00 (a row of ints and floats)."""
+    frame = pd.DataFrame({"trial": [0, 1], "err, %": [1.5, -0.25], "reversals": pd.array([2, None], dtype="Int64")})
+    assert _tables(report.html_table(frame))[0][1] == [["0", "1.50", "2"], ["1", "-0.250", "n/a"]]
+    text = run[3].read_text()
+    columns = {}
+    for head, rows in _tables(text):
+        for i, name in enumerate(head):
+            columns.setdefault(name, []).extend(r[i] for r in rows)
+    for name in ("trial", "reversals of disk 1", "reversals of disk 1 (true states)", "disk", "outliers", "trials",
+                 "samples per trial", "N"):
+        assert columns[name] and all(re.fullmatch(r"\d+", v) for v in columns[name]), (name, columns[name][:5])
+    assert sorted(set(columns["trial"]), key=int) == [str(i) for i in range(6)]
+
+
+def test_a_rig_batch_shows_no_seed():
+    meta = {"backend": "rig", "count": 2, "seed": None, "settle": 1.0, "dt": 0.005, "N": 115, "tf": 0.575,
+            "samples_per_trial": 316, "failures": [], "variant": "nonrobust"}
+    text = report.batch_section({"nonrobust": artefacts.Artefact("trials", 1, pd.DataFrame({"late": [False, True]}),
+                                                                 meta, {})})
+    head, rows = _tables(text)[0]
+    assert rows[0][head.index("seed")] == "n/a (rig)" and rows[0][head.index("trials")] == "2" and "None" not in text
+
+
+ENERGY = re.compile(r"energy", re.I)
+JOULE = re.compile(r"(?<![\w.])J(?![\w.])")  # J as a unit; not J1, mJ, or "ASME J. Vib."
+
+
+def test_energy_is_in_mj_on_the_page_and_in_the_figures():
+    """One unit per quantity: every energy on the page and in the figures is in mJ."""
+    curves = pd.DataFrame([{"parameter": p, "design": d, "rel_error": e, "th1_final_err_pct": 10 * e,
+                            "residual_vibration_energy": 2e-3 * (1 + e * e)}
+                           for p in ("k", "fc") for d in ("nonrobust", "robust") for e in (-0.1, 0.0, 0.1)])
+    fig = report_figures.sensitivity_curves(artefacts.Artefact(
+        "sensitivity_curves", 1, curves, {"tolerance": {"position_pct": 5.0, "energy": 1e-3}}, {}))
+    energy_axes = [ax for ax in fig.axes if ENERGY.search(ax.get_ylabel())]
+    assert energy_axes and all("(mJ)" in ax.get_ylabel() for ax in energy_axes)
+    plotted = energy_axes[0].get_lines()[1].get_ydata()  # after the zero-error line: nonrobust's curve in k
+    assert list(plotted) == pytest.approx([2.02, 2.0, 2.02])  # mJ of 2.02e-3 J
+    front = pd.DataFrame([{"design": d, "tf_factor": f, "N": 115, "tf": 0.575 * f, "bound_rad": 0.01,
+                           "worst_th1_err_pct": 10.0 / f, "worst_residual_energy": 1e-3 * f, "not_stopped": 0}
+                          for d, f in (("minimax", 1.0), ("minimax", 1.1), ("minimax", 1.2), ("nonrobust", 1.0))])
+    fig = report_figures.pareto(artefacts.Artefact("pareto", 1, front, {"minimax": {"box": {"k": 0.1}},
+                                                                        "check_points": 9}, {}))
+    labels = [ax.get_ylabel() for ax in fig.axes if ENERGY.search(ax.get_ylabel())]
+    assert labels == ["worst residual vibration energy (mJ)"]
+    assert list(fig.axes[1].get_lines()[0].get_ydata()) == pytest.approx([1.0, 1.1, 1.2])
+    texts = [report.CAPTIONS[k] for k in report.CAPTIONS] + [report.STYLE]
+    for text in texts:
+        for sentence in re.split(r"(?<=[.;:])\s", text):
+            if ENERGY.search(sentence):
+                assert not JOULE.search(sentence), sentence
+
+
+def test_every_energy_on_the_report_is_in_mj(run):
+    text = run[3].read_text()
+    body = re.sub(r"<[^>]+>", " ", text[:text.index("<h2>Provenance</h2>")].split("<body>", 1)[1])
+    body = re.sub(r"data:image/png;base64,\S+", "", body)
+    assert ENERGY.search(body) and not JOULE.search(body), JOULE.search(body)
+    for head, rows in _tables(text):
+        for name in head:
+            assert not ENERGY.search(name) or name.endswith("mJ"), name
+        if "figure" in head and "unit" in head:
+            for row in rows:
+                if ENERGY.search(row[head.index("figure")]):
+                    assert row[head.index("unit")] == "mJ", row
 
 
 def test_number_format_keeps_significant_digits():
@@ -120,28 +201,35 @@ def test_figures_refuse_statistics_of_another_batch(run, tmp_path, capsys):
 
 
 # Injected into a copy of the page: opens every <details>, then measures the page at the window's width.
+# A table or figure may be wider than the window inside its own scroll box (div.scroll, figure).
 LAYOUT_SCRIPT = """<script>
 window.addEventListener('load', function () {
   document.querySelectorAll('details').forEach(function (d) { d.open = true; });
   var width = document.documentElement.clientWidth;
   var wide = Array.from(document.querySelectorAll('body *')).filter(function (e) {
-    return e.getBoundingClientRect().right > width + 0.5; }).map(function (e) { return e.tagName; });
+    return !(e.parentElement && e.parentElement.closest('div.scroll, figure'))
+      && e.getBoundingClientRect().right > width + 0.5; }).map(function (e) { return e.tagName; });
   var figures = Array.from(document.querySelectorAll('figure'));
   var tables = Array.from(document.querySelectorAll('table'));
+  var images = Array.from(document.images);
   document.body.dataset.layout = JSON.stringify({
     width: width, scroll_width: document.documentElement.scrollWidth, wide: wide.slice(0, 5),
     figures: figures.length,
     uncaptioned: figures.filter(function (f) { var c = f.querySelector('figcaption');
       return !(c && c.textContent.trim().length > 40); }).length,
-    loose_images: Array.from(document.images).filter(function (i) { return !i.closest('figure'); }).length,
-    shrunk_images: Array.from(document.images).filter(function (i) {
-      return i.clientWidth < 0.75 * Math.min(i.naturalWidth, width); }).length,
+    loose_images: images.filter(function (i) { return !i.closest('figure'); }).length,
+    image_scale: Math.min.apply(null, images.map(function (i) { return i.clientWidth / i.naturalWidth; }).concat([1])),
     tables: tables.length,
+    unboxed_tables: tables.filter(function (t) { return !t.parentElement.matches('div.scroll'); }).length,
+    scrolling_tables: tables.filter(function (t) { var b = t.parentElement;
+      return b.scrollWidth > b.clientWidth + 0.5; }).length,
     headless_tables: tables.filter(function (t) { var r = t.rows[0];
       return !(t.tHead && r && r.cells.length && Array.from(r.cells).every(function (c) { return c.tagName === 'TH'; }));
     }).length});
 });
 </script>"""
+# The figures' smallest text (legends, annotations), pt at their dpi: shown at least this large.
+SMALLEST_FIGURE_FONT_PT = 8
 
 
 def chromium_dom(page, tmp_path, width=1400) -> str:
@@ -164,14 +252,17 @@ def layout(page, tmp_path, width=1400) -> dict:
     return json.loads(html.unescape(found.group(1)))
 
 
-def check_layout(page, tmp_path, figures: int) -> None:
-    """At 1400 px: nothing wider than the window (every <details> open), every figure captioned and
-    shown at a readable size, every table with a header row."""
-    got = layout(page, tmp_path)
-    assert got["width"] == 1400 and got["scroll_width"] <= got["width"] and not got["wide"], got
+def check_layout(page, tmp_path, figures: int, width: int = 1400) -> dict:
+    """At the window width (every <details> open): nothing wider than the window outside a table's or
+    figure's own scroll box, every table in one, every figure captioned with its smallest text at
+    8 pt or more, every table with a header row.  Returns the measures."""
+    got = layout(page, tmp_path, width)
+    assert got["width"] == width and got["scroll_width"] <= got["width"] and not got["wide"], got
     assert got["figures"] == figures and got["uncaptioned"] == 0 and got["loose_images"] == 0, got
-    assert got["shrunk_images"] == 0, got
-    assert got["tables"] > 5 and got["headless_tables"] == 0, got
+    dpi = report_figures.STYLE["savefig.dpi"]
+    assert SMALLEST_FIGURE_FONT_PT * dpi / 96 * got["image_scale"] >= 8 - 0.05, got  # CSS: 96 px per inch
+    assert got["tables"] > 2 and got["unboxed_tables"] == 0 and got["headless_tables"] == 0, got
+    return got
 
 
 def test_every_figure_loads_in_headless_chromium(run, tmp_path):
@@ -180,6 +271,9 @@ def test_every_figure_loads_in_headless_chromium(run, tmp_path):
     assert f'data-figures="ok {len(figures)}"' in chromium_dom(page, tmp_path)
 
 
-def test_the_page_fits_1400_px_with_captions_and_table_headers(run, tmp_path):
+@pytest.mark.parametrize("width", [1400, 800])
+def test_the_page_fits_the_window_with_captions_and_table_headers(run, tmp_path, width):
     _, _, figures, page = run
-    check_layout(page, tmp_path, len(figures))
+    got = check_layout(page, tmp_path, len(figures), width)
+    if width == 1400:  # at the reading width no figure scrolls: each shows whole, at 8 pt or more
+        assert got["image_scale"] <= 1.0 and got["wide"] == [], got

@@ -132,12 +132,14 @@ def test_docs_quote_the_default_run(full_run):
     assert not problems, "\n".join(problems)
 
 
-def test_the_default_report_fits_1400_px_with_captions_and_table_headers(full_run, tmp_path):
-    """The page of every default variant in headless Chromium: no horizontal overflow at 1400 px (every
-    <details> open), every figure captioned at a readable size, every table with a header row."""
+@pytest.mark.parametrize("width", [1400, 800])
+def test_the_default_report_fits_the_window_with_captions_and_table_headers(full_run, tmp_path, width):
+    """The page of every default variant in headless Chromium at 1400 and 800 px (every <details> open):
+    nothing wider than the window outside a table's or figure's own scroll box, every figure captioned
+    with its text at 8 pt or more, every table with a header row."""
     from test_report import check_layout
 
-    check_layout(full_run / "reports/index.html", tmp_path, figures=7 + VARIANTS)
+    check_layout(full_run / "reports/index.html", tmp_path, figures=7 + VARIANTS, width=width)
 
 
 def test_snakemake_report_has_every_flagged_figure(full_run):

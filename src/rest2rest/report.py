@@ -173,9 +173,10 @@ def _shorten(text: str) -> str:
 def html_table(frame: pd.DataFrame, sig: int = 3, raw: tuple = ()) -> str:
     """A DataFrame as an HTML table with a header row: numbers right-aligned with `sig` significant
     digits, text left; a `holds` column as coloured holds / does not hold; columns in `raw` hold HTML."""
-    head = "".join(f'<th class="{"text" if frame[c].dtype == object else ""}">{_e(c)}</th>' for c in frame.columns)
     # Column by column, not iterrows: a row of ints and floats would turn trial 1 into 1.00.
     columns = [(c, frame[c].tolist()) for c in frame.columns]
+    head = "".join(f'<th class="{"text" if values and all(isinstance(v, str) for v in values) else ""}">{_e(c)}</th>'
+                   for c, values in columns)
     rows = []
     for i in range(len(frame)):
         cells = []
