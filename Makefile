@@ -33,7 +33,7 @@ test: $(STAMP) chromium
 
 # The SLURM executor plugin (requirements-slurm.lock) and the example sweep through SLURM on a
 # one-node cluster of Debian's slurmctld, slurmd and munge, installed when missing (as root), started
-# for the test and stopped after it (tests/slurm/test-slurm.sh; README, "Sweeps and clusters").
+# for the test and stopped after it (tests/slurm/test-slurm.sh; docs/sweeps.md).
 SLURM_STAMP := $(VENV)/.installed-slurm
 
 $(SLURM_STAMP): $(STAMP) requirements-slurm.lock

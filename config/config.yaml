@@ -1,7 +1,7 @@
 # rest2rest workflow configuration. Every key is explained, with units, in config/README.md.
 # SI units throughout: kg m^2, N m, N m/rad, N m s/rad, rad, s.
 
-# Nominal plant: Table 1 of Kased & Singh (2010); beta is not in Table 1 (see README).
+# Nominal plant: Table 1 of Kased & Singh (2010); beta is not in Table 1 (see config/README.md).
 plant:
   J1: 0.00214   # kg m^2, disk 1 (motor, brake)
   J2: 0.01129   # kg m^2, disk 2

@@ -25,10 +25,12 @@ from rest2rest.plant_io import load_plant
 from rest2rest.report import _slopes, rest_reasons
 
 ROOT = Path(__file__).resolve().parents[1]
-DOCS = ("README.md", "config/README.md", "docs/method.md")
-# The paragraphs whose every number must be checked, by the text they start with.
-COVERED = {("README.md", "With the default config"), ("README.md", "Friction error, not stiffness error"),
-           ("README.md", "The `minimax` design answers it"), ("docs/method.md", "With the identified plant, the default box")}
+DOCS = ("README.md", "config/README.md", "docs/method.md", "docs/results.md")
+# The paragraphs whose every number must be checked, by the text they start with; and every row of
+# README's quick-start tables (`quick_start_rows`), its only checked table rows.
+COVERED = {("docs/results.md", "With the default config"), ("docs/results.md", "Friction error, not stiffness error"),
+           ("docs/results.md", "The `minimax` design answers it"),
+           ("docs/method.md", "With the identified plant, the default box")}
 DURATION = re.compile(r"`make test` runs pytest on `tests/` and prints its summary\. It takes about (\d+) minutes on "
                       r"2 cores\.")
 # How far the measured duration of a full suite may be from the stated one (machines differ).
@@ -83,7 +85,7 @@ def expected(run: Path) -> tuple[dict[tuple[str, str], list[str]], list[str]]:
     if any(d["plant"] != load_plant(run / "results/identification/parameters.parquet").as_dict() for d in design.values()):
         wrong.append("the designs do not use the identified plant")
 
-    # ---- README: the headline numbers.
+    # ---- docs/results.md: the headline numbers.
     true = {q: cmp.loc[(q, "true states")] for q in ("max_spring_torque", "residual_energy", "residual_vibration",
                                                      "steady_state_error_spread")}
     enc = {q: cmp.loc[(q, "encoder")] for q in true}
@@ -124,7 +126,7 @@ def expected(run: Path) -> tuple[dict[tuple[str, str], list[str]], list[str]]:
            for v in reasons for reason, _, _ in reasons[v]):
         wrong.append(f"not every LP trial that is not at rest is so because disk 2 rings: {reasons}")
 
-    # ---- README: how the statistics are computed (resolution, ringing period, ringing decay).
+    # ---- docs/results.md: how the statistics are computed (resolution, ringing period, ringing decay).
     counts = batch["spread"]["encoder_counts"]
     plant = design["nonrobust"]["plant"]
     step = 2 * math.pi / counts
@@ -141,7 +143,7 @@ def expected(run: Path) -> tuple[dict[tuple[str, str], list[str]], list[str]]:
         "more to enter the band,",
     ]
 
-    # ---- README: robustness to model error.
+    # ---- docs/results.md: robustness to model error.
     curves = _read(run, "results/robustness/curves.parquet").frame
     widths = _read(run, "results/robustness/insensitivity.parquet")
     tol = widths.meta["tolerance"]
@@ -183,7 +185,7 @@ def expected(run: Path) -> tuple[dict[tuple[str, str], list[str]], list[str]]:
     if within:
         wrong.append(f"the baselines {within} land within the tolerances")
 
-    # ---- README: the minimax design against the paper's, measured over its box.
+    # ---- docs/results.md: the minimax design against the paper's, measured over its box.
     front = _read(run, "results/robustness/pareto.parquet")
     mm = _read(run, "results/design/minimax.parquet").meta["minimax"]
     pf = front.frame.set_index("design")
@@ -230,13 +232,38 @@ def expected(run: Path) -> tuple[dict[tuple[str, str], list[str]], list[str]]:
                 f"constant 2 J2/beta, about {tau:.0f} s)"]
     lp = [f"project's nonrobust design has $N = {design['nonrobust']['N']}$, $t_f = {design['nonrobust']['tf']:.3f}$ s; "
           f"the robust design has $N = {design['robust']['N']}$, $t_f = {design['robust']['tf']:.3f}$ s."]
-    return ({("README.md", "With the default config"): headline,
-             ("README.md", "- Velocities are central differences"): method,
-             ("README.md", "Friction error, not stiffness error"): robustness,
-             ("README.md", "The `minimax` design answers it"): minimax,
+    return ({("docs/results.md", "With the default config"): headline,
+             ("docs/results.md", "- Velocities are central differences"): method,
+             ("docs/results.md", "Friction error, not stiffness error"): robustness,
+             ("docs/results.md", "The `minimax` design answers it"): minimax,
+             **quick_start_rows(run),
              ("docs/method.md", "With the identified plant, the default box"): method_front,
              ("config/README.md", "| `statistics.rest_band`"): rest_row,
              ("docs/method.md", "- **$t_f = 0.572$ s is not a multiple of $\\Delta t$.**"): lp}, wrong)
+
+
+def quick_start_rows(run: Path) -> dict[tuple[str, str], list[str]]:
+    """README's quick-start tables, row by row: each design's N, tf, final error and residual
+    vibration energy on the plant and worst final error over the minimax box, and each claim of the
+    paper with this run's figure and verdict."""
+    zero = _read(run, "results/robustness/curves.parquet").frame
+    zero = zero[zero["rel_error"] == 0.0].drop_duplicates("design").set_index("design")
+    front = _read(run, "results/robustness/pareto.parquet").frame
+    factor = _read(run, "results/design/minimax.parquet").meta["minimax"]["tf_factor"]
+    worst = front[(front["design"] != "minimax") | (front["tf_factor"] == factor)].set_index("design")["worst_th1_err_pct"]
+    tf0 = _read(run, "results/design/nonrobust.parquet").meta["tf"]
+    rows = {}
+    for v in zero.index:
+        m = _read(run, f"results/design/{v}.parquet").meta
+        longer = "-" if v == "nonrobust" else f"{100 * (m['tf'] / tf0 - 1):+.1f} %"
+        box = f"{worst[v]:.1f}" if v in worst.index else "n/a"
+        rows[("README.md", f"| `{v}` |")] = [
+            f"| `{v}` | {m['N']} | {m['tf']:.3f} | {longer} | {zero.loc[v, 'th1_final_err_pct']:+.1f} | "
+            f"{1e3 * zero.loc[v, 'residual_vibration_energy']:.2g} | {box} |"]
+    for r in _read(run, "results/stats/paper.parquet").frame.itertuples(index=False):
+        rows[("README.md", f"| {r.claim} |")] = [
+            f"| {r.claim} | {r.this_run} | {'holds' if r.holds else 'does not hold'} |"]
+    return rows
 
 
 def check(texts: dict[str, str], sentences: dict[tuple[str, str], list[str]]) -> list[str]:
@@ -248,7 +275,7 @@ def check(texts: dict[str, str], sentences: dict[tuple[str, str], list[str]]) ->
             problems.append(f"{doc}: no single paragraph starting {start!r}")
             continue
         problems += [f"{doc}, paragraph {start!r}: expected {normal(s)!r}" for s in wanted if normal(s) not in paragraph]
-        if (doc, start) in COVERED:
+        if (doc, start) in COVERED or (doc == "README.md" and start.startswith("| ")):
             loose = numbers(paragraph) - numbers(" ".join(wanted))
             if loose:
                 problems.append(f"{doc}, paragraph {start!r}: numbers no check covers: {sorted(loose)}")

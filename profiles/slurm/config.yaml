@@ -1,5 +1,5 @@
-# Snakemake profile for a SLURM cluster, through snakemake-executor-plugin-slurm (README, "Sweeps and
-# clusters").  Install the plugin into the project's venv, then run from the login node:
+# Snakemake profile for a SLURM cluster, through snakemake-executor-plugin-slurm (docs/sweeps.md,
+# "On a SLURM cluster").  Install the plugin into the project's venv, then run from the login node:
 #   .venv/bin/pip install -r requirements-slurm.lock          # or: pip install -e '.[slurm]'
 #   .venv/bin/snakemake --workflow-profile profiles/slurm sweeps
 # It replaces profiles/default.  The working directory must be on a file system the nodes share, and

@@ -654,12 +654,12 @@ def provenance_section(loaded, figures: list[Path]) -> str:
 
 
 def sweeps_section(sweeps, out) -> str:
-    """Links to the sweep pages run beside this report (README, "Sweeps and clusters")."""
+    """Links to the sweep pages run beside this report (docs/sweeps.md)."""
     if not sweeps:
         return ""
     links = "".join(f'<li><a href="{_e(os.path.relpath(p, Path(out).parent))}">{_e(Path(p).stem.removeprefix("sweep_"))}'
                     "</a></li>" for p in sweeps)
-    return ("<h2>Sweeps</h2><p>Parameter sweeps run beside this report (README, \"Sweeps and clusters\"), each on "
+    return ("<h2>Sweeps</h2><p>Parameter sweeps run beside this report (docs/sweeps.md), each on "
             f"its own page:</p><ul>{links}</ul>")
 
 
