@@ -338,13 +338,17 @@ def test_numbers_skip_names_and_code():
 
 
 def test_check_reports_a_drifted_number_and_an_uncovered_one():
-    texts = {"README.md": "With the default config the torque is -19.7 % lower and 7 of 8 hold.\n"}
-    wanted = {("README.md", "With the default config"): ["the torque is -19.8 % lower"]}
+    texts = {"docs/results.md": "With the default config the torque is -19.7 % lower and 7 of 8 hold.\n"}
+    wanted = {("docs/results.md", "With the default config"): ["the torque is -19.8 % lower"]}
     problems = check(texts, wanted)
-    assert problems[0] == ("README.md, paragraph 'With the default config': expected 'the torque is -19.8 % lower'")
+    assert problems[0] == ("docs/results.md, paragraph 'With the default config': expected 'the torque is -19.8 % lower'")
     assert problems[1].endswith("numbers no check covers: ['19.7', '7', '8']")
-    assert check(texts, {("README.md", "With the default config"): ["-19.7 % lower and 7 of 8 hold"]}) == []
-    assert check(texts, {("README.md", "Nowhere"): []}) == ["README.md: no single paragraph starting 'Nowhere'"]
+    assert check(texts, {("docs/results.md", "With the default config"): ["-19.7 % lower and 7 of 8 hold"]}) == []
+    assert check(texts, {("docs/results.md", "Nowhere"): []}) == ["docs/results.md: no single paragraph starting 'Nowhere'"]
+    # README's quick-start rows are covered too: a number beside the checked ones is reported.
+    row = {"README.md": "| `robust` | 120 | 0.600 | 9 |\n"}
+    assert check(row, {("README.md", "| `robust` |"): ["| `robust` | 120 | 0.600 |"]})[0].endswith(
+        "numbers no check covers: ['9']")
 
 
 def test_the_readme_states_the_suite_duration_once():
