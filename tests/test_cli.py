@@ -292,8 +292,23 @@ def test_defaults_are_those_of_the_dataclasses_they_fill():
     assert _defaults("identify", "--logs", "logs", "--out", "p.parquet").counts_per_rev == COUNTS_PER_REV
     parser = dict((p.prog, p) for p in _parsers(build_parser()))["rest2rest trials"]
     rig_help = next(a.help for a in parser._actions if a.dest == "rig")
-    for f in fields(RigSettings):
-        assert (f.name if f.name == "port" else f"{f.name} (default {f.default})") in rig_help
+    # One key a line, each as typed: the defaults' lines read back give the defaults.
+    lines = rig_help.split("\n")[1:]
+    assert [line.split("=")[0].split(":")[0] for line in lines] == [f.name for f in fields(RigSettings)]
+    typed = [line for line in lines if "=" in line and not line.startswith("port=")]
+    assert RigSettings.from_pairs(["port=/dev/null", *typed]) == RigSettings(port="/dev/null")
+
+
+def test_help_prints_defaults_as_typed_and_every_variant(capsys):
+    from rest2rest.design.spec import VARIANTS
+
+    with pytest.raises(SystemExit):
+        main(["design", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert "default k " in text and "default fc=0.05 k=0.1 " in text and "['" not in text
+    start = text.rindex("--variant {")  # the option's help, after the usage line
+    variant = text[start:text.index("--dt DT", start)]
+    assert all(f"{v}:" in variant or f"{v}," in variant for v in VARIANTS), variant
 
 
 def test_ctrl_c_is_one_line_and_exit_130(plant_yaml, tmp_path, capsys, monkeypatch):

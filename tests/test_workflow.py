@@ -361,7 +361,8 @@ def _config_error(workdir: Path, *args: str) -> str:
     ("design:\n  plant: nominal\nplant:\n  fs: 0.1\n",
      "plant.fs: static friction 0.1 must be >= Coulomb friction fc = 0.119"),
     ("design:\n  plant: nominal\n  umax: 0.251\n",
-     "design.umax: 0.251 N m cannot break disk 1 away: it must exceed fs + epsilon = 0.251 N m"),
+     "design.umax: 0.251 N m cannot break disk 1 away: it must exceed fs + epsilon = 0.251 N m (fs of the nominal "
+     "plant, plant:)"),
     ("robustness:\n  settle: -1\n", "robustness.settle: must be a number of seconds in (0, 60], got -1"),
     ("robustness:\n  map:\n    variants: [robust, bogus]\n",
      "robustness.map.variants: 'bogus' not among nonrobust, robust, minimax, rigid, zv, zvd"),

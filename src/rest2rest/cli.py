@@ -10,6 +10,7 @@ nor pandas.  Defaults are read from the dataclasses (or functions) the options f
 from __future__ import annotations
 
 import argparse
+import copy
 import os
 import signal
 import sys
@@ -159,8 +160,10 @@ def _design_args(p: argparse.ArgumentParser) -> None:
                      "zv, zvd) the rigid-body pulse, input-shaped for zv and zvd.")
     p.add_argument("--plant", required=True, help=PLANT_HELP)
     p.add_argument("--variant", required=True, choices=VARIANTS,
-                   help="robust: zero terminal sensitivity to the stiffness k; nonrobust: without; rigid: the "
-                   "rigid-body pulse; zv, zvd: that pulse input-shaped for the flexible mode")
+                   help="nonrobust: the paper's minimum-time LP; robust: with zero terminal sensitivity to k (or "
+                   "--robust-to); minimax: the least worst terminal error over the scenario plants of --box, at "
+                   "--tf-factor times nonrobust's N; rigid: the rigid-body pulse; zv, zvd: that pulse "
+                   "input-shaped for the flexible mode")
     p.add_argument("--dt", type=float, required=True, help="sample (hold) period, s")
     p.add_argument("--umax", type=float, required=True,
                    help="largest motor torque Umax, N m (must exceed fs + epsilon)")
@@ -398,8 +401,7 @@ def _trials_args(p: argparse.ArgumentParser) -> None:
     from .trials.spread import Spread
 
     d = Spread()
-    rig_keys = ", ".join(f.name if f.default is MISSING else f"{f.name} (default {f.default})"
-                         for f in fields(RigSettings))
+    rig_keys = "\n".join(_typed(f.name, f.default) for f in fields(RigSettings))
     p.description = (
         "Run COUNT trials of a design profile and write a 'trials' artefact, one row per (trial, sample). "
         "With --backend sim each trial runs on its own drawn 'true' plant, friction ripple and sample clock, "
@@ -430,11 +432,24 @@ def _trials_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--clock-jitter", type=float, default=d.clock_jitter,
                    help="std of each hold edge's latency, s; default %(default)g")
     p.add_argument("--rig", nargs="*", default=[], metavar="KEY=VALUE",
-                   help="rig only: link and limits, the keys of config trials.rig with torque's flattened and "
-                   f"counts_per_rev: {rig_keys}; port is required")
+                   help="rig only: the link, torque calibration and fault limits, as the keys of config "
+                   "trials.rig with those of torque flattened (ano_amps, ano_codes, ano_zero, ...) and "
+                   "counts_per_rev. config/README.md's trials.rig table explains each key and its unit; "
+                   "port is required, the others default to:\n" + rig_keys)
     p.add_argument("--journal", help="rig only: directory of the per-trial journal and raw encoder logs "
                    "(results/trials/rig/raw in the workflow)")
     p.add_argument("--out", required=True, help="output .parquet")
+
+
+def _typed(name: str, default) -> str:
+    """A --rig key as typed: KEY=DEFAULT (a tuple as comma-separated numbers); KEY alone if required."""
+    from dataclasses import MISSING
+
+    if default is MISSING:
+        return f"{name}=URL (required)"
+    if default is None:
+        return f"{name}: not set (the controller's own)"
+    return f"{name}=" + (",".join(map(str, default)) if isinstance(default, tuple) else f"{default}")
 
 
 def _model_error(items: list[str]) -> dict[str, float]:
@@ -916,8 +931,29 @@ BENCHMARKS = (
 )
 
 
+class _Formatter(argparse.HelpFormatter):
+    """Help as a user types it: a list default as its words (default k, not ['k']); a help text's
+    own line breaks kept (a list of keys one per line), each line wrapped on its own."""
+
+    def _expand_help(self, action) -> str:
+        if isinstance(action.default, (list, tuple)):
+            action = copy.copy(action)
+            action.default = " ".join(map(str, action.default)) or "none"
+        return super()._expand_help(action)
+
+    def _split_lines(self, text: str, width: int) -> list[str]:
+        lines = []
+        for part in text.split("\n"):
+            lines += super()._split_lines(part, width)
+        return lines
+
+
 class _Parser(argparse.ArgumentParser):
     """A parser whose usage errors are one line, like every other error of the package."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        kwargs.setdefault("formatter_class", _Formatter)
+        super().__init__(*args, **kwargs)
 
     def error(self, message: str):
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")

@@ -51,10 +51,13 @@ def check_relations(config: dict) -> None:
     statistics (one ringing period of disk 2, over which they take the steady state)."""
     plant = Plant.from_mapping(config["plant"])
     design = config["design"]
+    # At load only the nominal plant exists: an identified one is checked again when the designs are made.
+    name = "the nominal plant, plant:" + ("" if design["plant"] == "nominal" else
+                                          "; the designs' identified plant is checked when they are made")
     for variant in design["variants"]:
         DesignSpec(variant=variant, dt=design["dt"], umax=design["umax"], xf=design["xf"], epsilon=design["epsilon"],
                    objective=design["objective"], max_tf=design["max_tf"],
-                   robust_to=tuple(design["robust_to"])).check(plant)
+                   robust_to=tuple(design["robust_to"])).check(plant, name)
     minimax(design["minimax"])
     trials = config["trials"]
     check_spread(trials["spread"], design["dt"])

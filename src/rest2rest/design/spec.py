@@ -64,8 +64,9 @@ class DesignSpec:
                  ({"robust_to"} if self.variant != "robust" else set())
         return {name: value for name, value in asdict(self).items() if name not in unused}
 
-    def check(self, plant: Plant) -> None:
-        """Refuse specifications that cannot give a design, naming the field."""
+    def check(self, plant: Plant, plant_name: str = "the design's plant") -> None:
+        """Refuse specifications that cannot give a design, naming the field (and, for the breakaway
+        torque, plant_name: which plant's fs it compares with)."""
         if self.variant not in VARIANTS:
             raise Rest2restError(f"design.variant: must be one of {', '.join(VARIANTS)}, got {self.variant!r}")
         if not self.robust_to or any(p not in ROBUST_TO for p in self.robust_to) or \
@@ -87,7 +88,7 @@ class DesignSpec:
         if self.umax <= plant.fs + self.epsilon:
             raise Rest2restError(
                 f"design.umax: {self.umax} N m cannot break disk 1 away: it must exceed "
-                f"fs + epsilon = {plant.fs + self.epsilon:g} N m"
+                f"fs + epsilon = {plant.fs + self.epsilon:g} N m (fs of {plant_name})"
             )
         plant.check_sampling(self.dt, math.ceil(self.max_tf / self.dt - 1e-9), "design.dt")
         if self.max_tf < 2 * self.dt:
