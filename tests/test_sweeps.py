@@ -158,6 +158,22 @@ def test_a_sweep_runs_every_combination_and_its_summary(tiny_run):
     assert (tiny_run / "benchmarks/sweeps/tiny/umax~0.8/trials/robust.tsv").exists()
 
 
+@pytest.mark.parametrize("width", [1400, 800])
+def test_the_sweep_page_reads_at_a_glance(tiny_run, tmp_path, width):
+    """In headless Chromium: no table or figure wider than the window outside its own scroll box, figure
+    text at 8 pt or more; headers with units, not column names; the inputs' hashes collapsed."""
+    from test_report import check_layout
+
+    page = tiny_run / "reports/sweep_tiny.html"
+    check_layout(page, tmp_path, figures=2, width=width)
+    text = page.read_text()
+    body = text[:text.index("<h2>Provenance</h2>")]
+    assert "umax (N m)" in body and "tf, s" in body and "insensitivity width in k, % error" in body
+    assert "cmp_" not in body and "_width" not in body and "steady_state" not in body
+    provenance = text[text.index("<h2>Provenance</h2>"):]
+    assert provenance.count("<details>") == 1 and provenance.index("<details>") < provenance.index("<table>")
+
+
 def _planned(workdir: Path, *args: str) -> tuple[dict[str, int], str]:
     """The jobs of a dry run by rule, and its output."""
     proc = snakemake(workdir, "-n", *args)

@@ -36,7 +36,9 @@ import yaml
 from . import artefacts
 from .config import validate_config
 from .errors import Rest2restError
+from .design.spec import VARIANTS
 from .plant import UNITS as PLANT_UNITS
+from .plant import display_order
 from .statistics import COMPARED
 
 # Keys a sweep cannot vary: the identification is shared by every combination, a sweep's trials are
@@ -464,6 +466,11 @@ def _series(frame: pd.DataFrame, by: list[str]):
                         if isinstance(v, float) else f"{k.split('.')[-1]} = {v}" for k, v in zip(by, values)), g
 
 
+def _designs(summary: artefacts.Artefact) -> list[str]:
+    """The sweep's designs in the order of design.spec.VARIANTS (the paper's pair first)."""
+    return sorted(summary.meta["designs"], key=lambda v: (VARIANTS.index(v) if v in VARIANTS else len(VARIANTS), v))
+
+
 def tf_figure(summary: artefacts.Artefact):
     """tf of every design against the sweep's first varying key (Umax), one line per value of the
     other varying keys (dt), one panel per design (three to a row); each panel's title says how far
@@ -472,7 +479,7 @@ def tf_figure(summary: artefacts.Artefact):
 
     f = summary.frame
     x, by = _axes_columns(summary)
-    designs = summary.meta["designs"]
+    designs = _designs(summary)
     ncols = min(3, len(designs))
     nrows = math.ceil(len(designs) / ncols)
     styles = ["-", "--", ":", "-."]
@@ -488,7 +495,7 @@ def tf_figure(summary: artefacts.Artefact):
                 ax.plot(xs, s["tf"], marker=MARKERS[i % len(MARKERS)], ms=7 - 1.5 * (i % 3), mfc="none", lw=1.2,
                         ls=styles[i % len(styles)], label=label or None)
             spread = (g.groupby(x)["tf"].agg(lambda t: t.max() - t.min()).max() if x and by else 0.0)
-            ax.set_title(f"{design}" + (f": lines within {1e3 * spread:.3g} ms" if by else ""), loc="left")
+            ax.set_title(f"{design}" + (f": lines within {1e3 * spread:.1f} ms" if by else ""), loc="left")
         for ax in axes[-1]:
             ax.set_xlabel(key_label(x) if x else "combination")
         for ax in axes[:, 0]:
@@ -508,7 +515,7 @@ def tradeoff_figure(summary: artefacts.Artefact):
 
     f = summary.frame
     _, by = _axes_columns(summary)
-    parameters = summary.meta["parameters"]
+    parameters = display_order(summary.meta["parameters"])
     panels = [("steady_state_error_spread", 1.0, "spread of disk 1's error across the trials (pp of xf)")]
     panels += [(f"{p}_width", 100.0, f"insensitivity width in {p} (% error)") for p in parameters]
     ncols = min(3, len(panels))
@@ -519,7 +526,7 @@ def tradeoff_figure(summary: artefacts.Artefact):
         for ax in axes.flat[len(panels):]:
             ax.set_visible(False)
         for ax, (column, scale, label) in zip(axes.flat, panels):
-            for design in summary.meta["designs"]:
+            for design in _designs(summary):
                 g = f[f["design"] == design]
                 for label_s, s in _series(g, by):
                     ax.plot(s["tf"], scale * s[column], ls="none", marker=MARKERS[series.index(label_s) % len(MARKERS)],
@@ -527,7 +534,7 @@ def tradeoff_figure(summary: artefacts.Artefact):
             ax.set_ylabel(label, fontsize=8)
             ax.set_xlabel("tf (s)")
         handles = [plt.Line2D([], [], ls="none", marker="o", color=COLOURS.get(d, "k"), label=d)
-                   for d in summary.meta["designs"]]
+                   for d in _designs(summary)]
         handles += [plt.Line2D([], [], ls="none", marker=MARKERS[i % len(MARKERS)], color="0.4", label=label)
                     for i, label in enumerate(series) if label]
         fig.suptitle("One point per combination and design", x=0.02, ha="left", fontsize=9)
@@ -580,6 +587,9 @@ def _cmp_header(column: str) -> str:
 
 def _designs_table(f: pd.DataFrame, keys: list[str], parameters: list[str]) -> pd.DataFrame:
     """The summary's main columns with headers and units; widths in % of error, not fractions."""
+    rank = {v: i for i, v in enumerate(VARIANTS)}  # each combination's designs, the paper's pair first
+    f = f.assign(_c=pd.factorize(f["combination"])[0], _d=f["design"].map(lambda v: rank.get(v, len(rank))))
+    f = f.sort_values(["_c", "_d"], kind="stable")
     table = {"design": f["design"], **{key_label(k, short=True): f[k] for k in keys}}
     table.update({label: scale * f[c] if scale != 1.0 else f[c] for c, (label, scale) in PAGE_COLUMNS.items()
                   if c in f.columns})
@@ -622,7 +632,7 @@ def render_page(summary_path, figure_paths) -> str:
               "within each combination's tolerances (robustness.tolerance)")
     body.append(f"<h2>Designs</h2><p>One row per combination and design. Insensitivity widths: the widest interval "
                 f"of relative error in each parameter {within}, in % of the parameter (0: missed without model "
-                "error).</p>" + html_table(_designs_table(f, keys, m["parameters"])))
+                "error).</p>" + html_table(_designs_table(f, keys, display_order(m["parameters"]))))
     if any(c.startswith("cmp_") for c in f.columns):
         body.append("<h2>Robust minus nonrobust</h2><p>Relative difference, % of nonrobust, per combination, with its "
                     "bootstrap 95 % CI; encoders: what a rig would measure, true states: the simulator's.</p>"
