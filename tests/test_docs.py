@@ -250,7 +250,8 @@ def quick_start_rows(run: Path) -> dict[tuple[str, str], list[str]]:
     zero = zero[zero["rel_error"] == 0.0].drop_duplicates("design").set_index("design")
     front = _read(run, "results/robustness/pareto.parquet").frame
     factor = _read(run, "results/design/minimax.parquet").meta["minimax"]["tf_factor"]
-    worst = front[(front["design"] != "minimax") | (front["tf_factor"] == factor)].set_index("design")["worst_th1_err_pct"]
+    at = front[(front["design"] != "minimax") | (front["tf_factor"] == factor)]
+    worst = at.set_index("design")["worst_th1_err_pct"]
     tf0 = _read(run, "results/design/nonrobust.parquet").meta["tf"]
     rows = {}
     for v in zero.index:
@@ -341,10 +342,12 @@ def test_check_reports_a_drifted_number_and_an_uncovered_one():
     texts = {"docs/results.md": "With the default config the torque is -19.7 % lower and 7 of 8 hold.\n"}
     wanted = {("docs/results.md", "With the default config"): ["the torque is -19.8 % lower"]}
     problems = check(texts, wanted)
-    assert problems[0] == ("docs/results.md, paragraph 'With the default config': expected 'the torque is -19.8 % lower'")
+    assert problems[0] == ("docs/results.md, paragraph 'With the default config': "
+                           "expected 'the torque is -19.8 % lower'")
     assert problems[1].endswith("numbers no check covers: ['19.7', '7', '8']")
     assert check(texts, {("docs/results.md", "With the default config"): ["-19.7 % lower and 7 of 8 hold"]}) == []
-    assert check(texts, {("docs/results.md", "Nowhere"): []}) == ["docs/results.md: no single paragraph starting 'Nowhere'"]
+    assert check(texts, {("docs/results.md", "Nowhere"): []}) == [
+        "docs/results.md: no single paragraph starting 'Nowhere'"]
     # README's quick-start rows are covered too: a number beside the checked ones is reported.
     row = {"README.md": "| `robust` | 120 | 0.600 | 9 |\n"}
     assert check(row, {("README.md", "| `robust` |"): ["| `robust` | 120 | 0.600 |"]})[0].endswith(

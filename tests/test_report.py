@@ -75,14 +75,16 @@ def test_report_holds_every_section_figure_and_hash(run):
     assert provenance.count(">design.variant<") == 2  # one row per value: nonrobust, robust
     assert not re.search(r"20\d\d-\d\d-\d\d", text)  # no timestamps
     # Human column names and units, no raw column names in the comparison and the statistics.
-    assert "robust - nonrobust [95 % CI]" in text and "peak spring torque of each trial, mean across trials, N m" in text
+    assert "robust - nonrobust [95 % CI]" in text
+    assert "peak spring torque of each trial, mean across trials, N m" in text
     assert "residual_energy" not in text[:text.index("<h2>Figures</h2>")]
 
 
 def _tables(text: str) -> list[tuple[list[str], list[list[str]]]]:
     """Every table of a page: its header cells and its rows' cells, as text."""
     def cells(row: str, tag: str) -> list[str]:
-        return [html.unescape(re.sub(r"<[^>]+>", " ", c)).strip() for c in re.findall(rf"<{tag}[^>]*>(.*?)</{tag}>", row)]
+        found = re.findall(rf"<{tag}[^>]*>(.*?)</{tag}>", row)
+        return [html.unescape(re.sub(r"<[^>]+>", " ", c)).strip() for c in found]
     found = []
     for table in re.findall(r"<table>(.*?)</table>", text):
         head = cells(re.search(r"<thead>(.*?)</thead>", table).group(1), "th")

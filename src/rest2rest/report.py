@@ -86,8 +86,8 @@ CAPTIONS = {
     "positions": (
         "The paper's Figs. 7-8: box plots of each disk's encoder position across the trials over time (box: "
         "quartiles, and the median as a black bar; whiskers: the most extreme trial within 1.5 IQR; red dots: "
-        "outliers), with the mean (magenta, dashed) and the max and min (grey) across the trials. Left: the first 0.2 s, a box every 10 ms; middle: the whole record, a "
-        "box every 50 ms; right: the steady state from 0.1 s before tf, zoomed (right-hand axis: % of xf). The "
+        "outliers), with the mean (magenta, dashed) and the max and min (grey) across the trials. Left: the first "
+        "0.2 s, a box every 10 ms; middle: the whole record, a box every 50 ms; right: the steady state from 0.1 s before tf, zoomed (right-hand axis: % of xf). The "
         "y-limits are the same for every design whose trials stay within them."),
     "spring_torque": (
         "The paper's Figs. 9-10: the maximum (solid) and mean (dashed) spring torque magnitude |k (th1 - th2)| across "
@@ -545,8 +545,9 @@ def robustness_section(curves: dict[str, artefacts.Artefact], widths: dict[str, 
                 + f". {WHY_FRICTION if top == 'fc' else ''}</p>"
                 "<p>Final-error slope at zero error, % of xf per % of parameter error (central difference over the "
                 "grid's neighbours of 0):</p>"
-                + '<div class="scroll"><table><thead><tr>' + "".join(f'<th class="{"text" if c == "parameter in error" else ""}">{_e(c)}</th>'
-                                                 for c in shown.columns) + "</tr></thead><tbody>"
+                + '<div class="scroll"><table><thead><tr>'
+                + "".join(f'<th class="{"text" if c == "parameter in error" else ""}">{_e(c)}</th>'
+                          for c in shown.columns) + "</tr></thead><tbody>"
                 + "".join("<tr>" + "".join(f'<td class="text">{_e(r[c])}</td>' if c == "parameter in error" else
                                            f"<td>{r[c]:+.2f}</td>" for c in shown.columns) + "</tr>"
                           for _, r in shown.iterrows())
@@ -675,7 +676,8 @@ def render(artefact_paths, figure_paths, sweeps=(), out="reports/index.html") ->
             "<p class=\"note\">Reproduction of Kased &amp; Singh (ASME J. Vib. Acoust. 132, 2010) on the two-mass "
             "torsional oscillator: the paper's claims against this run, the robust-minus-nonrobust comparison, the "
             "plant, the designs, the trial batches and their statistics, the robustness to model error, the figures "
-            "and the provenance. SI units: rad, s, N m; energies in mJ everywhere, small angles in mrad where marked.</p>"]
+            "and the provenance. SI units: rad, s, N m; energies in mJ everywhere, small angles in mrad where "
+            "marked.</p>"]
     if paper:
         body.append(paper_section(paper["paper_claims"]))
     if comparison:
