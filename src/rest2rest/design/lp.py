@@ -6,6 +6,8 @@ friction is the constant fc and x(j+1) = Ad x(j) + Bd (u(j) - fc) exactly (ZOH, 
 Constraints, with x(1) = 0 and samples numbered from 1 as in method.md:
   terminal  x(N+1) = [xf, xf, 0, 0] (robust: also s2(N+1) = s2'(N+1) = 0),
   breakaway u(1) >= fs + eps,   no reversal w1(j) >= eps for j = 2..N,   0 <= u(j) <= Umax.
+A correction move (DesignSpec.start) starts instead from disk 1 stuck and disk 2 ringing,
+x(1) = [th1_0, th2_0, 0, w2_0], and breaks away against the spring: u(1) >= fs + eps + k (th1_0 - th2_0).
 
 The LP keeps the states as variables ("sparse" form), in modal coordinates: its
 constraint matrix is banded and block sparse and scales to fine dt.  Feasibility of an N
@@ -126,6 +128,34 @@ def rigid_body_min_time(plant: Plant, umax: float, xf: float) -> float:
     return math.sqrt(2.0 * xf * (1.0 / a + 1.0 / d))
 
 
+def rigid_body_min_time_from(plant: Plant, umax: float, distance: float, v0: float) -> float:
+    """Lower bound on tf, s, from a start with disk 1 stuck: the rigid body moved `distance` rad
+    (centre of mass) to rest from a centre-of-mass velocity v0 rad/s (disk 2's momentum J2 w2_0 / Jt).
+
+    Accelerate at a = (Umax - fc)/Jt to a peak v_p, then coast at d = fc/Jt:
+    (v_p^2 - v0^2)/(2 a) + v_p^2/(2 d) = distance.  Infinite when coasting from v0 already passes
+    the target (positive torque cannot brake harder than fc); 0 when the target is not ahead.
+    """
+    Jt = plant.J1 + plant.J2
+    a = (umax - plant.fc) / Jt
+    d = plant.fc / Jt
+    if distance <= 0:
+        return 0.0
+    if v0 > 0 and v0**2 / (2 * d) > distance:
+        return math.inf
+    vp = math.sqrt((distance + v0**2 / (2 * a)) / (1 / (2 * a) + 1 / (2 * d)))
+    return (vp - v0) / a + vp / d
+
+
+def start_state(spec: DesignSpec, n: int) -> np.ndarray:
+    """x(1) of a design model of size n: 0, or spec.start with disk 1 stuck (w1 = 0, sensitivities 0)."""
+    x0 = np.zeros(n)
+    if spec.start is not None:
+        th1, th2, w2 = spec.start
+        x0[[0, 1, state_index(n, "w2")]] = th1, th2, w2
+    return x0
+
+
 def sampled_model(plant: Plant, spec: DesignSpec) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(Ad, Bd, target) of the variant's design model at period spec.dt."""
     Ad, Bd = zoh(*design_matrices(plant, spec.sensitive), spec.dt)
@@ -134,9 +164,12 @@ def sampled_model(plant: Plant, spec: DesignSpec) -> tuple[np.ndarray, np.ndarra
     return Ad, Bd, target
 
 
-def simulate_design_model(Ad: np.ndarray, Bd: np.ndarray, u: np.ndarray, fc: float) -> np.ndarray:
-    """States (N+1, n) of x(j+1) = Ad x(j) + Bd (u(j) - fc) from x = 0."""
+def simulate_design_model(Ad: np.ndarray, Bd: np.ndarray, u: np.ndarray, fc: float,
+                          x0: np.ndarray | None = None) -> np.ndarray:
+    """States (N+1, n) of x(j+1) = Ad x(j) + Bd (u(j) - fc) from x0 (default 0)."""
     x = np.zeros((len(u) + 1, Ad.shape[0]))
+    if x0 is not None:
+        x[0] = x0
     for j, uj in enumerate(u):
         x[j + 1] = Ad @ x[j] + Bd * (uj - fc)
     return x
@@ -231,10 +264,12 @@ def sparse_lp(plant: Plant, spec: DesignSpec, N: int, objective: bool) -> highsp
     upper = np.full(ncol, inf)
     v_cols = np.arange(N) * w
     lower[v_cols], upper[v_cols] = -fc, spec.umax - fc
-    lower[0] = plant.fs + eps - fc
+    x0 = start_state(spec, n)
+    # Breakaway against the spring torque at the start (zero from rest): u(1) - k (th1 - th2) >= fs + eps.
+    lower[0] = max(plant.fs + eps + plant.k * (x0[0] - x0[1]), 0.0) - fc
     lower[z_col[-1]] = upper[z_col[-1]] = target
 
-    # Dynamics rows j: z(j+1) - Az z(j) - Bz v(j) = 0 (x(1) = 0 drops the Az term at j = 1).
+    # Dynamics rows j: z(j+1) - Az z(j) - Bz v(j) = 0 (at j = 1 the Az z(1) term is the right-hand side).
     i, l = np.nonzero(Az)
     block = np.arange(N)[:, None]
     rows = [block * n + np.arange(n), block * n + np.arange(n), block[1:] * n + i]
@@ -242,6 +277,8 @@ def sparse_lp(plant: Plant, spec: DesignSpec, N: int, objective: bool) -> highsp
     vals = [np.ones((N, n)), np.broadcast_to(-Bz, (N, n)), np.broadcast_to(-Az[i, l], (N - 1, len(i)))]
     rows, cols, vals = ([a.ravel() for a in group] for group in (rows, cols, vals))
     row_lower, row_upper = [np.zeros(N * n)], [np.zeros(N * n)]
+    if spec.start is not None:  # x(1) = x0: the Az z(1) term moves to the right-hand side of block 1
+        row_lower[0][:n] = row_upper[0][:n] = Az @ (M @ x0)
 
     def functional_rows(c: np.ndarray, blocks: np.ndarray, extra_col: int | None, lo: float, hi: float):
         """Rows lo <= (c x(j+1)) [- m] <= hi for the given blocks, c in physical state units."""
@@ -371,8 +408,18 @@ def bracket_search(
 
 
 def lower_bound_samples(plant: Plant, spec: DesignSpec) -> int:
-    """Largest N proven infeasible by the rigid-body bound (0 when none is)."""
-    return max(0, math.ceil(rigid_body_min_time(plant, spec.umax, spec.xf) / spec.dt * (1 - 1e-12)) - 1)
+    """Largest N proven infeasible by the rigid-body bound (0 when none is; past the cap when the
+    start's momentum already carries the centre of mass beyond the target)."""
+    if spec.start is None:
+        tb = rigid_body_min_time(plant, spec.umax, spec.xf)
+    else:
+        th1, th2, w2 = spec.start
+        Jt = plant.J1 + plant.J2
+        thc = (plant.J1 * th1 + plant.J2 * th2) / Jt
+        tb = rigid_body_min_time_from(plant, spec.umax, spec.xf - thc, plant.J2 * w2 / Jt)
+    if math.isinf(tb):
+        return _cap(spec)
+    return max(0, math.ceil(tb / spec.dt * (1 - 1e-12)) - 1)
 
 
 def _cap(spec: DesignSpec) -> int:
@@ -412,7 +459,7 @@ def design(plant: Plant, spec: DesignSpec, minimax: Minimax | None = None) -> De
     Ad, Bd, _ = sampled_model(plant, spec)
     w = Ad.shape[0] + 1
     u = np.clip(np.asarray(h.getSolution().col_value)[: N * w : w] + plant.fc, 0.0, spec.umax)
-    states = simulate_design_model(Ad, Bd, u, plant.fc)
+    states = simulate_design_model(Ad, Bd, u, plant.fc, start_state(spec, Ad.shape[0]))
     objective_value = float(h.getInfo().objective_function_value)
     return Design(spec=spec, plant=plant, u=u, states=states, status=status, objective_value=objective_value,
                   trail=trail, lp_solves=solves)

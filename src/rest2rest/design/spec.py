@@ -40,6 +40,9 @@ class DesignSpec:
     max_tf: horizon cap, s; no feasible design with tf <= max_tf is an error.
     robust_to: for robust, the parameters (of k, J1, J2) whose terminal sensitivity it zeroes;
         the paper's robust design is ("k",) (docs/method.md, section 3).
+    start: None (rest at 0, the paper's move) or (th1_0 rad, th2_0 rad, w2_0 rad/s): disk 1 stuck at
+        th1_0, disk 2 ringing about it, the start of a correction move (an LP variant only; xf is
+        then the absolute target, rad).
     """
 
     variant: str
@@ -50,6 +53,7 @@ class DesignSpec:
     objective: str = "velocity_margin"
     max_tf: float = 5.0
     robust_to: tuple = ("k",)
+    start: tuple | None = None
 
     @property
     def sensitive(self) -> tuple[str, ...]:
@@ -61,7 +65,7 @@ class DesignSpec:
         secondary objective only for the LPs, robust_to only for robust (so that a baseline's file
         neither claims an objective nor changes with one)."""
         unused = ({"objective"} if self.variant not in LP_VARIANTS else set()) | \
-                 ({"robust_to"} if self.variant != "robust" else set())
+                 ({"robust_to"} if self.variant != "robust" else set()) | ({"start"} if self.start is None else set())
         return {name: value for name, value in asdict(self).items() if name not in unused}
 
     def check(self, plant: Plant) -> None:
@@ -89,7 +93,23 @@ class DesignSpec:
                 f"design.umax: {self.umax} N m cannot break disk 1 away: it must exceed "
                 f"fs + epsilon = {plant.fs + self.epsilon:g} N m"
             )
+        if self.start is not None:
+            self.check_start(plant)
         plant.check_sampling(self.dt, math.ceil(self.max_tf / self.dt - 1e-9), "design.dt")
         if self.max_tf < 2 * self.dt:
             raise Rest2restError(f"design.max_tf: {self.max_tf} s leaves fewer than two samples of dt = {self.dt} s")
 
+    def check_start(self, plant: Plant) -> None:
+        """Refuse a start state that is not three finite numbers, an LP variant, disk 1 stuck
+        (spring torque |k (th1_0 - th2_0)| <= fs) and a target ahead of it."""
+        start = self.start
+        if self.variant not in LP_VARIANTS or len(start) != 3 or \
+                not all(isinstance(v, (int, float)) and math.isfinite(v) for v in start):
+            raise Rest2restError(f"design.start: must be (th1_0, th2_0, w2_0), finite, for an LP variant "
+                                 f"({', '.join(LP_VARIANTS)}), got {start!r} for {self.variant}")
+        th1, th2, _ = start
+        if abs(plant.k * (th1 - th2)) > plant.fs:
+            raise Rest2restError(f"design.start: spring torque {plant.k * (th1 - th2):.4g} N m exceeds fs = "
+                                 f"{plant.fs:g} N m: disk 1 is not stuck")
+        if not self.xf > th1:
+            raise Rest2restError(f"design.start: target xf = {self.xf} rad is not ahead of th1_0 = {th1} rad")
