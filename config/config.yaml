@@ -56,6 +56,15 @@ trials:
     clock:
       scale: 1.0e-4         # relative std of the true sample period
       jitter: 1.0e-4        # s, std of each hold edge's latency
+  correction:         # the trial with corrections (issue 20, config/README.md, docs/method.md section 11)
+    moves: 0                # correction moves after the first move; 0: the paper's open-loop trial
+    aim: 0.9                # the first move's target, fraction of xf (positive torque cannot move back)
+    estimator: fc_k         # fc: the landing updates fc (fs scaled); fc_k: disk 2's ringing updates k first
+    observe: 0.3            # s of encoder record after disk 1 sticks, before the next move is designed
+    variant: nonrobust      # the correction LP: nonrobust or robust
+    stop:
+      counts: 1             # no correction for a remaining distance below this many encoder counts
+      fc_tolerance: 0.01    # relative fc uncertainty: no correction whose predicted error exceeds the distance
   rig:                # the rig backend's links and limits (issues 6 and 14, config/README.md)
     port: /dev/ttyUSB0      # pyserial URL: a device, socket://host:port, or the rig-emulator's pty
     baud: 19200             # bit/s, 8N1: the drivers show 9600 and 19200, none higher

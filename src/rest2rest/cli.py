@@ -394,6 +394,7 @@ def _trials_args(p: argparse.ArgumentParser) -> None:
     from dataclasses import MISSING, fields
 
     from .trials.batch import SETTLE
+    from .trials.correction import Correction
     from .trials.rig import RigSettings
     from .trials.spread import Spread
 
@@ -429,6 +430,10 @@ def _trials_args(p: argparse.ArgumentParser) -> None:
                    help="relative std of the true sample period; default %(default)g")
     p.add_argument("--clock-jitter", type=float, default=d.clock_jitter,
                    help="std of each hold edge's latency, s; default %(default)g")
+    p.add_argument("--correction", nargs="*", default=[], metavar="KEY=VALUE",
+                   help="sim only: the trial with corrections, the keys of config trials.correction with stop's "
+                   "flattened: " + ", ".join(f"{f.name} (default {f.default})" for f in fields(Correction))
+                   + "; moves=0 is the open-loop trial")
     p.add_argument("--rig", nargs="*", default=[], metavar="KEY=VALUE",
                    help="rig only: link and limits, the keys of config trials.rig with torque's flattened and "
                    f"counts_per_rev: {rig_keys}; port is required")
@@ -455,18 +460,42 @@ def _model_error(items: list[str]) -> dict[str, float]:
     return errors
 
 
+def _correction(items: list[str]):
+    """--correction KEY=VALUE pairs as a Correction (numbers parsed, names as given)."""
+    from dataclasses import fields
+
+    from .trials.correction import Correction
+
+    values: dict = {}
+    names = {f.name: f.type for f in fields(Correction)}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or key not in names:
+            raise Rest2restError(f"--correction: expected KEY=VALUE with KEY one of {', '.join(names)}, got {item!r}")
+        if key in values:
+            raise Rest2restError(f"--correction: {key} given twice")
+        try:
+            values[key] = value if names[key] == "str" else (int(value) if names[key] == "int" else float(value))
+        except ValueError:
+            raise Rest2restError(f"--correction: {key}: not a number: {value!r}") from None
+    return Correction(**values)
+
+
 def _trials(args) -> None:
     from .trials.sim import run_trials
     from .trials.spread import Spread
 
     if args.backend == "rig":
+        if _correction(args.correction).moves:
+            raise Rest2restError("--correction: moves > 0 runs on --backend sim only (the rig loop has no corrections)")
         return _rig_trials(args)
     if args.seed is None:
         raise Rest2restError("--seed: required with --backend sim")
     spread = Spread(model_error=_model_error(args.model_error), friction_drift=args.friction_drift,
                     ripple_amplitude=args.ripple_amplitude, ripple_sectors=args.ripple_sectors,
                     encoder_counts=args.encoder_counts, clock_scale=args.clock_scale, clock_jitter=args.clock_jitter)
-    frame = run_trials(args.plant, args.profile, args.settle, spread, args.count, args.seed, args.out)
+    frame = run_trials(args.plant, args.profile, args.settle, spread, args.count, args.seed, args.out,
+                       _correction(args.correction))
     final = frame.groupby("trial")["th1"].last()
     print(f"{args.count} trials: final th1 (encoder) {final.min():.4f} .. {final.max():.4f} rad")
 

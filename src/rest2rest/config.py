@@ -13,6 +13,7 @@ from .design.spec import VARIANTS, DesignSpec
 from .errors import Rest2restError
 from .plant import Plant
 from .robustness import Grid, Tolerance, check_box_points
+from .trials.correction import Correction
 from .trials.rig import check_config as check_rig
 from .trials.spread import check_config as check_spread
 
@@ -58,6 +59,7 @@ def check_relations(config: dict) -> None:
     minimax(design["minimax"])
     trials = config["trials"]
     check_spread(trials["spread"], design["dt"])
+    Correction.from_config(trials["correction"]).check_window(plant)
     if trials["backend"] == "rig":
         check_rig(trials["rig"], config["identification"]["counts_per_rev"], design["dt"], design["umax"])
     check_robustness(config)

@@ -89,10 +89,10 @@ def _plant_arrays(plants) -> dict[str, np.ndarray]:
     raise Rest2restError("plants: expected a non-empty sequence of Plant or a mapping of parameter arrays")
 
 
-def _check_profile(u, dt, settle, substeps) -> tuple[np.ndarray, float, int]:
-    """Validated u (N,) N m, dt s, and the number M of settle samples."""
+def _check_profile(u, dt, settle, substeps, per_trial: bool = False) -> tuple[np.ndarray, float, int]:
+    """Validated u (N,) N m (per_trial: (N,) or (T, N)), dt s, and the number M of settle samples."""
     u = _floats(u, "u")
-    if u.ndim != 1:
+    if u.ndim != 1 and not (per_trial and u.ndim == 2):
         raise Rest2restError(f"u: expected a 1-D array of torques (N m), got shape {u.shape}")
     if not np.all(np.isfinite(u)):
         raise Rest2restError("u: contains NaN or inf")
@@ -103,7 +103,7 @@ def _check_profile(u, dt, settle, substeps) -> tuple[np.ndarray, float, int]:
         raise Rest2restError(f"settle: must be finite and >= 0 (s), got {settle!r}")
     if isinstance(substeps, bool) or not isinstance(substeps, (int, np.integer)) or substeps < 1:
         raise Rest2restError(f"substeps: must be an integer >= 1, got {substeps!r}")
-    if u.size == 0 and settle == 0:
+    if u.shape[-1] == 0 and settle == 0:
         raise Rest2restError("u: empty profile and no settle window: nothing to simulate")
     return u, dt, math.ceil(settle / dt - 1e-9) if settle > 0 else 0
 
@@ -187,6 +187,7 @@ class _Piece(NamedTuple):
     k: np.ndarray
     beta: np.ndarray
     bound: np.ndarray  # next sector boundary in the sliding direction, rad
+    u: np.ndarray  # motor torque held over the interval, N m
 
 
 def _take(p: _Piece, i) -> _Piece:
@@ -207,10 +208,10 @@ def _eval(p: _Piece, t):
     return c + p.al1 * Y, c + p.al2 * Y, cd + p.al1 * v, cd + p.al2 * v, y, v, y2, y3
 
 
-def _u_sum(p: _Piece, u, t):
+def _u_sum(p: _Piece, t):
     """Stuck mode: u_sum (N m) and its rate (N m/s) at local time t."""
     _, _, _, _, y, v, y2, _ = _eval(p, t)
-    return u + p.k * y + p.beta * v, p.k * v + p.beta * y2
+    return p.u + p.k * y + p.beta * v, p.k * v + p.beta * y2
 
 
 def _w1_event(p: _Piece, t):
@@ -306,8 +307,8 @@ class _Trials:
         return self.fc[i] * r, self.fs[i] * r
 
 
-def _piece(tr: _Trials, i, x, mode, sector, u: float) -> _Piece:
-    """Closed-form motion of trials i from states x (n, 4) in their current modes and sectors."""
+def _piece(tr: _Trials, i, x, mode, sector, u: np.ndarray) -> _Piece:
+    """Closed-form motion of trials i from states x (n, 4) in their current modes and sectors, under u (n,) N m."""
     th1, th2, w1, w2 = x.T
     J1, J2, k, Jt = tr.J1[i], tr.J2[i], tr.k[i], tr.Jt[i]
     fc, fs = tr.friction(i, sector)
@@ -340,6 +341,7 @@ def _piece(tr: _Trials, i, x, mode, sector, u: float) -> _Piece:
         k=k,
         beta=tr.beta[i],
         bound=bound,
+        u=u,
     )
 
 
@@ -351,10 +353,10 @@ def _next_inflection(p: _Piece):
     return _first_zero(y3, -p.sig * y3 - p.om2 * y2, p.D, p.w)
 
 
-def _stuck_events(p: _Piece, b, u: float):
+def _stuck_events(p: _Piece, b):
     """Breakaway time in [0, b] (s; inf if none) and direction, for stuck trials (u_sum monotone)."""
-    us0 = _u_sum(p, u, np.zeros_like(b))[0]
-    usb = _u_sum(p, u, b)[0]
+    us0 = _u_sum(p, np.zeros_like(b))[0]
+    usb = _u_sum(p, b)[0]
     now = np.abs(us0) > p.fs
     up = ~now & (usb > p.fs)
     down = ~now & ~up & (usb < -p.fs)
@@ -366,7 +368,7 @@ def _stuck_events(p: _Piece, b, u: float):
         thr = np.where(up[j], q.fs, -q.fs)
 
         def f(i, tt):
-            us, dus = _u_sum(_take(q, i), u, tt)
+            us, dus = _u_sum(_take(q, i), tt)
             return us - thr[i], dus
 
         t[j] = _root(f, np.zeros(j.size), b[j], us0[j] - thr)
@@ -421,14 +423,14 @@ def _crossing_time(p: _Piece, th1_0, t_end):
 _NONE, _STOP, _CROSS, _BREAK = 0, 1, 2, 3
 
 
-def _events(tr: _Trials, p: _Piece, x, b, u: float):
+def _events(tr: _Trials, p: _Piece, x, b):
     """First event of each trial in [0, b]: time (s), kind (_NONE.._BREAK), breakaway direction."""
     t = np.full(b.shape, np.inf)
     kind = np.zeros(b.shape, np.int8)
     direction = np.zeros(b.shape)
     st = np.flatnonzero(p.s == 0)
     if st.size:
-        t[st], direction[st] = _stuck_events(_take(p, st), b[st], u)
+        t[st], direction[st] = _stuck_events(_take(p, st), b[st])
         kind[st] = np.where(np.isfinite(t[st]), _BREAK, _NONE)
     sl = np.flatnonzero(p.s != 0)
     if sl.size:
@@ -447,21 +449,21 @@ def _events(tr: _Trials, p: _Piece, x, b, u: float):
 # --------------------------------------------------------------------------- time stepping
 
 
-def _friction_now(tr: _Trials, x, mode, sector, u: float):
-    """Friction torque f (N m) just after the current instant and u_sum (N m)."""
+def _friction_now(tr: _Trials, x, mode, sector, u: np.ndarray):
+    """Friction torque f (N m) just after the current instant and u_sum (N m), under u (T,) N m."""
     fc, fs = tr.friction(tr.index, sector)
     u_sum = u - tr.k * (x[:, 0] - x[:, 1]) - tr.beta * (x[:, 2] - x[:, 3])
     return np.where(mode != 0, mode * fc, u_sum), u_sum, fs
 
 
-def _piece_step(tr: _Trials, ix, x, mode, sector, acc, rem, u: float):
+def _piece_step(tr: _Trials, ix, x, mode, sector, acc, rem, u: np.ndarray):
     """Advance trials ix to their next event or inflection or the end of the interval; True where done."""
-    xs, md, sec, r = x[ix], mode[ix], sector[ix], rem[ix]
+    xs, md, sec, r, u = x[ix], mode[ix], sector[ix], rem[ix], u[ix]
     p = _piece(tr, ix, xs, md, sec, u)
     t_infl = _next_inflection(p)
     end = t_infl >= r
     b = np.where(end, r, t_infl)
-    t_ev, kind, direction = _events(tr, p, xs, b, u)
+    t_ev, kind, direction = _events(tr, p, xs, b)
     tau = np.where(kind != _NONE, t_ev, b)
     th1, th2, w1, w2, *_ = _eval(p, tau)
     dth1 = th1 - xs[:, 0]
@@ -484,9 +486,12 @@ def _piece_step(tr: _Trials, ix, x, mode, sector, acc, rem, u: float):
 def _run(tr: _Trials, u_steps: np.ndarray, h, x0: np.ndarray) -> dict[str, np.ndarray]:
     """Simulate all trials over len(u_steps) intervals; outputs shaped (steps + 1, T).
 
+    u_steps: (steps,) torque of every trial, or (steps, T) each trial's own, N m.
     h: interval length, s: a number, or (steps, T) per interval and trial.
     """
-    n_trials, n_out = x0.shape[0], u_steps.size + 1
+    n_trials, n_steps = x0.shape[0], len(u_steps)
+    n_out = n_steps + 1
+    u_steps = np.broadcast_to(u_steps.T, (n_trials, n_steps)).T
     x = x0.copy()
     mode = np.sign(x[:, 2]).astype(np.int8)
     if tr.ripple is None:
@@ -494,13 +499,13 @@ def _run(tr: _Trials, u_steps: np.ndarray, h, x0: np.ndarray) -> dict[str, np.nd
     else:
         pos = x[:, 0] * tr.n_sectors / (2.0 * np.pi)
         sector = np.where(mode < 0, np.ceil(pos) - 1, np.floor(pos)).astype(np.int64)
-    h = np.broadcast_to(h, (u_steps.size, n_trials))
+    h = np.broadcast_to(h, (n_steps, n_trials))
     acc = np.zeros((n_trials, 3))  # input work, friction loss, damping loss (J)
     out = {name: np.empty((n_out, n_trials)) for name in ("th1", "th2", "w1", "w2", "f")}
     out["mode"] = np.empty((n_out, n_trials), np.int8)
     out.update({name: np.empty((n_out, n_trials)) for name in ("W_in", "W_friction", "W_damping")})
     for i in range(n_out):
-        u = float(u_steps[i]) if i < u_steps.size else 0.0
+        u = u_steps[i] if i < n_steps else np.zeros(n_trials)
         f, u_sum, fs = _friction_now(tr, x, mode, sector, u)
         brk = (mode == 0) & (np.abs(u_sum) > fs)  # a new input level may break disk 1 loose at once
         if brk.any():
@@ -510,7 +515,7 @@ def _run(tr: _Trials, u_steps: np.ndarray, h, x0: np.ndarray) -> dict[str, np.nd
             out[name][i] = x[:, j]
         out["mode"][i], out["f"][i] = mode, f
         out["W_in"][i], out["W_friction"][i], out["W_damping"][i] = acc.T
-        if i == u_steps.size:
+        if i == n_steps:
             break
         rem = h[i].copy()
         ix = np.arange(n_trials)
@@ -539,21 +544,25 @@ def _check_intervals(intervals, n_trials: int, n_steps: int) -> np.ndarray | Non
 
 
 def _simulate(cols, u, dt, settle, ripples, x0, substeps, intervals=None) -> dict[str, np.ndarray]:
-    u, dt, n_settle = _check_profile(u, dt, settle, substeps)
+    u, dt, n_settle = _check_profile(u, dt, settle, substeps, per_trial=True)
+    n_samples = u.shape[-1] + n_settle
     omega = float(np.max(np.sqrt(cols["k"] * (1.0 / cols["J1"] + 1.0 / cols["J2"]))))
-    check_sampling(omega, dt, (u.size + n_settle) * substeps, "simulation")
+    check_sampling(omega, dt, n_samples * substeps, "simulation")
     n_trials = cols["J1"].size
+    if u.ndim == 2 and u.shape[0] != n_trials:
+        raise Rest2restError(f"u: expected one profile per trial, shape ({n_trials}, N), got {u.shape}")
     tr = _Trials(cols, _check_ripples(ripples, n_trials))
     x0 = _check_x0(x0, n_trials)
-    u_steps = np.repeat(np.concatenate([u, np.zeros(n_settle)]), substeps)
-    held = _check_intervals(intervals, n_trials, u.size + n_settle)
+    # (steps,) or, one profile per trial, (steps, T)
+    u_steps = np.repeat(np.concatenate([u, np.zeros(u.shape[:-1] + (n_settle,))], axis=-1), substeps, axis=-1).T
+    held = _check_intervals(intervals, n_trials, n_samples)
     h = dt / substeps if held is None else np.repeat(held / substeps, substeps, axis=1).T
     out = _run(tr, u_steps, h, x0)
     th1, th2, w1, w2 = out["th1"], out["th2"], out["w1"], out["w2"]
     out["spring"] = tr.k * (th1 - th2)
     out["E"] = 0.5 * (tr.J1 * w1**2 + tr.J2 * w2**2 + tr.k * (th1 - th2) ** 2)
     out = {name: out[name].T for name in COLUMNS[1:]}
-    out["t"] = np.arange(u_steps.size + 1) / substeps * dt
+    out["t"] = np.arange(n_samples * substeps + 1) / substeps * dt
     if held is not None:
         out["t_true"] = np.concatenate([np.zeros((n_trials, 1)), np.cumsum(h.T, axis=1)], axis=1)
     return out
@@ -562,11 +571,12 @@ def _simulate(cols, u, dt, settle, ripples, x0, substeps, intervals=None) -> dic
 def simulate_batch(
     plants, u, dt: float, settle: float, ripples=None, x0=None, substeps: int = 1, intervals=None
 ) -> dict[str, np.ndarray]:
-    """Simulate T trials of the same input profile, each with its own plant and friction ripple.
+    """Simulate T trials of the same input profile (or each its own), each with its own plant and friction ripple.
 
     plants: sequence of T Plant, or a mapping {J1, J2, k, fc, fs, beta} of arrays of shape (T,)
         (kg m^2, kg m^2, N m/rad, N m, N m, N m s/rad).
-    u: (N,) motor torque, N m, held over [j dt, (j+1) dt); then u = 0 for M = ceil(settle/dt) samples.
+    u: (N,) motor torque, N m, held over [j dt, (j+1) dt), or (T, N) one profile per trial; then
+        u = 0 for M = ceil(settle/dt) samples.
     dt: sample period, s.  settle: settle window after the profile, s.
     ripples: None (constant friction) or (S,) / (T, S) factors on fc and fs for S equal sectors of
         one revolution of disk 1 (sector i: th1 mod 2 pi in [2 pi i/S, 2 pi (i+1)/S)).
@@ -591,6 +601,8 @@ def simulate(plant: Plant, u, dt: float, settle: float, ripple=None, x0=None, su
         raise Rest2restError(f"plant: expected a Plant, got {type(plant).__name__}")
     if ripple is not None and np.ndim(ripple) != 1:
         raise Rest2restError(f"ripple: expected a 1-D array of S factors, got shape {np.shape(ripple)}")
+    if np.ndim(u) != 1:
+        raise Rest2restError(f"u: expected a 1-D array of torques (N m), got shape {np.shape(u)}")
     if x0 is not None and np.shape(x0) != (4,):
         raise Rest2restError(f"x0: expected [th1, th2, w1, w2] of shape (4,), got {np.shape(x0)}")
     out = _simulate(_plant_arrays([plant]), u, dt, settle, ripple, x0, substeps)

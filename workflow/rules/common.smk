@@ -17,6 +17,7 @@ from rest2rest.design import spec
 from rest2rest.errors import Rest2restError
 from rest2rest.identification.logs import log_files
 from rest2rest.statistics import TABLES as STATS_TABLES
+from rest2rest.trials.correction import Correction
 from rest2rest.trials.rig import RigSettings
 
 # A second config file after the first: every key of the file replaces that key only.
@@ -153,6 +154,17 @@ def rig_settings(wildcards):
     of `rest2rest trials --rig` (RigSettings.as_pairs: tuples as comma-separated numbers)."""
     s = RigSettings.from_config(config["trials"]["rig"], config["identification"]["counts_per_rev"])
     return " ".join(shlex.quote(pair) for pair in s.as_pairs())
+
+
+def correction_args(section):
+    """A trials.correction section as the KEY=VALUE pairs of `rest2rest trials --correction`
+    (Correction.as_pairs: stop's keys flattened)."""
+    return " ".join(shlex.quote(pair) for pair in Correction.from_config(section).as_pairs())
+
+
+def correction_pairs(wildcards):
+    """The config's trials.correction as `--correction` pairs."""
+    return correction_args(config["trials"]["correction"])
 
 
 def minimax_args(m=None):

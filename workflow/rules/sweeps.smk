@@ -67,6 +67,7 @@ use rule trials_sim as sweep_trials with:
         encoder_counts=sweep_value("trials", "spread", "encoder_counts"),
         clock_scale=sweep_value("trials", "spread", "clock", "scale"),
         clock_jitter=sweep_value("trials", "spread", "clock", "jitter"),
+        correction=lambda w: correction_args(sweep_config(w)["trials"]["correction"]),
     log:
         f"{SWEEP_LOGS}/trials/{{variant}}.log",
     benchmark:

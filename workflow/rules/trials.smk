@@ -16,6 +16,7 @@ rule trials_sim:
         encoder_counts=config["trials"]["spread"]["encoder_counts"],
         clock_scale=config["trials"]["spread"]["clock"]["scale"],
         clock_jitter=config["trials"]["spread"]["clock"]["jitter"],
+        correction=correction_pairs,
     log:
         "logs/trials/sim/{variant}.log",
     benchmark:
@@ -29,7 +30,8 @@ rule trials_sim:
             " --model-error {params.model_error} --friction-drift {params.friction_drift}"
             " --ripple-amplitude {params.ripple_amplitude} --ripple-sectors {params.ripple_sectors}"
             " --encoder-counts {params.encoder_counts} --clock-scale {params.clock_scale}"
-            " --clock-jitter {params.clock_jitter} --out {output.trials} > {log} 2>&1"
+            " --clock-jitter {params.clock_jitter} --correction {params.correction}"
+            " --out {output.trials} > {log} 2>&1"
         )
 
 

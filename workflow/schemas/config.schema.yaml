@@ -61,7 +61,7 @@ properties:
   trials:
     type: object
     additionalProperties: false
-    required: [backend, count, seed, settle, spread, rig]
+    required: [backend, count, seed, settle, spread, correction, rig]
     properties:
       backend: {enum: [sim, rig], description: "where trials run: the simulator or the test bed"}
       count: {type: integer, minimum: 1, maximum: 100000, description: "trials per design"}
@@ -103,6 +103,26 @@ properties:
             properties:
               scale: {type: number, description: "relative std of the period"}
               jitter: {type: number, description: "std of the edge latency, s (< dt/6)"}
+      correction:
+        description: >-
+          the trial with corrections: a first move, then up to `moves` correction moves designed
+          from the encoders; bounds defined once, in rest2rest.trials.correction, and checked at load
+        type: object
+        additionalProperties: false
+        required: [moves, aim, estimator, observe, variant, stop]
+        properties:
+          moves: {type: integer, description: "correction moves after the first; 0: the paper's trial"}
+          aim: {type: number, description: "the first move's target, fraction of xf"}
+          estimator: {type: string, description: "what the landing and the ringing update: fc or fc_k"}
+          observe: {type: number, description: "s of encoder record after disk 1 sticks"}
+          variant: {type: string, description: "the correction LP's variant"}
+          stop:
+            type: object
+            additionalProperties: false
+            required: [counts, fc_tolerance]
+            properties:
+              counts: {type: integer, description: "no correction below this many encoder counts"}
+              fc_tolerance: {type: number, description: "relative fc uncertainty of the predicted error"}
       rig:
         type: object
         additionalProperties: false

@@ -34,7 +34,7 @@ from scipy.linalg import block_diag
 from ..errors import Rest2restError
 from ..plant import SENSITIVE, Plant, design_matrices, sensitivity_names, state_names, zoh
 from ..simulation import simulate
-from .minimax import Minimax, minimax_design, nonrobust_spec
+from .minimax import Minimax, minimax_design, nonrobust_spec, sliding_matrices
 from .shaping import shaped_design
 from .spec import BASELINES, MINIMAX, DesignSpec
 
@@ -157,8 +157,8 @@ def start_state(spec: DesignSpec, n: int) -> np.ndarray:
 
 
 def sampled_model(plant: Plant, spec: DesignSpec) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(Ad, Bd, target) of the variant's design model at period spec.dt."""
-    Ad, Bd = zoh(*design_matrices(plant, spec.sensitive), spec.dt)
+    """(Ad, Bd, target) of the variant's design model at period spec.dt (damped: beta kept)."""
+    Ad, Bd = zoh(*(sliding_matrices(plant) if spec.damped else design_matrices(plant, spec.sensitive)), spec.dt)
     target = np.zeros(Ad.shape[0])
     target[:2] = spec.xf
     return Ad, Bd, target
@@ -265,8 +265,10 @@ def sparse_lp(plant: Plant, spec: DesignSpec, N: int, objective: bool) -> highsp
     v_cols = np.arange(N) * w
     lower[v_cols], upper[v_cols] = -fc, spec.umax - fc
     x0 = start_state(spec, n)
-    # Breakaway against the spring torque at the start (zero from rest): u(1) - k (th1 - th2) >= fs + eps.
-    lower[0] = max(plant.fs + eps + plant.k * (x0[0] - x0[1]), 0.0) - fc
+    # Breakaway against the spring torque at the start (zero from rest): u(1) - k (th1 - th2) >= fs + eps,
+    # the damped model's damping torque beta (w2 - w1) beside it.
+    spring = plant.k * (x0[0] - x0[1]) + (plant.beta * (x0[2] - x0[3]) if spec.damped else 0.0)
+    lower[0] = max(plant.fs + eps + spring, 0.0) - fc
     lower[z_col[-1]] = upper[z_col[-1]] = target
 
     # Dynamics rows j: z(j+1) - Az z(j) - Bz v(j) = 0 (at j = 1 the Az z(1) term is the right-hand side).

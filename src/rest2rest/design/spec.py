@@ -43,6 +43,9 @@ class DesignSpec:
     start: None (rest at 0, the paper's move) or (th1_0 rad, th2_0 rad, w2_0 rad/s): disk 1 stuck at
         th1_0, disk 2 ringing about it, the start of a correction move (an LP variant only; xf is
         then the absolute target, rad).
+    damped: nonrobust only: the design model keeps the plant's damping beta (N m s/rad) across the
+        spring.  The corrections' LP does: a short move's velocity margin is too small for what
+        beta takes from w1, and disk 1 would stick mid-move.
     """
 
     variant: str
@@ -54,6 +57,7 @@ class DesignSpec:
     max_tf: float = 5.0
     robust_to: tuple = ("k",)
     start: tuple | None = None
+    damped: bool = False
 
     @property
     def sensitive(self) -> tuple[str, ...]:
@@ -65,7 +69,8 @@ class DesignSpec:
         secondary objective only for the LPs, robust_to only for robust (so that a baseline's file
         neither claims an objective nor changes with one)."""
         unused = ({"objective"} if self.variant not in LP_VARIANTS else set()) | \
-                 ({"robust_to"} if self.variant != "robust" else set()) | ({"start"} if self.start is None else set())
+                 ({"robust_to"} if self.variant != "robust" else set()) | ({"start"} if self.start is None else set()) | \
+                 ({"damped"} if not self.damped else set())
         return {name: value for name, value in asdict(self).items() if name not in unused}
 
     def check(self, plant: Plant) -> None:
@@ -95,6 +100,8 @@ class DesignSpec:
             )
         if self.start is not None:
             self.check_start(plant)
+        if self.damped and self.variant != "nonrobust":
+            raise Rest2restError(f"design.damped: the damped design model is nonrobust's only, not {self.variant}'s")
         plant.check_sampling(self.dt, math.ceil(self.max_tf / self.dt - 1e-9), "design.dt")
         if self.max_tf < 2 * self.dt:
             raise Rest2restError(f"design.max_tf: {self.max_tf} s leaves fewer than two samples of dt = {self.dt} s")

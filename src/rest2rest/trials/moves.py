@@ -1,0 +1,169 @@
+"""Between the moves of a corrected trial (trials/correction.py, docs/method.md section 11): when
+disk 1 stuck, disk 2's ringing, the updated model plant, the stop rule, and the moves' designs."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from ..design.lp import design
+from ..design.minimax import Minimax
+from ..design.spec import DesignSpec
+from ..plant import Plant
+from ..simulation import simulate_batch
+from .correction import Correction
+
+# Below this amplitude (encoder counts) the ringing is too small to tell its frequency: k stays.
+MIN_RINGING_COUNTS = 5
+# The range and steps of the fc search: factors on the model fc, bisected.
+FC_RANGE, FC_STEPS = (0.5, 2.0), 16
+# Relative range of the frequency grid of the ringing fit, and its points.
+OMEGA_RANGE, OMEGA_POINTS = 0.3, 121
+
+
+def stick_sample(th1_enc: np.ndarray, after: int, window: int, wait: int) -> int | None:
+    """The first sample j in [after, after + wait] from which encoder 1 (rad) stays constant over
+    the window (j .. j + window), or None: disk 1 did not stick in time."""
+    for j in range(after, min(after + wait, th1_enc.size - window - 1) + 1):
+        if np.all(th1_enc[j:j + window + 1] == th1_enc[j]):
+            return j
+    return None
+
+
+@dataclass(frozen=True)
+class Ringing:
+    """Disk 2 about a stuck disk 1: y = th2 - th1 = exp(-sig tau) (A cos(omega tau) + B sin(omega tau)),
+    tau = t - t0 (s); A, B rad, omega rad/s, sig 1/s."""
+
+    t0: float
+    A: float
+    B: float
+    omega: float
+    sig: float
+
+    def at(self, t: float) -> tuple[float, float]:
+        """(y rad, y' rad/s) at time t, s."""
+        tau = t - self.t0
+        e, c, s = math.exp(-self.sig * tau), math.cos(self.omega * tau), math.sin(self.omega * tau)
+        y = e * (self.A * c + self.B * s)
+        dy = e * ((self.B * self.omega - self.sig * self.A) * c - (self.A * self.omega + self.sig * self.B) * s)
+        return y, dy
+
+    @property
+    def amplitude(self) -> float:
+        return math.hypot(self.A, self.B)
+
+
+def _ringing_lsq(tau: np.ndarray, y: np.ndarray, omegas: np.ndarray, sig: float):
+    """Least-squares (A, B) and residual for each frequency of omegas."""
+    e = np.exp(-sig * tau)[None, :]
+    C, S = e * np.cos(omegas[:, None] * tau), e * np.sin(omegas[:, None] * tau)
+    cc, ss, cs = (C * C).sum(1), (S * S).sum(1), (C * S).sum(1)
+    cy, sy = (C * y).sum(1), (S * y).sum(1)
+    det = cc * ss - cs**2
+    A, B = (ss * cy - cs * sy) / det, (cc * sy - cs * cy) / det
+    res = ((y - A[:, None] * C - B[:, None] * S) ** 2).sum(1)
+    return A, B, res
+
+
+def fit_ringing(t: np.ndarray, th1_enc: np.ndarray, th2_enc: np.ndarray, model: Plant, fit_frequency: bool,
+                counts_per_rev: int) -> Ringing:
+    """Disk 2's ringing over the window from the encoder angles (rad) at times t (s).
+
+    The frequency is the model's stuck-mode sqrt(k/J2) (damping beta/(2 J2) from the model), or,
+    with fit_frequency and a ringing of at least MIN_RINGING_COUNTS counts, the best of a grid of
+    +-OMEGA_RANGE about it refined to a tenth of its step.
+    """
+    tau = t - t[0]
+    y = th2_enc - th1_enc[0]
+    om = math.sqrt(model.k / model.J2)
+    sig = model.beta / (2 * model.J2)
+    A, B, _ = _ringing_lsq(tau, y, np.array([om]), sig)
+    if fit_frequency and math.hypot(A[0], B[0]) >= MIN_RINGING_COUNTS * 2 * math.pi / counts_per_rev:
+        grid = om * np.linspace(1 - OMEGA_RANGE, 1 + OMEGA_RANGE, OMEGA_POINTS)
+        best = grid[np.argmin(_ringing_lsq(tau, y, grid, sig)[2])]
+        step = grid[1] - grid[0]
+        fine = best + step * np.linspace(-1, 1, 21)
+        A, B, res = _ringing_lsq(tau, y, fine, sig)
+        i = int(np.argmin(res))
+        return Ringing(float(t[0]), float(A[i]), float(B[i]), float(fine[i]), sig)
+    return Ringing(float(t[0]), float(A[0]), float(B[0]), om, sig)
+
+
+def updated_k(model: Plant, ringing: Ringing, estimator: str) -> float:
+    """k (N m/rad) for the next move: J2 omega^2 of the fitted ringing with fc_k, else the model's
+    (the stuck mode's damping shifts omega by sig^2/omega, below 1e-4 relative: left out)."""
+    return model.J2 * ringing.omega**2 if estimator == "fc_k" else model.k
+
+
+def estimate_fc(models: list[Plant], profiles: np.ndarray, x0: np.ndarray, read: np.ndarray, landing: np.ndarray,
+                dt: float) -> np.ndarray:
+    """fc (N m) per trial: the fc (fs scaled with it) whose exact simulation of the trial's move,
+    from x0 (T, 4), puts disk 1 at landing (T,) rad at sample read (T,).
+
+    Bisection (FC_STEPS halvings of FC_RANGE times the model's fc, all trials at once): the
+    landing falls as fc grows, with a jump where disk 1 starts to stick mid-move, which a
+    secant would not survive.  Trials whose landing is outside the range get its end.
+    """
+    base = {p: np.array([getattr(m, p) for m in models]) for p in ("J1", "J2", "k", "fc", "fs", "beta")}
+    lo, hi = np.full(len(models), FC_RANGE[0]), np.full(len(models), FC_RANGE[1])
+    n = int(read.max())
+    pad = max(0, n - profiles.shape[1])
+    u = np.pad(profiles, ((0, 0), (0, pad)))[:, :n]
+    rows = np.arange(len(models))
+    for _ in range(FC_STEPS):
+        mid = 0.5 * (lo + hi)
+        sim = simulate_batch({**base, "fc": base["fc"] * mid, "fs": base["fs"] * mid}, u, dt, 0.0, x0=x0)
+        short = sim["th1"][rows, read] < landing  # lands short of the encoder: fc is smaller
+        hi, lo = np.where(short, mid, hi), np.where(short, lo, mid)
+    return base["fc"] * 0.5 * (lo + hi)
+
+
+def updated_plant(model: Plant, fc: float, k: float) -> Plant:
+    """The model with fc updated, fs scaled with it, and k."""
+    return replace(model, fc=fc, fs=model.fs * fc / model.fc, k=k)
+
+
+def predicted_error(plant: Plant, tf: float, fc_tolerance: float) -> float:
+    """rad: how far a move of tf s lands off when fc is off by fc_tolerance: tf^2 dfc / (2 Jt)."""
+    return tf**2 * fc_tolerance * plant.fc / (2 * (plant.J1 + plant.J2))
+
+
+def stop_reason(remaining: float, count: float, stop_counts: int) -> str | None:
+    """Why no correction is designed for a remaining distance (rad) given one count (rad), or None."""
+    if remaining < 0:
+        return f"overshot by {-remaining:.4g} rad: positive torque cannot move back"
+    if remaining < stop_counts * count:
+        return f"remaining {remaining:.4g} rad is below {stop_counts} encoder count(s)"
+    return None
+
+
+# --------------------------------------------------------------------------- the first move
+
+
+def first_move(u: np.ndarray, design_meta: dict, aim: float) -> np.ndarray:
+    """The first move's profile u (N m): the design's own at aim 1, else the same design (its
+    variant, settings and plant, from the artefact's metadata) redesigned for aim xf."""
+    if aim == 1:
+        return u
+    fields = ("variant", "dt", "umax", "xf", "epsilon", "objective", "max_tf", "robust_to")
+    settings = {k: design_meta[k] for k in fields if k in design_meta}
+    if "robust_to" in settings:
+        settings["robust_to"] = tuple(settings["robust_to"])
+    spec = DesignSpec(**{**settings, "xf": aim * design_meta["xf"]})
+    mm = None
+    if "minimax" in design_meta:
+        m = design_meta["minimax"]
+        mm = Minimax(box=dict(m["box"]), scenarios=m["scenarios"], points=m["points"], tf_factor=m["tf_factor"])
+    return design(Plant(**design_meta["plant"]), spec, mm).u
+
+
+def correction_spec(design_meta: dict, corr: Correction, start: tuple, max_samples: int) -> DesignSpec:
+    """The correction LP: the batch design's dt, umax, xf (absolute), epsilon and objective, the
+    correction's variant (nonrobust on the damped model: DesignSpec.damped), from `start`
+    (th1_0, th2_0, w2_0), at most max_samples long."""
+    return DesignSpec(variant=corr.variant, dt=design_meta["dt"], umax=design_meta["umax"], xf=design_meta["xf"],
+                      epsilon=design_meta.get("epsilon", 1e-3), objective=design_meta.get("objective", "velocity_margin"),
+                      max_tf=max_samples * design_meta["dt"], start=start, damped=corr.variant == "nonrobust")
