@@ -62,6 +62,7 @@ trials:
     estimator: fc_k         # fc: the landing updates fc (fs scaled); fc_k: disk 2's ringing updates k first
     observe: 0.3            # s of encoder record after disk 1 sticks, before the next move is designed
     variant: nonrobust      # the correction LP: nonrobust or robust
+    tf_factor: 1.1          # a correction's samples over its minimal N (velocity margin against sticking)
     stop:
       counts: 1             # no correction for a remaining distance below this many encoder counts
       fc_tolerance: 0.01    # relative fc uncertainty: no correction whose predicted error exceeds the distance

@@ -109,13 +109,14 @@ properties:
           from the encoders; bounds defined once, in rest2rest.trials.correction, and checked at load
         type: object
         additionalProperties: false
-        required: [moves, aim, estimator, observe, variant, stop]
+        required: [moves, aim, estimator, observe, variant, tf_factor, stop]
         properties:
           moves: {type: integer, description: "correction moves after the first; 0: the paper's trial"}
           aim: {type: number, description: "the first move's target, fraction of xf"}
           estimator: {type: string, description: "what the landing and the ringing update: fc or fc_k"}
           observe: {type: number, description: "s of encoder record after disk 1 sticks"}
           variant: {type: string, description: "the correction LP's variant"}
+          tf_factor: {type: number, description: "a correction's samples over its minimal N"}
           stop:
             type: object
             additionalProperties: false

@@ -456,8 +456,21 @@ def design(plant: Plant, spec: DesignSpec, minimax: Minimax | None = None) -> De
         N, trail, solves, _ = _guided_search(plant, spec, estimate=False, candidate=speculate)
         status, h = speculative[N].result() if N in speculative else objective_lp(N)
     solves += len(speculative) + (N not in speculative)
+    return _objective_design(plant, spec, N, status, h, trail, solves)
+
+
+def design_at(plant: Plant, spec: DesignSpec, N: int) -> Design:
+    """The design of an LP variant at a given N (at least the minimal one, N = design(...).N): the
+    secondary objective's profile with N samples, e.g. the velocity margin of a longer move."""
+    status, h = _solve(sparse_lp(plant, spec, N, objective=True))
+    return _objective_design(plant, spec, N, status, h, (), 1)
+
+
+def _objective_design(plant: Plant, spec: DesignSpec, N: int, status: str, h: highspy.Highs,
+                      trail: tuple, solves: int) -> Design:
+    """The Design of the objective LP solved at N (HiGHS h, its status)."""
     if status != "Optimal":
-        raise Rest2restError(f"design: the objective LP at the minimal N = {N} returned {status!r}")
+        raise Rest2restError(f"design: the objective LP at N = {N} returned {status!r}")
     Ad, Bd, _ = sampled_model(plant, spec)
     w = Ad.shape[0] + 1
     u = np.clip(np.asarray(h.getSolution().col_value)[: N * w : w] + plant.fc, 0.0, spec.umax)

@@ -43,6 +43,9 @@ class Correction:
     aim: the first move's target as a fraction of xf, in (0, 1]: positive torque cannot move back.
     estimator: one of ESTIMATORS.  observe: s of encoder record after disk 1 sticks, before the
     next move is designed.  variant: the correction LP's variant (of LP_VARIANTS).
+    tf_factor: a correction has ceil(tf_factor N_min) samples (at most the first move's), its
+        velocity margin maximised: a minimum-time short move keeps w1 within mm/s of zero, and
+        a small k error then sticks disk 1 mid-move.
     stop_counts: no correction for a remaining distance below this many encoder counts.
     fc_tolerance: relative uncertainty of the updated fc; a correction whose predicted error
         tf^2 fc_tolerance fc / (2 Jt) is not below the remaining distance is not made.
@@ -53,6 +56,7 @@ class Correction:
     estimator: str = "fc_k"
     observe: float = 0.3
     variant: str = "nonrobust"
+    tf_factor: float = 1.1
     stop_counts: int = 1
     fc_tolerance: float = 0.01
 
@@ -66,10 +70,13 @@ class Correction:
         if self.variant not in LP_VARIANTS:
             raise Rest2restError(f"trials.correction.variant: must be one of {', '.join(LP_VARIANTS)}, "
                                  f"got {self.variant!r}")
-        for name, key, hi in (("observe", "observe", 10.0), ("fc_tolerance", "stop.fc_tolerance", 1.0)):
+        for name, key, lo, hi in (("observe", "observe", 0, 10.0), ("fc_tolerance", "stop.fc_tolerance", 0, 1.0),
+                                  ("tf_factor", "tf_factor", 1, 3.0)):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 < value <= hi:
-                raise Rest2restError(f"trials.correction.{key}: must be a number in (0, {hi:g}], got {value!r}")
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not lo <= value <= hi or value == 0:
+                raise Rest2restError(f"trials.correction.{key}: must be a number in ({lo:g}, {hi:g}], got {value!r}"
+                                     if lo == 0 else f"trials.correction.{key}: must be a number in [{lo:g}, {hi:g}], "
+                                     f"got {value!r}")
         check_integer("trials.correction.stop.counts", self.stop_counts, 1, 1000)
 
     @classmethod

@@ -8,7 +8,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ..design.lp import design
+from ..design.lp import Design, design, design_at
 from ..design.minimax import Minimax
 from ..design.spec import DesignSpec
 from ..plant import Plant
@@ -35,13 +35,15 @@ def stick_sample(th1_enc: np.ndarray, after: int, window: int, wait: int) -> int
 @dataclass(frozen=True)
 class Ringing:
     """Disk 2 about a stuck disk 1: y = th2 - th1 = exp(-sig tau) (A cos(omega tau) + B sin(omega tau)),
-    tau = t - t0 (s); A, B rad, omega rad/s, sig 1/s."""
+    tau = t - t0 (s); A, B rad, omega rad/s, sig 1/s; th1 rad, disk 1's angle to within a fraction
+    of a count (the encoder's count plus the fitted offset of disk 2's ringing centre)."""
 
     t0: float
     A: float
     B: float
     omega: float
     sig: float
+    th1: float
 
     def at(self, t: float) -> tuple[float, float]:
         """(y rad, y' rad/s) at time t, s."""
@@ -57,39 +59,41 @@ class Ringing:
 
 
 def _ringing_lsq(tau: np.ndarray, y: np.ndarray, omegas: np.ndarray, sig: float):
-    """Least-squares (A, B) and residual for each frequency of omegas."""
+    """Least-squares (offset, A, B) (F, 3) and residual (F,) of y = offset + ringing, for each frequency."""
     e = np.exp(-sig * tau)[None, :]
-    C, S = e * np.cos(omegas[:, None] * tau), e * np.sin(omegas[:, None] * tau)
-    cc, ss, cs = (C * C).sum(1), (S * S).sum(1), (C * S).sum(1)
-    cy, sy = (C * y).sum(1), (S * y).sum(1)
-    det = cc * ss - cs**2
-    A, B = (ss * cy - cs * sy) / det, (cc * sy - cs * cy) / det
-    res = ((y - A[:, None] * C - B[:, None] * S) ** 2).sum(1)
-    return A, B, res
+    X = np.stack([np.ones((len(omegas), tau.size)), e * np.cos(omegas[:, None] * tau),
+                  e * np.sin(omegas[:, None] * tau)], axis=2)  # (F, n, 3)
+    coef = np.linalg.solve(X.transpose(0, 2, 1) @ X, (X.transpose(0, 2, 1) @ y)[..., None])[..., 0]
+    res = ((y - (X @ coef[..., None])[..., 0]) ** 2).sum(1)
+    return coef, res
 
 
 def fit_ringing(t: np.ndarray, th1_enc: np.ndarray, th2_enc: np.ndarray, model: Plant, fit_frequency: bool,
                 counts_per_rev: int) -> Ringing:
     """Disk 2's ringing over the window from the encoder angles (rad) at times t (s).
 
-    The frequency is the model's stuck-mode sqrt(k/J2) (damping beta/(2 J2) from the model), or,
-    with fit_frequency and a ringing of at least MIN_RINGING_COUNTS counts, the best of a grid of
-    +-OMEGA_RANGE about it refined to a tenth of its step.
+    y = th2 - th1 is fitted with a constant offset: disk 1's true angle lies up to half a count
+    from its reading, and disk 2 rings about the true one (the offset, clipped to half a count,
+    refines th1).  The frequency is the model's stuck-mode sqrt(k/J2) (damping beta/(2 J2) from
+    the model), or, with fit_frequency and a ringing of at least MIN_RINGING_COUNTS counts, the
+    best of a grid of +-OMEGA_RANGE about it refined to a tenth of its step.
     """
     tau = t - t[0]
     y = th2_enc - th1_enc[0]
+    count = 2 * math.pi / counts_per_rev
     om = math.sqrt(model.k / model.J2)
     sig = model.beta / (2 * model.J2)
-    A, B, _ = _ringing_lsq(tau, y, np.array([om]), sig)
-    if fit_frequency and math.hypot(A[0], B[0]) >= MIN_RINGING_COUNTS * 2 * math.pi / counts_per_rev:
+    omegas = np.array([om])
+    coef, res = _ringing_lsq(tau, y, omegas, sig)
+    if fit_frequency and math.hypot(*coef[0, 1:]) >= MIN_RINGING_COUNTS * count:
         grid = om * np.linspace(1 - OMEGA_RANGE, 1 + OMEGA_RANGE, OMEGA_POINTS)
-        best = grid[np.argmin(_ringing_lsq(tau, y, grid, sig)[2])]
-        step = grid[1] - grid[0]
-        fine = best + step * np.linspace(-1, 1, 21)
-        A, B, res = _ringing_lsq(tau, y, fine, sig)
-        i = int(np.argmin(res))
-        return Ringing(float(t[0]), float(A[i]), float(B[i]), float(fine[i]), sig)
-    return Ringing(float(t[0]), float(A[0]), float(B[0]), om, sig)
+        best = grid[np.argmin(_ringing_lsq(tau, y, grid, sig)[1])]
+        omegas = best + (grid[1] - grid[0]) * np.linspace(-1, 1, 21)
+        coef, res = _ringing_lsq(tau, y, omegas, sig)
+    i = int(np.argmin(res))
+    offset, A, B = (float(v) for v in coef[i])
+    th1 = float(th1_enc[0]) + min(max(offset, -count / 2), count / 2)
+    return Ringing(float(t[0]), A, B, float(omegas[i]), sig, th1)
 
 
 def updated_k(model: Plant, ringing: Ringing, estimator: str) -> float:
@@ -167,3 +171,11 @@ def correction_spec(design_meta: dict, corr: Correction, start: tuple, max_sampl
     return DesignSpec(variant=corr.variant, dt=design_meta["dt"], umax=design_meta["umax"], xf=design_meta["xf"],
                       epsilon=design_meta.get("epsilon", 1e-3), objective=design_meta.get("objective", "velocity_margin"),
                       max_tf=max_samples * design_meta["dt"], start=start, damped=corr.variant == "nonrobust")
+
+
+def correction_move(plant: Plant, spec: DesignSpec, tf_factor: float) -> Design:
+    """The correction: the minimal N of the LP from spec.start, then its velocity margin at
+    ceil(tf_factor N) samples (at most spec.max_tf)."""
+    fastest = design(plant, spec)
+    N = min(math.ceil(tf_factor * fastest.N - 1e-9), math.floor(spec.max_tf / spec.dt + 1e-9))
+    return fastest if N <= fastest.N else design_at(plant, spec, N)

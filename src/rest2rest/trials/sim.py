@@ -12,13 +12,12 @@ import pandas as pd
 from .. import artefacts
 from ..encoder import quantise
 from ..plant import PARAMETERS, Plant
-from ..design.lp import design
 from ..errors import Rest2restError
 from ..plant_io import load_plant
 from ..simulation import simulate, simulate_batch
 from .batch import check_batch, read_profile, write_batch
 from .correction import Correction
-from .moves import (correction_spec, estimate_fc, first_move, fit_ringing, predicted_error, stick_sample, stop_reason,
+from .moves import (correction_move, correction_spec, estimate_fc, first_move, fit_ringing, predicted_error, stick_sample, stop_reason,
                     updated_k, updated_plant)
 from .spread import Draw, Spread, draw
 
@@ -235,20 +234,20 @@ def corrected_batch(d: Draw, nominal: Plant, u0, design_meta: dict, settle: floa
             longest = max(profiles[active[a]].size for a in rows)
             prof = np.stack([np.pad(profiles[active[a]], (0, longest - profiles[active[a]].size)) for a in rows])
             read = np.array([sticks[a] + n_obs for a in rows])
-            landing = np.array([moves[active[a]][-1]["landing"] for a in rows])
+            landing = np.array([ringing[a].th1 for a in rows])
             fcs = estimate_fc(trial_models, prof, x0_est[active[rows]], read, landing, dt)
             for a, fc in zip(rows, fcs):
                 i, j = active[a], sticks[a]
                 plant = updated_plant(models[i], float(fc), ks[a])
-                remaining = xf - moves[i][-1]["landing"]
+                remaining = xf - ringing[a].th1
                 why = stop_reason(remaining, count_rad, corr.stop_counts)
                 if why is None:
                     begin = j + n_obs + n_budget
                     y, dy = ringing[a].at((starts[i] + begin) * dt)
-                    th1 = moves[i][-1]["landing"]
+                    th1 = ringing[a].th1
                     start = (th1, th1 + y, dy)
                     try:
-                        dsg = design(plant, correction_spec(design_meta, corr, start, n0))
+                        dsg = correction_move(plant, correction_spec(design_meta, corr, start, n0), corr.tf_factor)
                     except Rest2restError as exc:
                         why = f"no correction move: {exc}"
                     else:
