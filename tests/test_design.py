@@ -529,7 +529,7 @@ def test_plant_errors(changes, field):
 
 
 def threshold_predicate(t: int, calls: list[int]):
-    def feasible(n: int) -> bool:
+    def feasible(n: int, slot: int) -> bool:
         calls.append(n)
         return n >= t
 
@@ -594,8 +594,8 @@ def test_bracket_search_threshold_near_cap():
 
 def test_bracket_search_first_probes_outside_range_are_clamped():
     """First probes above the cap or at/below lo still find the threshold."""
-    assert bracket_search(lambda n: n >= 5, 0, 10, first=[20, 30])[0] == 5
-    assert bracket_search(lambda n: n >= 5, 3, 10, first=[1, 3])[0] == 5
+    assert bracket_search(lambda n, _: n >= 5, 0, 10, first=[20, 30])[0] == 5
+    assert bracket_search(lambda n, _: n >= 5, 3, 10, first=[1, 3])[0] == 5
 
 
 def test_plain_bisection_synthetic():

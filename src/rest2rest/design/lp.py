@@ -49,6 +49,9 @@ BASELINE_SUBSTEPS = 20
 _ROUND_OFF = 1e-13
 # Largest total terminal violation (scaled states, rad) of a phase-1 LP counted as feasible.
 FEASIBILITY_TOL = 1e-9
+# Phase-1 LPs of up to this many samples: dual simplex, hot-started across N (`Phase1`); above:
+# interior point, whose work grows linearly in N where the simplex's grows faster.
+SIMPLEX_SAMPLES = 400
 
 
 
@@ -205,8 +208,108 @@ def lp_coordinates(plant: Plant, spec: DesignSpec) -> np.ndarray:
     return block_diag(modal, scale, modal * spec.dt, scale * spec.dt)
 
 
-def sparse_lp(plant: Plant, spec: DesignSpec, N: int, objective: bool) -> highspy.HighsLp:
-    """The banded LP in v(j) = u(j) - fc and z(j+1) = M x(j+1), columns [v(j), z(j+1)] per sample.
+@dataclass(frozen=True)
+class LPModel:
+    """The design model in the LP's coordinates z = M x (`lp_coordinates`), computed once per design:
+    z(j+1) = Az z(j) + Bz v(j) with v = u - fc (N m); target: z at rest at xf; M_inv: x = M_inv z."""
+
+    Az: np.ndarray
+    Bz: np.ndarray
+    target: np.ndarray
+    M_inv: np.ndarray
+
+    @property
+    def n(self) -> int:
+        return len(self.target)
+
+
+def lp_model(plant: Plant, spec: DesignSpec) -> LPModel:
+    """The LPModel of the variant's design model at period spec.dt."""
+    Ad, Bd, target = sampled_model(plant, spec)
+    M = lp_coordinates(plant, spec)
+    M_inv = np.linalg.inv(M)
+    Az, Bz, target = M @ Ad @ M_inv, M @ Bd, M @ target
+    Az[np.abs(Az) < _ROUND_OFF] = 0.0  # the modal blocks' exact zeros, up to round-off
+    return LPModel(Az=Az, Bz=Bz, target=target, M_inv=M_inv)
+
+
+class _Rows:
+    """Triplets (row, column, value) and row bounds of a banded LP, gathered group by group."""
+
+    def __init__(self) -> None:
+        self.rows: list[np.ndarray] = []
+        self.cols: list[np.ndarray] = []
+        self.vals: list[np.ndarray] = []
+        self.lower: list[np.ndarray] = []
+        self.upper: list[np.ndarray] = []
+        self.count = 0
+
+    def entries(self, rows, cols, vals) -> None:
+        self.rows.append(np.ravel(rows))
+        self.cols.append(np.ravel(cols))
+        self.vals.append(np.ravel(vals))
+
+    def bounds(self, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+        """Append rows with these bounds; returns their indices."""
+        first = self.count
+        self.lower.append(lower)
+        self.upper.append(upper)
+        self.count += len(lower)
+        return first + np.arange(len(lower))
+
+    def functional(self, model: LPModel, c: np.ndarray, z_cols: np.ndarray, extra_col: int | None,
+                   lo: float, hi: float) -> np.ndarray:
+        """Rows lo <= (c x) [- m] <= hi, one per row of z_cols (the z columns of x), c in physical state units."""
+        coef = c @ model.M_inv
+        (nz,) = np.nonzero(np.abs(coef) > _ROUND_OFF * np.abs(coef).max())
+        r = self.bounds(np.full(len(z_cols), lo), np.full(len(z_cols), hi))
+        self.entries(np.repeat(r, len(nz)), z_cols[:, nz], np.tile(coef[nz], len(z_cols)))
+        if extra_col is not None:
+            self.entries(r, np.full(len(r), extra_col), -np.ones(len(r)))
+        return r
+
+    def lp(self, cost, lower, upper, sense) -> highspy.HighsLp:
+        row_lower, row_upper = np.concatenate(self.lower), np.concatenate(self.upper)
+        A = sp.csc_matrix(
+            (np.concatenate(self.vals), (np.concatenate(self.rows), np.concatenate(self.cols))),
+            shape=(len(row_lower), len(cost)),
+        )
+        lp = highspy.HighsLp()
+        lp.num_col_, lp.num_row_ = len(cost), A.shape[0]
+        lp.col_cost_, lp.col_lower_, lp.col_upper_ = cost, lower, upper
+        lp.row_lower_, lp.row_upper_ = row_lower, row_upper
+        lp.sense_ = sense
+        lp.a_matrix_.format_ = highspy.MatrixFormat.kColwise
+        lp.a_matrix_.start_, lp.a_matrix_.index_, lp.a_matrix_.value_ = A.indptr, A.indices, A.data
+        return lp
+
+
+def _dynamics(rows: _Rows, model: LPModel, N: int, w: int) -> tuple[np.ndarray, np.ndarray]:
+    """Rows z(j+1) - Az z(j) - Bz v(j) = 0 of blocks j = 1..N of w columns [v(j), z(j+1), ...];
+    returns the v and z columns.  x(1) = 0 drops the Az term of block 1 (a non-zero start would
+    be its rows' right-hand side, Az z(1))."""
+    n = model.n
+    v_cols = np.arange(N) * w
+    z_col = v_cols[:, None] + 1 + np.arange(n)  # z(j+1) of block j
+    i, l = np.nonzero(model.Az)
+    block = np.arange(N)[:, None]
+    rows.bounds(np.zeros(N * n), np.zeros(N * n))
+    rows.entries(block * n + np.arange(n), z_col, np.ones((N, n)))
+    rows.entries(block * n + np.arange(n), np.broadcast_to(block * w, (N, n)), np.broadcast_to(-model.Bz, (N, n)))
+    rows.entries(block[1:] * n + i, z_col[:-1][:, l], np.broadcast_to(-model.Az[i, l], (N - 1, len(i))))
+    return v_cols, z_col
+
+
+def _w1_dt(spec: DesignSpec, n: int) -> np.ndarray:
+    """c of c x = w1 dt: rad per sample, the scale of the scaled rates."""
+    c = np.zeros(n)
+    c[state_index(n, "w1")] = spec.dt
+    return c
+
+
+def sparse_lp(plant: Plant, spec: DesignSpec, N: int, objective: bool, model: LPModel | None = None) -> highspy.HighsLp:
+    """The banded LP in v(j) = u(j) - fc and z(j+1) = M x(j+1), columns [v(j), z(j+1)] per sample
+    (model: `lp_model(plant, spec)`, computed here if not given).
 
     With objective=False it is the phase-1 problem: the terminal rows are elastic (slack
     columns s+ - s-) and the cost is the total terminal violation, so the LP is always
@@ -216,112 +319,149 @@ def sparse_lp(plant: Plant, spec: DesignSpec, N: int, objective: bool) -> highsp
     velocity_margin maximises m <= w1(j) dt, j = 2..N (m in rad per sample);
     spring_torque minimises m >= |k (th1 - th2)| at every sample.
     """
-    Ad, Bd, target = sampled_model(plant, spec)
-    M = lp_coordinates(plant, spec)
-    M_inv = np.linalg.inv(M)
-    Az, Bz, target = M @ Ad @ M_inv, M @ Bd, M @ target
-    Az[np.abs(Az) < _ROUND_OFF] = 0.0  # the modal blocks' exact zeros, up to round-off
-    n = Ad.shape[0]
+    model = model or lp_model(plant, spec)
+    n = model.n
     w = n + 1
     eps, inf, fc = spec.epsilon, highspy.kHighsInf, plant.fc
     ncol = N * w + (1 if objective else 2 * n)
-    z_col = np.arange(N)[:, None] * w + 1 + np.arange(n)  # z(j+1) of block j
+    rows = _Rows()
+    v_cols, z_col = _dynamics(rows, model, N, w)
 
     lower = np.full(ncol, -inf)
     upper = np.full(ncol, inf)
-    v_cols = np.arange(N) * w
     lower[v_cols], upper[v_cols] = -fc, spec.umax - fc
     lower[0] = plant.fs + eps - fc
-    lower[z_col[-1]] = upper[z_col[-1]] = target
+    lower[z_col[-1]] = upper[z_col[-1]] = model.target
 
-    # Dynamics rows j: z(j+1) - Az z(j) - Bz v(j) = 0 (x(1) = 0 drops the Az term at j = 1).
-    i, l = np.nonzero(Az)
-    block = np.arange(N)[:, None]
-    rows = [block * n + np.arange(n), block * n + np.arange(n), block[1:] * n + i]
-    cols = [z_col, np.broadcast_to(block * w, (N, n)), z_col[:-1][:, l]]
-    vals = [np.ones((N, n)), np.broadcast_to(-Bz, (N, n)), np.broadcast_to(-Az[i, l], (N - 1, len(i)))]
-    rows, cols, vals = ([a.ravel() for a in group] for group in (rows, cols, vals))
-    row_lower, row_upper = [np.zeros(N * n)], [np.zeros(N * n)]
-
-    def functional_rows(c: np.ndarray, blocks: np.ndarray, extra_col: int | None, lo: float, hi: float):
-        """Rows lo <= (c x(j+1)) [- m] <= hi for the given blocks, c in physical state units."""
-        coef = c @ M_inv
-        (nz,) = np.nonzero(np.abs(coef) > _ROUND_OFF * np.abs(coef).max())
-        first = sum(len(r) for r in row_lower)
-        r = first + np.arange(len(blocks))
-        rows.append(np.repeat(r, len(nz)))
-        cols.append(z_col[blocks][:, nz].ravel())
-        vals.append(np.tile(coef[nz], len(blocks)))
-        if extra_col is not None:
-            rows.append(r)
-            cols.append(np.full(len(blocks), extra_col))
-            vals.append(-np.ones(len(blocks)))
-        row_lower.append(np.full(len(blocks), lo))
-        row_upper.append(np.full(len(blocks), hi))
-
-    w1 = np.zeros(n)
-    w1[state_index(n, "w1")] = spec.dt  # w1 dt: rad per sample, the scale of the scaled rates
+    w1 = _w1_dt(spec, n)
     twist = np.zeros(n)
     twist[:2] = plant.k, -plant.k  # spring torque k (th1 - th2), N m
-    inner = np.arange(N - 1)  # x(2..N)
+    inner = z_col[:-1]  # x(2..N)
     cost = np.zeros(ncol)
     sense = highspy.ObjSense.kMinimize
     if not objective:
-        functional_rows(w1, inner, None, eps * spec.dt, inf)
+        rows.functional(model, w1, inner, None, eps * spec.dt, inf)
         final_rows = (N - 1) * n + np.arange(n)
         slacks = N * w + np.arange(2 * n)
-        rows += [final_rows, final_rows]
-        cols += [slacks[:n], slacks[n:]]
-        vals += [np.ones(n), -np.ones(n)]
+        rows.entries(np.concatenate([final_rows, final_rows]), slacks, np.concatenate([np.ones(n), -np.ones(n)]))
         lower[slacks], cost[slacks] = 0.0, 1.0
     elif spec.objective == "velocity_margin":
         m = ncol - 1
-        functional_rows(w1, inner, m, 0.0, inf)  # w1(j) dt - m >= 0
+        rows.functional(model, w1, inner, m, 0.0, inf)  # w1(j) dt - m >= 0
         lower[m], cost[m], sense = eps * spec.dt, 1.0, highspy.ObjSense.kMaximize
     else:
         m = ncol - 1
-        functional_rows(w1, inner, None, eps * spec.dt, inf)
-        every = np.arange(N)  # x(2..N+1)
-        functional_rows(twist, every, m, -inf, 0.0)  # k (th1 - th2) - m <= 0
-        functional_rows(-twist, every, m, -inf, 0.0)  # -k (th1 - th2) - m <= 0
+        rows.functional(model, w1, inner, None, eps * spec.dt, inf)
+        rows.functional(model, twist, z_col, m, -inf, 0.0)  # k (th1 - th2) - m <= 0, x(2..N+1)
+        rows.functional(model, -twist, z_col, m, -inf, 0.0)  # -k (th1 - th2) - m <= 0
         lower[m], cost[m] = 0.0, 1.0
-    row_lower, row_upper = np.concatenate(row_lower), np.concatenate(row_upper)
-    A = sp.csc_matrix(
-        (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
-        shape=(len(row_lower), ncol),
-    )
-    lp = highspy.HighsLp()
-    lp.num_col_, lp.num_row_ = ncol, A.shape[0]
-    lp.col_cost_, lp.col_lower_, lp.col_upper_ = cost, lower, upper
-    lp.row_lower_, lp.row_upper_ = row_lower, row_upper
-    lp.sense_ = sense
-    lp.a_matrix_.format_ = highspy.MatrixFormat.kColwise
-    lp.a_matrix_.start_, lp.a_matrix_.index_, lp.a_matrix_.value_ = A.indptr, A.indices, A.data
-    return lp
+    return rows.lp(cost, lower, upper, sense)
 
 
-def _solve(lp: highspy.HighsLp) -> tuple[str, highspy.Highs]:
+def _highs(solver: str) -> highspy.Highs:
     h = highspy.Highs()
     h.setOptionValue("output_flag", False)
     h.setOptionValue("threads", 1)  # serial HiGHS: identical runs give identical solutions
-    # Interior point without crossover: the banded LP solves in O(N) per iteration, and the
-    # crossover to a vertex is both the slow part and, near the minimal N, the fragile one.
-    h.setOptionValue("solver", "ipm")
-    h.setOptionValue("run_crossover", "off")
+    h.setOptionValue("solver", solver)
     # Input-to-th2 entries of Bd scale as dt^4; HiGHS's default drops entries below 1e-9,
     # which at dt = 0.1 ms leaves a 1e-4 rad/s terminal error in the design model.
     h.setOptionValue("small_matrix_value", 1e-12)
+    return h
+
+
+def _solve(lp: highspy.HighsLp) -> tuple[str, highspy.Highs]:
+    # Interior point without crossover: the banded LP solves in O(N) per iteration, and the
+    # crossover to a vertex is both the slow part and, near the minimal N, the fragile one.
+    h = _highs("ipm")
+    h.setOptionValue("run_crossover", "off")
     h.passModel(lp)
     h.run()
     return h.modelStatusToString(h.getModelStatus()), h
 
 
+class Phase1:
+    """The phase-1 LPs of one design (plant, spec) at any horizon N <= cap (`_cap`).
+
+    Up to SIMPLEX_SAMPLES samples they share one HiGHS model of a few more samples than asked
+    for, its horizon set by bounds alone, so that every solve after the first is a dual simplex
+    hot-started from the last optimal basis (a handful of iterations between neighbouring N).
+    Block j of that model has the columns [v(j), z(j+1), s+(j), s-(j)], the slacks elastic terms
+    of its dynamics rows at cost 1.  At horizon N only s+-(N) are free (>= 0); z(j+1) is the
+    target for j >= N and v(j) = 0 beyond N, so the blocks past N are fixed and consistent (the
+    rest at xf is an equilibrium), and the no-reversal rows of x(N+1) on are dropped: the LP is
+    sparse_lp(objective=False) at N with fixed columns added.  Larger N: sparse_lp afresh by the
+    interior point.  One instance is one solver state: use it from one thread at a time.
+    """
+
+    def __init__(self, plant: Plant, spec: DesignSpec, model: LPModel | None = None) -> None:
+        self.plant, self.spec = plant, spec
+        self.model = model or lp_model(plant, spec)
+        self.cap = _cap(spec)
+        self.capacity = 0  # samples of the shared model (0: none built yet)
+
+    def violation(self, N: int) -> float:
+        """Optimum of the phase-1 LP with N samples: the least total terminal violation (scaled
+        states, rad)."""
+        if N > SIMPLEX_SAMPLES:
+            status, h = _solve(sparse_lp(self.plant, self.spec, N, objective=False, model=self.model))
+        else:
+            if N > self.capacity:
+                self._build(min(max(N + N // 4, 2 * self.capacity), max(self.cap, N)))
+            self._horizon(N)
+            self.highs.run()
+            status, h = self.highs.modelStatusToString(self.highs.getModelStatus()), self.highs
+        if status != "Optimal":
+            raise Rest2restError(f"design: HiGHS returned status {status!r} on the phase-1 LP for N = {N}")
+        return h.getInfo().objective_function_value
+
+    def _build(self, C: int) -> None:
+        model, spec, plant = self.model, self.spec, self.plant
+        n, inf = model.n, highspy.kHighsInf
+        w = 3 * n + 1
+        rows = _Rows()
+        v_cols, z_col = _dynamics(rows, model, C, w)
+        plus = z_col + n
+        minus = plus + n
+        rows.entries(np.arange(C * n), plus, np.ones(C * n))
+        rows.entries(np.arange(C * n), minus, -np.ones(C * n))
+        self.reversal = rows.functional(model, _w1_dt(spec, n), z_col[:-1], None, spec.epsilon * spec.dt, inf)
+        lower, upper, cost = np.full(C * w, -inf), np.full(C * w, inf), np.zeros(C * w)
+        lower[v_cols], upper[v_cols] = -plant.fc, spec.umax - plant.fc
+        lower[0] = plant.fs + spec.epsilon - plant.fc
+        lower[plus], upper[plus], cost[plus] = 0.0, 0.0, 1.0
+        lower[minus], upper[minus], cost[minus] = 0.0, 0.0, 1.0
+        self.v_cols, self.z_col, self.plus, self.minus = v_cols, z_col, plus, minus
+        self.lower, self.upper = lower, upper
+        self.highs = _highs("simplex")
+        self.highs.passModel(rows.lp(cost, lower, upper, highspy.ObjSense.kMinimize))
+        self.capacity, self.N = C, None
+
+    def _horizon(self, N: int) -> None:
+        """Set the bounds of horizon N, changing only those that differ from the last horizon's."""
+        inf = highspy.kHighsInf
+        lower, upper = self.lower.copy(), self.upper.copy()
+        lower[self.v_cols[N:]] = upper[self.v_cols[N:]] = 0.0
+        lower[self.z_col[N - 1:]] = upper[self.z_col[N - 1:]] = self.model.target
+        upper[self.plus[N - 1]] = upper[self.minus[N - 1]] = inf
+        row_lower = np.full(len(self.reversal), self.spec.epsilon * self.spec.dt)
+        row_lower[N - 1:] = -inf
+        if self.N is None:
+            cols = np.arange(len(lower))
+            rows = np.arange(len(row_lower))
+        else:
+            cols = np.flatnonzero((lower != self.col_bounds[0]) | (upper != self.col_bounds[1]))
+            rows = np.flatnonzero(row_lower != self.row_lower)
+        if len(cols):
+            self.highs.changeColsBounds(len(cols), cols.astype(np.int32), lower[cols], upper[cols])
+        if len(rows):
+            self.highs.changeRowsBounds(len(rows), self.reversal[rows].astype(np.int32), row_lower[rows],
+                                        np.full(len(rows), inf))
+        self.N, self.col_bounds, self.row_lower = N, (lower, upper), row_lower
+
+
 def phase1_violation(plant: Plant, spec: DesignSpec, N: int) -> float:
     """Optimum of the phase-1 LP with N samples: the least total terminal violation."""
-    status, h = _solve(sparse_lp(plant, spec, N, objective=False))
-    if status != "Optimal":
-        raise Rest2restError(f"design: HiGHS returned status {status!r} on the phase-1 LP for N = {N}")
-    return h.getInfo().objective_function_value
+    return Phase1(plant, spec).violation(N)
 
 
 def sparse_feasible(plant: Plant, spec: DesignSpec, N: int) -> bool:
@@ -333,12 +473,14 @@ def sparse_feasible(plant: Plant, spec: DesignSpec, N: int) -> bool:
 
 
 def bracket_search(
-    feasible: Callable[[int], bool], lo: int, cap: int, first: Sequence[int] | None = None, workers: int = 2
+    feasible: Callable[[int, int], bool], lo: int, cap: int, first: Sequence[int] | None = None, workers: int = 2
 ) -> tuple[int | None, tuple[tuple[int, bool], ...]]:
     """Smallest feasible N in (lo, cap], given N = lo infeasible; None if none is.
 
     Each round tests `workers` values of N at once (HiGHS releases the GIL), the first
-    round the values `first` (default: just above lo).  Until the minimum is bracketed the
+    round the values `first` (default: just above lo).  feasible(N, slot) is called with the
+    rank of N in its round, so that a solver may keep one state per slot: slot i sees the
+    i-th smallest N of every round, whichever thread runs it.  Until the minimum is bracketed the
     rounds gallop in doubling steps, up from lo or down from the smallest feasible N; then
     they split the bracket evenly.  Returns (N, trail); N - 1 is either lo or in the trail
     as infeasible.  Feasibility is taken to be monotone in N above lo.
@@ -355,7 +497,7 @@ def bracket_search(
             # Clamp into the open bracket: a gallop past the cap tests the cap itself.
             top = cap if hi is None else hi - 1
             points = sorted({min(max(p, lo + 1), top) for p in points})
-            results = list(zip(points, pool.map(feasible, points)))
+            results = list(zip(points, pool.map(feasible, points, range(len(points)))))
             trail += results
             hi = min([p for p, ok in results if ok] + ([hi] if hi is not None else []), default=None)
             lo = max([lo] + [p for p, ok in results if not ok and (hi is None or p < hi)])
@@ -470,9 +612,11 @@ def _guided_search(
             if candidate is not None:
                 candidate(guess)
     violation: dict[int, float] = {}
+    model = lp_model(plant, spec)
+    slots = [Phase1(plant, spec, model) for _ in range(2)]
 
-    def feasible(n: int) -> bool:
-        violation[n] = phase1_violation(plant, spec, n)
+    def feasible(n: int, slot: int) -> bool:
+        violation[n] = slots[slot].violation(n)
         return violation[n] <= FEASIBILITY_TOL
 
     N, trail = bracket_search(feasible, lo, cap, first)
@@ -485,7 +629,7 @@ def _guided_search(
         # A guided search often settles in one round, leaving one infeasible N (N - 1):
         # one more, small, LP at N - 2 gives the secant (a missed finer round costs more).
         extra = below[0] - 1
-        trail += ((extra, feasible(extra)),)
+        trail += ((extra, feasible(extra, 0)),)
         below.insert(0, extra)
     # Without two infeasible N to extrapolate from, take the middle of the last sample.
     crossing = N - 0.5
