@@ -58,9 +58,9 @@ trials:
       jitter: 1.0e-4        # s, std of each hold edge's latency
   correction:         # the trial with corrections (issue 20, config/README.md, docs/method.md section 11)
     moves: 0                # correction moves after the first move; 0: the paper's open-loop trial
-    aim: 0.9                # the first move's target, fraction of xf (positive torque cannot move back)
+    aim: 0.85               # the first move's target, fraction of xf (positive torque cannot move back)
     estimator: fc_k         # fc: the landing updates fc (fs scaled); fc_k: disk 2's ringing updates k first
-    observe: 0.3            # s of encoder record after disk 1 sticks, before the next move is designed
+    observe: 0.5            # s of encoder record after disk 1 sticks, before the next move is designed
     variant: nonrobust      # the correction LP: nonrobust or robust
     tf_factor: 1.1          # a correction's samples over its minimal N (velocity margin against sticking)
     stop:

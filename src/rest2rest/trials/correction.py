@@ -52,9 +52,9 @@ class Correction:
     """
 
     moves: int = 0
-    aim: float = 0.9
+    aim: float = 0.85
     estimator: str = "fc_k"
-    observe: float = 0.3
+    observe: float = 0.5
     variant: str = "nonrobust"
     tf_factor: float = 1.1
     stop_counts: int = 1
