@@ -82,3 +82,138 @@ def test_a_start_whose_momentum_overshoots_has_no_design():
 def test_bad_start_is_refused_naming_the_field(variant, start, message):
     with pytest.raises(Rest2restError, match=f"design.start: .*{message}"):
         design(TABLE1, correction_spec(start, variant))
+
+
+# --------------------------------------------------------------------------- the sim backend's corrected trial
+
+from rest2rest import artefacts  # noqa: E402
+from rest2rest.config import validate_config  # noqa: E402
+from rest2rest.design.lp import design_table  # noqa: E402
+from rest2rest.encoder import quantise  # noqa: E402
+from rest2rest.plant import PARAMETERS  # noqa: E402
+from rest2rest.simulation import simulate_batch  # noqa: E402
+from rest2rest.trials.correction import Correction  # noqa: E402
+from rest2rest.trials.moves import fit_ringing  # noqa: E402
+from rest2rest.trials.sim import corrected_batch, run_trials  # noqa: E402
+from rest2rest.trials.spread import Draw, Spread  # noqa: E402
+
+DAMPED = replace(TABLE1, beta=1e-3)
+ZERO = Spread(model_error={p: 0.0 for p in PARAMETERS}, friction_drift=0.0, ripple_amplitude=0.0,
+              clock_scale=0.0, clock_jitter=0.0)
+# fc and k errors of the true plants (fs scales with fc): inside the default minimax box
+GRID = [(-0.04, -0.08), (-0.04, 0.08), (0.0, 0.0), (0.04, -0.08), (0.04, 0.08)]
+
+
+def grid_draw(model: Plant, grid) -> Draw:
+    n = len(grid)
+    plants = {p: np.full(n, getattr(model, p)) for p in PARAMETERS}
+    for i, (e_fc, e_k) in enumerate(grid):
+        plants["fc"][i] *= 1 + e_fc
+        plants["fs"][i] *= 1 + e_fc
+        plants["k"][i] *= 1 + e_k
+    return Draw(plants=plants, ripples=None, intervals=None, friction_factor=np.ones(n), ripple_phase=np.zeros(n),
+                clock_scale=np.zeros(n))
+
+
+@pytest.fixture(scope="module")
+def corrected():
+    """The nonrobust design on DAMPED, one correction, on the GRID plants (exact simulator, encoders)."""
+    d = design(DAMPED, DesignSpec(variant="nonrobust", dt=DT, umax=UMAX, xf=1.0))
+    _, meta = design_table(d)
+    corr = Correction(moves=1)
+    from rest2rest.trials.moves import first_move
+    u0 = first_move(d.u, meta, corr.aim)
+    out, draw_, moves, stopped = corrected_batch(grid_draw(DAMPED, GRID), DAMPED, u0, meta, 1.0, 8192, corr)
+    return d, u0, out, draw_, moves, stopped
+
+
+def test_per_trial_profiles_simulate_as_separate_runs():
+    u = np.array([[0.4, 0.3, 0.0, 0.2], [0.3, 0.3, 0.3, 0.1]])
+    both = simulate_batch([DAMPED, TABLE1], u, DT, 0.05)
+    for i, plant in enumerate((DAMPED, TABLE1)):
+        one = simulate(plant, u[i], DT, 0.05)
+        np.testing.assert_array_equal(both["th1"][i], one["th1"].to_numpy())
+        np.testing.assert_array_equal(both["w2"][i], one["w2"].to_numpy())
+
+
+def test_ringing_fit_recovers_amplitude_phase_and_frequency_from_quantised_encoders():
+    true = replace(DAMPED, k=DAMPED.k * 1.06)
+    om, sig = math.sqrt(true.k / true.J2), true.beta / (2 * true.J2)
+    t = 0.7 + np.arange(101) * DT  # the default 0.5 s window
+    y = np.exp(-sig * (t - t[0])) * (0.03 * np.cos(om * (t - t[0])) - 0.02 * np.sin(om * (t - t[0])))
+    th1 = np.full(t.size, 0.9 + 1e-4)
+    r = fit_ringing(t, quantise(th1), quantise(th1 + y), DAMPED, True, 8192)
+    assert r.omega == pytest.approx(om, rel=2e-3)  # k to 0.4 %
+    assert (r.A, r.B) == pytest.approx((0.03, -0.02), abs=5e-4)
+    assert r.th1 == pytest.approx(th1[0], abs=math.pi / 8192)  # within half a count
+    y_pred, dy_pred = r.at(t[-1] + 0.05)  # predicted past the window, to the move's start
+    tau = t[-1] + 0.05 - t[0]
+    assert y_pred == pytest.approx(np.exp(-sig * tau) * (0.03 * np.cos(om * tau) - 0.02 * np.sin(om * tau)), abs=1e-3)
+
+
+def test_fc_estimate_from_the_first_move_recovers_the_plant_fc(corrected):
+    """The landing of the first move (aim 0.85) updates fc to within 1.5 % on every grid plant
+    (k from disk 2's ringing, fs scaled), where the plants' fc differ from the model's by 4 %."""
+    _, _, _, draw_, moves, _ = corrected
+    for i, mv in enumerate(moves):
+        if len(mv) > 1:
+            assert mv[1]["fc"] == pytest.approx(draw_.plants["fc"][i], rel=0.015), (GRID[i], mv[1])
+    assert sum(len(mv) > 1 for mv in moves) >= 4
+
+
+def test_a_corrected_trial_lands_closer_than_the_same_trial_without_correction(corrected):
+    d, _, out, draw_, moves, stopped = corrected
+    open_loop = simulate_batch(draw_.plants, d.u, DT, 1.0)
+    before = np.abs(open_loop["th1"][:, -1] - 1.0)
+    after = np.abs(out["th1"][:, -1] - 1.0)
+    assert np.all(after <= before + 1e-3)
+    assert after.max() < 0.01 and before.max() > 0.05  # within 1 % of xf, against over 5 % open loop
+    assert set(np.unique(out["move"])) == {0, 1}
+    assert all(stopped)  # each trial says why it stopped correcting
+
+
+def test_the_record_keeps_the_true_states_and_each_move_its_estimate(corrected):
+    _, u0, out, _, moves, _ = corrected
+    np.testing.assert_array_equal(out["th1_enc"], quantise(out["th1"]))
+    for i, mv in enumerate(moves):
+        assert mv[0]["N"] == len(u0) and mv[0]["target"] == pytest.approx(0.85)
+        if len(mv) > 1:
+            start = round(mv[1]["start"] / DT)
+            assert out["move"][i, start - 1] == 0 and out["move"][i, start] == 1
+            assert out["u"][i, start] >= DAMPED.fs  # the correction breaks disk 1 away at its start
+            assert set(mv[1]) >= {"N", "start", "fc", "k", "start_state", "predicted_error", "landing"}
+
+
+def test_moves_zero_is_the_open_loop_batch_byte_for_byte(tmp_path, plant_yaml):
+    from rest2rest.design.lp import design as make
+    profile = tmp_path / "design.parquet"
+    frame, meta = design_table(make(TABLE1, DesignSpec(variant="nonrobust", dt=DT, umax=UMAX, xf=1.0)))
+    artefacts.write(profile, "design", frame, meta, artefacts.provenance({}, {}))
+    a, b = tmp_path / "a.parquet", tmp_path / "b.parquet"
+    run_trials(plant_yaml, profile, 1.0, Spread(), 3, 7, a)
+    run_trials(plant_yaml, profile, 1.0, Spread(), 3, 7, b, Correction(moves=0, aim=0.5, observe=2.0))
+    assert a.read_bytes() == b.read_bytes()
+    art = artefacts.read(a, "trials")
+    assert "move" not in art.frame and "correction" not in art.meta
+
+
+@pytest.mark.parametrize("changes, message", [
+    ({"moves": -1}, "trials.correction.moves: must be an integer in"),
+    ({"moves": 10**6}, "trials.correction.moves: must be an integer in"),
+    ({"aim": 0.0}, "trials.correction.aim: must be a fraction of xf in"),
+    ({"aim": 1.2}, "trials.correction.aim"),
+    ({"observe": 0.1}, "trials.correction.observe: 0.1 s is shorter than"),
+    ({"estimator": "k"}, "trials.correction.estimator: must be one of"),
+    ({"variant": "minimax"}, "trials.correction.variant"),
+    ({"tf_factor": 0.9}, "trials.correction.tf_factor"),
+    ({"stop": {"counts": 0, "fc_tolerance": 0.01}}, "trials.correction.stop.counts"),
+])
+def test_bad_correction_config_is_one_line_at_load(changes, message):
+    import yaml
+    from pathlib import Path
+    root = Path(__file__).resolve().parents[1]
+    config = yaml.safe_load((root / "config/config.yaml").read_text())
+    config["trials"]["correction"].update(changes)
+    with pytest.raises(Rest2restError) as info:
+        validate_config(config, root / "workflow/schemas/config.schema.yaml")
+    assert message in str(info.value) and "\n" not in str(info.value)
