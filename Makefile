@@ -52,6 +52,7 @@ bench: $(STAMP)
 	$(BIN)/rest2rest bench robustness --design results/design/nonrobust.parquet --out reports/benchmarks/robustness.md
 	$(BIN)/rest2rest bench startup --out reports/benchmarks/startup.md
 	$(BIN)/rest2rest bench logs --out reports/benchmarks/logs.md
+	$(BIN)/rest2rest bench correction --out reports/benchmarks/correction.md
 
 lint: $(STAMP)
 	$(BIN)/snakemake --lint

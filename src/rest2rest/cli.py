@@ -882,6 +882,25 @@ def _bench_robustness(args) -> None:
     print(table.to_string(index=False))
 
 
+def _bench_correction_args(p: argparse.ArgumentParser) -> None:
+    from .bench.correction import correction_benchmark
+
+    p.description = ("Time the correction LP (minimum-time search from a stuck, ringing state and the velocity-"
+                     "margin LP) for the first correction of each plant on a grid of the default box, against the "
+                     "first move's design from rest, and write the median and max (markdown and .csv).")
+    p.add_argument("--points", type=int, default=_parameter_default(correction_benchmark, "points"),
+                   help="grid points per axis (k, fc); default %(default)s")
+    p.add_argument("--out", default="reports/benchmarks/correction.md", help="output markdown file; default %(default)s")
+
+
+def _bench_correction(args) -> None:
+    from .bench.correction import correction_benchmark, write_correction_benchmark
+
+    table = correction_benchmark(points=args.points)
+    write_correction_benchmark(table, args.out)
+    print(table.to_string(index=False))
+
+
 # the command table ------------------------------------------------------------------------------
 
 class Command:
@@ -942,6 +961,8 @@ BENCHMARKS = (
     Command("robustness", "the sensitivity map against one simulation per point", _bench_robustness_args,
             _bench_robustness),
     Command("startup", "the CLI's start-up time against the bare interpreter", _bench_startup_args, _bench_startup),
+    Command("correction", "the correction LP's online solve time against a design from rest", _bench_correction_args,
+            _bench_correction),
 )
 
 

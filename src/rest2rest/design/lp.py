@@ -23,6 +23,7 @@ import math
 from collections.abc import Callable, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field, replace
+from functools import lru_cache
 from importlib.metadata import version
 
 import highspy
@@ -169,9 +170,18 @@ def breakaway_bound(plant: Plant, spec: DesignSpec, x0: np.ndarray) -> float:
     return max(plant.fs + spec.epsilon + spring, 0.0) - plant.fc
 
 
+@lru_cache(maxsize=16)
+def _sampled(plant: Plant, dt: float, sensitive: tuple, damped: bool) -> tuple[np.ndarray, np.ndarray]:
+    """(Ad, Bd), read-only: a correction's search, its margin LP and its states share one exponential."""
+    Ad, Bd = zoh(*(sliding_matrices(plant) if damped else design_matrices(plant, sensitive)), dt)
+    Ad.setflags(write=False)
+    Bd.setflags(write=False)
+    return Ad, Bd
+
+
 def sampled_model(plant: Plant, spec: DesignSpec) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(Ad, Bd, target) of the variant's design model at period spec.dt (damped: beta kept)."""
-    Ad, Bd = zoh(*(sliding_matrices(plant) if spec.damped else design_matrices(plant, spec.sensitive)), spec.dt)
+    Ad, Bd = _sampled(plant, spec.dt, tuple(spec.sensitive), spec.damped)
     target = np.zeros(Ad.shape[0])
     target[:2] = spec.xf
     return Ad, Bd, target
@@ -643,18 +653,21 @@ def _minimax(plant: Plant, spec: DesignSpec, mm: Minimax) -> Design:
                   lp_solves=solves + 1, extra=extra)
 
 
-def min_samples(plant: Plant, spec: DesignSpec) -> tuple[int, tuple[tuple[int, bool], ...], int]:
+def min_samples(plant: Plant, spec: DesignSpec, first: Sequence[int] | None = None
+                ) -> tuple[int, tuple[tuple[int, bool], ...], int]:
     """Smallest feasible N at spec.dt, the search trail at this dt, and the LPs solved in all.
 
     The search starts just above the rigid-body bound.  At fine dt it starts instead from
-    the minimal tf estimated at GUIDE_FACTOR times the period (see `_guided_search`).
+    the minimal tf estimated at GUIDE_FACTOR times the period (see `_guided_search`), or from
+    `first`, a caller's guess of the first round's N (a correction's).
     """
-    N, trail, solves, _ = _guided_search(plant, spec, estimate=False)
+    N, trail, solves, _ = _guided_search(plant, spec, estimate=False, first=first)
     return N, trail, solves
 
 
 def _guided_search(
-    plant: Plant, spec: DesignSpec, estimate: bool, candidate: Callable[[int], None] | None = None
+    plant: Plant, spec: DesignSpec, estimate: bool, candidate: Callable[[int], None] | None = None,
+    first: Sequence[int] | None = None,
 ) -> tuple[int, tuple[tuple[int, bool], ...], int, float | None]:
     """`min_samples`, and (if estimate) the crossing tf* (s) where the phase-1 violation reaches zero.
 
@@ -667,7 +680,7 @@ def _guided_search(
     lo, cap = lower_bound_samples(plant, spec), _cap(spec)
     if lo >= cap:
         raise _no_design(spec)
-    first, guide_solves = None, 0
+    guide_solves = 0
     if lo > GUIDE_FACTOR * _GUIDE_SAMPLES:
         # The coarse grid may need one coarse sample more than the cap allows the fine one.
         coarse = replace(spec, dt=spec.dt * GUIDE_FACTOR, max_tf=spec.max_tf + spec.dt * GUIDE_FACTOR)

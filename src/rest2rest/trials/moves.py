@@ -8,7 +8,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ..design.lp import Design, design, design_at
+from ..design.lp import Design, design, design_at, lower_bound_samples, min_samples
 from ..design.minimax import Minimax
 from ..design.spec import DesignSpec
 from ..plant import Plant
@@ -19,6 +19,8 @@ from .correction import Correction
 MIN_RINGING_COUNTS = 5
 # The range and steps of the fc search: factors on the model fc, bisected.
 FC_RANGE, FC_STEPS = (0.5, 2.0), 16
+# s above the rigid-body bound at which a correction's search opens (correction_move).
+FIRST_GUESS = (0.15, 0.21)
 # Relative range of the frequency grid of the ringing fit, and its points.
 OMEGA_RANGE, OMEGA_POINTS = 0.3, 121
 
@@ -174,8 +176,17 @@ def correction_spec(design_meta: dict, corr: Correction, start: tuple, max_sampl
 
 
 def correction_move(plant: Plant, spec: DesignSpec, tf_factor: float) -> Design:
-    """The correction: the minimal N of the LP from spec.start, then its velocity margin at
-    ceil(tf_factor N) samples (at most spec.max_tf)."""
-    fastest = design(plant, spec)
-    N = min(math.ceil(tf_factor * fastest.N - 1e-9), math.floor(spec.max_tf / spec.dt + 1e-9))
-    return fastest if N <= fastest.N else design_at(plant, spec, N)
+    """The correction: the minimal N of the LP from spec.start (phase-1 LPs only), then the
+    velocity-margin LP at ceil(tf_factor N) samples (at most spec.max_tf).
+
+    The search opens at FIRST_GUESS samples above the rigid-body bound: from the stuck, ringing
+    states first moves leave over the default box the minimum lay 27 to 44 samples above it at
+    dt 5 ms (the flexible mode's period and the breakaway set it, not the distance), so one round
+    usually brackets it.
+    """
+    spec.check(plant)
+    lo = lower_bound_samples(plant, spec)
+    guess = [lo + round(g / spec.dt) for g in FIRST_GUESS]
+    fastest, _, _ = min_samples(plant, spec, first=guess)
+    N = min(math.ceil(tf_factor * fastest - 1e-9), math.floor(spec.max_tf / spec.dt + 1e-9))
+    return design_at(plant, spec, max(N, fastest))

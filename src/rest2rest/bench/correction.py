@@ -1,0 +1,86 @@
+"""Benchmark of the correction LP's solve (`rest2rest bench correction`): the online part of a
+corrected trial, from the stuck, ringing states first moves leave over the default box, against
+the design stage's first-move design from rest in the same run."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from ..design.lp import design, design_table
+from ..design.spec import DesignSpec
+from ..encoder import quantise
+from ..errors import Rest2restError
+from ..plant import TABLE1
+from ..simulation import simulate_batch
+from ..trials.correction import SOLVE_BUDGET, Correction
+from ..trials.moves import correction_move, correction_spec, first_move, stick_sample
+from . import timed, write_benchmark
+
+
+def start_states(points: int, dt: float, corr: Correction) -> tuple[list, dict, np.ndarray]:
+    """The true states (th1, th2, w2) at the start of a first correction on the points x points grid
+    of the default box (k +-10 %, fc +-5 %, fs scaled) of Table 1 (beta 1e-3), with the true plants."""
+    d = design(TABLE1, DesignSpec(variant="nonrobust", dt=dt, umax=0.6, xf=1.0))
+    _, meta = design_table(d)
+    u0 = first_move(d.u, meta, corr.aim)
+    e_fc, e_k = (g.ravel() for g in np.meshgrid(np.linspace(-0.05, 0.05, points), np.linspace(-0.1, 0.1, points)))
+    plants = {p: np.full(e_fc.size, getattr(TABLE1, p)) for p in ("J1", "J2", "k", "fc", "fs", "beta")}
+    plants["fc"], plants["fs"], plants["k"] = plants["fc"] * (1 + e_fc), plants["fs"] * (1 + e_fc), plants["k"] * (1 + e_k)
+    n_obs, n_budget = corr.samples(dt)
+    out = simulate_batch(plants, u0, dt, 1.0 + corr.observe + SOLVE_BUDGET)
+    starts = []
+    for i in range(e_fc.size):
+        j = stick_sample(quantise(out["th1"][i]), u0.size, n_obs, round(1.0 / dt))
+        if j is not None and 1.0 - out["th1"][i, j] > 2e-3:
+            b = j + n_obs + n_budget
+            starts.append((i, (out["th1"][i, b], out["th2"][i, b], out["w2"][i, b])))
+    return starts, meta, plants
+
+
+def _move_or_none(plant, spec, tf_factor):
+    """The correction, or None when its LP has no move (timed all the same: the trial waits for it)."""
+    try:
+        return correction_move(plant, spec, tf_factor)
+    except Rest2restError:
+        return None
+
+
+def correction_benchmark(points: int = 10, dt: float = 0.005, baseline_runs: int = 5) -> pd.DataFrame:
+    """Solve time of each first correction (its minimum-time search and its velocity-margin LP at
+    tf_factor) over the grid, median and max, against the first move's design from rest."""
+    corr = Correction(moves=1)
+    starts, meta, plants = start_states(points, dt, corr)
+    times, samples = [], []
+    for i, start in starts:
+        plant = replace(TABLE1, **{p: float(plants[p][i]) for p in ("k", "fc", "fs")})
+        move, t = timed(lambda: _move_or_none(plant, correction_spec(meta, corr, start, meta["N"]), corr.tf_factor))
+        times.append(t)
+        samples.append(math.nan if move is None else move.N)
+    runs = [timed(lambda: design(TABLE1, DesignSpec(variant="nonrobust", dt=dt, umax=0.6, xf=corr.aim)))
+            for _ in range(baseline_runs)]
+    base, base_N = [t for _, t in runs], runs[0][0].N
+    return pd.DataFrame([
+        {"what": "correction LP (search + margin LP)", "dt_s": dt, "solves": len(times),
+         "no_move": int(np.isnan(samples).sum()), "N_median": np.nanmedian(samples),
+         "median_ms": 1e3 * np.median(times), "max_ms": 1e3 * max(times), "budget_ms": 1e3 * SOLVE_BUDGET},
+        {"what": "baseline: first move from rest (design stage)", "dt_s": dt, "solves": baseline_runs, "no_move": 0,
+         "N_median": base_N, "median_ms": 1e3 * np.median(base), "max_ms": 1e3 * max(base),
+         "budget_ms": math.nan},
+    ])
+
+
+def write_correction_benchmark(table: pd.DataFrame, out: str | Path) -> None:
+    write_benchmark(table, out, "Correction LP solve time",
+                    "Plant: Table 1 (beta 1e-3) as the model, the nonrobust design aimed at 0.85 rad; the first "
+                    "correction of each true plant on a grid of the default box (k +-10 %, fc +-5 %, fs scaled) "
+                    "from its true stuck, ringing state 0.55 s after disk 1 stuck, on the model updated to the "
+                    "true k and fc.  Each solve: the minimum-time search from that state and the velocity-margin "
+                    "LP at ceil(1.1 N_min) (trials.correction.tf_factor); no_move: solves that proved no move "
+                    "within the first move's length (the trial stops correcting), timed all the same.  budget: the wait a corrected trial "
+                    "allows the solve (trials.correction.SOLVE_BUDGET).  baseline: the design stage's first move "
+                    "from rest, in the same run.")
