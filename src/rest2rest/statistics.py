@@ -238,6 +238,23 @@ def trial_table(t, th1, th2, true: dict, ctx: dict, rest_band: float) -> pd.Data
     })
 
 
+def correction_table(meta: dict, xf: float) -> pd.DataFrame:
+    """A corrected batch's per-trial figures from its trial table (trials.correction): moves_used,
+    and for each move m (0 = the first) err1_move{m}_pct and err1_move{m}_pct_true, disk 1's landing
+    after it, 100 (th1 - xf) / xf from the encoder (refined by the ringing fit's offset only where
+    the next move was designed from it) and from the true state (NaN when the move was not made or
+    disk 1 did not stick); stopped: why the trial stopped correcting."""
+    rows = meta["trial_table"]
+    columns: dict = {"moves_used": np.array([len(r["moves"]) - 1 for r in rows], dtype=np.int32)}
+    for m in range(meta["correction"]["moves"] + 1):
+        for key, suffix in (("landing", ""), ("landing_true", "_true")):
+            columns[f"err1_move{m}_pct{suffix}"] = np.array(
+                [100.0 * (r["moves"][m][key] - xf) / xf if m < len(r["moves"]) and key in r["moves"][m] else np.nan
+                 for r in rows])
+    columns["stopped"] = [r["stopped"] for r in rows]
+    return pd.DataFrame(columns)
+
+
 def extreme_trials(trials: pd.DataFrame) -> dict:
     """Per disk, the trials with the largest and smallest |steady-state error| (the paper's picks)."""
     out = {}
@@ -430,6 +447,8 @@ def run_statistics(trials_path, design_path, rest_band: float, out: dict[str, Pa
         per_trial = trial_table(t, th1, th2, true, ctx, rest_band)
     except Rest2restError as exc:
         raise Rest2restError(f"{trials_path}: {exc}") from None
+    if "correction" in batch.meta:
+        per_trial = pd.concat([per_trial, correction_table(batch.meta, ctx["xf"])], axis=1)
     th = {1: th1, 2: th2}
     tables = {
         "positions": ("position_stats", position_table(t, th)),
