@@ -30,7 +30,8 @@ from .errors import Rest2restError
 # Schema version of each artefact kind: bump when its columns or metadata change meaning.
 SCHEMA_VERSIONS = {"plant": 1, "design": 1, "simulation": 1, "trials": 2, "rig_trial": 1, "position_stats": 1, "outliers": 1,
                    "trial_stats": 2, "spring_stats": 1, "comparison": 2, "paper_claims": 2, "sensitivity_curves": 1,
-                   "sensitivity_map": 1, "insensitivity": 1, "pareto": 1, "sweep_summary": 1}
+                   "sensitivity_map": 1, "insensitivity": 1, "pareto": 1, "sweep_summary": 1,
+                   "corrections": 1}
 _PREFIX = "rest2rest."
 
 

@@ -365,6 +365,61 @@ def _pareto(args) -> None:
     print(table.to_string(index=False))
 
 
+# corrections ------------------------------------------------------------------------------------
+
+def _corrections_args(p: argparse.ArgumentParser) -> None:
+    from .trials.batch import SETTLE
+
+    p.description = ("What measurement buys: a design's worst final error of disk 1 on a grid of the box of k and fc "
+                     "errors (fs scaled), open loop and with 1 .. MOVES corrections (the trial of --correction, exact "
+                     "simulator, quantised encoders, no other spread), against the total time to disk 1's last stick; "
+                     "the open-loop floor tf^2 dfc / (2 Jt) in the metadata.")
+    p.add_argument("--plant", required=True, help="the model plant the design used: " + PLANT_HELP)
+    p.add_argument("--design", required=True, help="a design .parquet")
+    p.add_argument("--box", nargs="+", default=["fc=0.05", "k=0.1"], metavar="NAME=ERR",
+                   help="largest relative error of k and of fc; default %(default)s")
+    p.add_argument("--points", type=int, default=9, help="grid points per parameter (2 .. 101); default %(default)s")
+    p.add_argument("--settle", type=float, default=SETTLE, help="seconds after each move; default %(default)g")
+    p.add_argument("--correction", nargs="*", default=["moves=2"], metavar="KEY=VALUE",
+                   help="the corrected trial, as trials --correction (moves >= 1); default %(default)s")
+    p.add_argument("--out", required=True, help="output .parquet")
+
+
+def _corrections(args) -> None:
+    from .corrections import run_corrections
+
+    box = {}
+    for item in args.box:
+        name, sep, value = item.partition("=")
+        try:
+            box[name] = float(value)
+        except ValueError:
+            raise Rest2restError(f"--box: expected NAME=ERR with ERR a number, got {item!r}") from None
+        if not sep or not 0 < box[name] < 1:
+            raise Rest2restError(f"--box: {name}: a relative error in (0, 1), got {value!r}")
+    if isinstance(args.points, bool) or not 2 <= args.points <= 101:
+        raise Rest2restError(f"--points: must be an integer in [2, 101], got {args.points}")
+    table = run_corrections(args.plant, args.design, _correction(args.correction), box, args.points, args.settle,
+                            args.out)
+    worst = table.groupby("corrections").agg(worst=("th1_err_pct", lambda x: x.abs().max()), time=("total_time", "max"))
+    for m, row in worst.iterrows():
+        print(f"{m} correction(s): worst |final error| {row.worst:.2f} % of xf, total time up to {row.time:.3f} s")
+
+
+def _plot_corrections_args(p: argparse.ArgumentParser) -> None:
+    p.description = ("Plot the worst final error of disk 1 against the total time, open loop and with each number "
+                     "of corrections, of one or more corrections grids, with each design's open-loop floor.")
+    p.add_argument("--corrections", nargs="+", required=True, help="corrections .parquet artefacts (one per design)")
+    p.add_argument("--out", required=True, help="output .png")
+
+
+def _plot_corrections(args) -> None:
+    from . import artefacts, figures
+
+    grids = [artefacts.read(path, "corrections") for path in args.corrections]
+    figures.save(figures.corrections(grids), args.out)
+
+
 # plot-sensitivity -------------------------------------------------------------------------------
 
 def _plot_sensitivity_args(p: argparse.ArgumentParser) -> None:
@@ -929,6 +984,9 @@ COMMANDS = (
             _sensitivity_args, _sensitivity),
     Command("plot-sensitivity", "figures of the sensitivity curves and map", _plot_sensitivity_args, _plot_sensitivity),
     Command("pareto", "the minimax design's time-robustness trade-off over its box", _pareto_args, _pareto),
+    Command("corrections", "a design's worst final error over the box with 0, 1, ... corrections", _corrections_args,
+            _corrections),
+    Command("plot-corrections", "the figure of the corrections grids", _plot_corrections_args, _plot_corrections),
     Command("trials", "a batch of trials of one design (sim: the trial-spread model; rig: the test bed)",
             _trials_args, _trials),
     Command("rig-emulator", "serve an emulated motion controller and rig on a pty or TCP port",

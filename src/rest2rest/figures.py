@@ -424,3 +424,27 @@ def identification_residuals(residuals: dict):
         fig.legend(handles=[Line2D([], [], color=c, lw=1.2, label=label) for _, label, c in disks],
                    loc="outside upper center", ncol=2)
     return fig
+
+
+def corrections(grids: list[Artefact]):
+    """What measurement buys: per design, the worst |final error| of disk 1 (% of xf) over its box
+    grid against the longest total time to disk 1's last stick (s), open loop (0) and with 1, 2 ...
+    corrections, and the design's open-loop floor tf^2 dfc / (2 Jt) as a dashed line."""
+    with plt.rc_context(STYLE):
+        fig, ax = plt.subplots(figsize=(8.0, 4.6), layout="constrained")
+        for art in sorted(grids, key=lambda a: VARIANTS.index(a.meta["variant"])):
+            m, c = art.meta, colour(art.meta["variant"])
+            ax.plot(m["max_time"], m["worst_pct"], color=c, marker="o", lw=1.4, label=m["variant"])
+            for i, (x, y) in enumerate(zip(m["max_time"], m["worst_pct"])):
+                ax.annotate(str(i), (x, y), textcoords="offset points", xytext=(5, 5), fontsize=8, color=c)
+            ax.axhline(m["floor_pct"], color=c, ls="--", lw=0.9)
+        ax.axhline(1.0, color="0.5", ls=":", lw=0.9)  # the issue's target: 1 % of xf
+        ax.set_yscale("log")
+        ax.set_xlabel("longest total time to disk 1's last stick over the grid (s)")
+        ax.set_ylabel("worst |final error| of disk 1 (% of xf)")
+        ax.legend(loc="upper right")
+        m = grids[0].meta
+        box = ", ".join(f"{p} ±{100 * e:g} %" for p, e in sorted(m["box"].items()))
+        ax.set_title(f"{m['points']} x {m['points']} grid over {box} (exact simulator); numbers: corrections; "
+                     "dashed: open-loop floor tf² Δfc / (2 Jt); dotted: 1 %", loc="left", fontsize=9)
+    return fig

@@ -212,7 +212,8 @@ def corrected_batch(d: Draw, nominal: Plant, u0, design_meta: dict, settle: floa
             if j is None:
                 stopped[i] = f"disk 1 did not stick within {settle} s after move {m}"
                 continue
-            moves[i][-1].update(landing=float(enc1[a, j]), landing_true=float(out["th1"][a, j + n_obs]))
+            moves[i][-1].update(landing=float(enc1[a, j]), landing_true=float(out["th1"][a, j + n_obs]),
+                                stuck=float((s + j) * dt))
             sticks[a] = j
         if m == corr.moves:
             for a, i in enumerate(active):
