@@ -146,3 +146,47 @@ rule pareto_figure:
         r2r(
             "plot-sensitivity --pareto {input.pareto} --out {output.figure} > {log} 2>&1"
         )
+
+
+# What measurement buys (issue 20, docs/method.md section 11): each design's worst landing over the
+# minimax box's check grid, open loop and with 1 and 2 corrections of trials.correction (its moves
+# raised to 2 for the figure).  Not part of `all` (some minutes per design): ask for
+# reports/figures/corrections.png.
+rule corrections:
+    input:
+        plant=plant_file(),
+        design=rules.design.output.design,
+    output:
+        corrections="results/robustness/corrections/{variant}.parquet",
+    params:
+        box=" ".join(f"{k}={v}" for k, v in sorted(config["design"]["minimax"]["box"].items())),
+        points=config["design"]["minimax"]["pareto"]["check_points"],
+        settle=config["trials"]["settle"],
+        correction=lambda w: correction_args({**config["trials"]["correction"],
+                                              "moves": max(config["trials"]["correction"]["moves"], 2)}),
+    log:
+        "logs/robustness/corrections/{variant}.log",
+    benchmark:
+        "benchmarks/robustness/corrections/{variant}.tsv"
+    conda:
+        "../envs/rest2rest.yaml"
+    shell:
+        r2r(
+            "corrections --plant {input.plant} --design {input.design} --box {params.box} --points {params.points}"
+            " --settle {params.settle} --correction {params.correction} --out {output.corrections} > {log} 2>&1"
+        )
+
+
+rule corrections_figure:
+    input:
+        corrections=expand(rules.corrections.output.corrections, variant=VARIANTS),
+    output:
+        figure="reports/figures/corrections.png",
+    log:
+        "logs/figures/corrections.log",
+    benchmark:
+        "benchmarks/figures/corrections.tsv"
+    conda:
+        "../envs/rest2rest.yaml"
+    shell:
+        r2r("plot-corrections --corrections {input.corrections} --out {output.figure} > {log} 2>&1")
