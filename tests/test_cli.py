@@ -168,10 +168,10 @@ def test_errors_reach_the_shell_as_one_line_without_traceback(tmp_path):
 
 
 COMMANDS = ["plant", "excite", "synth-logs", "identify", "plot-identification", "design", "plot-profiles", "inspect",
-            "simulate", "sensitivity", "plot-sensitivity", "pareto", "trials", "rig-emulator", "statistics", "compare",
+            "simulate", "sensitivity", "plot-sensitivity", "pareto", "corrections", "plot-corrections", "trials", "rig-emulator", "statistics", "compare",
             "plot-extremes", "plot-positions", "plot-spring", "report", "sweep-summary", "plot-sweep",
             "sweep-report", "bench"]
-BENCHMARKS = ["design", "sim", "rig", "identification", "logs", "minimax", "robustness", "startup"]
+BENCHMARKS = ["design", "sim", "rig", "identification", "logs", "minimax", "robustness", "startup", "correction"]
 
 
 @pytest.mark.parametrize("command", [*COMMANDS, *(f"bench {b}" for b in BENCHMARKS)])

@@ -217,3 +217,24 @@ def test_bad_correction_config_is_one_line_at_load(changes, message):
     with pytest.raises(Rest2restError) as info:
         validate_config(config, root / "workflow/schemas/config.schema.yaml")
     assert message in str(info.value) and "\n" not in str(info.value)
+
+
+def test_corrections_grid_and_figure_through_the_cli(tmp_path, plant_yaml):
+    from rest2rest.cli import main
+    design_path, out, fig = tmp_path / "d.parquet", tmp_path / "c.parquet", tmp_path / "c.png"
+    assert main(["design", "--plant", str(plant_yaml), "--variant", "nonrobust", "--dt", str(DT), "--umax", "0.6",
+                 "--xf", "1", "--out", str(design_path)]) == 0
+    assert main(["corrections", "--plant", str(plant_yaml), "--design", str(design_path), "--points", "2",
+                 "--correction", "moves=1", "--out", str(out)]) == 0
+    art = artefacts.read(out, "corrections")
+    f = art.frame
+    assert sorted(f["corrections"].unique()) == [0, 1] and len(f) == 8
+    open_loop, corrected = (f[f["corrections"] == m]["th1_err_pct"].abs().max() for m in (0, 1))
+    assert corrected < 1.0 < open_loop  # within 1 % of xf where open loop is not
+    Jt = TABLE1.J1 + TABLE1.J2
+    assert art.meta["floor_pct"] == pytest.approx(100 * art.meta["tf"] ** 2 * 0.05 * TABLE1.fc / (2 * Jt))
+    assert main(["plot-corrections", "--corrections", str(out), "--out", str(fig)]) == 0
+    assert fig.stat().st_size > 10_000
+    assert main(["corrections", "--plant", str(plant_yaml), "--design", str(design_path), "--correction", "moves=0",
+                 "--out", str(tmp_path / "x.parquet")]) == 2
+    assert not (tmp_path / "x.parquet").exists()
