@@ -238,3 +238,16 @@ def test_corrections_grid_and_figure_through_the_cli(tmp_path, plant_yaml):
     assert main(["corrections", "--plant", str(plant_yaml), "--design", str(design_path), "--correction", "moves=0",
                  "--out", str(tmp_path / "x.parquet")]) == 2
     assert not (tmp_path / "x.parquet").exists()
+
+
+def test_a_damped_correction_ends_at_rest_on_the_damped_plant_and_checks_w1_on_it():
+    start = (0.9, 0.93, 0.2)
+    d = design(DAMPED, DesignSpec(variant="nonrobust", dt=DT, umax=UMAX, xf=1.0, start=start, damped=True))
+    sim = simulate(DAMPED, d.u, DT, 0.0, x0=[start[0], start[1], 0.0, start[2]])
+    assert abs(sim["th1"].iloc[-1] - 1.0) < 1e-9 and abs(sim["w2"].iloc[-1]) < 1e-9
+    # the least w1 between samples, on the damped model, away from the move's two ends (w1 = 0 there)
+    fine = simulate(DAMPED, d.u, DT, 0.0, x0=[start[0], start[1], 0.0, start[2]], substeps=50)
+    inner = fine[(fine["t"] >= DT) & (fine["t"] <= d.tf - DT)]
+    assert d.validation()["min_w1_between"] == pytest.approx(inner["w1"].min(), abs=1e-4)
+    with pytest.raises(Rest2restError, match="design.damped"):
+        design(DAMPED, DesignSpec(variant="robust", dt=DT, umax=UMAX, xf=1.0, start=start, damped=True))

@@ -117,9 +117,9 @@ class Design:
 
     def _min_w1_between(self) -> tuple[float, float]:
         """Minimum of w1 (rad/s) over the profile and when: in closed form on the LP's sliding model
-        (the paper's design model, beta = 0; minimax's with the plant's beta); for a baseline, whose
-        states are the exact simulator's, on its output BASELINE_SUBSTEPS per sample."""
-        if self.spec.variant == MINIMAX:
+        (the paper's design model, beta = 0; minimax's and a damped design's with the plant's beta);
+        for a baseline, whose states are the exact simulator's, on its output BASELINE_SUBSTEPS per sample."""
+        if self.spec.variant == MINIMAX or self.spec.damped:
             return min_w1_between_samples(self.plant, self.u, self.states, self.spec.dt)
         if self.spec.variant not in BASELINES:
             return min_w1_between_samples(replace(self.plant, beta=0.0), self.u, self.states, self.spec.dt)
