@@ -139,10 +139,10 @@ def predicted_error(plant: Plant, tf: float, fc_tolerance: float) -> float:
 
 def stop_reason(remaining: float, count: float, stop_counts: int) -> str | None:
     """Why no correction is designed for a remaining distance (rad) given one count (rad), or None."""
+    if abs(remaining) < stop_counts * count:
+        return f"within {stop_counts} encoder count(s) of the target ({remaining:+.4g} rad to go)"
     if remaining < 0:
         return f"overshot by {-remaining:.4g} rad: positive torque cannot move back"
-    if remaining < stop_counts * count:
-        return f"remaining {remaining:.4g} rad is below {stop_counts} encoder count(s)"
     return None
 
 
