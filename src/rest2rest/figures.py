@@ -434,7 +434,10 @@ def corrections(grids: list[Artefact]):
         fig, ax = plt.subplots(figsize=(8.0, 4.6), layout="constrained")
         for art in sorted(grids, key=lambda a: VARIANTS.index(a.meta["variant"])):
             m, c = art.meta, colour(art.meta["variant"])
-            ax.plot(m["max_time"], m["worst_pct"], color=c, marker="o", lw=1.4, label=m["variant"])
+            robust = m["correction"]["variant"] == "robust"
+            label = m["variant"] + (", robust corrections" if robust else "")
+            ax.plot(m["max_time"], m["worst_pct"], color=c, marker="s" if robust else "o", ls=":" if robust else "-",
+                    lw=1.4, label=label)
             for i, (x, y) in enumerate(zip(m["max_time"], m["worst_pct"])):
                 ax.annotate(str(i), (x, y), textcoords="offset points", xytext=(5, 5), fontsize=8, color=c)
             ax.axhline(m["floor_pct"], color=c, ls="--", lw=0.9)
