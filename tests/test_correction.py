@@ -251,3 +251,17 @@ def test_a_damped_correction_ends_at_rest_on_the_damped_plant_and_checks_w1_on_i
     assert d.validation()["min_w1_between"] == pytest.approx(inner["w1"].min(), abs=1e-4)
     with pytest.raises(Rest2restError, match="design.damped"):
         design(DAMPED, DesignSpec(variant="robust", dt=DT, umax=UMAX, xf=1.0, start=start, damped=True))
+
+
+def test_a_corrected_batch_reruns_byte_for_byte_and_carries_its_moves(tmp_path, plant_yaml):
+    from rest2rest.design.lp import design as make
+    profile = tmp_path / "design.parquet"
+    frame, meta = design_table(make(TABLE1, DesignSpec(variant="nonrobust", dt=DT, umax=UMAX, xf=1.0)))
+    artefacts.write(profile, "design", frame, meta, artefacts.provenance({}, {}))
+    a, b = tmp_path / "a.parquet", tmp_path / "b.parquet"
+    for path in (a, b):
+        run_trials(plant_yaml, profile, 1.0, Spread(), 2, 5, path, Correction(moves=1))
+    assert a.read_bytes() == b.read_bytes()
+    art = artefacts.read(a, "trials")
+    assert art.meta["correction"]["moves"] == 1 and set(art.frame["move"].unique()) <= {0, 1}
+    assert all(row["stopped"] and row["moves"][0]["N"] >= 1 for row in art.meta["trial_table"])
