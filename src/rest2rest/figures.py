@@ -438,8 +438,11 @@ def corrections(grids: list[Artefact]):
             label = m["variant"] + (", robust corrections" if robust else "")
             ax.plot(m["max_time"], m["worst_pct"], color=c, marker="s" if robust else "o", ls=":" if robust else "-",
                     lw=1.4, label=label)
-            for i, (x, y) in enumerate(zip(m["max_time"], m["worst_pct"])):
-                ax.annotate(str(i), (x, y), textcoords="offset points", xytext=(5, 5), fontsize=8, color=c)
+            points: dict = {}  # equal points (a second correction that changed nothing) share one label
+            for i, xy in enumerate(zip(m["max_time"], m["worst_pct"])):
+                points.setdefault(xy, []).append(str(i))
+            for xy, names in points.items():
+                ax.annotate(", ".join(names), xy, textcoords="offset points", xytext=(5, 5), fontsize=8, color=c)
             ax.axhline(m["floor_pct"], color=c, ls="--", lw=0.9)
         ax.axhline(1.0, color="0.5", ls=":", lw=0.9)  # the target: 1 % of xf
         ax.set_yscale("log")
@@ -448,6 +451,6 @@ def corrections(grids: list[Artefact]):
         ax.legend(loc="upper right")
         m = grids[0].meta
         box = ", ".join(f"{p} ±{100 * e:g} %" for p, e in sorted(m["box"].items()))
-        ax.set_title(f"{m['points']} x {m['points']} grid over {box} (exact simulator); numbers: corrections; "
-                     "dashed: open-loop floor tf² Δfc / (2 Jt); dotted: 1 %", loc="left", fontsize=9)
+        ax.set_title(f"{m['points']} x {m['points']} grid over {box} (exact simulator); numbers: corrections\n"
+                     "dashed: each design's open-loop floor tf² Δfc / (2 Jt); dotted: 1 % of xf", loc="left", fontsize=9)
     return fig
