@@ -5,6 +5,7 @@ the design stage's first-move design from rest in the same run."""
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import replace
 from pathlib import Path
 
@@ -55,21 +56,28 @@ def correction_benchmark(points: int = 10, dt: float = 0.005, baseline_runs: int
     tf_factor) over the grid, median and max, against the first move's design from rest."""
     corr = Correction(moves=1)
     starts, meta, plants = start_states(points, dt, corr)
-    times, samples = [], []
+    times, cpu, samples = [], [], []
     for i, start in starts:
         plant = replace(TABLE1, **{p: float(plants[p][i]) for p in ("k", "fc", "fs")})
+        c0 = time.process_time()
         move, t = timed(lambda: _move_or_none(plant, correction_spec(meta, corr, start, meta["N"]), corr.tf_factor))
+        cpu.append(time.process_time() - c0)
         times.append(t)
         samples.append(math.nan if move is None else move.N)
-    runs = [timed(lambda: design(TABLE1, DesignSpec(variant="nonrobust", dt=dt, umax=0.6, xf=corr.aim)))
-            for _ in range(baseline_runs)]
+    runs, base_cpu = [], []
+    for _ in range(baseline_runs):
+        c0 = time.process_time()
+        runs.append(timed(lambda: design(TABLE1, DesignSpec(variant="nonrobust", dt=dt, umax=0.6, xf=corr.aim))))
+        base_cpu.append(time.process_time() - c0)
     base, base_N = [t for _, t in runs], runs[0][0].N
     return pd.DataFrame([
         {"what": "correction LP (search + margin LP)", "dt_s": dt, "solves": len(times),
          "no_move": int(np.isnan(samples).sum()), "N_median": np.nanmedian(samples),
-         "median_ms": 1e3 * np.median(times), "max_ms": 1e3 * max(times), "budget_ms": 1e3 * SOLVE_BUDGET},
+         "median_ms": 1e3 * np.median(times), "max_ms": 1e3 * max(times), "cpu_median_ms": 1e3 * np.median(cpu),
+         "cpu_max_ms": 1e3 * max(cpu), "budget_ms": 1e3 * SOLVE_BUDGET},
         {"what": "baseline: first move from rest (design stage)", "dt_s": dt, "solves": baseline_runs, "no_move": 0,
          "N_median": base_N, "median_ms": 1e3 * np.median(base), "max_ms": 1e3 * max(base),
+         "cpu_median_ms": 1e3 * np.median(base_cpu), "cpu_max_ms": 1e3 * max(base_cpu),
          "budget_ms": math.nan},
     ])
 
@@ -83,4 +91,5 @@ def write_correction_benchmark(table: pd.DataFrame, out: str | Path) -> None:
                     "LP at ceil(1.1 N_min) (trials.correction.tf_factor); no_move: solves that proved no move "
                     "within the first move's length (the trial stops correcting), timed all the same.  budget: the wait a corrected trial "
                     "allows the solve (trials.correction.SOLVE_BUDGET).  baseline: the design stage's first move "
-                    "from rest, in the same run.")
+                    "from rest, in the same run.  median_ms, max_ms: wall time, what the waiting structure sees; "
+                    "cpu_*: the process's CPU time (both search threads), which a busy machine inflates less.")

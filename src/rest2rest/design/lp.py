@@ -651,10 +651,18 @@ def design(plant: Plant, spec: DesignSpec, minimax: Minimax | None = None) -> De
     return _objective_design(plant, spec, N, status, h, trail, solves)
 
 
-def design_at(plant: Plant, spec: DesignSpec, N: int) -> Design:
+def design_at(plant: Plant, spec: DesignSpec, N: int, solver: str = "ipm") -> Design:
     """The design of an LP variant at a given N (at least the minimal one, N = design(...).N): the
-    secondary objective's profile with N samples, e.g. the velocity margin of a longer move."""
-    status, h = _solve(sparse_lp(plant, spec, N, objective=True))
+    secondary objective's profile with N samples, e.g. the velocity margin of a longer move.
+    solver "simplex": HiGHS's dual simplex, two to three times faster on a correction's LP of some
+    80 samples, for an N clear of the minimal one (where the interior point is the robust choice)."""
+    if solver == "ipm":
+        status, h = _solve(sparse_lp(plant, spec, N, objective=True))
+    else:
+        h = _highs(solver)
+        h.passModel(sparse_lp(plant, spec, N, objective=True))
+        h.run()
+        status = h.modelStatusToString(h.getModelStatus())
     return _objective_design(plant, spec, N, status, h, (), 1)
 
 

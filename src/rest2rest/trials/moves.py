@@ -177,7 +177,7 @@ def correction_spec(design_meta: dict, corr: Correction, start: tuple, max_sampl
 
 def correction_move(plant: Plant, spec: DesignSpec, tf_factor: float) -> Design:
     """The correction: the minimal N of the LP from spec.start (phase-1 LPs only), then the
-    velocity-margin LP at ceil(tf_factor N) samples (at most spec.max_tf).
+    velocity-margin LP at ceil(tf_factor N) samples (at most spec.max_tf), by dual simplex.
 
     The search opens at FIRST_GUESS samples above the rigid-body bound: from the stuck, ringing
     states first moves leave over the default box the minimum lay 27 to 44 samples above it at
@@ -189,4 +189,6 @@ def correction_move(plant: Plant, spec: DesignSpec, tf_factor: float) -> Design:
     guess = [lo + round(g / spec.dt) for g in FIRST_GUESS]
     fastest, _, _ = min_samples(plant, spec, first=guess)
     N = min(math.ceil(tf_factor * fastest - 1e-9), math.floor(spec.max_tf / spec.dt + 1e-9))
-    return design_at(plant, spec, max(N, fastest))
+    if N <= fastest:  # no room for margin: the minimal N, where the interior point is the robust choice
+        return design_at(plant, spec, fastest)
+    return design_at(plant, spec, N, solver="simplex")
