@@ -61,7 +61,7 @@ trials:
     aim: 0.85               # the first move's target, fraction of xf (positive torque cannot move back)
     estimator: fc_k         # fc: the landing updates fc (fs scaled); fc_k: disk 2's ringing updates k first
     observe: 0.5            # s of encoder record after disk 1 sticks, before the next move is designed
-    variant: nonrobust      # the correction LP: nonrobust or robust
+    variant: auto           # the correction LP: nonrobust (damped model), robust, or auto (robust where k is not told)
     tf_factor: 1.1          # a correction's samples over its minimal N (velocity margin against sticking)
     stop:
       counts: 1             # no correction for a remaining distance below this many encoder counts

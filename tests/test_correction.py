@@ -265,3 +265,15 @@ def test_a_corrected_batch_reruns_byte_for_byte_and_carries_its_moves(tmp_path, 
     art = artefacts.read(a, "trials")
     assert art.meta["correction"]["moves"] == 1 and set(art.frame["move"].unique()) <= {0, 1}
     assert all(row["stopped"] and row["moves"][0]["N"] >= 1 for row in art.meta["trial_table"])
+
+
+def test_auto_corrections_are_robust_only_where_the_ringing_could_not_tell_k():
+    from rest2rest.trials.moves import correction_variant, k_told
+    from rest2rest.trials.moves import Ringing
+    count = 2 * math.pi / 8192
+    small, large = (Ringing(0.0, a * count, 0.0, 11.8, 0.04, 0.9) for a in (2, 40))
+    auto = Correction(moves=1, variant="auto")
+    assert correction_variant(auto, k_told(small, "fc_k", 8192)) == "robust"
+    assert correction_variant(auto, k_told(large, "fc_k", 8192)) == "nonrobust"
+    assert correction_variant(auto, k_told(large, "fc", 8192)) == "robust"  # fc alone never updates k
+    assert correction_variant(Correction(moves=1, variant="nonrobust"), False) == "nonrobust"

@@ -28,6 +28,8 @@ from .batch import check_integer
 # online budget of one solve (the issue's 50 ms at dt 5 ms; bench correction measures it).
 SOLVE_BUDGET = 0.05
 MAX_MOVES = 5  # corrections per trial: each costs about one observation window and a short move
+# The correction LP's variants: the LPs', and auto (Correction).
+VARIANTS = (*LP_VARIANTS, "auto")
 # fc: the landing updates fc (fs scaled).  fc_k: the ringing frequency of disk 2 updates k first.
 ESTIMATORS = ("fc", "fc_k")
 # Fraction of disk 2's stuck ringing period T2 = 2 pi sqrt(J2/k) the window must cover: a quarter
@@ -42,7 +44,9 @@ class Correction:
     moves: corrections after the first move (0: the paper's trial, byte-identical artefacts).
     aim: the first move's target as a fraction of xf, in (0, 1]: positive torque cannot move back.
     estimator: one of ESTIMATORS.  observe: s of encoder record after disk 1 sticks, before the
-    next move is designed.  variant: the correction LP's variant (of LP_VARIANTS).
+    next move is designed.  variant: the correction LP's variant (of VARIANTS): nonrobust (on
+    the damped model), robust (zero terminal sensitivity to k), or auto: robust where k could
+    not be updated from the ringing (estimator fc, or too little ringing to tell it), else nonrobust.
     tf_factor: a correction has ceil(tf_factor N_min) samples (at most the first move's), its
         velocity margin maximised: a minimum-time short move keeps w1 within mm/s of zero, and
         a small k error then sticks disk 1 mid-move.
@@ -55,7 +59,7 @@ class Correction:
     aim: float = 0.85
     estimator: str = "fc_k"
     observe: float = 0.5
-    variant: str = "nonrobust"
+    variant: str = "auto"
     tf_factor: float = 1.1
     stop_counts: int = 1
     fc_tolerance: float = 0.01
@@ -67,8 +71,8 @@ class Correction:
         if self.estimator not in ESTIMATORS:
             raise Rest2restError(f"trials.correction.estimator: must be one of {', '.join(ESTIMATORS)}, "
                                  f"got {self.estimator!r}")
-        if self.variant not in LP_VARIANTS:
-            raise Rest2restError(f"trials.correction.variant: must be one of {', '.join(LP_VARIANTS)}, "
+        if self.variant not in VARIANTS:
+            raise Rest2restError(f"trials.correction.variant: must be one of {', '.join(VARIANTS)}, "
                                  f"got {self.variant!r}")
         for name, key, lo, hi in (("observe", "observe", 0, 10.0), ("fc_tolerance", "stop.fc_tolerance", 0, 1.0),
                                   ("tf_factor", "tf_factor", 1, 3.0)):

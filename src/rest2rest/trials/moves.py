@@ -98,6 +98,11 @@ def fit_ringing(t: np.ndarray, th1_enc: np.ndarray, th2_enc: np.ndarray, model: 
     return Ringing(float(t[0]), A, B, float(omegas[i]), sig, th1)
 
 
+def k_told(ringing: Ringing, estimator: str, counts_per_rev: int) -> bool:
+    """Whether the ringing updates k: the fc_k estimator and at least MIN_RINGING_COUNTS of ringing."""
+    return estimator == "fc_k" and ringing.amplitude >= MIN_RINGING_COUNTS * 2 * math.pi / counts_per_rev
+
+
 def updated_k(model: Plant, ringing: Ringing, estimator: str) -> float:
     """k (N m/rad) for the next move: J2 omega^2 of the fitted ringing with fc_k, else the model's
     (the stuck mode's damping shifts omega by sig^2/omega, below 1e-4 relative: left out)."""
@@ -166,13 +171,23 @@ def first_move(u: np.ndarray, design_meta: dict, aim: float) -> np.ndarray:
     return design(Plant(**design_meta["plant"]), spec, mm).u
 
 
-def correction_spec(design_meta: dict, corr: Correction, start: tuple, max_samples: int) -> DesignSpec:
+def correction_variant(corr: Correction, k_updated: bool) -> str:
+    """The LP variant of a correction: corr.variant, auto resolved: robust when k was not updated
+    from the ringing (its terminal sensitivity to k zeroed instead), else nonrobust."""
+    if corr.variant != "auto":
+        return corr.variant
+    return "nonrobust" if k_updated else "robust"
+
+
+def correction_spec(design_meta: dict, corr: Correction, start: tuple, max_samples: int,
+                    variant: str | None = None) -> DesignSpec:
     """The correction LP: the batch design's dt, umax, xf (absolute), epsilon and objective, the
-    correction's variant (nonrobust on the damped model: DesignSpec.damped), from `start`
-    (th1_0, th2_0, w2_0), at most max_samples long."""
-    return DesignSpec(variant=corr.variant, dt=design_meta["dt"], umax=design_meta["umax"], xf=design_meta["xf"],
+    variant (default corr.variant; nonrobust on the damped model: DesignSpec.damped), from
+    `start` (th1_0, th2_0, w2_0), at most max_samples long."""
+    variant = variant or corr.variant
+    return DesignSpec(variant=variant, dt=design_meta["dt"], umax=design_meta["umax"], xf=design_meta["xf"],
                       epsilon=design_meta.get("epsilon", 1e-3), objective=design_meta.get("objective", "velocity_margin"),
-                      max_tf=max_samples * design_meta["dt"], start=start, damped=corr.variant == "nonrobust")
+                      max_tf=max_samples * design_meta["dt"], start=start, damped=variant == "nonrobust")
 
 
 def correction_move(plant: Plant, spec: DesignSpec, tf_factor: float) -> Design:

@@ -17,8 +17,8 @@ from ..plant_io import load_plant
 from ..simulation import simulate, simulate_batch
 from .batch import check_batch, read_profile, write_batch
 from .correction import Correction
-from .moves import (correction_move, correction_spec, estimate_fc, first_move, fit_ringing, predicted_error, stick_sample, stop_reason,
-                    updated_k, updated_plant)
+from .moves import (correction_move, correction_spec, correction_variant, estimate_fc, first_move, fit_ringing, k_told,
+                    predicted_error, stick_sample, stop_reason, updated_k, updated_plant)
 from .spread import Draw, Spread, draw
 
 def simulate_trials(nominal: Plant, u, dt: float, settle: float, spread: Spread, count: int, seed: int):
@@ -248,7 +248,9 @@ def corrected_batch(d: Draw, nominal: Plant, u0, design_meta: dict, settle: floa
                     th1 = ringing[a].th1
                     start = (th1, th1 + y, dy)
                     try:
-                        dsg = correction_move(plant, correction_spec(design_meta, corr, start, n0), corr.tf_factor)
+                        variant = correction_variant(corr, k_told(ringing[a], corr.estimator, encoder_counts))
+                        dsg = correction_move(plant, correction_spec(design_meta, corr, start, n0, variant),
+                                              corr.tf_factor)
                     except Rest2restError as exc:
                         why = f"no correction move: {exc}"
                     else:
@@ -258,7 +260,8 @@ def corrected_batch(d: Draw, nominal: Plant, u0, design_meta: dict, settle: floa
                 if why is not None:
                     stopped[i] = why
                     continue
-                moves[i].append({"move": m + 1, "N": dsg.N, "start": float((starts[i] + begin) * dt),
+                moves[i].append({"move": m + 1, "N": dsg.N, "variant": dsg.spec.variant,
+                                 "start": float((starts[i] + begin) * dt),
                                  "fc": plant.fc, "k": plant.k, "start_state": list(start),
                                  "ringing_amplitude": ringing[a].amplitude, "predicted_error": err})
                 x[i] = [out[name][a, begin] for name in ("th1", "th2", "w1", "w2")]
