@@ -376,6 +376,61 @@ def _pareto(args) -> None:
     print(table.to_string(index=False))
 
 
+# corrections ------------------------------------------------------------------------------------
+
+def _corrections_args(p: argparse.ArgumentParser) -> None:
+    from .trials.batch import SETTLE
+
+    p.description = ("What measurement buys: a design's worst final error of disk 1 on a grid of the box of k and fc "
+                     "errors (fs scaled), open loop and with 1 .. MOVES corrections (the trial of --correction, exact "
+                     "simulator, quantised encoders, no other spread), against the total time to disk 1's last stick; "
+                     "the open-loop floor tf^2 dfc / (2 Jt) in the metadata.")
+    p.add_argument("--plant", required=True, help="the model plant the design used: " + PLANT_HELP)
+    p.add_argument("--design", required=True, help="a design .parquet")
+    p.add_argument("--box", nargs="+", default=["fc=0.05", "k=0.1"], metavar="NAME=ERR",
+                   help="largest relative error of k and of fc; default %(default)s")
+    p.add_argument("--points", type=int, default=9, help="grid points per parameter (2 .. 101); default %(default)s")
+    p.add_argument("--settle", type=float, default=SETTLE, help="seconds after each move; default %(default)g")
+    p.add_argument("--correction", nargs="*", default=["moves=2"], metavar="KEY=VALUE",
+                   help="the corrected trial, as trials --correction (moves >= 1); default %(default)s")
+    p.add_argument("--out", required=True, help="output .parquet")
+
+
+def _corrections(args) -> None:
+    from .corrections import run_corrections
+
+    box = {}
+    for item in args.box:
+        name, sep, value = item.partition("=")
+        try:
+            box[name] = float(value)
+        except ValueError:
+            raise Rest2restError(f"--box: expected NAME=ERR with ERR a number, got {item!r}") from None
+        if not sep or not 0 < box[name] < 1:
+            raise Rest2restError(f"--box: {name}: a relative error in (0, 1), got {value!r}")
+    if isinstance(args.points, bool) or not 2 <= args.points <= 101:
+        raise Rest2restError(f"--points: must be an integer in [2, 101], got {args.points}")
+    table = run_corrections(args.plant, args.design, _correction(args.correction), box, args.points, args.settle,
+                            args.out)
+    worst = table.groupby("corrections").agg(worst=("th1_err_pct", lambda x: x.abs().max()), time=("total_time", "max"))
+    for m, row in worst.iterrows():
+        print(f"{m} correction(s): worst |final error| {row.worst:.2f} % of xf, total time up to {row.time:.3f} s")
+
+
+def _plot_corrections_args(p: argparse.ArgumentParser) -> None:
+    p.description = ("Plot the worst final error of disk 1 against the total time, open loop and with each number "
+                     "of corrections, of one or more corrections grids, with each design's open-loop floor.")
+    p.add_argument("--corrections", nargs="+", required=True, help="corrections .parquet artefacts (one per design)")
+    p.add_argument("--out", required=True, help="output .png")
+
+
+def _plot_corrections(args) -> None:
+    from . import artefacts, figures
+
+    grids = [artefacts.read(path, "corrections") for path in args.corrections]
+    figures.save(figures.corrections(grids), args.out)
+
+
 # plot-sensitivity -------------------------------------------------------------------------------
 
 def _plot_sensitivity_args(p: argparse.ArgumentParser) -> None:
@@ -405,6 +460,7 @@ def _trials_args(p: argparse.ArgumentParser) -> None:
     from dataclasses import MISSING, fields
 
     from .trials.batch import SETTLE
+    from .trials.correction import Correction
     from .trials.rig import RigSettings
     from .trials.spread import Spread
 
@@ -439,6 +495,10 @@ def _trials_args(p: argparse.ArgumentParser) -> None:
                    help="relative std of the true sample period; default %(default)g")
     p.add_argument("--clock-jitter", type=float, default=d.clock_jitter,
                    help="std of each hold edge's latency, s; default %(default)g")
+    p.add_argument("--correction", nargs="*", default=[], metavar="KEY=VALUE",
+                   help="sim only: the trial with corrections, the keys of config trials.correction with stop's "
+                   "flattened: " + ", ".join(f"{f.name} (default {f.default})" for f in fields(Correction))
+                   + "; moves=0 is the open-loop trial")
     p.add_argument("--rig", nargs="*", default=[], metavar="KEY=VALUE",
                    help="rig only: the link, torque calibration and fault limits, as the keys of config "
                    "trials.rig with those of torque flattened (ano_amps, ano_codes, ano_zero, ...) and "
@@ -483,12 +543,35 @@ SIM_ONLY = ("seed", "model_error", "friction_drift", "ripple_amplitude", "ripple
             "clock_scale", "clock_jitter")
 
 
+def _correction(items: list[str]):
+    """--correction KEY=VALUE pairs as a Correction (numbers parsed, names as given)."""
+    from dataclasses import fields
+
+    from .trials.correction import Correction
+
+    values: dict = {}
+    names = {f.name: f.type for f in fields(Correction)}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or key not in names:
+            raise Rest2restError(f"--correction: expected KEY=VALUE with KEY one of {', '.join(names)}, got {item!r}")
+        if key in values:
+            raise Rest2restError(f"--correction: {key} given twice")
+        try:
+            values[key] = value if names[key] == "str" else (int(value) if names[key] == "int" else float(value))
+        except ValueError:
+            raise Rest2restError(f"--correction: {key}: not a number: {value!r}") from None
+    return Correction(**values)
+
+
 def _trials(args) -> None:
     from .trials.sim import run_trials
     from .trials.spread import Spread
 
     if args.backend == "rig":
         _refuse_unused(args, SIM_ONLY, "options of --backend sim only")
+        if _correction(args.correction).moves:
+            raise Rest2restError("--correction: moves > 0 runs on --backend sim only (the rig loop has no corrections)")
         return _rig_trials(args)
     _refuse_unused(args, ("rig", "journal"), "options of --backend rig only")
     if args.seed is None:
@@ -496,7 +579,8 @@ def _trials(args) -> None:
     spread = Spread(model_error=_model_error(args.model_error), friction_drift=args.friction_drift,
                     ripple_amplitude=args.ripple_amplitude, ripple_sectors=args.ripple_sectors,
                     encoder_counts=args.encoder_counts, clock_scale=args.clock_scale, clock_jitter=args.clock_jitter)
-    frame = run_trials(args.plant, args.profile, args.settle, spread, args.count, args.seed, args.out)
+    frame = run_trials(args.plant, args.profile, args.settle, spread, args.count, args.seed, args.out,
+                       _correction(args.correction))
     final = frame.groupby("trial")["th1"].last()
     print(f"{args.count} trials: final th1 (encoder) {final.min():.4f} .. {final.max():.4f} rad")
 
@@ -904,6 +988,25 @@ def _bench_robustness(args) -> None:
     print(table.to_string(index=False))
 
 
+def _bench_correction_args(p: argparse.ArgumentParser) -> None:
+    from .bench.correction import correction_benchmark
+
+    p.description = ("Time the correction LP (minimum-time search from a stuck, ringing state and the velocity-"
+                     "margin LP) for the first correction of each plant on a grid of the default box, against the "
+                     "first move's design from rest, and write the median and max (markdown and .csv).")
+    p.add_argument("--points", type=int, default=_parameter_default(correction_benchmark, "points"),
+                   help="grid points per axis (k, fc); default %(default)s")
+    p.add_argument("--out", default="reports/benchmarks/correction.md", help="output markdown file; default %(default)s")
+
+
+def _bench_correction(args) -> None:
+    from .bench.correction import correction_benchmark, write_correction_benchmark
+
+    table = correction_benchmark(points=args.points)
+    write_correction_benchmark(table, args.out)
+    print(table.to_string(index=False))
+
+
 # the command table ------------------------------------------------------------------------------
 
 class Command:
@@ -932,6 +1035,9 @@ COMMANDS = (
             _sensitivity_args, _sensitivity),
     Command("plot-sensitivity", "figures of the sensitivity curves and map", _plot_sensitivity_args, _plot_sensitivity),
     Command("pareto", "the minimax design's time-robustness trade-off over its box", _pareto_args, _pareto),
+    Command("corrections", "a design's worst final error over the box with 0, 1, ... corrections", _corrections_args,
+            _corrections),
+    Command("plot-corrections", "the figure of the corrections grids", _plot_corrections_args, _plot_corrections),
     Command("trials", "a batch of trials of one design (sim: the trial-spread model; rig: the test bed)",
             _trials_args, _trials),
     Command("rig-emulator", "serve an emulated motion controller and rig on a pty or TCP port",
@@ -964,6 +1070,8 @@ BENCHMARKS = (
     Command("robustness", "the sensitivity map against one simulation per point", _bench_robustness_args,
             _bench_robustness),
     Command("startup", "the CLI's start-up time against the bare interpreter", _bench_startup_args, _bench_startup),
+    Command("correction", "the correction LP's online solve time against a design from rest", _bench_correction_args,
+            _bench_correction),
 )
 
 

@@ -15,6 +15,7 @@ from .plant import Plant
 from .robustness import Grid, Tolerance, check_box_points
 from .statistics import check_samples
 from .trials.batch import check_settle
+from .trials.correction import Correction
 from .trials.rig import check_config as check_rig
 from .trials.spread import check_config as check_spread
 
@@ -100,6 +101,7 @@ def check_relations(config: dict) -> None:
         except Rest2restError as exc:
             raise Rest2restError(f"{key}: {str(exc).split(': ', 1)[1]}") from None
     check_spread(trials["spread"], design["dt"])
+    Correction.from_config(trials["correction"]).check_window(plant)
     if trials["backend"] == "rig":
         check_rig(trials["rig"], config["identification"]["counts_per_rev"], design["dt"], design["umax"])
     check_robustness(config)

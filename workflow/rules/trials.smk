@@ -16,6 +16,7 @@ rule trials_sim:
         encoder_counts=config["trials"]["spread"]["encoder_counts"],
         clock_scale=config["trials"]["spread"]["clock"]["scale"],
         clock_jitter=config["trials"]["spread"]["clock"]["jitter"],
+        correction=correction_pairs,
     log:
         "logs/trials/sim/{variant}.log",
     benchmark:
@@ -29,7 +30,8 @@ rule trials_sim:
             " --model-error {params.model_error:q} --friction-drift {params.friction_drift:q}"
             " --ripple-amplitude {params.ripple_amplitude:q} --ripple-sectors {params.ripple_sectors:q}"
             " --encoder-counts {params.encoder_counts:q} --clock-scale {params.clock_scale:q}"
-            " --clock-jitter {params.clock_jitter:q} --out {output.trials:q} > {log:q} 2>&1"
+            " --clock-jitter {params.clock_jitter:q} --correction {params.correction:q}"
+            " --out {output.trials:q} > {log:q} 2>&1"
         )
 
 

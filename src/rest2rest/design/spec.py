@@ -40,6 +40,12 @@ class DesignSpec:
     max_tf: horizon cap, s; no feasible design with tf <= max_tf is an error.
     robust_to: for robust, the parameters (of k, J1, J2) whose terminal sensitivity it zeroes;
         the paper's robust design is ("k",) (docs/method.md, section 3).
+    start: None (rest at 0, the paper's move) or (th1_0 rad, th2_0 rad, w2_0 rad/s): disk 1 stuck at
+        th1_0, disk 2 ringing about it, the start of a correction move (an LP variant only; xf is
+        then the absolute target, rad).
+    damped: nonrobust only: the design model keeps the plant's damping beta (N m s/rad) across the
+        spring.  The corrections' LP does: a short move's velocity margin is too small for what
+        beta takes from w1, and disk 1 would stick mid-move.
     """
 
     variant: str
@@ -50,6 +56,8 @@ class DesignSpec:
     objective: str = "velocity_margin"
     max_tf: float = 5.0
     robust_to: tuple = ("k",)
+    start: tuple | None = None
+    damped: bool = False
 
     @property
     def max_samples(self) -> int:
@@ -67,7 +75,8 @@ class DesignSpec:
         secondary objective only for the LPs, robust_to only for robust (so that a baseline's file
         neither claims an objective nor changes with one)."""
         unused = ({"objective"} if self.variant not in LP_VARIANTS else set()) | \
-                 ({"robust_to"} if self.variant != "robust" else set())
+                 ({"robust_to"} if self.variant != "robust" else set()) | ({"start"} if self.start is None else set()) | \
+                 ({"damped"} if not self.damped else set())
         return {name: value for name, value in asdict(self).items() if name not in unused}
 
     def check(self, plant: Plant, plant_name: str = "the design's plant") -> None:
@@ -96,7 +105,25 @@ class DesignSpec:
                 f"design.umax: {self.umax} N m cannot break disk 1 away: it must exceed "
                 f"fs + epsilon = {plant.fs + self.epsilon:g} N m (fs of {plant_name})"
             )
+        if self.start is not None:
+            self.check_start(plant)
+        if self.damped and self.variant != "nonrobust":
+            raise Rest2restError(f"design.damped: the damped design model is nonrobust's only, not {self.variant}'s")
         plant.check_sampling(self.dt, math.ceil(self.max_tf / self.dt - 1e-9), "design.dt")
         if self.max_tf < 2 * self.dt:
             raise Rest2restError(f"design.max_tf: {self.max_tf} s leaves fewer than two samples of dt = {self.dt} s")
 
+    def check_start(self, plant: Plant) -> None:
+        """Refuse a start state that is not three finite numbers, an LP variant, disk 1 stuck
+        (spring torque |k (th1_0 - th2_0)| <= fs) and a target ahead of it."""
+        start = self.start
+        if self.variant not in LP_VARIANTS or len(start) != 3 or \
+                not all(isinstance(v, (int, float)) and math.isfinite(v) for v in start):
+            raise Rest2restError(f"design.start: must be (th1_0, th2_0, w2_0), finite, for an LP variant "
+                                 f"({', '.join(LP_VARIANTS)}), got {start!r} for {self.variant}")
+        th1, th2, _ = start
+        if abs(plant.k * (th1 - th2)) > plant.fs:
+            raise Rest2restError(f"design.start: spring torque {plant.k * (th1 - th2):.4g} N m exceeds fs = "
+                                 f"{plant.fs:g} N m: disk 1 is not stuck")
+        if not self.xf > th1:
+            raise Rest2restError(f"design.start: target xf = {self.xf} rad is not ahead of th1_0 = {th1} rad")
