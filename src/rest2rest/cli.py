@@ -457,7 +457,7 @@ def _plot_sensitivity(args) -> None:
 # trials -----------------------------------------------------------------------------------------
 
 def _trials_args(p: argparse.ArgumentParser) -> None:
-    from dataclasses import MISSING, fields
+    from dataclasses import fields
 
     from .trials.batch import SETTLE
     from .trials.correction import Correction

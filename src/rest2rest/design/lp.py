@@ -470,7 +470,7 @@ def _solve(lp: highspy.HighsLp) -> tuple[str, highspy.Highs]:
 
 
 class Phase1:
-    """The phase-1 LPs of one design (plant, spec) at any horizon N <= cap (`_cap`).
+    """The phase-1 LPs of one design (plant, spec) at any horizon N <= cap (spec.max_samples).
 
     Up to SIMPLEX_SAMPLES samples they share one HiGHS model of a few more samples than asked
     for, its horizon set by bounds alone, so that every solve after the first is a dual simplex
@@ -486,7 +486,7 @@ class Phase1:
     def __init__(self, plant: Plant, spec: DesignSpec, model: LPModel | None = None) -> None:
         self.plant, self.spec = plant, spec
         self.model = model or lp_model(plant, spec)
-        self.cap = _cap(spec)
+        self.cap = spec.max_samples
         self.capacity = 0  # samples of the shared model (0: none built yet)
 
     def violation(self, N: int) -> float:
@@ -613,7 +613,7 @@ def lower_bound_samples(plant: Plant, spec: DesignSpec) -> int:
         thc = (plant.J1 * th1 + plant.J2 * th2) / Jt
         tb = rigid_body_min_time_from(plant, spec.umax, spec.xf - thc, plant.J2 * w2 / Jt)
     if math.isinf(tb):
-        return _cap(spec)
+        return spec.max_samples
     return max(0, math.ceil(tb / spec.dt * (1 - 1e-12)) - 1)
 
 
