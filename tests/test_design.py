@@ -274,12 +274,13 @@ def fresh_objective_design(s: DesignSpec, N: int) -> np.ndarray:
 def test_guide_estimate_brackets_the_minimum_in_one_round(variant, n_min):
     """At 1 ms the crossing extrapolated at 5 ms gives N* = the minimum: the first round
     (N* - 1, N*) settles the search, and the objective LP solved beside it at N* is the
-    design, bit for bit the LP solved afresh, counted once."""
+    design, bit for bit the LP solved afresh, counted once: it proves N* feasible in place
+    of the phase-1 LP there that min_samples solves."""
     s = spec(variant, dt=0.001)
     d = design(TABLE1, s)
     assert d.trail == ((n_min - 1, False), (n_min, True))
     assert d.u.tobytes() == fresh_objective_design(s, n_min).tobytes()
-    assert d.lp_solves == min_samples(TABLE1, s)[2] + 1
+    assert d.lp_solves == min_samples(TABLE1, s)[2]
 
 
 def test_missed_speculation_gives_the_same_design():

@@ -537,14 +537,16 @@ def design(plant: Plant, spec: DesignSpec, minimax: Minimax | None = None) -> De
         return _solve(sparse_lp(plant, spec, n, objective=True))
 
     # Speculation: the objective LP at the guide's candidate N* solves beside the search's
-    # first round (N* - 1, N*), which usually proves N* minimal.  Three LPs at once on two
-    # cores take less time than the round and then the objective LP: about 0.08 s of a
-    # design at dt = 0.5 ms (10-15 %).  Serial HiGHS: the same LP, the same design in any thread.
+    # first round (N* - 1, N*), which usually proves N* minimal.  Solved, it proves N* feasible
+    # itself, so the round solves only the phase-1 LP at N* - 1: two LPs at once on two cores,
+    # not three (at dt = 0.1 ms each is most of the design's time).  Not solved, N* goes to its
+    # phase-1 LP.  Serial HiGHS: the same LP, the same design in any thread.
     speculative: dict[int, Future] = {}
     with ThreadPoolExecutor(1) as spare:
 
-        def speculate(n: int) -> None:
+        def speculate(n: int) -> Callable[[], bool]:
             speculative[n] = spare.submit(objective_lp, n)
+            return lambda: speculative[n].result()[0] == "Optimal"
 
         N, trail, solves, _ = _guided_search(plant, spec, estimate=False, candidate=speculate)
         status, h = speculative[N].result() if N in speculative else objective_lp(N)
@@ -584,7 +586,7 @@ def min_samples(plant: Plant, spec: DesignSpec) -> tuple[int, tuple[tuple[int, b
 
 
 def _guided_search(
-    plant: Plant, spec: DesignSpec, estimate: bool, candidate: Callable[[int], None] | None = None
+    plant: Plant, spec: DesignSpec, estimate: bool, candidate: Callable[[int], Callable[[], bool]] | None = None
 ) -> tuple[int, tuple[tuple[int, bool], ...], int, float | None]:
     """`min_samples`, and (if estimate) the crossing tf* (s) where the phase-1 violation reaches zero.
 
@@ -592,12 +594,13 @@ def _guided_search(
     two largest infeasible N extrapolates to tf*, and tf* barely moves with dt (Table 1,
     from 2.5 ms: within 0.05 samples of the 0.5 ms crossing).  The finer search then opens
     with N* - 1 and N* = ceil(tf* / dt), which bracket its minimum in one round; it calls
-    candidate(N*) first, if given.
+    candidate(N*) first, if given, and takes N* as feasible without its phase-1 LP when the
+    function that returns says so.  The LPs counted are the phase-1 LPs solved.
     """
     lo, cap = lower_bound_samples(plant, spec), _cap(spec)
     if lo >= cap:
         raise _no_design(spec)
-    first, guide_solves = None, 0
+    first, guide_solves, proven = None, 0, {}
     if lo > GUIDE_FACTOR * _GUIDE_SAMPLES:
         # The coarse grid may need one coarse sample more than the cap allows the fine one.
         coarse = replace(spec, dt=spec.dt * GUIDE_FACTOR, max_tf=spec.max_tf + spec.dt * GUIDE_FACTOR)
@@ -610,12 +613,14 @@ def _guided_search(
             guess = min(max(math.ceil(guide_tf / spec.dt - 1e-9), lo + 1), cap)
             first = [guess - 1, guess]
             if candidate is not None:
-                candidate(guess)
+                proven[guess] = candidate(guess)
     violation: dict[int, float] = {}
     model = lp_model(plant, spec)
     slots = [Phase1(plant, spec, model) for _ in range(2)]
 
     def feasible(n: int, slot: int) -> bool:
+        if n in proven and proven[n]():
+            return True
         violation[n] = slots[slot].violation(n)
         return violation[n] <= FEASIBILITY_TOL
 
@@ -623,7 +628,7 @@ def _guided_search(
     if N is None:
         raise _no_design(spec)
     if not estimate:
-        return N, trail, guide_solves + len(trail), None
+        return N, trail, guide_solves + len(violation), None
     below = sorted(n for n, ok in trail if not ok and n < N)[-2:]
     if len(below) == 1 and below[0] > 1:
         # A guided search often settles in one round, leaving one infeasible N (N - 1):
@@ -637,7 +642,7 @@ def _guided_search(
         (a, fa), (b, fb) = ((n, violation[n]) for n in below)
         if fa > fb:  # the crossing lies in (b, N]: b is infeasible and N feasible
             crossing = min(b + fb * (b - a) / (fa - fb), N)
-    return N, trail, guide_solves + len(trail), crossing * spec.dt
+    return N, trail, guide_solves + len(violation), crossing * spec.dt
 
 
 def _no_design(spec: DesignSpec) -> Rest2restError:
