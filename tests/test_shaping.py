@@ -9,7 +9,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from rest2rest.design.lp import design, design_table
+from rest2rest.design.lp import baseline_min_w1, design, design_table
 from rest2rest.design.shaping import rigid_motion, sampled_input, shaper
 from rest2rest.design.spec import BASELINES, DesignSpec
 from rest2rest.plant import TABLE1
@@ -90,3 +90,18 @@ def test_the_rigid_pulse_is_fast_and_rings_where_the_shaped_ones_do_not():
     meta = {v: design_table(design(PLANT, spec(v)))[1] for v in BASELINES}
     assert meta["rigid"]["reverses_between_samples"]
     assert not meta["zv"]["reverses_between_samples"] and not meta["zvd"]["reverses_between_samples"]
+
+
+@pytest.mark.parametrize("variant", BASELINES)
+@pytest.mark.parametrize("umax", [0.6, 1.2])
+def test_the_baselines_least_w1_is_the_dense_simulations(variant, umax):
+    """baseline_min_w1 (closed form where disk 1 slides forward through a sample, the simulator per
+    sample elsewhere) agrees with the exact simulation output 20 times per sample over the whole move:
+    the same least w1 and time, and never above it (the closed form is the exact minimum)."""
+    d = design(TABLE1, DesignSpec(variant=variant, dt=0.005, umax=umax, xf=1.0))
+    w_min, t_min = baseline_min_w1(d.plant, d.u, d.states, d.spec.dt)
+    sim = simulate(PLANT, d.u, d.spec.dt, 0.0, substeps=20)
+    i = int(sim["w1"].to_numpy().argmin())
+    assert w_min <= sim["w1"].iloc[i] + 1e-12
+    assert w_min == pytest.approx(sim["w1"].iloc[i], abs=1e-9)
+    assert t_min == pytest.approx(sim["t"].iloc[i], abs=1e-12)

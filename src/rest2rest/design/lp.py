@@ -31,7 +31,7 @@ from scipy.linalg import block_diag
 
 from ..errors import Rest2restError
 from ..plant import SENSITIVE, Plant, design_matrices, sensitivity_names, state_names, zoh
-from ..simulation import simulate
+from ..simulation import simulate_batch
 from .minimax import Minimax, minimax_design, nonrobust_spec
 from .shaping import shaped_design
 from .spec import BASELINES, MINIMAX, DesignSpec
@@ -43,7 +43,8 @@ _GUIDE_SAMPLES = 40
 # A dip of w1 below -(REVERSAL_TOL + |w1(tf)|), rad/s, counts as disk 1 reversing; smaller
 # dips are the LP's round-off.
 REVERSAL_TOL = 1e-9
-# Output points per sample on which a baseline's w1 is searched for its minimum.
+# Output points per sample on which a baseline's w1 is searched for its minimum where disk 1
+# does not slide forward throughout the sample (`baseline_min_w1`).
 BASELINE_SUBSTEPS = 20
 # Relative size below which a transformed LP coefficient is round-off of an exact zero.
 _ROUND_OFF = 1e-13
@@ -108,12 +109,10 @@ class Design:
 
     def _min_w1_between(self) -> tuple[float, float]:
         """Minimum of w1 (rad/s) over the profile and when: in closed form on the LP's sliding model;
-        for a baseline, whose states are the exact simulator's, on its output BASELINE_SUBSTEPS per sample."""
+        for a baseline, whose states are the exact simulator's, `baseline_min_w1`."""
         if self.spec.variant not in BASELINES:
             return min_w1_between_samples(self.plant, self.u, self.states, self.spec.dt)
-        sim = simulate(replace(self.plant, beta=0.0), self.u, self.spec.dt, 0.0, substeps=BASELINE_SUBSTEPS)
-        i = int(sim["w1"].to_numpy().argmin())
-        return float(sim["w1"].iloc[i]), float(sim["t"].iloc[i])
+        return baseline_min_w1(self.plant, self.u, self.states, self.spec.dt)
 
 
 def rigid_body_min_time(plant: Plant, umax: float, xf: float) -> float:
@@ -148,23 +147,31 @@ def simulate_design_model(Ad: np.ndarray, Bd: np.ndarray, u: np.ndarray, fc: flo
 def min_w1_between_samples(plant: Plant, u: np.ndarray, states: np.ndarray, dt: float) -> tuple[float, float]:
     """Smallest w1 (rad/s) of the design model on (0, tf), and when (s).
 
+    The two ends of the move, where w1 = 0 by construction, are excluded; a dip below zero
+    anywhere else is disk 1 reversing (`sliding_w1_minima` per hold interval).
+    """
+    values, taus = sliding_w1_minima(plant, u - plant.fc, states, dt)
+    values[-1][taus[-1] >= dt] = np.inf  # t = tf: w1 = 0 by the terminal constraint
+    j, i = np.unravel_index(np.argmin(values), values.shape)
+    return float(values[j, i]), float(j * dt + taus[j, i])
+
+
+def sliding_w1_minima(plant: Plant, v: np.ndarray, states: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """w1 (rad/s) of disk 1 sliding (beta = 0) with v(j) = u(j) - f (N m) held over hold interval j from
+    states[j], at the candidates for its minimum on (0, dt]: values and local times tau (s), (N, K).
+
     Within a hold interval w1(tau) = a + b tau + alpha cos(omega tau) + beta sin(omega tau):
     the rigid-body velocity plus the flexible mode.  Its minimum is at an interval end or
-    where w1' = 0, which has a closed form.  The two ends of the move, where w1 = 0 by
-    construction, are excluded; a dip below zero anywhere else is disk 1 reversing.
+    where w1' = 0, which has a closed form; absent roots stand in as the interval's end.
     """
     J1, J2 = plant.J1, plant.J2
     Jt, omega = J1 + J2, plant.omega
     th1, th2, w1, w2 = (states[:-1, state_index(states.shape[1], name)] for name in ("th1", "th2", "w1", "w2"))
-    v = u - plant.fc
     b = v / Jt
     a = (J1 * w1 + J2 * w2) / Jt
     r_ss = v / (J1 * omega**2)
     alpha = J2 / Jt * (w1 - w2)
     beta = -J2 / Jt * (th1 - th2 - r_ss) * omega
-
-    def w1_at(tau: np.ndarray) -> np.ndarray:
-        return a + b * tau + alpha * np.cos(omega * tau) + beta * np.sin(omega * tau)
 
     # w1' = 0  <=>  R sin(omega tau - psi) = b / omega, R = hypot(alpha, beta).
     R = np.hypot(alpha, beta)
@@ -175,14 +182,42 @@ def min_w1_between_samples(plant: Plant, u: np.ndarray, states: np.ndarray, dt: 
     s = np.arcsin(np.clip(c, -1.0, 1.0))
     turns = np.arange(-1, math.ceil(omega * dt / (2 * math.pi)) + 2)
     phases = np.concatenate([base[:, None] + s[:, None], base[:, None] + math.pi - s[:, None]], axis=1)
-    taus = (phases[:, :, None] + 2 * math.pi * turns[None, None, :]).reshape(len(u), -1) / omega
+    taus = (phases[:, :, None] + 2 * math.pi * turns[None, None, :]).reshape(len(v), -1) / omega
     interior = has_root[:, None] & (taus > 0.0) & (taus < dt)
     taus = np.where(interior, taus, dt)  # interval end stands in for absent roots
-    candidates = np.concatenate([taus, np.full((len(u), 1), dt)], axis=1)
-    values = w1_at(candidates.T).T
-    values[-1][candidates[-1] >= dt] = np.inf  # t = tf: w1 = 0 by the terminal constraint
-    j, i = np.unravel_index(np.argmin(values), values.shape)
-    return float(values[j, i]), float(j * dt + candidates[j, i])
+    candidates = np.concatenate([taus, np.full((len(v), 1), dt)], axis=1)
+    tau = candidates.T
+    values = (a + b * tau + alpha * np.cos(omega * tau) + beta * np.sin(omega * tau)).T
+    return values, candidates
+
+
+def baseline_min_w1(plant: Plant, u: np.ndarray, states: np.ndarray, dt: float) -> tuple[float, float]:
+    """Smallest w1 (rad/s) of a baseline on its exact stick-slip simulation (beta = 0) over [0, tf], and when (s).
+
+    states: the simulation at the samples.  A hold interval in which disk 1 slides forward and
+    the closed form of `sliding_w1_minima` stays above zero has its exact minimum there.  The
+    others (disk 1 stuck, sliding backward, or stopping within the interval) start the exact
+    simulator from their first sample, one trial per interval, and take the minimum over
+    BASELINE_SUBSTEPS points of it.  Ties go to the earliest time, t = 0 (w1 = 0) first.
+    """
+    model = replace(plant, beta=0.0)
+    w1 = states[:-1, 2]
+    u_sum = u - model.k * (states[:-1, 0] - states[:-1, 1])
+    forward = (w1 > 0) | ((w1 == 0) & (u_sum > model.fs))  # the simulator's mode just after the sample
+    values, taus = sliding_w1_minima(model, u - model.fc, states, dt)
+    i = values.argmin(axis=1)
+    lowest, when = values[np.arange(len(u)), i], taus[np.arange(len(u)), i]
+    rest = np.flatnonzero(~(forward & (lowest > 0)))
+    for level in np.unique(u[rest]):  # the simulator holds one input for all its trials
+        j = rest[u[rest] == level]
+        sim = simulate_batch([model] * len(j), [level], dt, 0.0, x0=states[j], substeps=BASELINE_SUBSTEPS)
+        k = sim["w1"][:, 1:].argmin(axis=1)
+        lowest[j] = sim["w1"][np.arange(len(j)), 1 + k]
+        when[j] = sim["t"][1 + k]
+    first = np.argmin(lowest)
+    if lowest[first] >= 0.0:
+        return 0.0, 0.0  # at rest at the start
+    return float(lowest[first]), float(first * dt + when[first])
 
 
 def state_index(n: int, name: str) -> int:
