@@ -704,5 +704,5 @@ def test_the_design_artefact_s1_column_is_the_sensitivity_of_th1_to_k():
             path.append(x[0])
         th1.append(np.array(path))
     fd = (th1[0] - th1[1]) / (2 * h)
-    np.testing.assert_allclose(frame["s1"].to_numpy(), fd, rtol=0, atol=1e-6 * np.abs(fd).max())
+    np.testing.assert_allclose(frame["s1"], fd, rtol=0, atol=1e-6 * np.abs(fd).max())
     assert np.abs(fd).max() > 0.01  # a sensitivity that is there, with its sign

@@ -26,7 +26,7 @@ def designs() -> list[_Design]:
     out = []
     for variant in ("nonrobust", "robust"):
         frame, meta = design_table(design(MODEL, DesignSpec(variant=variant, dt=0.005, umax=0.6, xf=1.0)))
-        out.append(_Design(name=variant, path=None, u=frame["u"].to_numpy()[:-1], meta=meta))
+        out.append(_Design(name=variant, path=None, u=frame["u"][:-1], meta=meta))
     return out
 
 

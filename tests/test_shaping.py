@@ -78,7 +78,7 @@ def test_each_baseline_brings_the_rigid_body_to_rest_at_xf_and_a_stiff_plant_nea
     assert sim["th1"].iloc[-1] == pytest.approx(1.0, abs=5e-3)
     frame, meta = design_table(d)
     assert meta["variant"] == variant and meta["N"] == len(d.u) and meta["lp_solves"] == 0
-    assert list(frame.columns) == ["t", "u", "th1", "th2", "w1", "w2", "spring"]
+    assert list(frame) == ["t", "u", "th1", "th2", "w1", "w2", "spring"]
 
 
 def test_the_rigid_pulse_is_fast_and_rings_where_the_shaped_ones_do_not():

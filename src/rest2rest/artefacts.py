@@ -18,14 +18,18 @@ import tempfile
 from contextlib import contextmanager
 from dataclasses import dataclass
 from importlib.metadata import version
+from collections.abc import Mapping
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
 from .errors import Rest2restError
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 # Schema version of each artefact kind: bump when its columns or metadata change meaning.
 SCHEMA_VERSIONS = {"plant": 1, "design": 1, "simulation": 1, "trials": 2, "rig_trial": 1, "position_stats": 1, "outliers": 1,
@@ -151,9 +155,22 @@ def together(directory: str | Path | None = None):
         _TOGETHER.reset(token)
 
 
-def write(path: str | Path, kind: str, frame: pd.DataFrame, meta: dict, prov: dict) -> None:
-    """Write frame with kind, schema version, meta and provenance, atomically."""
-    table = pa.Table.from_pandas(frame, preserve_index=False)
+def _numeric_table(columns: Mapping[str, np.ndarray]) -> pa.Table:
+    """The table of numeric (integer or float) numpy columns, from their buffers: pa.table would
+    import pandas (to ask whether each array is a pandas object), which a design run does not need."""
+    arrays = []
+    for name, values in columns.items():
+        values = np.ascontiguousarray(values)
+        if values.dtype.kind not in "iuf":
+            raise TypeError(f"column {name!r}: {values.dtype} is not an integer or float column")
+        arrays.append(pa.Array.from_buffers(pa.from_numpy_dtype(values.dtype), len(values), [None, pa.py_buffer(values)]))
+    return pa.Table.from_arrays(arrays, names=list(columns))
+
+
+def write(path: str | Path, kind: str, frame: pd.DataFrame | Mapping[str, np.ndarray], meta: dict, prov: dict) -> None:
+    """Write frame (a DataFrame, or numeric columns by name: the same file) with kind, schema
+    version, meta and provenance, atomically."""
+    table = _numeric_table(frame) if isinstance(frame, Mapping) else pa.Table.from_pandas(frame, preserve_index=False)
     table = table.replace_schema_metadata(
         {
             _PREFIX + "kind": kind,
@@ -212,6 +229,7 @@ def require_meta(art: Artefact, path: str | Path, keys: dict[str, type]) -> None
 
 def require_columns(art: Artefact, path: str | Path, columns: tuple[str, ...]) -> None:
     """Refuse an artefact missing columns or holding non-numeric or non-finite values in them."""
+    import pandas as pd
     missing = [c for c in columns if c not in art.frame.columns]
     if missing:
         raise Rest2restError(f"{path}: {art.kind!r} artefact lacks column(s) {', '.join(missing)}")

@@ -4,11 +4,16 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from typing import TYPE_CHECKING
+
 import numpy as np
-import pandas as pd
+
 from . import artefacts, yamlio
 from .errors import Rest2restError
 from .plant import PARAMETERS, UNITS, Plant
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 
 def load_plant(path: str | Path) -> Plant:
@@ -35,6 +40,8 @@ def load_plant(path: str | Path) -> Plant:
 
 def plant_frame(plant: Plant) -> pd.DataFrame:
     """The plant artefact's table: one row per parameter, uncertainty columns NaN (nominal)."""
+    import pandas as pd
+
     return pd.DataFrame(
         {
             "name": list(PARAMETERS),

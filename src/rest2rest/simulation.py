@@ -32,13 +32,15 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
-import pandas as pd
 
 from .errors import Rest2restError
 from .plant import PARAMETERS, Plant, check_sampling
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 COLUMNS = ("t", "th1", "th2", "w1", "w2", "mode", "f", "spring", "E", "W_in", "W_friction", "W_damping")
 _TOL_T = 1e-14  # s, root-polishing tolerance
@@ -593,5 +595,7 @@ def simulate(plant: Plant, u, dt: float, settle: float, ripple=None, x0=None, su
         raise Rest2restError(f"ripple: expected a 1-D array of S factors, got shape {np.shape(ripple)}")
     if x0 is not None and np.shape(x0) != (4,):
         raise Rest2restError(f"x0: expected [th1, th2, w1, w2] of shape (4,), got {np.shape(x0)}")
+    import pandas as pd  # here, not at the top: the design stage simulates without it
+
     out = _simulate(_plant_arrays([plant]), u, dt, settle, ripple, x0, substeps)
     return pd.DataFrame({name: out[name] if name == "t" else out[name][0] for name in COLUMNS})

@@ -25,9 +25,6 @@ from importlib.metadata import version
 
 import highspy
 import numpy as np
-import pandas as pd
-import scipy.sparse as sp
-from scipy.linalg import block_diag
 
 from ..errors import Rest2restError
 from ..plant import SENSITIVE, Plant, design_matrices, sensitivity_names, state_names, zoh
@@ -240,7 +237,13 @@ def lp_coordinates(plant: Plant, spec: DesignSpec) -> np.ndarray:
     Jt = plant.J1 + plant.J2
     modal = np.array([[plant.J1 / Jt, plant.J2 / Jt], [1.0, -1.0]])
     scale = np.diag([getattr(plant, p) for p in SENSITIVE if p in spec.sensitive])  # d . / d ln p
-    return block_diag(modal, scale, modal * spec.dt, scale * spec.dt)
+    blocks = (modal, scale, modal * spec.dt, scale * spec.dt)
+    M = np.zeros((2 * len(modal) + 2 * len(scale),) * 2)
+    at = 0
+    for b in blocks:
+        M[at:at + len(b), at:at + len(b)] = b
+        at += len(b)
+    return M
 
 
 @dataclass(frozen=True)
@@ -304,19 +307,26 @@ class _Rows:
         return r
 
     def lp(self, cost, lower, upper, sense) -> highspy.HighsLp:
-        row_lower, row_upper = np.concatenate(self.lower), np.concatenate(self.upper)
-        A = sp.csc_matrix(
-            (np.concatenate(self.vals), (np.concatenate(self.rows), np.concatenate(self.cols))),
-            shape=(len(row_lower), len(cost)),
-        )
         lp = highspy.HighsLp()
-        lp.num_col_, lp.num_row_ = len(cost), A.shape[0]
+        lp.num_col_, lp.num_row_ = len(cost), self.count
         lp.col_cost_, lp.col_lower_, lp.col_upper_ = cost, lower, upper
-        lp.row_lower_, lp.row_upper_ = row_lower, row_upper
+        lp.row_lower_, lp.row_upper_ = np.concatenate(self.lower), np.concatenate(self.upper)
         lp.sense_ = sense
         lp.a_matrix_.format_ = highspy.MatrixFormat.kColwise
-        lp.a_matrix_.start_, lp.a_matrix_.index_, lp.a_matrix_.value_ = A.indptr, A.indices, A.data
+        start, index, value = compressed_columns(np.concatenate(self.rows), np.concatenate(self.cols),
+                                                 np.concatenate(self.vals), len(cost))
+        lp.a_matrix_.start_, lp.a_matrix_.index_, lp.a_matrix_.value_ = start, index, value
         return lp
+
+
+def compressed_columns(rows: np.ndarray, cols: np.ndarray, vals: np.ndarray, ncol: int):
+    """(start, index, value) of the matrix with entries vals at (rows, cols), column-wise, rows
+    ascending within a column: what scipy's csc_matrix gives, without importing scipy.sparse
+    (most of a small design's start-up).  The LPs here have no repeated (row, col)."""
+    order = np.lexsort((rows, cols))
+    start = np.zeros(ncol + 1, dtype=np.int32)
+    np.cumsum(np.bincount(cols, minlength=ncol), out=start[1:])
+    return start, rows[order].astype(np.int32), vals[order]
 
 
 def _dynamics(rows: _Rows, model: LPModel, N: int, w: int) -> tuple[np.ndarray, np.ndarray]:
@@ -690,16 +700,15 @@ def _no_design(spec: DesignSpec) -> Rest2restError:
 # ------------------------------------------------------------------------------ artefact
 
 
-def design_table(d: Design) -> tuple[pd.DataFrame, dict]:
-    """The design artefact: one row per sample t = j dt, j = 0..N, and scalar metadata.
+def design_table(d: Design) -> tuple[dict[str, np.ndarray], dict]:
+    """The design artefact: its columns, one row per sample t = j dt, j = 0..N, and scalar metadata.
 
     Row j holds u(j) (N m, held over [t, t + dt)) and the design model's predicted states
     at t; row N is the terminal state with the motor off (u = 0).
     """
     names = state_names(d.spec.sensitive)
-    frame = pd.DataFrame(d.states, columns=list(names))
-    frame.insert(0, "u", np.append(d.u, 0.0))
-    frame.insert(0, "t", np.arange(d.N + 1) * d.spec.dt)
+    frame = {"t": np.arange(d.N + 1) * d.spec.dt, "u": np.append(d.u, 0.0)}
+    frame |= {name: d.states[:, i] for i, name in enumerate(names)}
     frame["spring"] = d.plant.k * (frame["th1"] - frame["th2"])
     if "s2" in frame:
         frame["s1"] = -d.plant.J2 / d.plant.J1 * frame["s2"]

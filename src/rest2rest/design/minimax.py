@@ -29,7 +29,6 @@ from dataclasses import dataclass, field, replace
 
 import highspy
 import numpy as np
-import scipy.sparse as sp
 
 from ..errors import Rest2restError
 from ..plant import Plant, design_matrices, scaled_plants, zoh
@@ -112,6 +111,8 @@ def minimax_lp(model: Plant, scenarios: list[Plant], spec: DesignSpec, N: int, r
     component, then t >= every e.  Cost t + MEAN_WEIGHT mean(e): among the inputs of least worst
     error, the one with the least error on average, not an arbitrary one.  reversal=False drops
     the no-reversal rows (to find which constraints make it infeasible)."""
+    import scipy.sparse as sp  # here, not at the top: a design of another variant does not pay its import
+
     n, S, dt = 4, len(scenarios), spec.dt
     inf = highspy.kHighsInf
     M = _modal(model, dt)
