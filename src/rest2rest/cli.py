@@ -1000,6 +1000,10 @@ def main(argv: list[str] | None = None) -> int:
     (exit 2, 130 or 143), and no partial file (the writes clean up as the exception passes).
     SIGPIPE stays ignored (Python's default): a link that drops mid-trial is then an error the rig
     path handles (motor off, attempt journalled), not a silent death of the process."""
+    # One BLAS thread unless the user sets one: every matrix here is small, and the workflow runs
+    # jobs on all cores already, so OpenBLAS's threads only contend with them (a 5 x 5 expm ran
+    # 100 times slower on a loaded 2-core machine).  Set before numpy loads: the commands import it.
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     previous = signal.signal(signal.SIGTERM, _terminate)
     prog = "rest2rest"
     try:
