@@ -45,6 +45,7 @@ test-slurm: $(SLURM_STAMP)
 
 bench: $(STAMP)
 	$(BIN)/rest2rest bench design --out reports/benchmarks/design.md
+	$(BIN)/rest2rest bench process --out reports/benchmarks/process.md
 	$(BIN)/snakemake --cores 2 results/design/nonrobust.parquet
 	$(BIN)/rest2rest bench sim --design results/design/nonrobust.parquet --out reports/benchmarks/simulation.md
 	$(BIN)/rest2rest bench rig --design results/design/nonrobust.parquet --trials 5 --hogs 2 --out reports/benchmarks/rig.md

@@ -180,6 +180,20 @@ def test_the_startup_benchmark_table_is_what_it_measured(tmp_path, capsys):
     assert table["median_ms"].sum() / 1e3 <= elapsed
 
 
+def test_the_process_benchmark_table_is_what_it_measured(tmp_path):
+    out = tmp_path / "process.md"
+    code, elapsed = run_timed(lambda: main(["bench", "process", "--runs", "1", "--lp-dt", "0.005", "--fine-dt", "0.005",
+                                            "--baseline-dt", "0.005", "--out", str(out)]))
+    assert code == 0
+    table = pd.read_csv(out.with_suffix(".csv"))
+    text = assert_written(table, out)
+    assert table["case"].tolist() == ["design nonrobust + robust, dt 0.005 s", "design robust, dt 0.005 s",
+                                      "design rigid, dt 0.005 s", "design zv, dt 0.005 s", "design zvd, dt 0.005 s"]
+    assert table["processes"].tolist() == [2, 1, 1, 1, 1] and "median of 1 run(s)" in text and "load average" in text
+    np.testing.assert_allclose(table["speedup"], table["baseline_s"] / table["ours_s"], rtol=2e-5)  # .csv
+    assert (table["ours_s"] + table["baseline_s"]).sum() <= elapsed
+
+
 RIG_TIMING = ["lateness median", "lateness p99", "lateness max", "round trip (pty) median", "round trip (pty) p99",
               "round trip (pty) max", "probe reply latency p99"]
 RIG_PROBE = ["probe round trip median", "probe round trip p99", "probe round trip max", "probe reply latency p99"]

@@ -171,7 +171,7 @@ COMMANDS = ["plant", "excite", "synth-logs", "identify", "plot-identification", 
             "simulate", "sensitivity", "plot-sensitivity", "pareto", "trials", "rig-emulator", "statistics", "compare",
             "plot-extremes", "plot-positions", "plot-spring", "report", "sweep-summary", "plot-sweep",
             "sweep-report", "bench"]
-BENCHMARKS = ["design", "sim", "rig", "identification", "logs", "minimax", "robustness", "startup"]
+BENCHMARKS = ["design", "process", "sim", "rig", "identification", "logs", "minimax", "robustness", "startup"]
 
 
 @pytest.mark.parametrize("command", [*COMMANDS, *(f"bench {b}" for b in BENCHMARKS)])

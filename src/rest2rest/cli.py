@@ -814,6 +814,32 @@ def _bench_startup(args) -> None:
     print(table.to_string(index=False))
 
 
+def _bench_process_args(p: argparse.ArgumentParser) -> None:
+    from .bench.process import process_benchmark
+
+    defaults = {name: _parameter_default(process_benchmark, name) for name in ("runs", "lp_dt", "fine_dt", "baseline_dt")}
+    p.description = ("Time whole `rest2rest design` processes at fine dt, each against its baseline as a process in "
+                     "the same run: both LP variants against the paper's dense search, robust at a finer dt against "
+                     "the bare interpreter, each shaped baseline against its former 20-substep validation.")
+    p.add_argument("--runs", type=int, default=defaults["runs"], help="timed runs of each case, the median reported; "
+                   "default %(default)s")
+    p.add_argument("--lp-dt", type=float, default=defaults["lp_dt"],
+                   help="period of the LP variants against the dense search, s; default %(default)s")
+    p.add_argument("--fine-dt", type=float, default=defaults["fine_dt"], help="period of robust alone, s; "
+                   "default %(default)s")
+    p.add_argument("--baseline-dt", type=float, default=defaults["baseline_dt"],
+                   help="period of the shaped baselines, s; default %(default)s")
+    p.add_argument("--out", default="reports/benchmarks/process.md", help="output markdown file; default %(default)s")
+
+
+def _bench_process(args) -> None:
+    from .bench.process import process_benchmark, write_process_benchmark
+
+    table = process_benchmark(runs=args.runs, lp_dt=args.lp_dt, fine_dt=args.fine_dt, baseline_dt=args.baseline_dt)
+    write_process_benchmark(table, args.out)
+    print(table.to_string(index=False))
+
+
 def _bench_minimax_args(p: argparse.ArgumentParser) -> None:
     from .bench.minimax import minimax_benchmark
 
@@ -898,11 +924,14 @@ COMMANDS = (
             _sweep_summary),
     Command("plot-sweep", "figures of a sweep: tf and the time-robustness trade-off", _plot_sweep_args, _plot_sweep),
     Command("sweep-report", "a sweep's page: one self-contained HTML page", _sweep_report_args, _sweep_report),
-    Command("bench", "benchmarks: design, sim, rig, identification, logs, minimax, robustness, startup", _bench_args),
+    Command("bench", "benchmarks: design, process, sim, rig, identification, logs, minimax, robustness, startup",
+            _bench_args),
 )
 
 BENCHMARKS = (
     Command("design", "the min-time LP search against the paper's dense baseline", _bench_design_args, _bench_design),
+    Command("process", "whole design processes at fine dt against their baselines", _bench_process_args,
+            _bench_process),
     Command("sim", "the batched simulator's trial throughput", _bench_sim_args, _bench_sim),
     Command("rig", "the rig loop's timing through the emulator on a pty", _bench_rig_args, _bench_rig),
     Command("identification", "accuracy and interval coverage of the identification",

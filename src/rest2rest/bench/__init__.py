@@ -1,8 +1,8 @@
 """Benchmarks, each measured against a baseline in the same run and written to a markdown file
-(with a .csv copy): design (the min-time LP search), sim (the simulated batch), rig (the rig loop's
-timing through the emulator), identification (accuracy and coverage on random truths), minimax (the
-scenario LP's size and solve time), robustness (the sensitivity map), startup (the CLI's start-up
-time)."""
+(with a .csv copy): design (the min-time LP search), process (whole design processes at fine dt),
+sim (the simulated batch), rig (the rig loop's timing through the emulator), identification (accuracy
+and coverage on random truths), minimax (the scenario LP's size and solve time), robustness (the
+sensitivity map), startup (the CLI's start-up time)."""
 
 from __future__ import annotations
 
@@ -30,8 +30,9 @@ def write_benchmark(table: pd.DataFrame, out: str | Path, title: str, text: str)
     out = Path(out)
     if not out.name or out.name in (".", ".."):
         raise Rest2restError(f"{str(out)!r}: not a file path")
+    load = ", ".join(f"{x:.2f}" for x in os.getloadavg())  # others' jobs on a shared machine slow every figure
     machine = (f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
-               f"Python {platform.python_version()}.")
+               f"Python {platform.python_version()}, load average (1, 5, 15 min) {load} when written.")
     with together():  # both or neither; an `out` ending in .csv is refused, not written over by its copy
         with atomic_path(out.with_suffix(".csv")) as tmp:
             table.to_csv(tmp, index=False, float_format="%.6g")
