@@ -12,6 +12,7 @@ from pathlib import Path
 import pandas as pd
 import yaml
 
+from ..design.spec import BASELINES, LP_VARIANTS
 from ..errors import Rest2restError
 from ..plant import TABLE1
 from . import write_benchmark
@@ -43,12 +44,12 @@ def _design(work: Path, variant: str, dt: float) -> list[str]:
 def _cases(work: Path, lp_dt: float, fine_dt: float, baseline_dt: float) -> list[tuple[str, list, str, list]]:
     """(case, our commands, baseline, its commands): each side's time is the sum over its commands."""
     python = sys.executable
-    cases = [(f"design nonrobust + robust, dt {lp_dt} s", [_design(work, v, lp_dt) for v in ("nonrobust", "robust")],
+    cases = [(f"design {' + '.join(LP_VARIANTS)}, dt {lp_dt} s", [_design(work, v, lp_dt) for v in LP_VARIANTS],
               "the paper's dense LP search, both variants",
-              [[python, "-c", _DENSE_SEARCH.format(variants=("nonrobust", "robust"), dt=lp_dt, umax=UMAX, xf=XF)]]),
+              [[python, "-c", _DENSE_SEARCH.format(variants=LP_VARIANTS, dt=lp_dt, umax=UMAX, xf=XF)]]),
              (f"design robust, dt {fine_dt} s", [_design(work, "robust", fine_dt)], "python -c pass",
               [[python, "-c", "pass"]])]
-    for variant in ("rigid", "zv", "zvd"):
+    for variant in BASELINES:
         cases.append((f"design {variant}, dt {baseline_dt} s", [_design(work, variant, baseline_dt)],
                       "its design validated on 20 simulated points per sample",
                       [[python, "-c", _SUBSTEP_VALIDATION.format(variant=variant, dt=baseline_dt, umax=UMAX, xf=XF)]]))
