@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 from dataclasses import replace
 
+import highspy
 import numpy as np
 import pytest
 from scipy.integrate import quad_vec, solve_ivp
@@ -18,6 +19,7 @@ from scipy.linalg import expm
 
 from rest2rest.design.condensed import condensed_feasible, plain_bisection
 from rest2rest.design.lp import (
+    Phase1,
     _solve,
     bracket_search,
     design,
@@ -296,6 +298,25 @@ def test_missed_speculation_gives_the_same_design():
 def test_no_coulomb_friction_is_refused():
     with pytest.raises(Rest2restError, match="plant.fc: .*fc > 0"):
         design(replace(TABLE1, fc=0.0), spec("nonrobust"))
+
+
+@pytest.mark.parametrize("variant", ["nonrobust", "robust"])
+def test_one_phase1_model_across_horizons_solves_each_lp_afresh(variant):
+    """The shared, hot-started phase-1 model gives the optimum of the phase-1 LP built and solved
+    afresh (by the simplex: the interior point's optimum is good to some 1e-6 only) at every N,
+    whichever N it solved before: up, down, past its blocks (rebuilt larger)."""
+    s = spec(variant)
+    phase1 = Phase1(TABLE1, s)
+    for n in (108, 110, 115, 111, 119, 113, 180, 112):
+        h = highspy.Highs()
+        h.setOptionValue("output_flag", False)
+        h.setOptionValue("threads", 1)  # as every solve of the process (HiGHS's scheduler is shared)
+        h.setOptionValue("solver", "simplex")
+        h.passModel(sparse_lp(TABLE1, s, n, objective=False))
+        h.run()
+        assert h.modelStatusToString(h.getModelStatus()) == "Optimal"
+        assert phase1.violation(n) == pytest.approx(h.getInfo().objective_function_value, rel=1e-9, abs=1e-12), n
+    assert phase1.capacity >= 180
 
 
 # ------------------------------------------------ 4. sparse and condensed agree on feasibility
