@@ -185,6 +185,12 @@ def write(path: str | Path, kind: str, frame: pd.DataFrame | Mapping[str, np.nda
 
 def read(path: str | Path, kind: str | None = None) -> Artefact:
     """Read an artefact; refuse a wrong kind or schema version with a one-line error."""
+    table, found, found_version, meta, prov = read_table(path, kind)
+    return Artefact(kind=found, schema_version=found_version, frame=table.to_pandas(), meta=meta, provenance=prov)
+
+
+def read_table(path: str | Path, kind: str | None = None) -> tuple[pa.Table, str, int, dict, dict]:
+    """`read` without pandas: the arrow table, kind, schema version, meta and provenance."""
     try:
         table = pq.read_table(path)
     except FileNotFoundError:
@@ -211,7 +217,7 @@ def read(path: str | Path, kind: str | None = None) -> Artefact:
         raise Rest2restError(
             f"{path}: {found!r} artefact has schema version {found_version}; this rest2rest reads version {expected}"
         )
-    return Artefact(kind=found, schema_version=found_version, frame=table.to_pandas(), meta=meta, provenance=prov)
+    return table, found, found_version, meta, prov
 
 
 def require_meta(art: Artefact, path: str | Path, keys: dict[str, type]) -> None:
@@ -225,6 +231,21 @@ def require_meta(art: Artefact, path: str | Path, keys: dict[str, type]) -> None
         if not ok:
             what = {int: "an integer", float: "a finite number", str: "text"}.get(kind, kind.__name__)
             raise Rest2restError(f"{path}: {art.kind!r} metadata {key} must be {what}, got {value!r}")
+
+
+def numeric_column(table: pa.Table, path: str | Path, kind: str, column: str) -> np.ndarray:
+    """A column of a `read_table` table as floats, refused as `require_columns` does (missing, not
+    numeric, not finite), without pandas."""
+    if column not in table.column_names:
+        raise Rest2restError(f"{path}: {kind!r} artefact lacks column(s) {column}")
+    values = table.column(column)
+    if not (pa.types.is_integer(values.type) or pa.types.is_floating(values.type)):
+        raise Rest2restError(f"{path}: column {column!r} is not numeric ({values.type})")
+    values = values.to_numpy().astype(float)  # nulls become NaN
+    bad = np.flatnonzero(~np.isfinite(values))
+    if bad.size:
+        raise Rest2restError(f"{path}: column {column!r} has a non-finite value in row {bad[0]}")
+    return values
 
 
 def require_columns(art: Artefact, path: str | Path, columns: tuple[str, ...]) -> None:

@@ -20,13 +20,15 @@ def load_plant(path: str | Path) -> Plant:
     """A Plant from a YAML file (keys J1, J2, k, fc, fs, beta in SI units) or a plant artefact."""
     path = Path(path)
     if path.suffix == ".parquet":
-        art = artefacts.read(path, "plant")
-        artefacts.require_columns(art, path, ("estimate",))
-        twice = art.frame["name"][art.frame["name"].duplicated()].tolist() if "name" in art.frame else []
+        table = artefacts.read_table(path, "plant")[0]  # without pandas: every design job reads its plant here
+        estimate = artefacts.numeric_column(table, path, "plant", "estimate")
+        if "name" not in table.column_names:
+            raise Rest2restError(f"{path}: 'plant' artefact lacks column(s) name")
+        names = table.column("name").to_pylist()
+        twice = [name for i, name in enumerate(names) if name in names[:i]]
         if twice:
             raise Rest2restError(f"{path}: parameter {twice[0]} given twice")
-        values = dict(zip(art.frame["name"], art.frame["estimate"].astype(float)))
-        return Plant.from_mapping(values, source=str(path))
+        return Plant.from_mapping(dict(zip(names, estimate.tolist())), source=str(path))
     if path.suffix not in (".yaml", ".yml"):
         raise Rest2restError(f"{path}: a plant is a .yaml file or a plant .parquet artefact")
     try:
