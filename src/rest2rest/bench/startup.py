@@ -73,5 +73,6 @@ def write_startup_benchmark(table: pd.DataFrame, out: str | Path) -> None:
                     f"of {runs} run(s) after one untimed warm-up, the "
                     "commands interleaved run by run.  Baseline, measured in the same run: the bare interpreter "
                     f"`{BARE}`; x_bare = median / its median.  `import numpy, pandas` is what `--help` and "
-                    "`--version` must not pay; the design run (Table 1 plant, umax 0.6 N m, xf 1 rad) pays it "
-                    "and the LP.  Target of issue 10: `rest2rest --help` under 0.25 s.")
+                    "`--version` must not pay; the design run (Table 1 plant, umax 0.6 N m, xf 1 rad) pays numpy "
+                    "and the LP, but neither pandas nor scipy.sparse.  Targets: `rest2rest --help` under 0.25 s "
+                    "(issue 10), the design run under 0.4 s (issue 24).")
