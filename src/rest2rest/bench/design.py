@@ -60,8 +60,10 @@ def design_benchmark(dts=(0.005, 0.001, 0.0005), fine_dts=(0.0001,), umax=0.6) -
 def write_design_benchmark(table: pd.DataFrame, out: str | Path) -> None:
     write_benchmark(table, out, "Minimum-time LP design benchmark",
                     "Plant: Table 1, Umax 0.6 N m, xf 1 rad, eps 1e-3.\n\n"
-                    "ours: sparse LP (states as variables) through highspy; the search two LPs at a time, "
-                    "opened at the minimal tf extrapolated from the phase-1 violations at 5 x dt, with the "
-                    "secondary-objective LP at that guess solved beside the first round.  baseline: the paper's condensed LP through "
+                    "ours: sparse LP (states as variables) through highspy; the search two phase-1 LPs at a time "
+                    "(up to 400 samples: one model per slot, the horizon set by bounds, hot-started dual simplex; "
+                    "above: interior point), at fine dt opened at the minimal tf extrapolated from the phase-1 "
+                    "violations at 5 x dt, with the secondary-objective LP (interior point) at that guess solved "
+                    "beside the first round in place of its phase-1 LP there.  baseline: the paper's condensed LP through "
                     "scipy.optimize.linprog(method='highs'), plain bisection on N from the rigid-body bound.  "
                     "speedup = baseline_s / ours_s.  Empty baseline cells: not run (dense N x N too large).")
