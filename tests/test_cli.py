@@ -171,7 +171,8 @@ COMMANDS = ["plant", "excite", "synth-logs", "identify", "plot-identification", 
             "simulate", "sensitivity", "plot-sensitivity", "pareto", "corrections", "plot-corrections", "trials", "rig-emulator", "statistics", "compare",
             "plot-extremes", "plot-positions", "plot-spring", "report", "sweep-summary", "plot-sweep",
             "sweep-report", "bench"]
-BENCHMARKS = ["design", "sim", "rig", "identification", "logs", "minimax", "robustness", "startup", "correction"]
+BENCHMARKS = ["design", "process", "sim", "rig", "identification", "logs", "minimax", "robustness", "startup",
+              "correction"]
 
 
 @pytest.mark.parametrize("command", [*COMMANDS, *(f"bench {b}" for b in BENCHMARKS)])

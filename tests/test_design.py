@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 from dataclasses import replace
 
+import highspy
 import numpy as np
 import pytest
 from scipy.integrate import quad_vec, solve_ivp
@@ -18,6 +19,7 @@ from scipy.linalg import expm
 
 from rest2rest.design.condensed import condensed_feasible, plain_bisection
 from rest2rest.design.lp import (
+    Phase1,
     _solve,
     bracket_search,
     design,
@@ -274,12 +276,13 @@ def fresh_objective_design(s: DesignSpec, N: int) -> np.ndarray:
 def test_guide_estimate_brackets_the_minimum_in_one_round(variant, n_min):
     """At 1 ms the crossing extrapolated at 5 ms gives N* = the minimum: the first round
     (N* - 1, N*) settles the search, and the objective LP solved beside it at N* is the
-    design, bit for bit the LP solved afresh, counted once."""
+    design, bit for bit the LP solved afresh, counted once: it proves N* feasible in place
+    of the phase-1 LP there that min_samples solves."""
     s = spec(variant, dt=0.001)
     d = design(TABLE1, s)
     assert d.trail == ((n_min - 1, False), (n_min, True))
     assert d.u.tobytes() == fresh_objective_design(s, n_min).tobytes()
-    assert d.lp_solves == min_samples(TABLE1, s)[2] + 1
+    assert d.lp_solves == min_samples(TABLE1, s)[2]
 
 
 def test_missed_speculation_gives_the_same_design():
@@ -295,6 +298,25 @@ def test_missed_speculation_gives_the_same_design():
 def test_no_coulomb_friction_is_refused():
     with pytest.raises(Rest2restError, match="plant.fc: .*fc > 0"):
         design(replace(TABLE1, fc=0.0), spec("nonrobust"))
+
+
+@pytest.mark.parametrize("variant", ["nonrobust", "robust"])
+def test_one_phase1_model_across_horizons_solves_each_lp_afresh(variant):
+    """The shared, hot-started phase-1 model gives the optimum of the phase-1 LP built and solved
+    afresh (by the simplex: the interior point's optimum is good to some 1e-6 only) at every N,
+    whichever N it solved before: up, down, past its blocks (rebuilt larger)."""
+    s = spec(variant)
+    phase1 = Phase1(TABLE1, s)
+    for n in (108, 110, 115, 111, 119, 113, 180, 112):
+        h = highspy.Highs()
+        h.setOptionValue("output_flag", False)
+        h.setOptionValue("threads", 1)  # as every solve of the process (HiGHS's scheduler is shared)
+        h.setOptionValue("solver", "simplex")
+        h.passModel(sparse_lp(TABLE1, s, n, objective=False))
+        h.run()
+        assert h.modelStatusToString(h.getModelStatus()) == "Optimal"
+        assert phase1.violation(n) == pytest.approx(h.getInfo().objective_function_value, rel=1e-9, abs=1e-12), n
+    assert phase1.capacity >= 180
 
 
 # ------------------------------------------------ 4. sparse and condensed agree on feasibility
@@ -703,7 +725,7 @@ def test_the_design_artefact_s1_column_is_the_sensitivity_of_th1_to_k():
             path.append(x[0])
         th1.append(np.array(path))
     fd = (th1[0] - th1[1]) / (2 * h)
-    np.testing.assert_allclose(frame["s1"].to_numpy(), fd, rtol=0, atol=1e-6 * np.abs(fd).max())
+    np.testing.assert_allclose(frame["s1"], fd, rtol=0, atol=1e-6 * np.abs(fd).max())
     assert np.abs(fd).max() > 0.01  # a sensitivity that is there, with its sign
 
 

@@ -18,14 +18,18 @@ import tempfile
 from contextlib import contextmanager
 from dataclasses import dataclass
 from importlib.metadata import version
+from collections.abc import Mapping
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
 from .errors import Rest2restError
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 # Schema version of each artefact kind: bump when its columns or metadata change meaning.
 SCHEMA_VERSIONS = {"plant": 1, "design": 1, "simulation": 1, "trials": 2, "rig_trial": 1, "position_stats": 1, "outliers": 1,
@@ -169,9 +173,22 @@ def together(directory: str | Path | None = None):
             os.rmdir(directory)
 
 
-def write(path: str | Path, kind: str, frame: pd.DataFrame, meta: dict, prov: dict) -> None:
-    """Write frame with kind, schema version, meta and provenance, atomically."""
-    table = pa.Table.from_pandas(frame, preserve_index=False)
+def _numeric_table(columns: Mapping[str, np.ndarray]) -> pa.Table:
+    """The table of numeric (integer or float) numpy columns, from their buffers: pa.table would
+    import pandas (to ask whether each array is a pandas object), which a design run does not need."""
+    arrays = []
+    for name, values in columns.items():
+        values = np.ascontiguousarray(values)
+        if values.dtype.kind not in "iuf":
+            raise TypeError(f"column {name!r}: {values.dtype} is not an integer or float column")
+        arrays.append(pa.Array.from_buffers(pa.from_numpy_dtype(values.dtype), len(values), [None, pa.py_buffer(values)]))
+    return pa.Table.from_arrays(arrays, names=list(columns))
+
+
+def write(path: str | Path, kind: str, frame: pd.DataFrame | Mapping[str, np.ndarray], meta: dict, prov: dict) -> None:
+    """Write frame (a DataFrame, or numeric columns by name: the same file) with kind, schema
+    version, meta and provenance, atomically."""
+    table = _numeric_table(frame) if isinstance(frame, Mapping) else pa.Table.from_pandas(frame, preserve_index=False)
     table = table.replace_schema_metadata(
         {
             _PREFIX + "kind": kind,
@@ -193,6 +210,12 @@ def require_regular(path: str | Path) -> None:
 
 def read(path: str | Path, kind: str | None = None) -> Artefact:
     """Read an artefact; refuse a wrong kind or schema version with a one-line error."""
+    table, found, found_version, meta, prov = read_table(path, kind)
+    return Artefact(kind=found, schema_version=found_version, frame=table.to_pandas(), meta=meta, provenance=prov)
+
+
+def read_table(path: str | Path, kind: str | None = None) -> tuple[pa.Table, str, int, dict, dict]:
+    """`read` without pandas: the arrow table, kind, schema version, meta and provenance."""
     require_regular(path)
     try:
         table = pq.read_table(path)
@@ -220,7 +243,7 @@ def read(path: str | Path, kind: str | None = None) -> Artefact:
         raise Rest2restError(
             f"{path}: {found!r} artefact has schema version {found_version}; this rest2rest reads version {expected}"
         )
-    return Artefact(kind=found, schema_version=found_version, frame=table.to_pandas(), meta=meta, provenance=prov)
+    return table, found, found_version, meta, prov
 
 
 def require_meta(art: Artefact, path: str | Path, keys: dict[str, type]) -> None:
@@ -236,8 +259,24 @@ def require_meta(art: Artefact, path: str | Path, keys: dict[str, type]) -> None
             raise Rest2restError(f"{path}: {art.kind!r} metadata {key} must be {what}, got {value!r}")
 
 
+def numeric_column(table: pa.Table, path: str | Path, kind: str, column: str) -> np.ndarray:
+    """A column of a `read_table` table as floats, refused as `require_columns` does (missing, not
+    numeric, not finite), without pandas."""
+    if column not in table.column_names:
+        raise Rest2restError(f"{path}: {kind!r} artefact lacks column(s) {column}")
+    values = table.column(column)
+    if not (pa.types.is_integer(values.type) or pa.types.is_floating(values.type)):
+        raise Rest2restError(f"{path}: column {column!r} is not numeric ({values.type})")
+    values = values.to_numpy().astype(float)  # nulls become NaN
+    bad = np.flatnonzero(~np.isfinite(values))
+    if bad.size:
+        raise Rest2restError(f"{path}: column {column!r} has a non-finite value in row {bad[0]}")
+    return values
+
+
 def require_columns(art: Artefact, path: str | Path, columns: tuple[str, ...]) -> None:
     """Refuse an artefact missing columns or holding non-numeric or non-finite values in them."""
+    import pandas as pd
     missing = [c for c in columns if c not in art.frame.columns]
     if missing:
         raise Rest2restError(f"{path}: {art.kind!r} artefact lacks column(s) {', '.join(missing)}")

@@ -28,13 +28,10 @@ from importlib.metadata import version
 
 import highspy
 import numpy as np
-import pandas as pd
-import scipy.sparse as sp
-from scipy.linalg import block_diag
 
 from ..errors import Rest2restError
 from ..plant import SENSITIVE, Plant, design_matrices, sensitivity_names, state_names, zoh
-from ..simulation import simulate
+from ..simulation import simulate_batch
 from .minimax import Minimax, minimax_design, nonrobust_spec, sliding_matrices
 from .shaping import shaped_design
 from .spec import BASELINES, LP_VARIANTS, MINIMAX, DesignSpec
@@ -47,7 +44,8 @@ _GUIDE_SAMPLES = 40
 # An LP design that imposes w1(tf) = 0 (LP_VARIANTS) is allowed |w1(tf)| more, the round-off of that
 # constraint; a baseline's or minimax design's w1(tf) is what its input leaves, not round-off.
 REVERSAL_TOL = 1e-9
-# Output points per sample on which a baseline's w1 is searched for its minimum.
+# Output points per sample on which a baseline's w1 is searched for its minimum where disk 1
+# does not slide forward throughout the sample (`baseline_min_w1`).
 BASELINE_SUBSTEPS = 20
 # Newton steps that take the undamped stationary points of w1 to the damped ones (s dt << 1).
 NEWTON_STEPS = 3
@@ -119,14 +117,12 @@ class Design:
     def _min_w1_between(self) -> tuple[float, float]:
         """Minimum of w1 (rad/s) over the profile and when: in closed form on the LP's sliding model
         (the paper's design model, beta = 0; minimax's and a damped design's with the plant's beta);
-        for a baseline, whose states are the exact simulator's, on its output BASELINE_SUBSTEPS per sample."""
+        for a baseline, whose states are the exact simulator's, `baseline_min_w1`."""
         if self.spec.variant == MINIMAX or self.spec.damped:
             return min_w1_between_samples(self.plant, self.u, self.states, self.spec.dt)
         if self.spec.variant not in BASELINES:
             return min_w1_between_samples(replace(self.plant, beta=0.0), self.u, self.states, self.spec.dt)
-        sim = simulate(replace(self.plant, beta=0.0), self.u, self.spec.dt, 0.0, substeps=BASELINE_SUBSTEPS)
-        i = int(sim["w1"].to_numpy().argmin())
-        return float(sim["w1"].iloc[i]), float(sim["t"].iloc[i])
+        return baseline_min_w1(self.plant, self.u, self.states, self.spec.dt)
 
 
 def rigid_body_min_time(plant: Plant, umax: float, xf: float) -> float:
@@ -212,12 +208,25 @@ def min_w1_between_samples(plant: Plant, u: np.ndarray, states: np.ndarray, dt: 
     """Smallest w1 (rad/s) of the sliding model of `plant` (its spring damping beta N m s/rad
     included: 0 for the paper's design model) on (0, tf), and when (s).
 
+    The two ends of the move, where w1 = 0 by construction, are excluded; a dip below zero
+    anywhere else is disk 1 reversing (`sliding_w1_minima` per hold interval).
+    """
+    values, taus = sliding_w1_minima(plant, u - plant.fc, states, dt)
+    values[-1][taus[-1] >= dt] = np.inf  # t = tf: w1 = 0 by the terminal constraint
+    j, i = np.unravel_index(np.argmin(values), values.shape)
+    return float(values[j, i]), float(j * dt + taus[j, i])
+
+
+def sliding_w1_minima(plant: Plant, v: np.ndarray, states: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """w1 (rad/s) of disk 1 sliding on the model of `plant` (its beta included) with v(j) = u(j) - f
+    (N m) held over hold interval j from states[j], at the candidates for its minimum on (0, dt]:
+    values and local times tau (s), (N, K).
+
     Within a hold interval w1(tau) = a + b tau + e^(-s tau) (alpha cos(wd tau) + beta sin(wd tau)):
     the rigid-body velocity plus the flexible mode, which decays at s = beta (1/J1 + 1/J2) / 2
     and rings at wd = sqrt(omega^2 - s^2).  Its minimum is at an interval end or where w1' = 0:
     in closed form when s = 0; for s > 0 the undamped roots (s dt << 1) are polished by Newton
-    steps on the damped w1'.  The two ends of the move, where w1 = 0 by construction, are
-    excluded; a dip below zero anywhere else is disk 1 reversing.
+    steps on the damped w1'.  Absent roots stand in as the interval's end.
     """
     J1, J2 = plant.J1, plant.J2
     Jt, omega = J1 + J2, plant.omega
@@ -227,7 +236,6 @@ def min_w1_between_samples(plant: Plant, u: np.ndarray, states: np.ndarray, dt: 
                              "to check disk 1's velocity between samples on")
     wd = omega * math.sqrt(1.0 - (decay / omega) ** 2)
     th1, th2, w1, w2 = (states[:-1, state_index(states.shape[1], name)] for name in ("th1", "th2", "w1", "w2"))
-    v = u - plant.fc
     b = v / Jt
     a = (J1 * w1 + J2 * w2) / Jt
     r_ss = v / (J1 * omega**2)
@@ -243,7 +251,9 @@ def min_w1_between_samples(plant: Plant, u: np.ndarray, states: np.ndarray, dt: 
         return np.exp(-decay * tau) * (p * np.cos(wd * tau) + q * np.sin(wd * tau))
 
     def w1_at(tau: np.ndarray) -> np.ndarray:
-        return a + b * tau + mode(alpha, beta, tau) if decay else a + b * tau + alpha * np.cos(wd * tau) + beta * np.sin(wd * tau)
+        if decay:
+            return a + b * tau + mode(alpha, beta, tau)
+        return a + b * tau + alpha * np.cos(wd * tau) + beta * np.sin(wd * tau)
 
     # w1' = 0 undamped  <=>  R sin(wd tau - psi) = b / wd, R = hypot(alpha, beta).
     R = np.hypot(alpha, beta)
@@ -254,21 +264,47 @@ def min_w1_between_samples(plant: Plant, u: np.ndarray, states: np.ndarray, dt: 
     s = np.arcsin(np.clip(c, -1.0, 1.0))
     turns = np.arange(-1, math.ceil(wd * dt / (2 * math.pi)) + 2)
     phases = np.concatenate([base[:, None] + s[:, None], base[:, None] + math.pi - s[:, None]], axis=1)
-    taus = (phases[:, :, None] + 2 * math.pi * turns[None, None, :]).reshape(len(u), -1) / wd
+    taus = (phases[:, :, None] + 2 * math.pi * turns[None, None, :]).reshape(len(v), -1) / wd
     if decay:
         p1, q1 = derivative(alpha, beta)
         p2, q2 = derivative(p1, q1)
         for _ in range(NEWTON_STEPS):
             with np.errstate(divide="ignore", invalid="ignore"):
                 step = (b[:, None] + mode(p1[:, None], q1[:, None], taus)) / mode(p2[:, None], q2[:, None], taus)
-            taus = np.clip(taus - np.nan_to_num(step), -dt, 2 * dt)  # a root outside the interval is none of its
+            taus = np.clip(taus - np.nan_to_num(step), -dt, 2 * dt)  # outside the interval: no candidate
     interior = has_root[:, None] & (taus > 0.0) & (taus < dt)
     taus = np.where(interior, taus, dt)  # interval end stands in for absent roots
-    candidates = np.concatenate([taus, np.full((len(u), 1), dt)], axis=1)
-    values = w1_at(candidates.T).T
-    values[-1][candidates[-1] >= dt] = np.inf  # t = tf: w1 = 0 by the terminal constraint
-    j, i = np.unravel_index(np.argmin(values), values.shape)
-    return float(values[j, i]), float(j * dt + candidates[j, i])
+    candidates = np.concatenate([taus, np.full((len(v), 1), dt)], axis=1)
+    return w1_at(candidates.T).T, candidates
+
+
+def baseline_min_w1(plant: Plant, u: np.ndarray, states: np.ndarray, dt: float) -> tuple[float, float]:
+    """Smallest w1 (rad/s) of a baseline on its exact stick-slip simulation (beta = 0) over [0, tf], and when (s).
+
+    states: the simulation at the samples.  A hold interval in which disk 1 slides forward and
+    the closed form of `sliding_w1_minima` stays above zero has its exact minimum there.  The
+    others (disk 1 stuck, sliding backward, or stopping within the interval) start the exact
+    simulator from their first sample, one trial per interval, and take the minimum over
+    BASELINE_SUBSTEPS points of it.  Ties go to the earliest time, t = 0 (w1 = 0) first.
+    """
+    model = replace(plant, beta=0.0)
+    w1 = states[:-1, 2]
+    u_sum = u - model.k * (states[:-1, 0] - states[:-1, 1])
+    forward = (w1 > 0) | ((w1 == 0) & (u_sum > model.fs))  # the simulator's mode just after the sample
+    values, taus = sliding_w1_minima(model, u - model.fc, states, dt)
+    i = values.argmin(axis=1)
+    lowest, when = values[np.arange(len(u)), i], taus[np.arange(len(u)), i]
+    rest = np.flatnonzero(~(forward & (lowest > 0)))
+    for level in np.unique(u[rest]):  # the simulator holds one input for all its trials
+        j = rest[u[rest] == level]
+        sim = simulate_batch([model] * len(j), [level], dt, 0.0, x0=states[j], substeps=BASELINE_SUBSTEPS)
+        k = sim["w1"][:, 1:].argmin(axis=1)
+        lowest[j] = sim["w1"][np.arange(len(j)), 1 + k]
+        when[j] = sim["t"][1 + k]
+    first = np.argmin(lowest)
+    if lowest[first] >= 0.0:
+        return 0.0, 0.0  # at rest at the start
+    return float(lowest[first]), float(first * dt + when[first])
 
 
 def state_index(n: int, name: str) -> int:
@@ -291,7 +327,13 @@ def lp_coordinates(plant: Plant, spec: DesignSpec) -> np.ndarray:
     Jt = plant.J1 + plant.J2
     modal = np.array([[plant.J1 / Jt, plant.J2 / Jt], [1.0, -1.0]])
     scale = np.diag([getattr(plant, p) for p in SENSITIVE if p in spec.sensitive])  # d . / d ln p
-    return block_diag(modal, scale, modal * spec.dt, scale * spec.dt)
+    blocks = (modal, scale, modal * spec.dt, scale * spec.dt)
+    M = np.zeros((2 * len(modal) + 2 * len(scale),) * 2)
+    at = 0
+    for b in blocks:
+        M[at:at + len(b), at:at + len(b)] = b
+        at += len(b)
+    return M
 
 
 @dataclass(frozen=True)
@@ -356,19 +398,26 @@ class _Rows:
         return r
 
     def lp(self, cost, lower, upper, sense) -> highspy.HighsLp:
-        row_lower, row_upper = np.concatenate(self.lower), np.concatenate(self.upper)
-        A = sp.csc_matrix(
-            (np.concatenate(self.vals), (np.concatenate(self.rows), np.concatenate(self.cols))),
-            shape=(len(row_lower), len(cost)),
-        )
         lp = highspy.HighsLp()
-        lp.num_col_, lp.num_row_ = len(cost), A.shape[0]
+        lp.num_col_, lp.num_row_ = len(cost), self.count
         lp.col_cost_, lp.col_lower_, lp.col_upper_ = cost, lower, upper
-        lp.row_lower_, lp.row_upper_ = row_lower, row_upper
+        lp.row_lower_, lp.row_upper_ = np.concatenate(self.lower), np.concatenate(self.upper)
         lp.sense_ = sense
         lp.a_matrix_.format_ = highspy.MatrixFormat.kColwise
-        lp.a_matrix_.start_, lp.a_matrix_.index_, lp.a_matrix_.value_ = A.indptr, A.indices, A.data
+        start, index, value = compressed_columns(np.concatenate(self.rows), np.concatenate(self.cols),
+                                                 np.concatenate(self.vals), len(cost))
+        lp.a_matrix_.start_, lp.a_matrix_.index_, lp.a_matrix_.value_ = start, index, value
         return lp
+
+
+def compressed_columns(rows: np.ndarray, cols: np.ndarray, vals: np.ndarray, ncol: int):
+    """(start, index, value) of the matrix with entries vals at (rows, cols), column-wise, rows
+    ascending within a column: what scipy's csc_matrix gives, without importing scipy.sparse
+    (most of a small design's start-up).  The LPs here have no repeated (row, col)."""
+    order = np.lexsort((rows, cols))
+    start = np.zeros(ncol + 1, dtype=np.int32)
+    np.cumsum(np.bincount(cols, minlength=ncol), out=start[1:])
+    return start, rows[order].astype(np.int32), vals[order]
 
 
 def _dynamics(rows: _Rows, model: LPModel, N: int, w: int) -> tuple[np.ndarray, np.ndarray]:
@@ -633,14 +682,16 @@ def design(plant: Plant, spec: DesignSpec, minimax: Minimax | None = None) -> De
         return _solve(sparse_lp(plant, spec, n, objective=True))
 
     # Speculation: the objective LP at the guide's candidate N* solves beside the search's
-    # first round (N* - 1, N*), which usually proves N* minimal.  Three LPs at once on two
-    # cores take less time than the round and then the objective LP: about 0.08 s of a
-    # design at dt = 0.5 ms (10-15 %).  Serial HiGHS: the same LP, the same design in any thread.
+    # first round (N* - 1, N*), which usually proves N* minimal.  Solved, it proves N* feasible
+    # itself, so the round solves only the phase-1 LP at N* - 1: two LPs at once on two cores,
+    # not three (at dt = 0.1 ms each is most of the design's time).  Not solved, N* goes to its
+    # phase-1 LP.  Serial HiGHS: the same LP, the same design in any thread.
     speculative: dict[int, Future] = {}
     with ThreadPoolExecutor(1) as spare:
 
-        def speculate(n: int) -> None:
+        def speculate(n: int) -> Callable[[], bool]:
             speculative[n] = spare.submit(objective_lp, n)
+            return lambda: speculative[n].result()[0] == "Optimal"
 
         N, trail, solves, _ = _guided_search(plant, spec, estimate=False, candidate=speculate)
         status, h = speculative[N].result() if N in speculative else objective_lp(N)
@@ -703,7 +754,7 @@ def min_samples(plant: Plant, spec: DesignSpec, first: Sequence[int] | None = No
 
 
 def _guided_search(
-    plant: Plant, spec: DesignSpec, estimate: bool, candidate: Callable[[int], None] | None = None,
+    plant: Plant, spec: DesignSpec, estimate: bool, candidate: Callable[[int], Callable[[], bool]] | None = None,
     first: Sequence[int] | None = None,
 ) -> tuple[int, tuple[tuple[int, bool], ...], int, float | None]:
     """`min_samples`, and (if estimate) the crossing tf* (s) where the phase-1 violation reaches zero.
@@ -712,12 +763,13 @@ def _guided_search(
     two largest infeasible N extrapolates to tf*, and tf* barely moves with dt (Table 1,
     from 2.5 ms: within 0.05 samples of the 0.5 ms crossing).  The finer search then opens
     with N* - 1 and N* = ceil(tf* / dt), which bracket its minimum in one round; it calls
-    candidate(N*) first, if given.
+    candidate(N*) first, if given, and takes N* as feasible without its phase-1 LP when the
+    function that returns says so.  The LPs counted are the phase-1 LPs solved.
     """
     lo, cap = lower_bound_samples(plant, spec), spec.max_samples
     if lo >= cap:
         raise _no_design(spec)
-    guide_solves = 0
+    guide_solves, proven = 0, {}
     if lo > GUIDE_FACTOR * _GUIDE_SAMPLES:
         # The coarse grid may need one coarse sample more than the cap allows the fine one.
         coarse = replace(spec, dt=spec.dt * GUIDE_FACTOR, max_tf=spec.max_tf + spec.dt * GUIDE_FACTOR)
@@ -730,12 +782,14 @@ def _guided_search(
             guess = min(max(math.ceil(guide_tf / spec.dt - 1e-9), lo + 1), cap)
             first = [guess - 1, guess]
             if candidate is not None:
-                candidate(guess)
+                proven[guess] = candidate(guess)
     violation: dict[int, float] = {}
     model = lp_model(plant, spec)
     slots = [Phase1(plant, spec, model) for _ in range(2)]
 
     def feasible(n: int, slot: int) -> bool:
+        if n in proven and proven[n]():
+            return True
         violation[n] = slots[slot].violation(n)
         return violation[n] <= FEASIBILITY_TOL
 
@@ -743,7 +797,7 @@ def _guided_search(
     if N is None:
         raise _no_design(spec)
     if not estimate:
-        return N, trail, guide_solves + len(trail), None
+        return N, trail, guide_solves + len(violation), None
     below = sorted(n for n, ok in trail if not ok and n < N)[-2:]
     if len(below) == 1 and below[0] > 1:
         # A guided search often settles in one round, leaving one infeasible N (N - 1):
@@ -757,7 +811,7 @@ def _guided_search(
         (a, fa), (b, fb) = ((n, violation[n]) for n in below)
         if fa > fb:  # the crossing lies in (b, N]: b is infeasible and N feasible
             crossing = min(b + fb * (b - a) / (fa - fb), N)
-    return N, trail, guide_solves + len(trail), crossing * spec.dt
+    return N, trail, guide_solves + len(violation), crossing * spec.dt
 
 
 def _no_design(spec: DesignSpec) -> Rest2restError:
@@ -770,16 +824,15 @@ def _no_design(spec: DesignSpec) -> Rest2restError:
 # ------------------------------------------------------------------------------ artefact
 
 
-def design_table(d: Design) -> tuple[pd.DataFrame, dict]:
-    """The design artefact: one row per sample t = j dt, j = 0..N, and scalar metadata.
+def design_table(d: Design) -> tuple[dict[str, np.ndarray], dict]:
+    """The design artefact: its columns, one row per sample t = j dt, j = 0..N, and scalar metadata.
 
     Row j holds u(j) (N m, held over [t, t + dt)) and the design model's predicted states
     at t; row N is the terminal state with the motor off (u = 0).
     """
     names = state_names(d.spec.sensitive)
-    frame = pd.DataFrame(d.states, columns=list(names))
-    frame.insert(0, "u", np.append(d.u, 0.0))
-    frame.insert(0, "t", np.arange(d.N + 1) * d.spec.dt)
+    frame = {"t": np.arange(d.N + 1) * d.spec.dt, "u": np.append(d.u, 0.0)}
+    frame |= {name: d.states[:, i] for i, name in enumerate(names)}
     frame["spring"] = d.plant.k * (frame["th1"] - frame["th2"])
     if "s2" in frame:
         frame["s1"] = -d.plant.J2 / d.plant.J1 * frame["s2"]
