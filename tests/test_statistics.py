@@ -149,7 +149,7 @@ def test_the_steady_state_is_the_mean_over_exactly_one_ringing_period():
 
 
 def test_the_bootstrap_takes_100_samples_and_no_fewer(tmp_path):
-    with pytest.raises(Rest2restError, match=r"--samples: must be an integer >= 100, got 99"):
+    with pytest.raises(Rest2restError, match=r"--samples: must be an integer in \[100, 1000000\], got 99"):
         statistics.run_comparison([], 99, 0, tmp_path / "c.parquet", tmp_path / "p.parquet")
     with pytest.raises(Rest2restError, match="no trial statistics of nonrobust, robust given"):
         statistics.run_comparison([], 100, 0, tmp_path / "c.parquet", tmp_path / "p.parquet")

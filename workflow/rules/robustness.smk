@@ -191,4 +191,6 @@ rule corrections_figure:
     conda:
         "../envs/rest2rest.yaml"
     shell:
-        r2r("plot-corrections --corrections {input.corrections:q} --out {output.figure:q} > {log:q} 2>&1")
+        r2r(
+            "plot-corrections --corrections {input.corrections:q} --out {output.figure:q} > {log:q} 2>&1"
+        )
