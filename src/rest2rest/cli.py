@@ -521,21 +521,11 @@ def _typed(name: str, default) -> str:
 
 
 def _model_error(items: list[str]) -> dict[str, float]:
+    from .pairs import parse_pairs
     from .trials.spread import Spread
 
-    errors, given = dict(Spread().model_error), set()
-    for item in items:
-        name, sep, value = item.partition("=")
-        if not sep or name not in errors:
-            raise Rest2restError(f"--model-error: expected NAME=STD with NAME one of {', '.join(errors)}, got {item!r}")
-        if name in given:
-            raise Rest2restError(f"--model-error: {name} given twice")
-        given.add(name)
-        try:
-            errors[name] = float(value)
-        except ValueError:
-            raise Rest2restError(f"--model-error: {name}: not a number: {value!r}") from None
-    return errors
+    errors = dict(Spread().model_error)
+    return errors | parse_pairs(items, "--model-error", dict.fromkeys(errors, float), form="NAME=STD")
 
 
 # The options of trials --backend sim only (the drawn spread).
@@ -547,21 +537,11 @@ def _correction(items: list[str]):
     """--correction KEY=VALUE pairs as a Correction (numbers parsed, names as given)."""
     from dataclasses import fields
 
+    from .pairs import parse_pairs
     from .trials.correction import Correction
 
-    values: dict = {}
-    names = {f.name: f.type for f in fields(Correction)}
-    for item in items:
-        key, sep, value = item.partition("=")
-        if not sep or key not in names:
-            raise Rest2restError(f"--correction: expected KEY=VALUE with KEY one of {', '.join(names)}, got {item!r}")
-        if key in values:
-            raise Rest2restError(f"--correction: {key} given twice")
-        try:
-            values[key] = value if names[key] == "str" else (int(value) if names[key] == "int" else float(value))
-        except ValueError:
-            raise Rest2restError(f"--correction: {key}: not a number: {value!r}") from None
-    return Correction(**values)
+    convert = {"str": str, "int": int, "float": float}
+    return Correction(**parse_pairs(items, "--correction", {f.name: convert[f.type] for f in fields(Correction)}))
 
 
 def _trials(args) -> None:

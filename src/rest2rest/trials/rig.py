@@ -47,6 +47,7 @@ import pandas as pd
 from .. import artefacts
 from ..encoder import COUNTS_PER_REV, MIN_COUNTS_PER_REV, rad_per_count
 from ..errors import Rest2restError
+from ..pairs import parse_pairs
 from ..plant_io import load_plant
 from . import counter as counter_protocol
 from . import realtime, watchdog
@@ -169,17 +170,7 @@ class RigSettings:
         types = {f.name: f.type for f in fields(cls)}
         convert = {"int": int, "float": float, "str": str, "int | None": _optional_int,
                    "tuple[float, ...]": lambda text: tuple(float(x) for x in text.split(","))}
-        values = {}
-        for item in items:
-            name, sep, text = item.partition("=")
-            if not sep or name not in types:
-                raise Rest2restError(f"--rig: expected KEY=VALUE with KEY one of {', '.join(types)}, got {item!r}")
-            if name in values:
-                raise Rest2restError(f"--rig: {name} given twice")
-            try:
-                values[name] = convert[types[name]](text)
-            except ValueError:
-                raise Rest2restError(f"--rig: {name}: expected {types[name]}, got {text!r}") from None
+        values = parse_pairs(items, "--rig", {name: convert[t] for name, t in types.items()}, expected=types)
         if "port" not in values:
             raise Rest2restError("--rig: port=URL is required")
         return cls(**values)
