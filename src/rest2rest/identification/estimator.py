@@ -69,7 +69,8 @@ from ..plant import PARAMETERS, UNITS, Plant
 from ..simulation import TooManyEvents, simulate_batch
 from .excitation import session_index
 from .logs import PROGRESS_AFTER, Log, Progress, expand_logs, first_move, ramp_start, read_log
-from .segments import LACKS, MAX_SEGMENTS, SG_WINDOW, derivatives, pieces, refuse_uninformative, segments, selection
+from .segments import (LACKS, MAX_SEGMENTS, SG_WINDOW, derivatives, pieces, refuse_uninformative, segments, selection,
+                       stretches)
 
 SHARED = ("J1", "J2", "k", "beta", "u0")  # output-error parameters common to every log, in this order
 SLIDE_SPEED = 0.3  # rad/s: |w1| above this (after smoothing) counts as sliding for the start
@@ -326,7 +327,7 @@ def identify(logs: list[Log], counts_per_rev: int, max_segments: int = MAX_SEGME
     rad = rad_per_count(counts_per_rev)
     found = {log.name: selection(log, max_segments) for log in pulses}
     refuse_uninformative(pulses, {name: f[0] for name, f in found.items()})
-    fitted = {log.name: segments(log, max_segments) for log in pulses}
+    fitted = {log.name: stretches(log, found[log.name][1]) for log in pulses}
     units = [seg for log in pulses for seg in fitted[log.name]]  # each an independent estimate (below)
     start = equation_error([stretch for seg in units for stretch in seg])
     start["fs"] = _fs_estimate(breakaways, start).fs

@@ -204,10 +204,13 @@ def selection(log: Log, max_segments: int = MAX_SEGMENTS) -> tuple[list[Candidat
 
 
 def segments(log: Log, max_segments: int = MAX_SEGMENTS) -> list[list[Log]]:
-    """The chosen segments of a pulse log (`selection`), each a list of its contiguous stretches, each
-    simulated from the measured state at its start ([[log]] when one segment is the whole log); []
-    when none is eligible."""
-    _, chosen = selection(log, max_segments)
+    """The chosen segments of a pulse log (`selection`, `stretches`)."""
+    return stretches(log, selection(log, max_segments)[1])
+
+
+def stretches(log: Log, chosen: list[Candidate]) -> list[list[Log]]:
+    """The chosen segments of a pulse log, each a list of its contiguous stretches, each simulated from
+    the measured state at its start ([[log]] when one segment is the whole log); [] when none is chosen."""
     if [c.groups for c in chosen] == [((0, log.u.size),)]:
         return [[log]]
     starts = {a for a, _ in spans(log.th1, log.th2)}
