@@ -240,8 +240,10 @@ def test_a_long_log_is_fitted_on_segments_spread_over_it_and_meets_the_targets(l
     bounds = [groups[0] for groups in bounds]
     assert len(bounds) == 10 and all(b - a <= segments.SEGMENT_SAMPLES for a, b in bounds)
     assert [a for a, _ in bounds] == [a for a, _ in sorted(bounds)] and bounds[-1][1] == LONG_LINES
+    found, _ = segments.selection(pulse, 4)
+    assert [c.lacks for c in found] == [""] * 9 + ["direction"]  # the log ends inside a forward half
     chosen = [seg for seg, in segments.segments(pulse, 4)]
-    assert len(chosen) == 4 and chosen[0].x0 is None and chosen[-1].u.size == bounds[-1][1] - bounds[-1][0]
+    assert len(chosen) == 4 and chosen[0].x0 is None and chosen[-1].start == bounds[-2][0]
     assert all(seg.x0[2] == 0.0 for seg in chosen[1:])  # each starts with disk 1 at rest, before a pulse
     result = estimator.identify(logs, 8192, max_segments=4, progress_after=0.0)
     for name, target in study.TARGETS.items():
