@@ -76,8 +76,9 @@ def logs_benchmark(sizes: tuple[int, ...] = (10_000, 100_000, 2_000_000), seed: 
                    workdir: str | Path | None = None, kinds: tuple[str, ...] = KINDS,
                    shipped: str | Path | None = "data/encoder_logs") -> pd.DataFrame:
     """One row per kind and size (lines of the long pulse log), after one for the shipped logs (unless
-    shipped is None): wall time and peak memory of identify and of reading the longest log alone, each a
-    child interpreter, and the time per line relative to the first size's of its kind.  The logs are
+    shipped is None): wall time and peak memory of identify and of reading one log alone, each a
+    child interpreter (the long pulse log, of the shipped logs the longest), and the time per line
+    relative to the first size's of its kind.  The logs are
     written to workdir (default: a temporary directory, removed afterwards)."""
     if not sizes or any(isinstance(n, bool) or not isinstance(n, int) or n < 2 for n in sizes):
         raise Rest2restError(f"bench logs: --lines must be integers >= 2, got {list(sizes)}")
@@ -98,8 +99,7 @@ def logs_benchmark(sizes: tuple[int, ...] = (10_000, 100_000, 2_000_000), seed: 
                 runs.append((kind, directory))
         rows = []
         for kind, directory in runs:
-            paths = expand_logs([directory])
-            path = max(paths, key=lambda p: p.stat().st_size)
+            path = max(expand_logs([directory]), key=lambda p: p.stat().st_size) if kind == "shipped" else directory / "pulses_1.csv"
             lines = sum(1 for line in path.open() if line[:1].isdigit())
             read_s, read_mb = run_child(READ, str(path), str(Imperfections().counts_per_rev))
             ident_s, ident_mb = run_child(IDENTIFY, "--logs", str(directory), "--out", str(root / f"{kind}_{lines}.parquet"))
@@ -120,7 +120,7 @@ def write_logs_benchmark(table: pd.DataFrame, out: str | Path) -> None:
                     f"beside the protocol's four breakaway logs; rest: the same with at most {REST_CYCLES} cycles "
                     "of the pulses (at most half the lines) and the rest of the lines at rest (torque 0, counts "
                     "held) before, between and after them, as a rig logs while the operator waits.  Every figure "
-                    "is one child interpreter: `read` reads and validates the longest log alone, `identify` runs "
+                    "is one child interpreter: `read` reads and validates the long pulse log (of the shipped logs the longest) alone, `identify` runs "
                     "`rest2rest identify` on the logs; wall time from its start to its exit; peak memory is the "
                     "child's peak resident set (VmHWM, which it reads from /proc/self/status as it ends; not "
                     "ru_maxrss, into which Linux carries the pages of the benchmark process the child held before "
