@@ -60,7 +60,7 @@ from typing import NamedTuple
 
 import numpy as np
 import pandas as pd
-from scipy import optimize, signal, stats
+from scipy import optimize, stats
 
 from .. import artefacts
 from ..encoder import rad_per_count
