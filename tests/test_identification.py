@@ -328,10 +328,11 @@ def test_a_last_line_without_a_newline_is_read(tmp_path, chunk):
 
 
 def test_breakaway_fs_is_the_middle_of_the_ramp_step_that_holds_the_true_fs():
-    """A ramp of 4 mN m per sample on a plant with fs = 0.2461 N m, simulated and quantised: fs lies in
-    (0.244, 0.248], estimated 0.246 with that step as its width."""
-    dt, rad, step = 0.005, 2 * np.pi / 8192, 0.004
-    u = np.minimum(np.arange(1, 200) * step, 0.3)
+    """A ramp of 2 mN m per sample (under 1 % of fs: a breakaway log's ramp) on a plant with
+    fs = 0.2461 N m, simulated and quantised: fs lies in (0.246, 0.248], estimated 0.247 with that
+    step as its width."""
+    dt, rad, step = 0.005, 2 * np.pi / 8192, 0.002
+    u = np.minimum(np.arange(1, 400) * step, 0.3)
     plant = {**TABLE1.as_dict(), "fs": 0.2461}
     out = simulate_batch({p: [plant[p]] for p in PARAMETERS}, u, dt, 0.0)
     th1, th2 = (np.round(out[name][0, :-1] / rad) * rad for name in ("th1", "th2"))
@@ -349,31 +350,31 @@ def test_breakaway_fs_is_the_middle_of_the_ramp_step_that_holds_the_true_fs():
 def test_disk_1_counts_as_moving_when_its_angle_changed_within_the_last_3_samples():
     rad = 2 * np.pi / 8192
     log = log_io.Log(name="x", dt=0.005, u=np.zeros(7), th1=np.array([0, 0, 0, 1, 1, 1, 1]) * rad, th2=np.zeros(7))
-    assert estimator._measured_state(log, 5, 0.4, 0.2) == (rad, 0.0, 0.4, 0.2)  # moved from sample 2 to 3
-    assert estimator._measured_state(log, 6, 0.4, 0.2)[2] == 0.0  # at rest since sample 3: an exact 0
+    assert segments.measured_state(log, 5, 0.4, 0.2) == (rad, 0.0, 0.4, 0.2)  # moved from sample 2 to 3
+    assert segments.measured_state(log, 6, 0.4, 0.2)[2] == 0.0  # at rest since sample 3: an exact 0
 
 
 def test_a_piece_of_exactly_two_filter_windows_is_cut_off():
     """A reversal is a cut when both sides keep at least 2 SG_WINDOW samples, exactly that many included."""
-    two = 2 * estimator.SG_WINDOW
-    assert estimator._cuts(np.r_[np.full(two, 0.3), np.full(two, -0.3)]) == [two]
-    assert estimator._cuts(np.r_[np.full(two - 1, 0.3), np.full(two, -0.3)]) == []
-    assert estimator._cuts(np.r_[np.full(two, 0.3), np.full(two - 1, -0.3)]) == []
-    assert estimator._cuts(np.r_[np.full(two, 0.3), np.zeros(3), np.full(two, -0.3), np.full(two, 0.3)]) == [two + 3, 2 * two + 3]
+    two = 2 * segments.SG_WINDOW
+    assert segments.cuts(np.r_[np.full(two, 0.3), np.full(two, -0.3)]) == [two]
+    assert segments.cuts(np.r_[np.full(two - 1, 0.3), np.full(two, -0.3)]) == []
+    assert segments.cuts(np.r_[np.full(two, 0.3), np.full(two - 1, -0.3)]) == []
+    assert segments.cuts(np.r_[np.full(two, 0.3), np.zeros(3), np.full(two, -0.3), np.full(two, 0.3)]) == [two + 3, 2 * two + 3]
 
 
 def test_a_long_piece_is_split_only_where_the_rest_keeps_two_filter_windows():
-    n, two = estimator.SEGMENT_SAMPLES, 2 * estimator.SG_WINDOW
-    assert estimator.segment_bounds(np.full(n + two, 0.3)) == [(0, n + two)]
-    assert estimator.segment_bounds(np.full(n + two + 1, 0.3)) == [(0, n), (n, n + two + 1)]
+    n, two = segments.SEGMENT_SAMPLES, 2 * segments.SG_WINDOW
+    assert segments._bounds(np.full(n + two, 0.3)) == [(0, n + two)]
+    assert segments._bounds(np.full(n + two + 1, 0.3)) == [(0, n), (n, n + two + 1)]
 
 
 def test_pieces_that_fill_exactly_one_segment_are_one_segment():
-    n = estimator.SEGMENT_SAMPLES
+    n = segments.SEGMENT_SAMPLES
     u = np.r_[np.full(n // 2, 0.3), np.full(n // 2, -0.3)]  # one reversal, at n / 2
-    assert estimator._cuts(u) == [n // 2]
-    assert estimator.segment_bounds(u) == [(0, n)]
-    assert estimator.segment_bounds(np.r_[u, -0.3]) == [(0, n // 2), (n // 2, n + 1)]
+    assert segments.cuts(u) == [n // 2]
+    assert segments._bounds(u) == [(0, n)]
+    assert segments._bounds(np.r_[u, -0.3]) == [(0, n // 2), (n // 2, n + 1)]
 
 
 def test_a_later_segment_starts_from_the_velocities_at_its_cut():
@@ -385,8 +386,8 @@ def test_a_later_segment_starts_from_the_velocities_at_its_cut():
     true = simulate_batch({p: [getattr(TABLE1, p)] for p in PARAMETERS}, u, dt, 0.0)
     th1, th2 = (np.round(true[name][0, :-1] / rad) * rad for name in ("th1", "th2"))
     log = log_io.Log(name="pulses_1", dt=dt, u=u, th1=th1, th2=th2)
-    w1, w2, _, _ = estimator._derivatives(log)
-    later = estimator.segments(log)[1:]
+    w1, w2, _, _ = segments.derivatives(log)
+    later = [seg[0] for seg in segments.segments(log)[1:]]
     assert len(later) >= 2
     for seg in later:
         a = seg.start
