@@ -6,8 +6,9 @@ sim: the simulated batch (the sim backend);
 protocol: the motion controller's command table, status bits, reply codec, ANO calibration and
 per-tick wire time;
 counter: the separate encoder counter's protocol;
-rig: the rig driver, its link probe, bandwidth budget, real-time trial loop, faults and the
-journalled batch (the rig backend);
+rig: the rig backend, a package: settings (config, ANO calibration, bandwidth budget), link (the
+serial links and their probe), loop (one trial's real-time loop and its faults), homing, journal,
+run (the journalled batch under the watchdog);
 watchdog: the trial loop in a child process whose parent turns the motor off if it dies, and back;
 realtime: SCHED_FIFO and locked memory for the loop, where permitted;
 emulator: an emulated controller, encoder counter and rig on a pty or TCP port, with fault injection.
