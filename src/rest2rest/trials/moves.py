@@ -11,6 +11,7 @@ import numpy as np
 from ..design.lp import Design, design, design_at, lower_bound_samples, min_samples
 from ..design.minimax import Minimax
 from ..design.spec import DesignSpec
+from ..errors import Rest2restError
 from ..plant import Plant
 from ..simulation import simulate_batch
 from .correction import Correction
@@ -149,6 +150,61 @@ def stop_reason(remaining: float, count: float, stop_counts: int) -> str | None:
     if remaining < 0:
         return f"overshot by {-remaining:.4g} rad: positive torque cannot move back"
     return None
+
+
+# --------------------------------------------------------------------------- between two moves (both backends)
+
+
+def window_estimate(t: np.ndarray, th1_enc: np.ndarray, th2_enc: np.ndarray, stuck: int, n_obs: int, model: Plant,
+                    corr: Correction, counts_per_rev: int) -> tuple[Ringing, float]:
+    """Disk 2's ringing over the observation window from sample `stuck` (n_obs samples; t s and
+    the encoder angles rad from the move's start) and k (N m/rad) for the next move."""
+    window = slice(stuck, stuck + n_obs + 1)
+    ringing = fit_ringing(t[window], th1_enc[window], th2_enc[window], model, corr.estimator == "fc_k",
+                          counts_per_rev)
+    return ringing, updated_k(model, ringing, corr.estimator)
+
+
+@dataclass(frozen=True)
+class NextMove:
+    """A correction move: its design on the updated plant, the start state it was designed from
+    (th1_0, th2_0 rad, w2_0 rad/s) and its record for the trial's metadata."""
+
+    plant: Plant
+    design: Design
+    start: tuple[float, float, float]
+    record: dict
+
+    @property
+    def x0(self) -> list[float]:
+        """The estimated start state (th1, th2 rad, w1, w2 rad/s): disk 1 stuck."""
+        return [self.start[0], self.start[1], 0.0, self.start[2]]
+
+
+def next_move(model: Plant, fc: float, k: float, ringing: Ringing, t_start: float, index: int, design_meta: dict,
+              corr: Correction, max_samples: int, counts_per_rev: int) -> tuple[NextMove | None, str | None]:
+    """Correction move `index` starting at t_start (s, on the ringing's clock) on the model updated
+    to fc (N m) and k (N m/rad), from disk 2's ringing predicted to t_start; at most max_samples
+    long.  (the move, None), or (None, why not): the stop rule, an LP that cannot meet it, or a
+    predicted error not below the remaining distance."""
+    plant = updated_plant(model, fc, k)
+    remaining = design_meta["xf"] - ringing.th1
+    why = stop_reason(remaining, 2 * math.pi / counts_per_rev, corr.stop_counts)
+    if why is not None:
+        return None, why
+    y, dy = ringing.at(t_start)
+    start = (ringing.th1, ringing.th1 + y, dy)
+    try:
+        variant = correction_variant(corr, k_told(ringing, corr.estimator, counts_per_rev))
+        dsg = correction_move(plant, correction_spec(design_meta, corr, start, max_samples, variant), corr.tf_factor)
+    except Rest2restError as exc:
+        return None, f"no correction move: {exc}"
+    err = predicted_error(plant, dsg.tf, corr.fc_tolerance)
+    if err >= remaining:
+        return None, f"predicted error {err:.4g} rad is not below the remaining {remaining:.4g} rad"
+    record = {"move": index, "N": dsg.N, "variant": dsg.spec.variant, "start": float(t_start), "fc": plant.fc,
+              "k": plant.k, "start_state": list(start), "ringing_amplitude": ringing.amplitude, "predicted_error": err}
+    return NextMove(plant, dsg, start, record), None
 
 
 # --------------------------------------------------------------------------- the first move

@@ -4,21 +4,19 @@ simulated exactly, its positions reported as the encoders would."""
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, replace
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 import pandas as pd
 
 from .. import artefacts
 from ..encoder import quantise
-from ..errors import Rest2restError
 from ..plant import PARAMETERS, Plant
 from ..plant_io import load_plant
 from ..simulation import simulate, simulate_batch
 from .batch import check_batch, check_settle, read_profile, write_batch
 from .correction import Correction
-from .moves import (correction_move, correction_spec, correction_variant, estimate_fc, first_move, fit_ringing, k_told,
-                    predicted_error, stick_sample, stop_reason, updated_k, updated_plant)
+from .moves import estimate_fc, first_move, next_move, stick_sample, window_estimate
 from .spread import Draw, Spread, draw
 
 def simulate_trials(nominal: Plant, u, dt: float, settle: float, spread: Spread, count: int, seed: int):
@@ -167,128 +165,165 @@ def simulate_corrected_trials(nominal: Plant, u0, design_meta: dict, settle: flo
     return corrected_batch(d, nominal, u0, design_meta, settle, spread.encoder_counts, corr)
 
 
-def corrected_batch(d: Draw, nominal: Plant, u0, design_meta: dict, settle: float, encoder_counts: int,
-                    corr: Correction):
-    """The trials of draw d with corrections (trials/correction.py): the first move u0 (N m),
-    then up to corr.moves correction moves, each designed on the model `nominal` updated from
-    the encoders only (encoder_counts per revolution); the true states are kept beside.
+@dataclass
+class _Batch:
+    """A corrected batch while it is simulated: each trial's record (rows (T, total + 1)), the
+    sample its current move starts at, its true state x there (T, 4) and the state its move was
+    designed from (the first: rest), its move's profile and model plant, its move records and
+    why it stopped correcting."""
 
-    Returns (the simulate_trials dict plus "u" and "move", (T, n); d; the per-trial move
-    records; the per-trial stop reasons).
-    """
-    dt, xf = design_meta["dt"], design_meta["xf"]
-    u0 = np.asarray(u0, dtype=float)
-    n0 = u0.size
+    rec: dict
+    starts: np.ndarray
+    x: np.ndarray
+    x0_est: np.ndarray
+    profiles: list
+    models: list
+    moves: list
+    stopped: list
+
+
+def _start(count: int, total: int, nominal: Plant, u0: np.ndarray, target: float) -> _Batch:
+    first = {"move": 0, "N": u0.size, "start": 0.0, "fc": nominal.fc, "k": nominal.k, "target": target}
+    return _Batch({name: np.zeros((count, total + 1)) for name in (*_RECORD, "u", "move")}, np.zeros(count, int),
+                  np.zeros((count, 4)), np.zeros((count, 4)), [u0] * count, [nominal] * count,
+                  [[dict(first)] for _ in range(count)], [""] * count)
+
+
+def _simulate_move(d: Draw, b: _Batch, active: np.ndarray, m: int, seg: int, dt: float) -> tuple[dict, np.ndarray]:
+    """Move m of the active trials (seg samples from their starts, the profile then 0), recorded
+    in b; returns the simulation and the profiles (A, seg)."""
+    u = np.zeros((active.size, seg))
+    for a, i in enumerate(active):
+        u[a, :b.profiles[i].size] = b.profiles[i]
+    out = _segment(d, active, b.starts[active], b.x[active], u, dt)
+    for a, i in enumerate(active):
+        s = b.starts[i]
+        for name in _RECORD:
+            b.rec[name][i, s:s + seg + 1] = out[name][a]
+        b.rec["u"][i, s:s + seg] = u[a]
+        b.rec["u"][i, s + seg:] = 0.0
+        b.rec["move"][i, s:] = m
+    return out, u
+
+
+def _landings(b: _Batch, active: np.ndarray, m: int, out: dict, enc1: np.ndarray, n_obs: int, n_wait: int,
+              settle: float, dt: float) -> dict:
+    """{row a: the sample disk 1 stuck at} of the active trials whose disk 1 stuck within the
+    wait (their landing recorded), the others stopped."""
+    sticks = {}
+    for a, i in enumerate(active):
+        j = stick_sample(enc1[a], b.profiles[i].size, n_obs, n_wait)
+        if j is None:
+            b.stopped[i] = f"disk 1 did not stick within {settle} s after move {m}"
+            continue
+        b.moves[i][-1].update(landing=float(enc1[a, j]), landing_true=float(out["th1"][a, j + n_obs]),
+                              stuck=float((b.starts[i] + j) * dt))
+        sticks[a] = j
+    return sticks
+
+
+def _estimates(b: _Batch, active: np.ndarray, sticks: dict, enc1: np.ndarray, enc2: np.ndarray, n_obs: int,
+               corr: Correction, encoder_counts: int, dt: float) -> dict:
+    """{row a: (ringing, k, fc)} of the stuck trials: the window's ringing and k, then fc from the
+    landing, all trials at once (estimate_fc)."""
+    rows = list(sticks)
+    fits = {}
+    for a in rows:
+        i, j = active[a], sticks[a]
+        t = (b.starts[i] + np.arange(j + n_obs + 1)) * dt
+        fits[a] = window_estimate(t, enc1[a], enc2[a], j, n_obs, b.models[i], corr, encoder_counts)
+    if not rows:
+        return {}
+    trial_models = [replace(b.models[active[a]], k=fits[a][1]) for a in rows]
+    longest = max(b.profiles[active[a]].size for a in rows)
+    prof = np.stack([np.pad(b.profiles[active[a]], (0, longest - b.profiles[active[a]].size)) for a in rows])
+    read = np.array([sticks[a] + n_obs for a in rows])
+    landing = np.array([fits[a][0].th1 for a in rows])
+    fcs = estimate_fc(trial_models, prof, b.x0_est[active[rows]], read, landing, dt)
+    return {a: (*fits[a], float(fc)) for a, fc in zip(rows, fcs)}
+
+
+def _corrections(b: _Batch, active: np.ndarray, m: int, sticks: dict, estimates: dict, out: dict,
+                 design_meta: dict, corr: Correction, n0: int, encoder_counts: int) -> np.ndarray:
+    """Design move m + 1 of each estimated trial (next_move) and set it up from the true state at
+    its start; returns the trials that move again, the others stopped."""
+    dt = design_meta["dt"]
     n_obs, n_budget = corr.samples(dt)
-    seg, total, n_wait = corrected_samples(n0, corr, dt, settle)
-    count = d.friction_factor.size
-    count_rad = 2 * math.pi / encoder_counts
-    rec = {name: np.zeros((count, total + 1)) for name in (*_RECORD, "u", "move")}
-    starts = np.zeros(count, int)
-    x = np.zeros((count, 4))
-    profiles = [u0] * count
-    x0_est = np.zeros((count, 4))  # the start state each move was designed from (the first: rest)
-    models = [nominal] * count
-    moves = [[{"move": 0, "N": n0, "start": 0.0, "fc": nominal.fc, "k": nominal.k, "target": xf * corr.aim}]
-             for _ in range(count)]
-    stopped = [""] * count
-    active = np.arange(count)
-    for m in range(corr.moves + 1):
-        if active.size == 0:
-            break
-        u = np.zeros((active.size, seg))
-        for a, i in enumerate(active):
-            u[a, :profiles[i].size] = profiles[i]
-        out = _segment(d, active, starts[active], x[active], u, dt)
-        enc1 = quantise(out["th1"], encoder_counts)
-        enc2 = quantise(out["th2"], encoder_counts)
-        sticks = {}
-        for a, i in enumerate(active):
-            s = starts[i]
-            for name in _RECORD:
-                rec[name][i, s:s + seg + 1] = out[name][a]
-            rec["u"][i, s:s + seg] = u[a]
-            rec["u"][i, s + seg:] = 0.0
-            rec["move"][i, s:] = m
-            j = stick_sample(enc1[a], profiles[i].size, n_obs, n_wait)
-            if j is None:
-                stopped[i] = f"disk 1 did not stick within {settle} s after move {m}"
-                continue
-            moves[i][-1].update(landing=float(enc1[a, j]), landing_true=float(out["th1"][a, j + n_obs]),
-                                stuck=float((s + j) * dt))
-            sticks[a] = j
-        if m == corr.moves:
-            for a, i in enumerate(active):
-                stopped[i] = stopped[i] or f"all {corr.moves} correction move(s) made"
-            break
-        # The estimate: disk 2's ringing over the window, then fc from the landing, all trials at once.
-        rows = [a for a in sticks]
-        ringing, ks = {}, {}
-        for a in rows:
-            i, j = active[a], sticks[a]
-            window = slice(j, j + n_obs + 1)
-            t = (starts[i] + np.arange(j, j + n_obs + 1)) * dt
-            ringing[a] = fit_ringing(t, enc1[a, window], enc2[a, window], models[active[a]], corr.estimator == "fc_k",
-                                     encoder_counts)
-            ks[a] = updated_k(models[i], ringing[a], corr.estimator)
-        nxt = []
-        if rows:
-            trial_models = [replace(models[active[a]], k=ks[a]) for a in rows]
-            longest = max(profiles[active[a]].size for a in rows)
-            prof = np.stack([np.pad(profiles[active[a]], (0, longest - profiles[active[a]].size)) for a in rows])
-            read = np.array([sticks[a] + n_obs for a in rows])
-            landing = np.array([ringing[a].th1 for a in rows])
-            fcs = estimate_fc(trial_models, prof, x0_est[active[rows]], read, landing, dt)
-            for a, fc in zip(rows, fcs):
-                i, j = active[a], sticks[a]
-                plant = updated_plant(models[i], float(fc), ks[a])
-                remaining = xf - ringing[a].th1
-                why = stop_reason(remaining, count_rad, corr.stop_counts)
-                if why is None:
-                    begin = j + n_obs + n_budget
-                    y, dy = ringing[a].at((starts[i] + begin) * dt)
-                    th1 = ringing[a].th1
-                    start = (th1, th1 + y, dy)
-                    try:
-                        variant = correction_variant(corr, k_told(ringing[a], corr.estimator, encoder_counts))
-                        dsg = correction_move(plant, correction_spec(design_meta, corr, start, n0, variant),
-                                              corr.tf_factor)
-                    except Rest2restError as exc:
-                        why = f"no correction move: {exc}"
-                    else:
-                        err = predicted_error(plant, dsg.tf, corr.fc_tolerance)
-                        if err >= remaining:
-                            why = f"predicted error {err:.4g} rad is not below the remaining {remaining:.4g} rad"
-                if why is not None:
-                    stopped[i] = why
-                    continue
-                moves[i].append({"move": m + 1, "N": dsg.N, "variant": dsg.spec.variant,
-                                 "start": float((starts[i] + begin) * dt),
-                                 "fc": plant.fc, "k": plant.k, "start_state": list(start),
-                                 "ringing_amplitude": ringing[a].amplitude, "predicted_error": err})
-                x[i] = [out[name][a, begin] for name in ("th1", "th2", "w1", "w2")]
-                x0_est[i] = [start[0], start[1], 0.0, start[2]]
-                starts[i] += begin
-                profiles[i] = dsg.u
-                models[i] = plant
-                nxt.append(i)
-        active = np.array(nxt, dtype=int)
-    # The tail: every trial from the end of its last segment to the end of the record, motor off.
-    ends = starts + seg
+    nxt = []
+    for a, (ringing, k, fc) in estimates.items():
+        i = active[a]
+        begin = sticks[a] + n_obs + n_budget
+        move, why = next_move(b.models[i], fc, k, ringing, (b.starts[i] + begin) * dt, m + 1, design_meta, corr, n0,
+                              encoder_counts)
+        if why is not None:
+            b.stopped[i] = why
+            continue
+        b.moves[i].append(move.record)
+        b.x[i] = [out[name][a, begin] for name in ("th1", "th2", "w1", "w2")]
+        b.x0_est[i] = move.x0
+        b.starts[i] += begin
+        b.profiles[i] = move.design.u
+        b.models[i] = move.plant
+        nxt.append(i)
+    return np.array(nxt, dtype=int)
+
+
+def _tail(d: Draw, b: _Batch, seg: int, total: int, dt: float) -> None:
+    """Every trial from the end of its last move's segment to the end of the record, motor off."""
+    count = b.starts.size
+    ends = b.starts + seg
     tail_n = total - ends.min()
-    if tail_n > 0:
-        state = np.stack([rec[name][np.arange(count), ends] for name in ("th1", "th2", "w1", "w2")], axis=1)
-        out = _segment(d, np.arange(count), ends, state, np.zeros((count, tail_n)), dt)
-        for i in range(count):
-            n = total - ends[i]
-            for name in _RECORD:
-                rec[name][i, ends[i]:] = out[name][i, :n + 1]
-    out = {name: rec[name] for name in _RECORD}
+    if tail_n <= 0:
+        return
+    state = np.stack([b.rec[name][np.arange(count), ends] for name in ("th1", "th2", "w1", "w2")], axis=1)
+    out = _segment(d, np.arange(count), ends, state, np.zeros((count, tail_n)), dt)
+    for i in range(count):
+        n = total - ends[i]
+        for name in _RECORD:
+            b.rec[name][i, ends[i]:] = out[name][i, :n + 1]
+
+
+def _outputs(b: _Batch, d: Draw, total: int, dt: float, encoder_counts: int) -> dict:
+    """The simulate_trials dict of the record, with "u" (T, total) and "move" (T, total + 1)."""
+    out = {name: b.rec[name] for name in _RECORD}
     out["mode"] = out["mode"].astype(np.int8)
-    out["u"], out["move"] = rec["u"][:, :-1], rec["move"].astype(np.int8)
+    out["u"], out["move"] = b.rec["u"][:, :-1], b.rec["move"].astype(np.int8)
     out["t"] = np.arange(total + 1) * dt
+    count = b.starts.size
     out["t_true"] = (np.broadcast_to(out["t"], out["th1"].shape) if d.intervals is None else
                      np.concatenate([np.zeros((count, 1)), np.cumsum(d.intervals[:, :total], axis=1)], axis=1))
     out["th1_enc"] = quantise(out["th1"], encoder_counts)
     out["th2_enc"] = quantise(out["th2"], encoder_counts)
-    return out, d, moves, stopped
+    return out
+
+
+def corrected_batch(d: Draw, nominal: Plant, u0, design_meta: dict, settle: float, encoder_counts: int,
+                    corr: Correction):
+    """The trials of draw d with corrections (trials/correction.py): the first move u0 (N m),
+    then up to corr.moves correction moves, each designed on the model `nominal` updated from
+    the encoders only (encoder_counts per revolution; trials/moves.py, shared with the rig
+    backend); the true states are kept beside.
+
+    Returns (the simulate_trials dict plus "u" and "move", (T, n); d; the per-trial move
+    records; the per-trial stop reasons).
+    """
+    dt = design_meta["dt"]
+    u0 = np.asarray(u0, dtype=float)
+    n_obs, _ = corr.samples(dt)
+    seg, total, n_wait = corrected_samples(u0.size, corr, dt, settle)
+    b = _start(d.friction_factor.size, total, nominal, u0, design_meta["xf"] * corr.aim)
+    active = np.arange(d.friction_factor.size)
+    for m in range(corr.moves + 1):
+        if active.size == 0:
+            break
+        out, _ = _simulate_move(d, b, active, m, seg, dt)
+        enc1, enc2 = quantise(out["th1"], encoder_counts), quantise(out["th2"], encoder_counts)
+        sticks = _landings(b, active, m, out, enc1, n_obs, n_wait, settle, dt)
+        if m == corr.moves:
+            for i in active:
+                b.stopped[i] = b.stopped[i] or f"all {corr.moves} correction move(s) made"
+            break
+        estimates = _estimates(b, active, sticks, enc1, enc2, n_obs, corr, encoder_counts, dt)
+        active = _corrections(b, active, m, sticks, estimates, out, design_meta, corr, u0.size, encoder_counts)
+    _tail(d, b, seg, total, dt)
+    return _outputs(b, d, total, dt, encoder_counts), d, b.moves, b.stopped
