@@ -592,7 +592,7 @@ def test_a_link_the_probe_finds_too_slow_is_refused_before_the_motor_is_enabled(
 
     opener = Slow()
     with pytest.raises(Rest2restError, match=r"^rig: link probe: trials.rig.baud: a tick needs .* \(measured reply latency "
-                       r"\d+.\d+ ms\), more than 90% of dt = 20 ms; would work: .*; the motor was not enabled$"):
+                       r"\d+(\.\d+)? ms\), more than 90% of dt = 20 ms; would work: .*; the motor was not enabled$"):
         run(profile, plant_yaml, tmp_path, opener)
     assert b"1 EN" not in lines(opener.ports[0]) and opener.ports[0].sent[-1] == OFF
     journal = next((tmp_path / "raw" / "robust").iterdir())

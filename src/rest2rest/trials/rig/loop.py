@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import gc
 import time
+from contextlib import contextmanager
 
 import numpy as np
 import pandas as pd
@@ -93,7 +94,10 @@ def run_trial(link: Link, plan: np.ndarray, dt: float, s: RigSettings, clock=tim
             raise RigFault(f"the drive did not enable: {drive_fault(status)}")
         if status & STATUS_DISABLED:
             raise RigFault(f"the drive did not enable (status 0x{status:04X})")
-        _stream(link, plan, dt, s, clock, sleep, zero, rows, counter, state, lockstep)
+        with _no_gc():
+            ticks = Ticks(link, counter, dt, s, clock, sleep, zero, rows, state, lockstep)
+            for j, units in enumerate(plan):
+                ticks.tick(j, int(units))
         status, = link.query("status")  # before DI: DI resets a latched e-stop
         if why := drive_fault(status):
             raise RigFault(f"{why} during the trial", len(rows))
@@ -118,52 +122,70 @@ def motor_off(link: Link, exc: BaseException, tick: int | None) -> RigFault:
     return fault
 
 
-def _stream(link: Link, plan, dt, s: RigSettings, clock, sleep, zero, rows: list, counter, state, lockstep) -> None:
-    jump = max(s.max_speed * dt / rad_per_count(s.counts_per_rev), 4 * STILL_COUNTS)
-    previous, direction, last, late = 0, 1, list(zero), 0  # enabled at zero current, velocity +
+@contextmanager
+def _no_gc():
+    """No collector pause in the middle of a tick."""
     collecting = gc.isenabled()
-    gc.disable()  # no collector pause in the middle of a tick
+    gc.disable()
     try:
-        start = clock()
-        for j, units in enumerate(plan):
-            deadline = start + j * dt
-            wait = deadline - clock()
-            if wait > 0:
-                sleep(wait)
-            queries = tick_queries(j, s)
-            commands, direction = _tick_commands(int(units), previous, direction, link.node, s)
-            payload = b"".join(command_bytes(q, None, link.node) for q in queries) + commands
-            t_send = clock()
-            try:
-                if counter is not None:
-                    counter.send_query()
-                if payload:
-                    link.send(payload)
-                counts = counter.read_reply() if counter is not None else None
-                values = link.replies(queries) if queries else []
-            except RigFault as exc:
-                raise RigFault(f"tick {j}: {exc.reason}", j) from None
-            t_reply = clock()
-            if counts is None:
-                counts, values = values[:2], values[2:]
-            is_late = t_send - deadline > s.late_tolerance * dt
-            late += is_late
-            rows.append((j, counts[0], counts[1], int(units), t_send - start, t_reply - start, is_late))
-            if state is not None:
-                state.tick(j)
-            previous = int(units)
-            if values and (why := drive_fault(values[0])):
-                raise RigFault(f"tick {j}: {why}", j)
-            for disk in (0, 1):
-                if abs(counts[disk] - last[disk]) > jump:
-                    raise RigFault(f"tick {j}: encoder {disk + 1} jumped {counts[disk] - last[disk]} counts in one tick "
-                                   f"(more than max_speed x dt = {jump:.0f} counts)", j)
-            last = list(counts)
-            if late > s.max_late_ticks and not lockstep:
-                raise RigFault(f"tick {j}: {late} late ticks, more than max_late_ticks = {s.max_late_ticks}", j)
+        yield
     finally:
         if collecting:
             gc.enable()
+
+
+class Ticks:
+    """The ticks of one trial: tick j goes out at the deadline start + j dt of the monotonic clock
+    (start: when this is made), reads both encoders and commands its torque; its row is appended
+    to `rows`.  Faults as RigFault at the tick."""
+
+    def __init__(self, link: Link, counter: CounterLink | None, dt: float, s: RigSettings, clock, sleep, zero,
+                 rows: list, state, lockstep: bool):
+        self.link, self.counter, self.dt, self.s, self.clock, self.sleep = link, counter, dt, s, clock, sleep
+        self.rows, self.state, self.lockstep = rows, state, lockstep
+        self.jump = max(s.max_speed * dt / rad_per_count(s.counts_per_rev), 4 * STILL_COUNTS)
+        self.previous, self.direction, self.last, self.late = 0, 1, list(zero), 0  # enabled at zero current, velocity +
+        self.start = clock()
+
+    def tick(self, j: int, units: int, late_ok: bool = False) -> None:
+        """Tick j commanding units (signed ANO codes).  late_ok: a tick of zero torque that may go out
+        late without counting towards max_late_ticks (it commands nothing new; it is still flagged)."""
+        link, s, dt = self.link, self.s, self.dt
+        deadline = self.start + j * dt
+        wait = deadline - self.clock()
+        if wait > 0:
+            self.sleep(wait)
+        queries = tick_queries(j, s)
+        commands, self.direction = _tick_commands(units, self.previous, self.direction, link.node, s)
+        payload = b"".join(command_bytes(q, None, link.node) for q in queries) + commands
+        t_send = self.clock()
+        try:
+            if self.counter is not None:
+                self.counter.send_query()
+            if payload:
+                link.send(payload)
+            counts = self.counter.read_reply() if self.counter is not None else None
+            values = link.replies(queries) if queries else []
+        except RigFault as exc:
+            raise RigFault(f"tick {j}: {exc.reason}", j) from None
+        t_reply = self.clock()
+        if counts is None:
+            counts, values = values[:2], values[2:]
+        is_late = t_send - deadline > s.late_tolerance * dt
+        self.late += is_late and not late_ok
+        self.rows.append((j, counts[0], counts[1], units, t_send - self.start, t_reply - self.start, is_late))
+        if self.state is not None:
+            self.state.tick(j)
+        self.previous = units
+        if values and (why := drive_fault(values[0])):
+            raise RigFault(f"tick {j}: {why}", j)
+        for disk in (0, 1):
+            if abs(counts[disk] - self.last[disk]) > self.jump:
+                raise RigFault(f"tick {j}: encoder {disk + 1} jumped {counts[disk] - self.last[disk]} counts in one "
+                               f"tick (more than max_speed x dt = {self.jump:.0f} counts)", j)
+        self.last = list(counts)
+        if self.late > s.max_late_ticks and not self.lockstep:
+            raise RigFault(f"tick {j}: {self.late} late ticks, more than max_late_ticks = {s.max_late_ticks}", j)
 
 
 def rows_frame(rows: list) -> pd.DataFrame:
