@@ -496,7 +496,7 @@ def _trials_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--clock-jitter", type=float, default=d.clock_jitter,
                    help="std of each hold edge's latency, s; default %(default)g")
     p.add_argument("--correction", nargs="*", default=[], metavar="KEY=VALUE",
-                   help="sim only: the trial with corrections, the keys of config trials.correction with stop's "
+                   help="the trial with corrections (both backends), the keys of config trials.correction with stop's "
                    "flattened: " + ", ".join(f"{f.name} (default {f.default})" for f in fields(Correction))
                    + "; moves=0 is the open-loop trial")
     p.add_argument("--rig", nargs="*", default=[], metavar="KEY=VALUE",
@@ -550,8 +550,6 @@ def _trials(args) -> None:
 
     if args.backend == "rig":
         _refuse_unused(args, SIM_ONLY, "options of --backend sim only")
-        if _correction(args.correction).moves:
-            raise Rest2restError("--correction: moves > 0 runs on --backend sim only (the rig loop has no corrections)")
         return _rig_trials(args)
     _refuse_unused(args, ("rig", "journal"), "options of --backend rig only")
     if args.seed is None:
@@ -586,7 +584,7 @@ def _rig_trials(args) -> None:
         raise Rest2restError("--journal: required with --backend rig")
     _check_directory(args.journal, "--journal")  # before the port opens and the link is probed
     frame = run_rig_trials(args.plant, args.profile, args.settle, args.count, RigSettings.from_pairs(args.rig),
-                           args.out, args.journal)
+                           args.out, args.journal, correction=_correction(args.correction))
     final = frame.groupby("trial")["th1"].last()
     print(f"{args.count} rig trials: final th1 (encoder) {final.min():.4f} .. {final.max():.4f} rad, "
           f"{int(frame['late'].sum())} late tick(s)")

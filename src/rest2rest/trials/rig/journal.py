@@ -13,11 +13,14 @@ from ...errors import Rest2restError
 from .settings import RigSettings, units_torque
 
 
-def journal_key(profile_path, settle: float, dt: float, s: RigSettings) -> str:
-    """12 hex digits naming the journal of one profile and the settings that shape its trials."""
+def journal_key(profile_path, settle: float, dt: float, s: RigSettings, correction: dict | None = None) -> str:
+    """12 hex digits naming the journal of one profile and the settings that shape its trials
+    (correction: trials.correction of a corrected batch; None keeps an open-loop batch's key)."""
     import hashlib
 
     ident = {"profile": artefacts.file_hash(profile_path), "settle": settle, "dt": dt, **s.journal_settings}
+    if correction is not None:
+        ident["correction"] = correction
     return hashlib.sha256(json.dumps(ident, sort_keys=True).encode()).hexdigest()[:12]
 
 

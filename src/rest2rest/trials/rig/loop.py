@@ -12,6 +12,7 @@ import pandas as pd
 
 from ...encoder import rad_per_count
 from ..protocol import STATUS_DISABLED, STATUS_ESTOP, STATUS_LIMIT_HIGH, STATUS_LIMIT_LOW, command_bytes, status_faults
+from .corrected import CorrectedTrial
 from .link import CounterLink, Link, RigFault
 from .settings import ENCODERS, RigSettings, tick_queries
 
@@ -55,10 +56,11 @@ def drive_fault(status: int) -> str | None:
     return None
 
 
-def run_trial(link: Link, plan: np.ndarray, dt: float, s: RigSettings, clock=time.monotonic, sleep=time.sleep,
+def run_trial(link: Link, plan: np.ndarray | CorrectedTrial, dt: float, s: RigSettings, clock=time.monotonic, sleep=time.sleep,
               counter: CounterLink | None = None, state=None, lockstep: bool = False) -> pd.DataFrame:
-    """One trial: plan (n,) signed ANO codes per tick; dt s.  Returns one row per tick: tick,
-    counts1, counts2 (raw), units, t_send, t_reply (s from tick 0's deadline), late (bool).
+    """One trial: plan (n,) signed ANO codes per tick, or a trial with corrections (its moves
+    designed between ticks, corrected.py); dt s.  Returns one row per tick: tick, counts1, counts2
+    (raw), units, t_send, t_reply (s from tick 0's deadline), late (bool), and move if corrected.
     counter: the separate encoder counter (encoders.source counter), else the controller's POS, EP.
     state: a watchdog.LoopState told of every tick.  lockstep: the controller said its plant runs a
     lock-step clock (protocol.says_lockstep): late ticks are recorded, max_late_ticks not enforced.
@@ -96,8 +98,11 @@ def run_trial(link: Link, plan: np.ndarray, dt: float, s: RigSettings, clock=tim
             raise RigFault(f"the drive did not enable (status 0x{status:04X})")
         with _no_gc():
             ticks = Ticks(link, counter, dt, s, clock, sleep, zero, rows, state, lockstep)
-            for j, units in enumerate(plan):
-                ticks.tick(j, int(units))
+            if isinstance(plan, CorrectedTrial):
+                plan.run(ticks, clock)
+            else:
+                for j, units in enumerate(plan):
+                    ticks.tick(j, int(units))
         status, = link.query("status")  # before DI: DI resets a latched e-stop
         if why := drive_fault(status):
             raise RigFault(f"{why} during the trial", len(rows))
@@ -105,12 +110,20 @@ def run_trial(link: Link, plan: np.ndarray, dt: float, s: RigSettings, clock=tim
         link.command("disable")
     except (RigFault, KeyboardInterrupt) as exc:
         fault = motor_off(link, exc, len(rows) if rows else None)
-        fault.rows = rows_frame(rows)
+        fault.rows = _frame(rows, plan)
         raise fault from None
     except BaseException:
         link.disable()  # whatever went wrong, the motor goes off first
         raise
-    return rows_frame(rows)
+    return _frame(rows, plan)
+
+
+def _frame(rows: list, plan) -> pd.DataFrame:
+    """The rows of a trial, with the move column of a corrected one."""
+    frame = rows_frame(rows)
+    if isinstance(plan, CorrectedTrial):
+        frame["move"] = plan.move_column(frame["tick"].to_numpy())
+    return frame
 
 
 def motor_off(link: Link, exc: BaseException, tick: int | None) -> RigFault:

@@ -8,7 +8,7 @@ import signal
 import sys
 import threading
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +18,7 @@ from ... import artefacts
 from ...errors import Rest2restError
 from .. import realtime, watchdog
 from ..protocol import says_lockstep
+from .corrected import CorrectedPlan, CorrectedTrial
 from .homing import home
 from .journal import failed_attempts, failed_path, finished, journal_key, kept, run_records, trial_path, write_encoder_log, \
     write_run, write_trial
@@ -55,7 +56,7 @@ class _Batch:
     """What every trial of one batch run shares."""
 
     count: int
-    plan: np.ndarray
+    plan: np.ndarray | CorrectedPlan
     dt: float
     s: RigSettings
     journal: Path
@@ -68,10 +69,12 @@ class _Batch:
 
 def run_batch(profile_path, u: np.ndarray, meta: dict, settle: float, count: int, s: RigSettings, journal_root,
               progress=sys.stderr, opener=_port_opener, prompt=_prompt, isolate: bool = True,
-              refuse_slow: bool = True) -> tuple[list[pd.DataFrame], list[dict], Path]:
+              refuse_slow: bool = True, corrected: CorrectedPlan | None = None
+              ) -> tuple[list[pd.DataFrame], list[dict], Path]:
     """Run (or resume) the batch of the design at profile_path (profile u N m, design metadata meta)
     on the rig; returns every trial's rows, the failure records and the journal directory.  Raises
-    Rest2restError naming the failed trial.
+    Rest2restError naming the failed trial.  corrected: each trial is the first move u and its
+    corrections (corrected.py), journalled with its moves and why it stopped correcting.
 
     opener(url, baud, timeout) opens a port.  isolate: run the loop in a watched child process
     (watchdog.py) under real-time scheduling where permitted; False runs it in this process (the
@@ -82,12 +85,17 @@ def run_batch(profile_path, u: np.ndarray, meta: dict, settle: float, count: int
     check_budget(s, dt)
     n_ticks = u.size + (math.ceil(settle / dt - 1e-9) if settle > 0 else 0) + 1
     plan = torque_plan(u, n_ticks, s)
-    key = journal_key(profile_path, settle, dt, s)
+    correction = None
+    if corrected is not None:
+        corrected.check()
+        plan, correction = corrected, asdict(corrected.corr)
+    key = journal_key(profile_path, settle, dt, s, correction)
     journal = Path(journal_root) / str(meta.get("variant")) / key
     done = finished(journal, count, key)
     todo = [i for i in range(count) if not done[i]]
     print(f"rig: {meta.get('variant')}: {count - len(todo)} of {count} trials already in {journal}", file=progress)
-    prov = artefacts.provenance({"key": key, "settle": settle, **s.journal_settings}, {"profile": profile_path})
+    prov = artefacts.provenance({"key": key, "settle": settle, **s.journal_settings,
+                                 **({"correction": correction} if correction else {})}, {"profile": profile_path})
     batch = _Batch(count, plan, dt, s, journal, key, prov, progress, prompt, refuse_slow)
     if todo:
         with _signals_interrupt():
@@ -166,6 +174,7 @@ def _one(link: Link, counter, i: int, b: _Batch, state, run: int, rt: dict, lock
     meta = {"key": b.key, "trial": i, "dt": b.dt, "counts_per_rev": b.s.counts_per_rev, "run": run,
             "sched_fifo": bool(rt["sched_fifo"]), "lockstep": lockstep}
     attempt = len(failed_attempts(b.journal, i)) + 1
+    plan = b.plan.trial() if isinstance(b.plan, CorrectedPlan) else b.plan
     if state is not None:
         state.begin(i, attempt)
     try:
@@ -174,9 +183,11 @@ def _one(link: Link, counter, i: int, b: _Batch, state, run: int, rt: dict, lock
                 b.prompt(i, b.count)
             elif b.s.between == "home":
                 home(link, b.s)
-        rows = run_trial(link, b.plan, b.dt, b.s, counter=counter, state=state, lockstep=lockstep)
+        rows = run_trial(link, plan, b.dt, b.s, counter=counter, state=state, lockstep=lockstep)
     except RigFault as fault:
         record = {"trial": i, "attempt": attempt, "tick": fault.tick, "reason": fault.reason}
+        if isinstance(plan, CorrectedTrial):
+            meta["moves"] = plan.moves  # those designed before the fault
         rows = fault.rows if fault.rows is not None else rows_frame([])
         held = signal.pthread_sigmask(signal.SIG_BLOCK, INTERRUPTS)  # the record is written whole
         try:
@@ -197,11 +208,15 @@ def _one(link: Link, counter, i: int, b: _Batch, state, run: int, rt: dict, lock
     stem = f"trial_{i:03d}"
     write_encoder_log(b.journal / f"{stem}.csv", rows, b.dt, b.s,
                       f"rest2rest rig: trial {i} of {b.count}, journal {b.key}, {late} late tick(s)")
+    if isinstance(plan, CorrectedTrial):
+        meta.update(moves=plan.moves, stopped=plan.stopped)
     write_trial(trial_path(b.journal, i), rows, {**meta, "late_ticks": late}, b.prov)
     if state is not None:
         state.end()
     print(f"rig: trial {i + 1} of {b.count} done: {late} late tick(s), worst lateness {lateness * 1e3:.2f} ms"
-          + (" (lock-step clock: not enforced)" if lockstep else ""), file=b.progress, flush=True)
+          + (" (lock-step clock: not enforced)" if lockstep else "")
+          + (f"; {len(plan.moves) - 1} correction(s), {plan.stopped}" if isinstance(plan, CorrectedTrial) else ""),
+          file=b.progress, flush=True)
 
 
 def _after_child(ending: watchdog.Ending, b: _Batch) -> None:
