@@ -4,8 +4,9 @@ The same code that would talk to the hardware, in real time at dt = 5 ms: a batc
 the sim backend count for count (encoders through the controller or from the separate counter),
 every fault the emulator injects (motor off at once, the failed trial recorded, the batch resumed),
 the link probe against a modelled 19200 baud line, the watchdog (SIGKILL of the loop, then of the
-top `rest2rest trials` process: the motor off within 100 ms each time), the `rig-emulator` command
-and the Snakemake rig rule (the timing benchmark: test_bench.py).
+top `rest2rest trials` process: the motor off within 100 ms each time), trials with corrections
+(landing as the sim backend's; a failed or late solve and a SIGKILL mid-correction), the
+`rig-emulator` command and the Snakemake rig rule (the timing benchmark: test_bench.py).
 """
 
 import os
@@ -28,7 +29,9 @@ from rest2rest import artefacts
 from rest2rest.cli import main
 from rest2rest.errors import Rest2restError
 from rest2rest.plant_io import load_plant
+from rest2rest.trials import moves
 from rest2rest.trials.batch import TRIAL_COLUMNS
+from rest2rest.trials.correction import SOLVE_BUDGET, Correction
 from rest2rest.trials.emulator import FIRMWARE, PRIORITY, Emulator, parse_fault, serve_pty, serve_tcp
 from rest2rest.trials.protocol import LOCKSTEP_MARK, CurrentMap
 from rest2rest.trials.rig import Link, RigSettings, check_budget, measured_settings, open_port, probe_link, run_rig_trials
@@ -513,6 +516,101 @@ def test_sigkill_mid_trial_of_the_loop_or_of_the_top_process_turns_the_motor_off
     else:  # the loop noticed its watchdog's death (PR_SET_PDEATHSIG) and journalled the attempt itself
         assert run.returncode == -signal.SIGKILL and record["reason"] == "the watchdog (parent) process died"
         assert len(record) == 4 and record["tick"] >= 29
+
+
+# --------------------------------------------------------------------------- trials with corrections
+
+
+def corrected_batch(files, tmp_path, port, moves=1, count=2):
+    plant, design = files
+    return run_rig_trials(plant, design, SETTLE, count, settings(port), tmp_path / "rig.parquet", tmp_path / "raw",
+                          progress=open(os.devnull, "w"), correction=Correction(moves=moves))
+
+
+def test_a_lockstep_corrected_rig_batch_lands_where_the_sim_backend_does(files, tmp_path):
+    plant, design = files
+    spread = replace(Spread(), clock_scale=0.0, clock_jitter=0.0)
+    with served(emulator(plant, spread=spread)) as port:
+        rig = corrected_batch(files, tmp_path, port)
+    sim = run_trials(plant, design, SETTLE, spread, 2, 2010, tmp_path / "sim.parquet", Correction(moves=1))
+    assert list(rig.columns) == [*TRIAL_COLUMNS, "t_send", "t_reply", "late", "move"]
+    assert len(rig) == len(sim) and (rig["t"] == sim["t"]).all() and (rig["move"] == sim["move"]).all()
+    step = 2 * np.pi / 8192
+    final = rig.groupby("trial")["th1"].last().to_numpy(), sim.groupby("trial")["th1"].last().to_numpy()
+    assert np.abs(final[0] - final[1]).max() <= 2 * step + 1e-12  # the landing, within encoder counts
+    art, sim_art = artefacts.read(tmp_path / "rig.parquet", "trials"), artefacts.read(tmp_path / "sim.parquet", "trials")
+    assert art.meta["correction"] == sim_art.meta["correction"] and art.meta["failures"] == []
+    for row, sim_row in zip(art.meta["trial_table"], sim_art.meta["trial_table"]):
+        assert row["stopped"] == sim_row["stopped"] == "all 1 correction move(s) made"
+        assert [m["N"] for m in row["moves"]] == [m["N"] for m in sim_row["moves"]]
+        assert row["moves"][1]["fc"] == pytest.approx(sim_row["moves"][1]["fc"], rel=0.01)
+        # a lock-step controller: the solve's wall time is recorded, its budget not enforced
+        assert row["moves"][1]["solve_ms"] > 0 and row["moves"][1]["late_solve"] == (row["moves"][1]["solve_ms"] > 50)
+
+
+def _failing_solve(*args, **kwargs):
+    raise RuntimeError("the LP solver broke")
+
+
+def test_a_solve_that_fails_ends_the_trial_motor_off_and_journalled(files, tmp_path, monkeypatch):
+    monkeypatch.setattr(moves, "correction_move", _failing_solve)  # the loop's child is forked: it inherits this
+    emu = emulator(files[0])
+    with served(emu) as port:
+        with pytest.raises(Rest2restError) as info:
+            corrected_batch(files, tmp_path, port)
+    journal = next((tmp_path / "raw" / "robust").iterdir())
+    assert str(info.value) == ("rig: trial 1 of 2 failed: correction move 1: the solve failed: RuntimeError: the LP "
+                               f"solver broke; motor disabled; 0 finished trial(s) kept in {journal}, run again to resume")
+    failed = artefacts.read(journal / "trial_000.failed-1.parquet", "rig_trial")
+    assert failed.meta["failure"]["reason"].startswith("correction move 1: the solve failed")
+    assert len(failed.meta["moves"]) == 1 and (failed.frame["move"] == 0).all()  # it failed before move 1
+    assert [line for *_, line in emu.transcript[-2:]] == [f"1 ANO {FINE.zero}", "1 DI"] and not emu.enabled
+    assert not (tmp_path / "rig.parquet").exists()
+
+
+def test_a_late_solve_on_a_real_time_controller_ends_the_trial_motor_off_and_journalled(files, tmp_path, monkeypatch):
+    real = moves.correction_move
+
+    def late(*args, **kwargs):
+        time.sleep(2 * SOLVE_BUDGET)  # late on any machine
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(moves, "correction_move", late)
+    emu = emulator(files[0], clock="realtime")  # its FV does not say lock-step: the budget is enforced
+    with served(emu) as port:
+        with pytest.raises(Rest2restError, match=r"^rig: trial 1 of 2 failed: correction move 1: the solve took "
+                           r"[\d.]+ ms, more than the 50 ms budget \(trials.correction SOLVE_BUDGET\); motor disabled"):
+            corrected_batch(files, tmp_path, port)
+    journal = next((tmp_path / "raw" / "robust").iterdir())
+    assert sorted(p.name for p in journal.glob("trial_*")) == ["trial_000.failed-1.parquet"]
+    assert [line for *_, line in emu.transcript[-2:]] == [f"1 ANO {FINE.zero}", "1 DI"] and not emu.enabled
+
+
+def test_sigkill_mid_correction_is_journalled_and_the_rerun_repeats_the_trial_from_its_first_move(files, tmp_path):
+    emu = emulator(files[0])
+    # the first move (at most the design's N), disk 1 stuck, the window and the solve wait are over
+    correcting = artefacts.read(files[1], "design").meta["N"] + round((SETTLE + Correction().observe + SOLVE_BUDGET) / DT)
+    with served(emu) as port:
+        command = [*trials_command(files, tmp_path, port), "--correction", "moves=2"]
+        run = subprocess.Popen(command, stderr=subprocess.PIPE, text=True)
+        wait_until(lambda: emu.tick >= correcting + 5, timeout=120)  # a correction move streams
+        loop, = _children(run.pid)
+        os.kill(loop, signal.SIGKILL)
+        err = run.communicate(timeout=60)[1]
+        wait_until(lambda: not emu.enabled)
+        journal = next((tmp_path / "raw" / "robust").iterdir())
+        record = artefacts.read(journal / "trial_000.failed-1.parquet", "rig_trial").meta["failure"]
+        assert run.returncode == 2 and record["reason"].startswith("the trial loop died (killed by SIGKILL)")
+        assert record["tick"] >= correcting
+        assert not (journal / "trial_000.parquet").exists()
+        again = subprocess.run(command, capture_output=True, text=True, timeout=300)
+    assert again.returncode == 0, again.stderr
+    art = artefacts.read(tmp_path / "rig.parquet", "trials")
+    row, = art.meta["trial_table"]
+    assert row["attempts"] == 2 and art.meta["correction"]["moves"] == 2 and 1 <= len(row["moves"]) <= 3
+    frame = art.frame
+    assert frame["move"].iloc[0] == 0 and frame["t"].iloc[0] == 0.0 and (np.diff(frame["move"]) >= 0).all()
+    assert frame["move"].max() == len(row["moves"]) - 1 and "Traceback" not in err
 
 
 # --------------------------------------------------------------------------- the workflow
