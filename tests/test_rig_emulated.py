@@ -548,6 +548,16 @@ def test_a_lockstep_corrected_rig_batch_lands_where_the_sim_backend_does(files, 
         assert row["moves"][1]["solve_ms"] > 0 and row["moves"][1]["late_solve"] == (row["moves"][1]["solve_ms"] > 50)
 
 
+def test_a_corrected_rig_batch_with_too_short_a_window_is_refused_before_the_port_opens(files, tmp_path, capsys):
+    plant, design = files
+    code = main(["trials", "--backend", "rig", "--plant", str(plant), "--profile", str(design), "--count", "1",
+                 "--journal", str(tmp_path / "raw"), "--out", str(tmp_path / "rig.parquet"), "--rig",
+                 *settings("/dev/nonexistent-rig").as_pairs(), "--correction", "moves=1", "observe=0.05"])
+    err = capsys.readouterr().err
+    assert code == 2 and len(err.strip().splitlines()) == 1 and "trials.correction.observe: 0.05 s is shorter" in err
+    assert not (tmp_path / "rig.parquet").exists() and not (tmp_path / "raw").exists()
+
+
 def _failing_solve(*args, **kwargs):
     raise RuntimeError("the LP solver broke")
 

@@ -40,9 +40,8 @@ class CorrectedPlan:
     s: RigSettings
 
     def check(self) -> None:
-        """Refuse, before any port opens, an observation window too short for the estimator and a
-        design umax (the most a correction may ask) outside the ANO table."""
-        self.corr.check_window(self.nominal)
+        """Refuse, before any port opens, a design umax (the most a correction may ask) outside the
+        ANO table."""
         umax = self.design_meta["umax"]
         check_current(self.s, umax / self.s.kt, f"trials.correction: a correction move of up to umax = {umax:g} N m")
 
