@@ -18,14 +18,17 @@ deadlines of the monotonic clock: read both encoders (from the controller, or fr
 counter, counter.py), then command the profile's torque for the next hold interval; zero torque
 through the settle window while logging; then disable.  Torque u (N m) becomes a saturating
 velocity command in the direction of u and a current limit (ANO code, protocol.CurrentMap) for
-|u| / Kt, so the logged u is the torque the integer code actually gives.
+|u| / Kt, so the logged u is the torque the integer code actually gives.  With trials.correction
+(corrected.py) the trial is a first move and up to `moves` corrections, each designed between
+ticks from POS and EP once disk 1 stuck, on the sim backend's sample clock.
 
 A tick is late when its burst goes out more than late_tolerance x dt after its deadline.  Faults
 (no reply, garbled or short reply, e-stop, the error bit, a limit switch, the port failing, too many
-late ticks, an encoder jump) disable the motor at once and end the batch; finished trials are
-journalled one file each (`results/trials/rig/raw/{variant}/{key}/`), so the next run resumes at the
-failed trial.  The journal key hashes the profile and the settings that shape a trial, so a new
-design starts a new journal and never mixes with an old one.
+late ticks, an encoder jump; a correction's solve failing or late, disk 1 not sticking before a
+correction) disable the motor at once and end the batch; finished trials are journalled one file
+each (`results/trials/rig/raw/{variant}/{key}/`), so the next run resumes at the failed trial,
+from its first move.  The journal key hashes the profile and the settings that shape a trial
+(trials.correction too), so a new design starts a new journal and never mixes with an old one.
 """
 
 from __future__ import annotations
