@@ -11,7 +11,8 @@ Between moves (trials/moves.py), from the encoders only:
 - the next move: the LP from the stuck, ringing state predicted to the move's start
   (DesignSpec.start), on the updated plant, unless the stop rule says no (`stop_reason`).
 
-The backends share those functions; the sim backend's loop is in trials/sim.py.
+The backends share those functions (moves.window_estimate, moves.next_move); the sim backend's
+loop is in trials/sim.py, the rig's in trials/rig/corrected.py.
 """
 
 from __future__ import annotations
