@@ -11,13 +11,16 @@ from rest2rest import artefacts
 from rest2rest.errors import Rest2restError
 from rest2rest.identification.logs import read_log
 from rest2rest.trials import counter as counter_protocol
+from rest2rest.plant import Plant
 from rest2rest.trials.batch import TRIAL_COLUMNS
+from rest2rest.trials.correction import Correction
 from rest2rest.trials.protocol import (EPICS_ANO, LOCKSTEP_MARK, OVERBOT_ANO, STATUS_DISABLED, STATUS_ERROR, STATUS_ESTOP,
                                        STATUS_LIMIT_HIGH, STATUS_LIMIT_LOW, STATUS_MOVING, CurrentMap, command_bytes,
                                        parse_command, reply_bytes, says_lockstep, text_reply_bytes, tick_time)
 from rest2rest.trials.rig import (CounterLink, Link, RigFault, RigSettings, check_budget, check_config, current_units,
                                   home, link_summary, measured_settings, probe_link, run_rig_trials, run_trial,
                                   tick_needs, torque_plan, units_torque)
+from rest2rest.trials.rig.corrected import CorrectedPlan
 
 DT = 0.005
 QUERIES = {"POS": "position", "EP": "external_position", "ST": "status", "SR": "sample_period"}
@@ -677,3 +680,20 @@ def test_the_statistics_take_a_rig_batch(profile, plant_yaml, tmp_path):
     per_trial = artefacts.read(tmp_path / "stats" / "trials.parquet", "trial_stats").frame
     assert len(per_trial) == 2 and per_trial["residual_energy_true"].isna().all()
     assert per_trial["th1_ss"].notna().all()
+
+
+def test_a_disk_1_that_never_sticks_before_a_correction_is_a_fault_with_the_motor_off():
+    """The fake controller's disk 1 moves 3 counts every tick: it never sticks."""
+    s, settle = settings(), 0.1
+    meta = {"dt": DT, "xf": 1.0, "umax": 0.06}
+    plant = Plant(J1=0.00214, J2=0.01129, k=1.585, fc=0.119, fs=0.25, beta=0.001)
+    plan = CorrectedPlan(np.full(4, 0.06), meta, plant, Correction(moves=1), settle, s).trial()
+    port, clock = FakePort(), FakeClock()
+    with pytest.raises(RigFault) as info:
+        run_trial(Link(port), plan, DT, s, clock=clock, sleep=clock.sleep)
+    wait = round(settle / DT)
+    assert info.value.reason == f"tick {4 + wait + 1}: disk 1 did not stick within 0.1 s after move 0"
+    assert info.value.tick == 4 + wait + 1 and port.sent[-1] == OFF and not port.enabled
+    rows = info.value.rows
+    assert list(rows["tick"]) == list(range(4 + wait + 2)) and (rows["move"] == 0).all()
+    assert (rows["units"][:4] > 0).all() and (rows["units"][4:] == 0).all()
