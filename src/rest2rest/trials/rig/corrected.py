@@ -67,7 +67,7 @@ class CorrectedTrial:
         """The move (0: the first) each tick belongs to: from its start tick on."""
         return (np.searchsorted(np.asarray(self.starts), ticks, side="right") - 1).astype(np.int8)
 
-    def run(self, ticks, clock) -> None:
+    def run(self, ticks) -> None:
         """Stream the trial through `ticks` (loop.Ticks), tick 0 .. total."""
         p = self.plan
         corr = p.corr
@@ -79,9 +79,9 @@ class CorrectedTrial:
             if m == corr.moves:
                 break
             stuck, j = self._observe(ticks, j, m)
-            t0 = clock()
+            t0 = ticks.clock()
             move, why = self._solve(ticks.rows, m, stuck, model, x0, u)
-            solve_s = clock() - t0
+            solve_s = ticks.clock() - t0
             if why is not None:
                 self.stopped = why
                 break

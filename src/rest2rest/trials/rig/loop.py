@@ -99,7 +99,7 @@ def run_trial(link: Link, plan: np.ndarray | CorrectedTrial, dt: float, s: RigSe
         with _no_gc():
             ticks = Ticks(link, counter, dt, s, clock, sleep, zero, rows, state, lockstep)
             if isinstance(plan, CorrectedTrial):
-                plan.run(ticks, clock)
+                plan.run(ticks)
             else:
                 for j, units in enumerate(plan):
                     ticks.tick(j, int(units))
