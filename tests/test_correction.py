@@ -161,6 +161,39 @@ def test_fc_estimate_from_the_first_move_recovers_the_plant_fc(corrected):
     assert sum(len(mv) > 1 for mv in moves) >= 4
 
 
+def plain_fc_bisection(models, u, x0, read, landing):
+    """estimate_fc's reference: FC_STEPS halvings, one exact simulation of every trial per halving."""
+    from rest2rest.trials.moves import FC_RANGE, FC_STEPS
+    fc, fs = np.array([m.fc for m in models]), np.array([m.fs for m in models])
+    lo, hi = np.full(len(models), FC_RANGE[0]), np.full(len(models), FC_RANGE[1])
+    for _ in range(FC_STEPS):
+        mid = 0.5 * (lo + hi)
+        sim = simulate_batch([replace(m, fc=m.fc * f, fs=m.fs * f) for m, f in zip(models, mid)], u, DT, 0.0, x0=x0)
+        short = sim["th1"][np.arange(len(models)), read] < landing
+        hi, lo = np.where(short, mid, hi), np.where(short, lo, mid)
+    return fc * 0.5 * (lo + hi)
+
+
+@pytest.mark.parametrize("trials", [1, 3])
+def test_the_fc_estimate_in_rounds_is_the_plain_bisection_bit_for_bit(trials, monkeypatch):
+    """A round simulates every midpoint its halvings could visit in one batch: the same fc to the
+    last bit as 16 sequential halvings, for one trial (2 rounds) and, with a small row cap, for
+    several (3 rounds), landings inside the range, at its ends and past them."""
+    from rest2rest.trials import moves
+    if trials > 1:
+        monkeypatch.setattr(moves, "FC_ROWS", 200)
+    assert sum(moves.fc_rounds(trials)) == moves.FC_STEPS and len(moves.fc_rounds(trials)) == (2 if trials == 1 else 3)
+    d = design(DAMPED, DesignSpec(variant="nonrobust", dt=DT, umax=UMAX, xf=0.2))
+    u = np.pad(d.u, (0, 40))[None, :].repeat(trials, axis=0)
+    models = [replace(DAMPED, k=DAMPED.k * (1 + 0.05 * i)) for i in range(trials)]
+    x0, read = np.zeros((trials, 4)), np.full(trials, u.shape[1] - 1)
+    landing = np.array([0.195, 0.5, -1.0][:trials]) if trials > 1 else np.array([0.19])
+    got = moves.estimate_fc(models, u, x0, read, landing, DT)
+    want = plain_fc_bisection(models, u, x0, read, landing)
+    np.testing.assert_array_equal(got, want)
+    assert np.all((got > 0.5 * DAMPED.fc) & (got < 2 * DAMPED.fc))
+
+
 def test_a_corrected_trial_lands_closer_than_the_same_trial_without_correction(corrected):
     d, _, out, draw_, moves, stopped = corrected
     open_loop = simulate_batch(draw_.plants, d.u, DT, 1.0)

@@ -20,6 +20,8 @@ from .correction import Correction
 MIN_RINGING_COUNTS = 5
 # The range and steps of the fc search: factors on the model fc, bisected.
 FC_RANGE, FC_STEPS = (0.5, 2.0), 16
+# Rows at most in one simulation of estimate_fc's rounds: 255 candidates for one trial (2 rounds).
+FC_ROWS = 2048
 # s above the rigid-body bound at which a correction's search opens (correction_move).
 FIRST_GUESS = (0.15, 0.21)
 # Relative range of the frequency grid of the ringing fit, and its points.
@@ -117,20 +119,47 @@ def estimate_fc(models: list[Plant], profiles: np.ndarray, x0: np.ndarray, read:
 
     Bisection (FC_STEPS halvings of FC_RANGE times the model's fc, all trials at once): the
     landing falls as fc grows, with a jump where disk 1 starts to stick mid-move, which a
-    secant would not survive.  Trials whose landing is outside the range get its end.
+    secant would not survive.  Trials whose landing is outside the range get its end.  The
+    halvings are taken in rounds (fc_rounds): each round simulates every midpoint its halvings
+    could visit in one batch (a simulation's cost is mostly per sample, not per row), then walks
+    them; the midpoints are dyadic, exact in floating point, so the result is the plain bisection's.
     """
     base = {p: np.array([getattr(m, p) for m in models]) for p in ("J1", "J2", "k", "fc", "fs", "beta")}
     lo, hi = np.full(len(models), FC_RANGE[0]), np.full(len(models), FC_RANGE[1])
     n = int(read.max())
     pad = max(0, n - profiles.shape[1])
     u = np.pad(profiles, ((0, 0), (0, pad)))[:, :n]
-    rows = np.arange(len(models))
-    for _ in range(FC_STEPS):
-        mid = 0.5 * (lo + hi)
-        sim = simulate_batch({**base, "fc": base["fc"] * mid, "fs": base["fs"] * mid}, u, dt, 0.0, x0=x0)
-        short = sim["th1"][rows, read] < landing  # lands short of the encoder: fc is smaller
-        hi, lo = np.where(short, mid, hi), np.where(short, lo, mid)
+    for levels in fc_rounds(len(models)):
+        lo, hi = _bisect_round(base, u, x0, read, landing, dt, lo, hi, levels)
     return base["fc"] * 0.5 * (lo + hi)
+
+
+def fc_rounds(trials: int) -> list[int]:
+    """The halvings per round of estimate_fc's FC_STEPS for `trials` trials: as few rounds as
+    keep a round's batch (trials x (2^levels - 1) rows) within FC_ROWS, split evenly."""
+    levels = max(1, int(math.log2(FC_ROWS / trials + 1)))
+    rounds = math.ceil(FC_STEPS / min(levels, FC_STEPS))
+    return [FC_STEPS // rounds + (r < FC_STEPS % rounds) for r in range(rounds)]
+
+
+def _bisect_round(base: dict, u: np.ndarray, x0: np.ndarray, read: np.ndarray, landing: np.ndarray, dt: float,
+                  lo: np.ndarray, hi: np.ndarray, levels: int) -> tuple[np.ndarray, np.ndarray]:
+    """`levels` halvings of [lo, hi] (factors on fc, (T,)): one simulation of the 2^levels - 1
+    interior grid points of each trial's bracket, then the bisection's walk through them."""
+    T, points = lo.size, 2**levels
+    f = lo[:, None] + (hi - lo)[:, None] * (np.arange(1, points) / points)[None, :]  # (T, points - 1)
+    rows = np.repeat(np.arange(T), points - 1)
+    fc = base["fc"][rows] * f.ravel()
+    batch = {**{p: v[rows] for p, v in base.items()}, "fc": fc, "fs": base["fs"][rows] * f.ravel()}
+    th1 = simulate_batch(batch, u[rows], dt, 0.0, x0=x0[rows])["th1"][np.arange(rows.size), read[rows]]
+    short = (th1 < landing[rows]).reshape(T, points - 1)  # lands short of the encoder: fc is smaller
+    ilo, ihi, trial = np.zeros(T, dtype=int), np.full(T, points), np.arange(T)
+    for _ in range(levels):
+        mid = (ilo + ihi) // 2
+        s = short[trial, mid - 1]
+        ihi, ilo = np.where(s, mid, ihi), np.where(s, ilo, mid)
+    grid = lambda i: lo + (hi - lo) * (i / points)
+    return grid(ilo), grid(ihi)
 
 
 def updated_plant(model: Plant, fc: float, k: float) -> Plant:
