@@ -175,20 +175,20 @@ def plain_fc_bisection(models, u, x0, read, landing):
 
 
 @pytest.mark.parametrize("trials", [1, 3])
-def test_the_fc_estimate_in_rounds_is_the_plain_bisection_bit_for_bit(trials, monkeypatch):
+def test_the_fc_estimate_in_rounds_is_the_plain_bisection_bit_for_bit(trials):
     """A round simulates every midpoint its halvings could visit in one batch: the same fc to the
     last bit as 16 sequential halvings, for one trial (2 rounds) and, with a small row cap, for
     several (3 rounds), landings inside the range, at its ends and past them."""
     from rest2rest.trials import moves
-    if trials > 1:
-        monkeypatch.setattr(moves, "FC_ROWS", 200)
-    assert sum(moves.fc_rounds(trials)) == moves.FC_STEPS and len(moves.fc_rounds(trials)) == (2 if trials == 1 else 3)
+    max_rows = moves.FC_ROWS if trials == 1 else 200
+    rounds = moves.fc_rounds(trials, max_rows)
+    assert sum(rounds) == moves.FC_STEPS and len(rounds) == (2 if trials == 1 else 3)
     d = design(DAMPED, DesignSpec(variant="nonrobust", dt=DT, umax=UMAX, xf=0.2))
     u = np.pad(d.u, (0, 40))[None, :].repeat(trials, axis=0)
     models = [replace(DAMPED, k=DAMPED.k * (1 + 0.05 * i)) for i in range(trials)]
     x0, read = np.zeros((trials, 4)), np.full(trials, u.shape[1] - 1)
     landing = np.array([0.195, 0.5, -1.0][:trials]) if trials > 1 else np.array([0.19])
-    got = moves.estimate_fc(models, u, x0, read, landing, DT)
+    got = moves.estimate_fc(models, u, x0, read, landing, DT, max_rows)
     want = plain_fc_bisection(models, u, x0, read, landing)
     np.testing.assert_array_equal(got, want)
     assert np.all((got > 0.5 * DAMPED.fc) & (got < 2 * DAMPED.fc))

@@ -993,20 +993,27 @@ def _bench_robustness(args) -> None:
 
 
 def _bench_correction_args(p: argparse.ArgumentParser) -> None:
-    from .bench.correction import correction_benchmark
+    from .bench.correction import correction_benchmark, online_step_benchmark
 
     p.description = ("Time the correction LP (minimum-time search from a stuck, ringing state and the velocity-"
                      "margin LP) for the first correction of each plant on a grid of the default box, against the "
-                     "first move's design from rest, and write the median and max (markdown and .csv).")
+                     "first move's design from rest; and the whole online step of the rig path (window fit, fc, "
+                     "next move) on a --step-points grid against fc by one simulation per halving; write the "
+                     "median and max (markdown and .csv).")
     p.add_argument("--points", type=int, default=_parameter_default(correction_benchmark, "points"),
                    help="grid points per axis (k, fc); default %(default)s")
+    p.add_argument("--step-points", type=int, default=_parameter_default(online_step_benchmark, "points"),
+                   help="grid points per axis of the online step's rows; default %(default)s")
     p.add_argument("--out", default="reports/benchmarks/correction.md", help="output markdown file; default %(default)s")
 
 
 def _bench_correction(args) -> None:
-    from .bench.correction import correction_benchmark, write_correction_benchmark
+    import pandas as pd
 
-    table = correction_benchmark(points=args.points)
+    from .bench.correction import correction_benchmark, online_step_benchmark, write_correction_benchmark
+
+    table = pd.concat([correction_benchmark(points=args.points), online_step_benchmark(points=args.step_points)],
+                      ignore_index=True)
     write_correction_benchmark(table, args.out)
     print(table.to_string(index=False))
 

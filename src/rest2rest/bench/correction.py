@@ -19,7 +19,8 @@ from ..errors import Rest2restError
 from ..plant import TABLE1
 from ..simulation import simulate_batch
 from ..trials.correction import SOLVE_BUDGET, Correction
-from ..trials.moves import correction_move, correction_spec, first_move, stick_sample
+from ..trials.moves import (FC_ROWS, correction_move, correction_spec, estimate_fc, first_move, next_move, stick_sample,
+                            window_estimate)
 from . import timed, write_benchmark
 
 
@@ -82,6 +83,48 @@ def correction_benchmark(points: int = 10, dt: float = 0.005, baseline_runs: int
     ])
 
 
+def online_step_benchmark(points: int = 5, dt: float = 0.005, baseline: int = 3, counts_per_rev: int = 8192) -> pd.DataFrame:
+    """The whole online step of the rig path (rig/corrected.py) for the first correction of each
+    plant on the grid: the window's ringing and k, fc from the landing of one trial, the next move;
+    baseline: the same step with fc by one simulation per halving (estimate_fc, max_rows 1), on
+    the first `baseline` plants."""
+    corr = Correction(moves=1)
+    model = replace(TABLE1, beta=1e-3)
+    d = design(model, DesignSpec(variant="nonrobust", dt=dt, umax=0.6, xf=1.0))
+    _, meta = design_table(d)
+    u0 = first_move(d.u, meta, corr.aim)
+    e_fc, e_k = (g.ravel() for g in np.meshgrid(np.linspace(-0.05, 0.05, points), np.linspace(-0.1, 0.1, points)))
+    plants = [replace(model, fc=model.fc * (1 + a), fs=model.fs * (1 + a), k=model.k * (1 + b)) for a, b in zip(e_fc, e_k)]
+    n_obs, n_budget = corr.samples(dt)
+    out = simulate_batch(plants, u0, dt, 1.0 + corr.observe)
+    enc1, enc2 = quantise(out["th1"], counts_per_rev), quantise(out["th2"], counts_per_rev)
+
+    def step(i: int, max_rows: int) -> bool:
+        stuck = stick_sample(enc1[i], u0.size, n_obs, round(1.0 / dt))
+        t = out["t"][:stuck + n_obs + 1]
+        ringing, k = window_estimate(t, enc1[i], enc2[i], stuck, n_obs, model, corr, counts_per_rev)
+        fc = estimate_fc([replace(model, k=k)], u0[None, :], np.zeros((1, 4)), np.array([stuck + n_obs]),
+                         np.array([ringing.th1]), dt, max_rows)[0]
+        move, _ = next_move(model, float(fc), k, ringing, (stuck + n_obs + n_budget) * dt, 1, meta, corr, u0.size,
+                            counts_per_rev)
+        return move is not None
+
+    rows = []
+    for what, trials, max_rows in (("online step, rig path (window fit + fc in rounds + next move)", len(plants), FC_ROWS),
+                                   ("baseline: the same, fc by 16 sequential simulations", baseline, 1)):
+        times, cpu, moved = [], [], []
+        for i in range(trials):
+            c0 = time.process_time()
+            made, t = timed(lambda: step(i, max_rows))
+            cpu.append(time.process_time() - c0)
+            times.append(t)
+            moved.append(made)
+        rows.append({"what": what, "dt_s": dt, "solves": trials, "no_move": trials - sum(moved), "N_median": math.nan,
+                     "median_ms": 1e3 * np.median(times), "max_ms": 1e3 * max(times),
+                     "cpu_median_ms": 1e3 * np.median(cpu), "cpu_max_ms": 1e3 * max(cpu), "budget_ms": 1e3 * SOLVE_BUDGET})
+    return pd.DataFrame(rows)
+
+
 def write_correction_benchmark(table: pd.DataFrame, out: str | Path) -> None:
     write_benchmark(table, out, "Correction LP solve time",
                     "Plant: Table 1 (beta 1e-3) as the model, the nonrobust design aimed at 0.85 rad; the first "
@@ -92,4 +135,7 @@ def write_correction_benchmark(table: pd.DataFrame, out: str | Path) -> None:
                     "within the first move's length (the trial stops correcting), timed all the same.  budget: the wait a corrected trial "
                     "allows the solve (trials.correction.SOLVE_BUDGET).  baseline: the design stage's first move "
                     "from rest, in the same run.  median_ms, max_ms: wall time, what the waiting structure sees; "
-                    "cpu_*: the process's CPU time (both search threads), which a busy machine inflates less.")
+                    "cpu_*: the process's CPU time (both search threads), which a busy machine inflates less.  online step: "
+                    "what the rig's structure waits for between the observation window and a correction (rig/"
+                    "corrected.py): the ringing fit and k, fc from the landing (estimate_fc in rounds), the next "
+                    "move, per plant of a grid of the box; its baseline: fc by one simulation per halving.")

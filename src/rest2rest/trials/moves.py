@@ -113,7 +113,7 @@ def updated_k(model: Plant, ringing: Ringing, estimator: str) -> float:
 
 
 def estimate_fc(models: list[Plant], profiles: np.ndarray, x0: np.ndarray, read: np.ndarray, landing: np.ndarray,
-                dt: float) -> np.ndarray:
+                dt: float, max_rows: int = FC_ROWS) -> np.ndarray:
     """fc (N m) per trial: the fc (fs scaled with it) whose exact simulation of the trial's move,
     from x0 (T, 4), puts disk 1 at landing (T,) rad at sample read (T,).
 
@@ -122,22 +122,23 @@ def estimate_fc(models: list[Plant], profiles: np.ndarray, x0: np.ndarray, read:
     secant would not survive.  Trials whose landing is outside the range get its end.  The
     halvings are taken in rounds (fc_rounds): each round simulates every midpoint its halvings
     could visit in one batch (a simulation's cost is mostly per sample, not per row), then walks
-    them; the midpoints are dyadic, exact in floating point, so the result is the plain bisection's.
+    them; the midpoints are dyadic, exact in floating point, so the result is the plain bisection's
+    (max_rows = trials: one halving per round, the plain bisection itself).
     """
     base = {p: np.array([getattr(m, p) for m in models]) for p in ("J1", "J2", "k", "fc", "fs", "beta")}
     lo, hi = np.full(len(models), FC_RANGE[0]), np.full(len(models), FC_RANGE[1])
     n = int(read.max())
     pad = max(0, n - profiles.shape[1])
     u = np.pad(profiles, ((0, 0), (0, pad)))[:, :n]
-    for levels in fc_rounds(len(models)):
+    for levels in fc_rounds(len(models), max_rows):
         lo, hi = _bisect_round(base, u, x0, read, landing, dt, lo, hi, levels)
     return base["fc"] * 0.5 * (lo + hi)
 
 
-def fc_rounds(trials: int) -> list[int]:
+def fc_rounds(trials: int, max_rows: int = FC_ROWS) -> list[int]:
     """The halvings per round of estimate_fc's FC_STEPS for `trials` trials: as few rounds as
-    keep a round's batch (trials x (2^levels - 1) rows) within FC_ROWS, split evenly."""
-    levels = max(1, int(math.log2(FC_ROWS / trials + 1)))
+    keep a round's batch (trials x (2^levels - 1) rows) within max_rows, split evenly."""
+    levels = max(1, int(math.log2(max_rows / trials + 1)))
     rounds = math.ceil(FC_STEPS / min(levels, FC_STEPS))
     return [FC_STEPS // rounds + (r < FC_STEPS % rounds) for r in range(rounds)]
 
