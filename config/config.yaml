@@ -66,6 +66,7 @@ trials:
     stop:
       counts: 1             # no correction for a remaining distance below this many encoder counts
       fc_tolerance: 0.01    # relative fc uncertainty: no correction whose predicted error exceeds the distance
+    wait: 0.05              # s between the window and a correction: the estimate and LP's time (docs/rig.md)
   rig:                # the rig backend's links and limits (issues 6 and 14, config/README.md)
     port: /dev/ttyUSB0      # pyserial URL: a device, socket://host:port, or the rig-emulator's pty
     baud: 19200             # bit/s, 8N1: the drivers show 9600 and 19200, none higher

@@ -240,6 +240,9 @@ def test_moves_zero_is_the_open_loop_batch_byte_for_byte(tmp_path, plant_yaml):
     ({"variant": "minimax"}, "trials.correction.variant"),
     ({"tf_factor": 0.9}, "trials.correction.tf_factor"),
     ({"stop": {"counts": 0, "fc_tolerance": 0.01}}, "trials.correction.stop.counts"),
+    ({"wait": 0}, "trials.correction.wait: must be a number in (0, 10], got 0"),
+    ({"wait": 11.0}, "trials.correction.wait: must be a number in"),
+    ({"wait": "5 s"}, "trials.correction.wait: '5 s' is not of type 'number'"),
 ])
 def test_bad_correction_config_is_one_line_at_load(changes, message):
     import yaml

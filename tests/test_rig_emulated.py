@@ -589,7 +589,7 @@ def test_a_late_solve_on_a_real_time_controller_ends_the_trial_motor_off_and_jou
     emu = emulator(files[0], clock="realtime")  # its FV does not say lock-step: the budget is enforced
     with served(emu) as port:
         with pytest.raises(Rest2restError, match=r"^rig: trial 1 of 2 failed: correction move 1: the solve took "
-                           r"[\d.]+ ms, more than the 50 ms budget \(trials.correction SOLVE_BUDGET\); motor disabled"):
+                           r"[\d.]+ ms, more than the 50 ms wait \(trials.correction.wait\); motor disabled"):
             corrected_batch(files, tmp_path, port)
     journal = next((tmp_path / "raw" / "robust").iterdir())
     assert sorted(p.name for p in journal.glob("trial_*")) == ["trial_000.failed-1.parquet"]
@@ -599,7 +599,7 @@ def test_a_late_solve_on_a_real_time_controller_ends_the_trial_motor_off_and_jou
 def test_sigkill_mid_correction_is_journalled_and_the_rerun_repeats_the_trial_from_its_first_move(files, tmp_path):
     emu = emulator(files[0])
     # the first move (at most the design's N), disk 1 stuck, the window and the solve wait are over
-    correcting = artefacts.read(files[1], "design").meta["N"] + round((SETTLE + Correction().observe + SOLVE_BUDGET) / DT)
+    correcting = artefacts.read(files[1], "design").meta["N"] + round((SETTLE + Correction().observe + Correction().wait) / DT)
     with served(emu) as port:
         command = [*trials_command(files, tmp_path, port), "--correction", "moves=2"]
         run = subprocess.Popen(command, stderr=subprocess.PIPE, text=True)

@@ -109,7 +109,7 @@ properties:
           from the encoders; bounds defined once, in rest2rest.trials.correction, and checked at load
         type: object
         additionalProperties: false
-        required: [moves, aim, estimator, observe, variant, tf_factor, stop]
+        required: [moves, aim, estimator, observe, variant, tf_factor, stop, wait]
         properties:
           moves: {type: integer, description: "correction moves after the first; 0: the paper's trial"}
           aim: {type: number, description: "the first move's target, fraction of xf"}
@@ -124,6 +124,7 @@ properties:
             properties:
               counts: {type: integer, description: "no correction below this many encoder counts"}
               fc_tolerance: {type: number, description: "relative fc uncertainty of the predicted error"}
+          wait: {type: number, description: "s between the window and a correction (its estimate and LP)"}
       rig:
         type: object
         additionalProperties: false

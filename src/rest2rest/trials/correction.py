@@ -25,9 +25,11 @@ from ..errors import Rest2restError
 from ..plant import Plant
 from .batch import check_integer
 
-# s the structure waits after the observation window while the correction LP is solved: the
-# online budget of one solve (the issue's 50 ms at dt 5 ms; bench correction measures it).
+# s the structure waits after the observation window while the correction LP is solved by
+# default (trials.correction.wait): the issue's online budget of one solve, 50 ms at dt 5 ms;
+# bench correction measures the step.  A longer wait is safe: disk 1 is stuck, the torque zero.
 SOLVE_BUDGET = 0.05
+MAX_WAIT = 10.0  # s: a wait longer than this is a typo, not a slow machine
 MAX_MOVES = 5  # corrections per trial: each costs about one observation window and a short move
 # The correction LP's variants: the LPs', and auto (Correction).
 VARIANTS = (*LP_VARIANTS, "auto")
@@ -54,6 +56,8 @@ class Correction:
     stop_counts: no correction for a remaining distance below this many encoder counts.
     fc_tolerance: relative uncertainty of the updated fc; a correction whose predicted error
         tf^2 fc_tolerance fc / (2 Jt) is not below the remaining distance is not made.
+    wait: s between the observation window and a correction, the time its estimate and LP may
+        take (on a real-time rig a longer solve is a fault); SOLVE_BUDGET by default.
     """
 
     moves: int = 0
@@ -64,6 +68,7 @@ class Correction:
     tf_factor: float = 1.1
     stop_counts: int = 1
     fc_tolerance: float = 0.01
+    wait: float = SOLVE_BUDGET
 
     def __post_init__(self) -> None:
         check_integer("trials.correction.moves", self.moves, 0, MAX_MOVES)
@@ -76,7 +81,7 @@ class Correction:
             raise Rest2restError(f"trials.correction.variant: must be one of {', '.join(VARIANTS)}, "
                                  f"got {self.variant!r}")
         for name, key, lo, hi in (("observe", "observe", 0, 10.0), ("fc_tolerance", "stop.fc_tolerance", 0, 1.0),
-                                  ("tf_factor", "tf_factor", 1, 3.0)):
+                                  ("tf_factor", "tf_factor", 1, 3.0), ("wait", "wait", 0, MAX_WAIT)):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not lo <= value <= hi or value == 0:
                 raise Rest2restError(f"trials.correction.{key}: must be a number in ({lo:g}, {hi:g}], got {value!r}"
@@ -106,4 +111,4 @@ class Correction:
 
     def samples(self, dt: float) -> tuple[int, int]:
         """(observation window, solve wait) in samples of dt s."""
-        return math.ceil(self.observe / dt - 1e-9), math.ceil(SOLVE_BUDGET / dt - 1e-9)
+        return math.ceil(self.observe / dt - 1e-9), math.ceil(self.wait / dt - 1e-9)

@@ -4,9 +4,9 @@ The first move's ticks, then zero-torque ticks reading POS and EP until disk 1 h
 for the observation window (a RigFault if it has not within `settle` s of the move's end); then,
 with no tick due, the estimate and the correction LP (trials/moves.py, the sim backend's
 functions) in the process that holds the port, timed on the wall clock; then the zero-torque
-ticks of the solve wait (SOLVE_BUDGET) and the correction's ticks, on the same tick clock as the
+ticks of the solve wait (trials.correction.wait) and the correction's ticks, on the same tick clock as the
 sim backend's samples (trials/sim.py corrected_samples).  A solve that fails or takes longer than
-SOLVE_BUDGET is a RigFault (on a lock-step controller a late solve is recorded, not enforced);
+the wait is a RigFault (on a lock-step controller a late solve is recorded, not enforced);
 a correction the stop rule or the LP turns down ends the corrections, not the trial.
 """
 
@@ -20,7 +20,7 @@ import numpy as np
 from ...encoder import rad_per_count
 from ...errors import Rest2restError
 from ...plant import Plant
-from ..correction import SOLVE_BUDGET, Correction
+from ..correction import Correction
 from ..moves import estimate_fc, next_move, stick_sample, window_estimate
 from ..sim import corrected_samples
 from .link import RigFault
@@ -85,10 +85,10 @@ class CorrectedTrial:
             if why is not None:
                 self.stopped = why
                 break
-            late = solve_s > SOLVE_BUDGET
+            late = solve_s > corr.wait
             if late and not ticks.lockstep:
                 raise RigFault(f"correction move {m + 1}: the solve took {solve_s * 1e3:.1f} ms, more than the "
-                               f"{SOLVE_BUDGET * 1e3:g} ms budget (trials.correction SOLVE_BUDGET)", j)
+                               f"{corr.wait * 1e3:g} ms wait (trials.correction.wait)", j)
             begin = stuck + self.n_obs + self.n_budget
             while j < begin:  # the solve wait: ticks whose deadline passed while the LP was solved go out now
                 ticks.tick(j, 0, late_ok=True)
