@@ -18,7 +18,7 @@ import sys
 import threading
 import time
 from contextlib import contextmanager
-from dataclasses import replace
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import numpy as np
@@ -626,14 +626,14 @@ def test_sigkill_mid_correction_is_journalled_and_the_rerun_repeats_the_trial_fr
 # --------------------------------------------------------------------------- the workflow
 
 
-def test_the_snakemake_rig_rule_runs_the_batch_through_the_emulator(files, tmp_path):
+def test_the_snakemake_rig_rule_runs_the_corrected_batch_through_the_emulator(files, tmp_path):
     for item in ("Snakefile", "workflow", "config", "profiles", "data"):
         source = ROOT / item
         (shutil.copytree if source.is_dir() else shutil.copy)(source, tmp_path / item)
     emu = emulator(files[0])
     with served(emu) as port:
         override = {"design": {"plant": "nominal", "variants": ["robust"]},
-                    "trials": {"backend": "rig", "count": 2, "settle": 0.6,
+                    "trials": {"backend": "rig", "count": 2, "settle": 0.6, "correction": {"moves": 1},
                                "rig": {"port": port, "between": "none", "timeout": 0.3, "late_tolerance": 0.5,
                                        "max_late_ticks": NO_LATE_LIMIT, **FAST,
                                        "torque": {"ano": FINE.as_config(), "max_current": 20.0}}}}
@@ -647,6 +647,9 @@ def test_the_snakemake_rig_rule_runs_the_batch_through_the_emulator(files, tmp_p
         assert "Nothing to be done" in again.stdout + again.stderr
     art = artefacts.read(tmp_path / "results/trials/rig/robust.parquet", "trials")
     assert art.meta["count"] == 2 and art.meta["backend"] == "rig" and art.meta["link_probe"]["firmware"] == emu.firmware
+    assert art.meta["correction"]["moves"] == 1 and art.meta["correction"] == asdict(Correction(moves=1))
+    assert all(1 <= len(row["moves"]) <= 2 and row["stopped"] for row in art.meta["trial_table"])
+    assert art.frame["move"].max() <= 1
     assert len(list((tmp_path / "results/trials/rig/raw/robust").glob("*/trial_*.csv"))) == 2
     log = (tmp_path / "logs/trials/rig/robust.log").read_text()
     assert "rig: trial 2 of 2 done" in log and "rig: link probe: 300 round trips" in log

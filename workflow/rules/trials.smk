@@ -57,6 +57,7 @@ rule trials_rig:
         n_trials=config["trials"]["count"],
         settle=config["trials"]["settle"],
         rig=rig_settings,
+        correction=correction_pairs,
         journal="results/trials/rig/raw",
     threads: workflow.cores
     resources:
@@ -71,5 +72,5 @@ rule trials_rig:
         r2r(
             "trials --backend rig --plant {input.plant:q} --profile {input.design:q}"
             " --count {params.n_trials:q} --settle {params.settle:q} --rig {params.rig:q}"
-            " --journal {params.journal:q} --out {output.trials:q} 2>&1 | tee -i {log:q}"
+            " --correction {params.correction:q} --journal {params.journal:q} --out {output.trials:q} 2>&1 | tee -i {log:q}"
         )
