@@ -464,7 +464,8 @@ def _friction_now(tr: _Trials, x, mode, sector, u: np.ndarray):
 
 
 def _piece_step(tr: _Trials, ix, x, mode, sector, acc, rem, u: np.ndarray):
-    """Advance trials ix to their next event or inflection or the end of the interval; True where done."""
+    """Advance trials ix to their next event or inflection or the end of the interval; True where done.
+    acc (T, 3): the energy bookkeeping (J), updated; None: none kept (a fit wants only the angles)."""
     xs, md, sec, r, u = x[ix], mode[ix], sector[ix], rem[ix], u[ix]
     p = _piece(tr, ix, xs, md, sec, u)
     t_infl = _next_inflection(p)
@@ -473,10 +474,11 @@ def _piece_step(tr: _Trials, ix, x, mode, sector, acc, rem, u: np.ndarray):
     t_ev, kind, direction = _events(tr, p, xs, b)
     tau = np.where(kind != _NONE, t_ev, b)
     th1, th2, w1, w2, *_ = _eval(p, tau)
-    dth1 = th1 - xs[:, 0]
-    acc[ix, 0] += u * dth1
-    acc[ix, 1] += p.s * p.fc * dth1
-    acc[ix, 2] += p.beta * _damping_integral(p, tau)
+    if acc is not None:
+        dth1 = th1 - xs[:, 0]
+        acc[ix, 0] += u * dth1
+        acc[ix, 1] += p.s * p.fc * dth1
+        acc[ix, 2] += p.beta * _damping_integral(p, tau)
     stop = kind == _STOP
     w1 = np.where(stop, 0.0, w1)
     x[ix] = np.stack([th1, th2, w1, w2], axis=1)
@@ -490,11 +492,12 @@ def _piece_step(tr: _Trials, ix, x, mode, sector, acc, rem, u: np.ndarray):
     return (kind == _NONE) & end
 
 
-def _run(tr: _Trials, u_steps: np.ndarray, h, x0: np.ndarray) -> dict[str, np.ndarray]:
+def _run(tr: _Trials, u_steps: np.ndarray, h, x0: np.ndarray, energy: bool = True) -> dict[str, np.ndarray]:
     """Simulate all trials over len(u_steps) intervals; outputs shaped (steps + 1, T).
 
     u_steps: (steps,) torque of every trial, or (steps, T) each trial's own, N m.
     h: interval length, s: a number, or (steps, T) per interval and trial.
+    energy: also the cumulative W_in, W_friction, W_damping (J); False: the states only.
     """
     n_trials, n_steps = x0.shape[0], len(u_steps)
     n_out = n_steps + 1
@@ -507,10 +510,11 @@ def _run(tr: _Trials, u_steps: np.ndarray, h, x0: np.ndarray) -> dict[str, np.nd
         pos = x[:, 0] * tr.n_sectors / (2.0 * np.pi)
         sector = np.where(mode < 0, np.ceil(pos) - 1, np.floor(pos)).astype(np.int64)
     h = np.broadcast_to(h, (n_steps, n_trials))
-    acc = np.zeros((n_trials, 3))  # input work, friction loss, damping loss (J)
+    acc = np.zeros((n_trials, 3)) if energy else None  # input work, friction loss, damping loss (J)
     out = {name: np.empty((n_out, n_trials)) for name in ("th1", "th2", "w1", "w2", "f")}
     out["mode"] = np.empty((n_out, n_trials), np.int8)
-    out.update({name: np.empty((n_out, n_trials)) for name in ("W_in", "W_friction", "W_damping")})
+    if energy:
+        out.update({name: np.empty((n_out, n_trials)) for name in ("W_in", "W_friction", "W_damping")})
     for i in range(n_out):
         u = u_steps[i] if i < n_steps else np.zeros(n_trials)
         f, u_sum, fs = _friction_now(tr, x, mode, sector, u)
@@ -521,7 +525,8 @@ def _run(tr: _Trials, u_steps: np.ndarray, h, x0: np.ndarray) -> dict[str, np.nd
         for j, name in enumerate(("th1", "th2", "w1", "w2")):
             out[name][i] = x[:, j]
         out["mode"][i], out["f"][i] = mode, f
-        out["W_in"][i], out["W_friction"][i], out["W_damping"][i] = acc.T
+        if energy:
+            out["W_in"][i], out["W_friction"][i], out["W_damping"][i] = acc.T
         if i == n_steps:
             break
         rem = h[i].copy()
@@ -550,7 +555,7 @@ def _check_intervals(intervals, n_trials: int, n_steps: int) -> np.ndarray | Non
     return h
 
 
-def _simulate(cols, u, dt, settle, ripples, x0, substeps, intervals=None) -> dict[str, np.ndarray]:
+def _simulate(cols, u, dt, settle, ripples, x0, substeps, intervals=None, energy=True) -> dict[str, np.ndarray]:
     u, dt, n_settle = _check_profile(u, dt, settle, substeps, per_trial=True)
     n_samples = u.shape[-1] + n_settle
     omega = float(np.max(np.sqrt(cols["k"] * (1.0 / cols["J1"] + 1.0 / cols["J2"]))))
@@ -564,11 +569,12 @@ def _simulate(cols, u, dt, settle, ripples, x0, substeps, intervals=None) -> dic
     u_steps = np.repeat(np.concatenate([u, np.zeros(u.shape[:-1] + (n_settle,))], axis=-1), substeps, axis=-1).T
     held = _check_intervals(intervals, n_trials, n_samples)
     h = dt / substeps if held is None else np.repeat(held / substeps, substeps, axis=1).T
-    out = _run(tr, u_steps, h, x0)
+    out = _run(tr, u_steps, h, x0, energy)
     th1, th2, w1, w2 = out["th1"], out["th2"], out["w1"], out["w2"]
     out["spring"] = tr.k * (th1 - th2)
-    out["E"] = 0.5 * (tr.J1 * w1**2 + tr.J2 * w2**2 + tr.k * (th1 - th2) ** 2)
-    out = {name: out[name].T for name in COLUMNS[1:]}
+    if energy:
+        out["E"] = 0.5 * (tr.J1 * w1**2 + tr.J2 * w2**2 + tr.k * (th1 - th2) ** 2)
+    out = {name: out[name].T for name in COLUMNS[1:] if name in out}
     out["t"] = np.arange(n_samples * substeps + 1) / substeps * dt
     if held is not None:
         out["t_true"] = np.concatenate([np.zeros((n_trials, 1)), np.cumsum(h.T, axis=1)], axis=1)
@@ -576,7 +582,7 @@ def _simulate(cols, u, dt, settle, ripples, x0, substeps, intervals=None) -> dic
 
 
 def simulate_batch(
-    plants, u, dt: float, settle: float, ripples=None, x0=None, substeps: int = 1, intervals=None
+    plants, u, dt: float, settle: float, ripples=None, x0=None, substeps: int = 1, intervals=None, energy: bool = True
 ) -> dict[str, np.ndarray]:
     """Simulate T trials of the same input profile (or each its own), each with its own plant and friction ripple.
 
@@ -598,8 +604,12 @@ def simulate_batch(
     cumulative W_in (input work), W_friction (friction loss), W_damping (damping loss), J, with
     W_in = W_friction + W_damping + E - E(0).  With intervals, also "t_true" (T, n): the true
     time of each output point, s ("t" stays the nominal grid).
+    energy: False leaves out E, W_in, W_friction, W_damping and their bookkeeping (a fit's many
+    evaluations want only the angles; the other outputs are bit for bit the same).
     """
-    return _simulate(_plant_arrays(plants), u, dt, settle, ripples, x0, substeps, intervals)
+    if not isinstance(energy, bool):
+        raise Rest2restError(f"energy: expected True or False, got {energy!r}")
+    return _simulate(_plant_arrays(plants), u, dt, settle, ripples, x0, substeps, intervals, energy)
 
 
 def simulate(plant: Plant, u, dt: float, settle: float, ripple=None, x0=None, substeps: int = 1) -> pd.DataFrame:

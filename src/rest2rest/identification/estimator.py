@@ -112,22 +112,50 @@ def _plants(values: list[dict]) -> dict[str, np.ndarray]:
     return cols
 
 
-def _simulate(log: Log, values: list[dict], n: int | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """th1, th2 (T, n) of the log's first n samples simulated on each parameter set (all with the same u0)."""
-    n = log.u.size if n is None else n
-    x0 = None if log.x0 is None else np.asarray(log.x0, dtype=float)
-    out = simulate_batch(_plants(values), log.u[:n] + values[0]["u0"], log.dt, 0.0, x0=x0)
-    return out["th1"][:, :n], out["th2"][:, :n]
+class Job(NamedTuple):
+    """A log's first n samples to be simulated on each of the parameter sets `values` (each with its own u0)."""
+
+    log: Log
+    values: list
+    n: int
 
 
-def _residuals(log: Log, values: list[dict], rad: float) -> np.ndarray:
-    """(T, 2n) encoder-angle residuals in counts (simulated minus measured); inf for all T when the
-    simulator's event guard stops a plant of the batch: to least_squares (trf) a rejected step."""
+def job(log: Log, values: list[dict], n: int | None = None) -> Job:
+    return Job(log, values, log.u.size if n is None else n)
+
+
+def _simulate(jobs: list[Job]) -> list[tuple[np.ndarray, np.ndarray]]:
+    """th1, th2 (T, n) of every job, all jobs in one batch of the simulator.  A shorter job's input is 0
+    past its n samples; the simulator advances every trial on its own (elementwise, whatever the batch),
+    so each job's angles are bit for bit those of the job simulated alone: the batch pays the simulator's
+    per-sample work once for all (the fit's cost; `rest2rest bench logs`)."""
+    n = max(j.n for j in jobs)
+    sets = [v for j in jobs for v in j.values]
+    u, x0 = np.zeros((len(sets), n)), np.zeros((len(sets), 4))
+    row = 0
+    for j in jobs:
+        for v in j.values:
+            u[row, : j.n] = j.log.u[: j.n] + v["u0"]
+            x0[row] = 0.0 if j.log.x0 is None else j.log.x0
+            row += 1
+    out = simulate_batch(_plants(sets), u, jobs[0].log.dt, 0.0, x0=x0, energy=False)
+    ends = np.cumsum([len(j.values) for j in jobs])[:-1]
+    return [(th1[:, : j.n], th2[:, : j.n])
+            for j, th1, th2 in zip(jobs, np.split(out["th1"], ends), np.split(out["th2"], ends))]
+
+
+def _residuals(jobs: list[Job], rad: float) -> list[np.ndarray]:
+    """(T, 2n) encoder-angle residuals in counts (simulated minus measured) of every job (n: its log's
+    length); inf for all T of a job when the simulator's event guard stops a plant of it: to
+    least_squares (trf) a rejected step.  The guard in a batch of jobs: each job again on its own."""
     try:
-        th1, th2 = _simulate(log, values)
+        angles = _simulate(jobs)
     except TooManyEvents:
-        return np.full((len(values), 2 * log.u.size), np.inf)
-    return np.hstack([(th1 - log.th1) / rad, (th2 - log.th2) / rad])
+        if len(jobs) > 1:
+            return [r for j in jobs for r in _residuals([j], rad)]
+        return [np.full((len(jobs[0].values), 2 * jobs[0].n), np.inf)]
+    return [np.hstack([(th1 - j.log.th1[: j.n]) / rad, (th2 - j.log.th2[: j.n]) / rad])
+            for j, (th1, th2) in zip(jobs, angles)]
 
 
 class Breakaway(NamedTuple):
@@ -173,39 +201,45 @@ class Residuals(NamedTuple):
     th2: np.ndarray
 
 
-def breakaway_fs(log: Log, values: dict) -> Breakaway:
-    """fs (N m) from one breakaway log, and the width (N m) of its interval (step 2); the log simulated
-    from the start of its ramp (`ramp_start`: disk 1 at rest there, after any stretch at rest)."""
-    a = ramp_start(log)
-    if a:
-        log = Log(name=log.name, dt=log.dt, u=log.u[a:], th1=log.th1[a:], th2=log.th2[a:],
-                  x0=(float(log.th1[a]), float(log.th2[a]), 0.0, 0.0))
-    m = first_move(log.th1)
-    level = np.sign(log.u[m - 1]) * (log.u + values["u0"])
-    candidates = list(range(max(1, m - 4), m))
-    n = min(log.u.size, m + BREAKAWAY_WINDOW)
-    trials = [{**values, "fs": float(level[j] - 1e-9 * abs(level[j]))} for j in candidates]
-    th1, th2 = _simulate(log, trials, n)
-    sse = np.sum((th1 - log.th1[:n]) ** 2 + (th2 - log.th2[:n]) ** 2, axis=1)
-    j = candidates[int(np.argmin(sse))]
-    return Breakaway(fs=float(0.5 * (level[j - 1] + level[j])), width=float(level[j] - level[j - 1]))
+def breakaways_fs(logs: list[Log], values: dict) -> list[Breakaway]:
+    """fs (N m) from each breakaway log, and the width (N m) of its interval (step 2); each log simulated
+    from the start of its ramp (`ramp_start`: disk 1 at rest there, after any stretch at rest), all in one batch."""
+    cut = []
+    for log in logs:
+        a = ramp_start(log)
+        if a:
+            log = Log(name=log.name, dt=log.dt, u=log.u[a:], th1=log.th1[a:], th2=log.th2[a:],
+                      x0=(float(log.th1[a]), float(log.th2[a]), 0.0, 0.0))
+        m = first_move(log.th1)
+        level = np.sign(log.u[m - 1]) * (log.u + values["u0"])
+        candidates = list(range(max(1, m - 4), m))
+        trials = [{**values, "fs": float(level[j] - 1e-9 * abs(level[j]))} for j in candidates]
+        cut.append((job(log, trials, min(log.u.size, m + BREAKAWAY_WINDOW)), level, candidates))
+    found = []
+    for (jb, level, candidates), (th1, th2) in zip(cut, _simulate([c[0] for c in cut])):
+        sse = np.sum((th1 - jb.log.th1[: jb.n]) ** 2 + (th2 - jb.log.th2[: jb.n]) ** 2, axis=1)
+        j = candidates[int(np.argmin(sse))]
+        found.append(Breakaway(fs=float(0.5 * (level[j - 1] + level[j])), width=float(level[j] - level[j - 1])))
+    return found
 
 
 def _fs_estimate(breakaways: list[Log], values: dict) -> FsEstimate:
     """fs (N m) over the breakaway logs, from the scatter of the single breakaways and their steps."""
-    found = [breakaway_fs(log, values) for log in breakaways]
+    found = breakaways_fs(breakaways, values)
     fs = np.array([b.fs for b in found])
     step2 = np.mean([b.width**2 for b in found]) / 12.0  # uniform within the breakaway interval
     scatter = fs.var(ddof=1) / fs.size if fs.size > 1 else 0.0
     return FsEstimate(fs=float(fs.mean()), std_error=float(math.sqrt(scatter + step2 / fs.size)), per_log=fs.tolist())
 
 
-def output_error(logs: list[Log], start: dict, rad: float) -> LogFit:
+def output_error(logs: list[Log], start: dict, rad: float, residuals=None) -> LogFit:
     """Least-squares refinement through the simulator (step 3): values, covariance of SHARED, per-log fc.
 
     The brake's friction differs between logs (pad wear, the warp under the angles a log covers),
-    so each log i has its own Coulomb friction fc_i; fc is their mean.
+    so each log i has its own Coulomb friction fc_i; fc is their mean.  residuals(jobs) -> the
+    jobs' residuals (`_residuals`, the default; `SideBySide.residuals`: batched with other fits').
     """
+    residuals = residuals or (lambda jobs: _residuals(jobs, rad))
     names = [*SHARED, *(f"fc_{i}" for i in range(len(logs)))]
     scale = np.array([abs(start[p]) if p not in ("u0", "beta") else 0.01 if p == "u0" else max(start[p], 1e-3)
                       for p in SHARED] + [start["fc"]] * len(logs))
@@ -216,24 +250,20 @@ def output_error(logs: list[Log], start: dict, rad: float) -> LogFit:
         v = dict(zip(names, x * scale))
         return {**start, **{p: v[p] for p in SHARED}, "fc": v[f"fc_{i}"]}
 
-    own, U0 = [*SHARED, "fc"], SHARED.index("u0")
+    own = [*SHARED, "fc"]
 
     def perturbed(x, i):
         base = values(x, i)
         scales = [*scale[: len(SHARED)], scale[len(SHARED) + i]]
         return [base] + [{**base, p: base[p] + step * sc} for p, sc in zip(own, scales)]
 
-    def batch(x):  # per piece: the base plant and the perturbed ones but u0's, whose input differs (see jac)
-        return [_residuals(log, [v for j, v in enumerate(perturbed(x, i)) if j != 1 + U0], rad)
-                for i, log in enumerate(logs)]
-
     cache: dict = {}
 
-    def fun(x):
+    def fun(x):  # every piece's base plant and its perturbed ones (the Jacobian's), in one batch
         key = x.tobytes()
         if key not in cache:
             cache.clear()
-            cache[key] = batch(x)
+            cache[key] = residuals([job(log, perturbed(x, i)) for i, log in enumerate(logs)])
         return np.concatenate([r[0] for r in cache[key]])
 
     def jac(x):
@@ -241,9 +271,7 @@ def output_error(logs: list[Log], start: dict, rad: float) -> LogFit:
         key = x.tobytes()
         if (key, "jac") not in cache:
             blocks = []
-            for i, (log, r) in enumerate(zip(logs, cache[key])):
-                # u0 shifts the input: its own simulation, run only where the Jacobian is wanted (not on rejected steps)
-                r = np.vstack([r[: 1 + U0], _residuals(log, [perturbed(x, i)[1 + U0]], rad), r[1 + U0:]])
+            for i, r in enumerate(cache[key]):
                 d = ((r[1:] - r[0]) / step).T
                 block = np.zeros((d.shape[0], len(names)))
                 block[:, : len(SHARED)] = d[:, : len(SHARED)]
@@ -374,7 +402,8 @@ def identify(logs: list[Log], counts_per_rev: int, max_segments: int = MAX_SEGME
     q["fs"] = stats.t.ppf(0.975, len(fs_values) - 1) if len(fs_values) > 1 else Z95
     ci = {p: (values[p] - q[p] * se[p], values[p] + q[p] * se[p]) for p in (*PARAMETERS, "u0")}
     Plant(**{p: values[p] for p in PARAMETERS})  # refuses a non-physical result (fs < fc, ...)
-    residuals = [[_residuals(stretch, [values], rad)[0] for stretch in seg] for seg in units]
+    flat = iter(r[0] for r in _residuals([job(stretch, [values]) for seg in units for stretch in seg], rad))
+    residuals = [[next(flat) for _ in seg] for seg in units]
     rms = {log.name: float(np.sqrt(np.mean(np.hstack([r for rs, seg in zip(residuals, units) if seg[0].name == log.name
                                                       for r in rs]) ** 2)))
            for log in pulses if fitted[log.name]}
@@ -544,7 +573,7 @@ def fit_residuals(plant_path, log_paths) -> dict[str, Residuals]:
             continue
         th1, th2 = np.full(log.u.size, np.nan), np.full(log.u.size, np.nan)
         for seg in (stretch for chosen in segments(log) for stretch in chosen):
-            r = _residuals(seg, [values], rad)[0]
+            r = _residuals([job(seg, [values])], rad)[0][0]
             th1[seg.start: seg.start + seg.u.size], th2[seg.start: seg.start + seg.u.size] = np.split(r, 2)
         out[log.name] = Residuals(t=np.arange(log.u.size) * log.dt, th1=th1, th2=th2)
     return out
