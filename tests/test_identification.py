@@ -338,7 +338,10 @@ def test_breakaway_fs_is_the_middle_of_the_ramp_step_that_holds_the_true_fs():
     th1, th2 = (np.round(out[name][0, :-1] / rad) * rad for name in ("th1", "th2"))
     log = log_io.Log(name="breakaway_fwd_1", dt=dt, u=u, th1=th1, th2=th2)
     j = int(np.flatnonzero(u > plant["fs"])[0])
-    found = estimator.breakaway_fs(log, {**plant, "u0": 0.0})
+    backward = log_io.Log(name="breakaway_bwd_1", dt=dt, u=-u[:300], th1=-th1[:300], th2=-th2[:300])
+    found, mirrored = estimator.breakaways_fs([log, backward], {**plant, "u0": 0.0})
+    assert mirrored == estimator.breakaways_fs([backward], {**plant, "u0": 0.0})[0]  # the batch changes nothing
+    assert found == estimator.breakaways_fs([log], {**plant, "u0": 0.0})[0] and mirrored.fs == found.fs
     assert log.breakaway and u[j - 1] < plant["fs"] <= u[j]
     assert found.fs == pytest.approx(0.5 * (u[j - 1] + u[j]), rel=1e-12) and found.width == pytest.approx(step)
     # uniform within its step: sd step / sqrt(12); two breakaways at the same fs: step / sqrt(24)
@@ -576,13 +579,13 @@ def test_the_event_guard_during_a_fit_is_a_rejected_step_and_ends_a_direct_simul
 
     def guarded(*args, **kwargs):  # the first step the optimiser tries meets too many events
         calls.append(len(calls))
-        if len(calls) == 5:  # calls 1-4: the start's batch of each piece, then its u0-perturbed plant (the Jacobian)
+        if len(calls) == 2:  # call 1: the start, every piece with its perturbed plants (the Jacobian) in one batch
             raise simulation.TooManyEvents("simulation: too many events in one sample interval (degenerate input?)")
         return real(*args, **kwargs)
 
     monkeypatch.setattr(estimator, "simulate_batch", guarded)
     fit = estimator.output_error(segments.pieces(log), start, 2 * np.pi / 8192)
-    assert len(calls) > 5
+    assert len(calls) > 2
     for p in ("J1", "J2", "k", "fc"):
         assert fit.values[p] == pytest.approx(calm.values[p], rel=1e-3)
 
@@ -595,6 +598,28 @@ def test_the_event_guard_during_a_fit_is_a_rejected_step_and_ends_a_direct_simul
     monkeypatch.setattr(simulation, "_MAX_PIECES", 1)
     with pytest.raises(Rest2restError, match=r"^simulation: too many events in one sample interval \(degenerate input\?\)$"):
         simulation.simulate(TABLE1, np.full(50, 0.5), 0.005, 0.0)
+
+
+def test_fits_side_by_side_take_the_steps_of_each_fit_alone(monkeypatch):
+    """Two segments' fits in lockstep, their simulations batched, end bit for bit where each alone ends;
+    a batch one of whose jobs meets the event guard gives inf to that job only."""
+    rad = 2 * np.pi / 8192
+    logs = [log_io.read_log(SHIPPED / f"pulses_{i}.csv", 8192) for i in (1, 2)]
+    start = {**estimator.equation_error(logs), "fs": 0.25}
+    segs = [segments.pieces(log) for log in logs]
+    done = []
+    together = estimator.SideBySide(rad).fit(segs, start, done.append)
+    assert sorted(done) == [0, 1]
+    for seg, fit in zip(segs, together):
+        alone = estimator.output_error(seg, start, rad)
+        assert np.array_equal(fit.result.x, alone.result.x) and fit.result.nfev == alone.result.nfev
+        assert np.array_equal(fit.covariance, alone.covariance)
+    quiet = np.zeros(100)
+    calm = estimator.job(log_io.Log(name="rest", dt=logs[0].dt, u=quiet, th1=quiet, th2=quiet), [start])
+    storm = estimator.job(logs[1], [start, {**start, "k": 2.0}])
+    monkeypatch.setattr(simulation, "_MAX_PIECES", 1)  # a sample of the pulses needs 2 pieces: the guard
+    r_calm, r_storm = estimator._residuals([calm, storm], rad)
+    assert np.array_equal(r_calm, estimator._residuals([calm], rad)[0]) and np.all(np.isinf(r_storm))
 
 
 @pytest.mark.parametrize(("symptom", "message"), [

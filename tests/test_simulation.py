@@ -307,6 +307,18 @@ def test_batch_equals_single():
     np.testing.assert_array_equal(out2["th1"], out["th1"])
 
 
+def test_without_energy_the_states_are_the_same_bit_for_bit():
+    """energy=False (a fit's evaluations): the same th1, th2, w1, w2, mode, f, spring, and no E or W_*."""
+    ripples = np.random.default_rng(3).uniform(0.85, 1.15, (2, 10))
+    full = simulate_batch([TABLE1, TABLE1], pulse_profile(), DT, 0.5, ripples=ripples)
+    lean = simulate_batch([TABLE1, TABLE1], pulse_profile(), DT, 0.5, ripples=ripples, energy=False)
+    assert set(full) - set(lean) == {"E", "W_in", "W_friction", "W_damping"}
+    for name in lean:
+        np.testing.assert_array_equal(lean[name], full[name], err_msg=name)
+    with pytest.raises(Rest2restError, match="^energy: expected True or False"):
+        simulate_batch([TABLE1], pulse_profile(), DT, 0.5, energy=0)
+
+
 def test_hold_intervals_set_the_true_sample_clock():
     """Intervals all dt reproduce the nominal clock exactly; a uniformly stretched clock equals the
     nominal simulation at the stretched period; uneven intervals give t_true as their running sum."""

@@ -54,6 +54,8 @@ mean)^2 x var(slope), times the estimate squared.
 from __future__ import annotations
 
 import math
+import threading
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import NamedTuple
@@ -297,6 +299,64 @@ def output_error(logs: list[Log], start: dict, rad: float, residuals=None) -> Lo
                   fc_pieces=fcs, result=fit, sensitivity=sensitivity)
 
 
+class SideBySide:
+    """The segments' output-error fits run side by side, one thread each, and each round of their
+    simulations is one batch of the simulator: a fit asks for its residuals and waits until every fit
+    still running has asked.  The fits are independent and a job's residuals do not depend on the batch
+    (`_simulate`), so every fit takes the steps, and ends with the result, of the fit run alone, bit for
+    bit; the simulator's per-sample work is paid once per round instead of once per fit."""
+
+    def __init__(self, rad: float):
+        self.rad = rad
+        self.lock = threading.Condition()
+        self.running = 0
+        self.asked: dict[int, list[Job]] = {}
+        self.answers: dict[int, list] = {}
+
+    def fit(self, segs: list[list[Log]], start: dict, fitted=None) -> list[LogFit]:
+        """output_error of each segment (its pieces) from start; fitted(i) called as fit i ends.  The
+        first segment's error, in their order, is raised (as fitting them one by one would)."""
+        self.running = len(segs)
+
+        def one(i):
+            try:
+                return output_error(segs[i], start, self.rad, lambda jobs: self.residuals(i, jobs))
+            finally:
+                with self.lock:
+                    self.running -= 1
+                    if fitted is not None:
+                        fitted(i)
+                    self._round()
+
+        with ThreadPoolExecutor(max_workers=len(segs)) as pool:
+            futures = [pool.submit(one, i) for i in range(len(segs))]
+        return [f.result() for f in futures]
+
+    def residuals(self, i: int, jobs: list[Job]) -> list[np.ndarray]:
+        with self.lock:
+            self.asked[i] = jobs
+            self._round()
+            while i not in self.answers:
+                self.lock.wait()
+            answer = self.answers.pop(i)
+        if isinstance(answer, BaseException):
+            raise answer
+        return answer
+
+    def _round(self) -> None:
+        """Once every running fit has asked: all their jobs in one batch, each fit's answer (or the batch's error)."""
+        if not self.asked or len(self.asked) < self.running:
+            return
+        ids = sorted(self.asked)
+        try:
+            flat = iter(_residuals([j for i in ids for j in self.asked[i]], self.rad))
+            self.answers.update({i: [next(flat) for _ in self.asked[i]] for i in ids})
+        except Exception as error:  # noqa: BLE001 - handed to every waiting fit, raised there
+            self.answers.update(dict.fromkeys(ids, error))
+        self.asked.clear()
+        self.lock.notify_all()
+
+
 def _cluster_covariance(J: np.ndarray, r: np.ndarray, lengths: list[int]) -> np.ndarray:
     """Sandwich covariance (J'J)^-1 (sum_c J_c' r_c r_c' J_c) (J'J)^-1 over clusters of
     CLUSTER_SAMPLES consecutive samples of a log (both disks' residuals of those samples)."""
@@ -359,13 +419,16 @@ def identify(logs: list[Log], counts_per_rev: int, max_segments: int = MAX_SEGME
     units = [seg for log in pulses for seg in fitted[log.name]]  # each an independent estimate (below)
     start = equation_error([stretch for seg in units for stretch in seg])
     start["fs"] = _fs_estimate(breakaways, start).fs
-    fits = []
-    for log in pulses:
-        progress = Progress(log.name, progress_after)
-        for i, seg in enumerate(fitted[log.name]):
-            fits.append(output_error([p for stretch in seg for p in pieces(stretch)], start, rad))
-            if i + 1 < len(fitted[log.name]):
-                progress(f"{i + 1} of {len(fitted[log.name])} segments fitted")
+    progress = {log.name: Progress(log.name, progress_after) for log in pulses}
+    done = dict.fromkeys(progress, 0)
+
+    def fitted_one(i):  # called by SideBySide under its lock: no two at once
+        name = units[i][0].name
+        done[name] += 1
+        if done[name] < len(fitted[name]):
+            progress[name](f"{done[name]} of {len(fitted[name])} segments fitted")
+
+    fits = SideBySide(rad).fit([[p for stretch in seg for p in pieces(stretch)] for seg in units], start, fitted_one)
     per_seg = {p: np.array([f.values[p] for f in fits]) for p in (*SHARED, "fc")}
     values = {**start, **{p: float(np.median(v)) for p, v in per_seg.items()}}
     nfev = sum(f.result.nfev for f in fits)
