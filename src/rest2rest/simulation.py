@@ -201,6 +201,11 @@ def _take(p: _Piece, i) -> _Piece:
     return _Piece(*(f[i] for f in p))
 
 
+def _rows(e, i):
+    """The states e (a tuple of arrays, _eval's) of the trials i."""
+    return tuple(v[i] for v in e)
+
+
 def _eval(p: _Piece, t):
     """State at local time t (s): th1, th2, w1, w2, and y'' (1/s^2), y''' (1/s^3) of the oscillator."""
     C, S = _cs(p.D, p.w, t)
@@ -215,16 +220,26 @@ def _eval(p: _Piece, t):
     return c + p.al1 * Y, c + p.al2 * Y, cd + p.al1 * v, cd + p.al2 * v, y, v, y2, y3
 
 
-def _u_sum(p: _Piece, t):
-    """Stuck mode: u_sum (N m) and its rate (N m/s) at local time t."""
-    _, _, _, _, y, v, y2, _ = _eval(p, t)
+def _u_sum_of(p: _Piece, e):
+    """Stuck mode: u_sum (N m) and its rate (N m/s) from the state e = _eval(p, t)."""
+    _, _, _, _, y, v, y2, _ = e
     return p.u + p.k * y + p.beta * v, p.k * v + p.beta * y2
 
 
-def _w1_event(p: _Piece, t):
-    """Sliding mode: g = s w1 (rad/s) and g' (rad/s^2)."""
-    _, _, w1, _, _, _, y2, _ = _eval(p, t)
+def _u_sum(p: _Piece, t):
+    """Stuck mode: u_sum (N m) and its rate (N m/s) at local time t."""
+    return _u_sum_of(p, _eval(p, t))
+
+
+def _w1_of(p: _Piece, e):
+    """Sliding mode: g = s w1 (rad/s) and g' (rad/s^2) from the state e = _eval(p, t)."""
+    _, _, w1, _, _, _, y2, _ = e
     return p.s * w1, p.s * (p.a + p.al1 * y2)
+
+
+def _w1_event(p: _Piece, t):
+    """Sliding mode: g = s w1 (rad/s) and g' (rad/s^2) at local time t."""
+    return _w1_of(p, _eval(p, t))
 
 
 def _w1_extremum(p: _Piece, t):
@@ -360,10 +375,11 @@ def _next_inflection(p: _Piece):
     return _first_zero(y3, -p.sig * y3 - p.om2 * y2, p.D, p.w)
 
 
-def _stuck_events(p: _Piece, b):
-    """Breakaway time in [0, b] (s; inf if none) and direction, for stuck trials (u_sum monotone)."""
-    us0 = _u_sum(p, np.zeros_like(b))[0]
-    usb = _u_sum(p, b)[0]
+def _stuck_events(p: _Piece, b, e0, eb):
+    """Breakaway time in [0, b] (s; inf if none) and direction, for stuck trials (u_sum monotone);
+    e0, eb: their states _eval at 0 and b."""
+    us0 = _u_sum_of(p, e0)[0]
+    usb = _u_sum_of(p, eb)[0]
     now = np.abs(us0) > p.fs
     up = ~now & (usb > p.fs)
     down = ~now & ~up & (usb < -p.fs)
@@ -382,8 +398,9 @@ def _stuck_events(p: _Piece, b):
     return t, direction
 
 
-def _stop_time(p: _Piece, g0, b):
-    """First time in [0, b] (s; inf if none) where g = s w1 of sliding trials reaches 0 (g0 = g(0)).
+def _stop_time(p: _Piece, g0, b, e0, eb):
+    """First time in [0, b] (s; inf if none) where g = s w1 of sliding trials reaches 0 (g0 = g(0);
+    e0, eb: their states _eval at 0 and b).
 
     g' is monotone on the piece, so: g0 > 0 >= g(b) is a single crossing; g0 > 0, g(b) > 0 and
     g'(0) < 0 < g'(b) is a dip to an interior minimum, a stop if g is <= 0 there.  At slip onset
@@ -391,8 +408,8 @@ def _stop_time(p: _Piece, g0, b):
     chatter; it stops only after a positive excursion, past the interior maximum of a falling g.
     A g0 < 0 (round-off just past a stop) stops at once.
     """
-    d0 = _w1_event(p, np.zeros_like(b))[1]
-    gb, db = _w1_event(p, b)
+    d0 = _w1_of(p, e0)[1]
+    gb, db = _w1_of(p, eb)
     cross = (g0 > 0) & (gb <= 0)
     after_max = (g0 == 0) & (gb <= 0) & (d0 > 0) & (db < 0)
     dip = (g0 > 0) & (gb > 0) & (d0 < 0) & (db > 0)
@@ -430,19 +447,20 @@ def _crossing_time(p: _Piece, th1_0, t_end):
 _NONE, _STOP, _CROSS, _BREAK = 0, 1, 2, 3
 
 
-def _events(tr: _Trials, p: _Piece, x, b):
-    """First event of each trial in [0, b]: time (s), kind (_NONE.._BREAK), breakaway direction."""
+def _events(tr: _Trials, p: _Piece, x, b, e0, eb):
+    """First event of each trial in [0, b]: time (s), kind (_NONE.._BREAK), breakaway direction
+    (e0, eb: the states _eval at 0 and b, each evaluated once for all trials)."""
     t = np.full(b.shape, np.inf)
     kind = np.zeros(b.shape, np.int8)
     direction = np.zeros(b.shape)
     st = np.flatnonzero(p.s == 0)
     if st.size:
-        t[st], direction[st] = _stuck_events(_take(p, st), b[st])
+        t[st], direction[st] = _stuck_events(_take(p, st), b[st], _rows(e0, st), _rows(eb, st))
         kind[st] = np.where(np.isfinite(t[st]), _BREAK, _NONE)
     sl = np.flatnonzero(p.s != 0)
     if sl.size:
         q = _take(p, sl)
-        t_stop = _stop_time(q, q.s * x[sl, 2], b[sl])
+        t_stop = _stop_time(q, q.s * x[sl, 2], b[sl], _rows(e0, sl), _rows(eb, sl))
         k_sl = np.where(np.isfinite(t_stop), _STOP, _NONE)
         if tr.ripple is not None:
             t_cross = _crossing_time(q, x[sl, 0], np.minimum(t_stop, b[sl]))
@@ -471,9 +489,15 @@ def _piece_step(tr: _Trials, ix, x, mode, sector, acc, rem, u: np.ndarray):
     t_infl = _next_inflection(p)
     end = t_infl >= r
     b = np.where(end, r, t_infl)
-    t_ev, kind, direction = _events(tr, p, xs, b)
-    tau = np.where(kind != _NONE, t_ev, b)
-    th1, th2, w1, w2, *_ = _eval(p, tau)
+    eb = _eval(p, b)
+    t_ev, kind, direction = _events(tr, p, xs, b, _eval(p, np.zeros_like(b)), eb)
+    event = kind != _NONE
+    tau = np.where(event, t_ev, b)
+    th1, th2, w1, w2 = eb[:4]
+    if event.any():  # only the trials with an event end before b
+        j = np.flatnonzero(event)
+        th1, th2, w1, w2 = (v.copy() for v in eb[:4])
+        th1[j], th2[j], w1[j], w2[j] = _eval(_take(p, j), tau[j])[:4]
     if acc is not None:
         dth1 = th1 - xs[:, 0]
         acc[ix, 0] += u * dth1
