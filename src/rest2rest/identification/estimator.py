@@ -11,8 +11,8 @@ amplifier: the disk feels u + u0):
    each span at its torque reversals into pieces, and the pieces are joined into segments of at most
    SEGMENT_SAMPLES (a shipped log is one segment); at most MAX_SEGMENTS of the segments that determine
    every parameter, spread over the log, are fitted, each from the measured state at its start.  The
-   output error simulates every fitted sample per evaluation (~0.25 ms a sample), so this bounds the
-   fit's time; only reading and cutting grow with the log (method.md, Section 7, "Long logs");
+   output error simulates every fitted sample per evaluation, so this bounds the fit's time; only
+   reading and cutting grow with the log (method.md, Section 7, "Long logs");
 1. start: equation-error least squares on the fitted segments.  Savitzky-Golay derivatives of the
    quantised angles give w, a; the sum of the two equations of motion on sliding samples,
    J1 a1 + J2 a2 + fc sign(w1) - u0 = u, and disk 2's equation on every sample,
@@ -24,8 +24,11 @@ amplifier: the disk feels u + u0):
    backward at different angles, average out the offset and the friction ripple;
 3. output error, one fit per segment: J1, J2, k, beta, u0 and a Coulomb friction fc_h per piece
    (a protocol log: its forward and backward halves) minimise the encoder-angle residuals of the exact stick-slip simulator
-   (rest2rest.simulation), scipy least_squares with a finite-difference Jacobian computed as one
-   batch of perturbed plants per piece.  The backward half is simulated from the measured state at its
+   (rest2rest.simulation), scipy least_squares with a finite-difference Jacobian.  The segments' fits run
+   side by side (`SideBySide`): each evaluation of every fit, all its pieces with their base and perturbed
+   plants, is one batch of the simulator, whose time per sample hardly grows with the batch (the fit's
+   cost is the per-sample work of the simulator, paid once per round, not once per piece, plant and
+   segment); each fit's steps are bit for bit those of the fit alone.  The backward half is simulated from the measured state at its
    start (disk 1 at rest, disk 2's angle and smoothed velocity): simulated over the whole log, the
    stop of the forward half, shifted by the unmodelled friction ripple, carried over as an angle offset
    that grew through the log and bent J1, J2, k by up to 12 % (reports/benchmarks/identification.md).
