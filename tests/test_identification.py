@@ -571,10 +571,16 @@ def test_logs_that_do_not_determine_a_parameter_are_refused_in_one_line(tmp_path
     assert not out.exists()
 
 
-def test_the_event_guard_during_a_fit_is_a_rejected_step_and_ends_a_direct_simulation(monkeypatch):
-    log = log_io.read_log(SHIPPED / "pulses_1.csv", 8192)
-    start = {**estimator.equation_error([log]), "fs": 0.25}
-    calm = estimator.output_error(segments.pieces(log), start, 2 * np.pi / 8192)
+@pytest.fixture(scope="module")
+def fits_alone():
+    """(shipped pulses_1 and pulses_2, their start values, each one's output-error fit run alone)."""
+    logs = [log_io.read_log(SHIPPED / f"pulses_{i}.csv", 8192) for i in (1, 2)]
+    start = {**estimator.equation_error(logs), "fs": 0.25}
+    return logs, start, [estimator.output_error(segments.pieces(log), start, 2 * np.pi / 8192) for log in logs]
+
+
+def test_the_event_guard_during_a_fit_is_a_rejected_step_and_ends_a_direct_simulation(fits_alone, monkeypatch):
+    (log, _), start, (calm, _) = fits_alone
     real, calls = estimator.simulate_batch, []
 
     def guarded(*args, **kwargs):  # the first step the optimiser tries meets too many events
@@ -600,18 +606,15 @@ def test_the_event_guard_during_a_fit_is_a_rejected_step_and_ends_a_direct_simul
         simulation.simulate(TABLE1, np.full(50, 0.5), 0.005, 0.0)
 
 
-def test_fits_side_by_side_take_the_steps_of_each_fit_alone(monkeypatch):
+def test_fits_side_by_side_take_the_steps_of_each_fit_alone(fits_alone, monkeypatch):
     """Two segments' fits in lockstep, their simulations batched, end bit for bit where each alone ends;
     a batch one of whose jobs meets the event guard gives inf to that job only."""
     rad = 2 * np.pi / 8192
-    logs = [log_io.read_log(SHIPPED / f"pulses_{i}.csv", 8192) for i in (1, 2)]
-    start = {**estimator.equation_error(logs), "fs": 0.25}
-    segs = [segments.pieces(log) for log in logs]
+    logs, start, fits = fits_alone
     done = []
-    together = estimator.SideBySide(rad).fit(segs, start, done.append)
+    together = estimator.SideBySide(rad).fit([segments.pieces(log) for log in logs], start, done.append)
     assert sorted(done) == [0, 1]
-    for seg, fit in zip(segs, together):
-        alone = estimator.output_error(seg, start, rad)
+    for fit, alone in zip(together, fits):
         assert np.array_equal(fit.result.x, alone.result.x) and fit.result.nfev == alone.result.nfev
         assert np.array_equal(fit.covariance, alone.covariance)
     quiet = np.zeros(100)
