@@ -1,5 +1,6 @@
 """Identification: log validation, counter unwrapping, accuracy on random truths, the artefact and the CLI."""
 
+import dataclasses
 import re
 from pathlib import Path
 from types import SimpleNamespace
@@ -623,6 +624,15 @@ def test_fits_side_by_side_take_the_steps_of_each_fit_alone(fits_alone, monkeypa
     monkeypatch.setattr(simulation, "_MAX_PIECES", 1)  # a sample of the pulses needs 2 pieces: the guard
     r_calm, r_storm = estimator._residuals([calm, storm], rad)
     assert np.array_equal(r_calm, estimator._residuals([calm], rad)[0]) and np.all(np.isinf(r_storm))
+    with pytest.raises(Rest2restError, match="pulses_1: the simulator cannot follow"):  # the first one's error, no hang
+        estimator.SideBySide(rad).fit([segments.pieces(log) for log in logs], start, done.append)
+    assert sorted(done) == [0, 1]  # a fit that raised is not reported fitted
+    monkeypatch.undo()
+    late = estimator.job(dataclasses.replace(logs[1], dt=logs[1].dt * (1 + 1e-15)), [start])  # another rig clock
+    both = estimator._simulate([estimator.job(logs[1], [start]), late])
+    for got, alone in zip(both, (estimator._simulate([estimator.job(logs[1], [start])])[0], estimator._simulate([late])[0])):
+        assert all(np.array_equal(g, a) for g, a in zip(got, alone))
+    assert not np.array_equal(both[0][0], both[1][0])  # each simulated with its own dt
 
 
 @pytest.mark.parametrize(("symptom", "message"), [

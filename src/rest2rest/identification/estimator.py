@@ -130,10 +130,23 @@ def job(log: Log, values: list[dict], n: int | None = None) -> Job:
 
 
 def _simulate(jobs: list[Job]) -> list[tuple[np.ndarray, np.ndarray]]:
-    """th1, th2 (T, n) of every job, all jobs in one batch of the simulator.  A shorter job's input is 0
-    past its n samples; the simulator advances every trial on its own (elementwise, whatever the batch),
-    so each job's angles are bit for bit those of the job simulated alone: the batch pays the simulator's
+    """th1, th2 (T, n) of every job, the jobs of one sample period in one batch of the simulator (logs
+    of one rig differ in dt by round-off: each keeps its own).  A shorter job's input is 0 past its n
+    samples; the simulator advances every trial on its own (elementwise, whatever the batch), so each
+    job's angles are bit for bit those of the job simulated alone: the batch pays the simulator's
     per-sample work once for all (the fit's cost; `rest2rest bench logs`)."""
+    groups: dict[float, list[int]] = {}
+    for i, j in enumerate(jobs):
+        groups.setdefault(j.log.dt, []).append(i)
+    out: list = [None] * len(jobs)
+    for index in groups.values():
+        for i, angles in zip(index, _one_period([jobs[i] for i in index])):
+            out[i] = angles
+    return out
+
+
+def _one_period(jobs: list[Job]) -> list[tuple[np.ndarray, np.ndarray]]:
+    """_simulate of jobs of one sample period: one batch."""
     n = max(j.n for j in jobs)
     sets = [v for j in jobs for v in j.values]
     u, x0 = np.zeros((len(sets), n)), np.zeros((len(sets), 4))
@@ -322,16 +335,19 @@ class SideBySide:
         self.running = len(segs)
 
         def one(i):
+            ended = False
             try:
-                return output_error(segs[i], start, self.rad, lambda jobs: self.residuals(i, jobs))
-            finally:
+                fit = output_error(segs[i], start, self.rad, lambda jobs: self.residuals(i, jobs))
+                ended = True
+                return fit
+            finally:  # the others no longer wait for this fit, ended or not
                 with self.lock:
                     self.running -= 1
-                    if fitted is not None:
+                    if ended and fitted is not None:
                         fitted(i)
                     self._round()
 
-        with ThreadPoolExecutor(max_workers=len(segs)) as pool:
+        with ThreadPoolExecutor(max_workers=max(1, len(segs))) as pool:
             futures = [pool.submit(one, i) for i in range(len(segs))]
         return [f.result() for f in futures]
 
@@ -354,7 +370,7 @@ class SideBySide:
         try:
             flat = iter(_residuals([j for i in ids for j in self.asked[i]], self.rad))
             self.answers.update({i: [next(flat) for _ in self.asked[i]] for i in ids})
-        except Exception as error:  # noqa: BLE001 - handed to every waiting fit, raised there
+        except Exception as error:  # handed to every waiting fit, raised there
             self.answers.update(dict.fromkeys(ids, error))
         self.asked.clear()
         self.lock.notify_all()
