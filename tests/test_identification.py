@@ -1,5 +1,6 @@
 """Identification: log validation, counter unwrapping, accuracy on random truths, the artefact and the CLI."""
 
+import dataclasses
 import re
 from pathlib import Path
 from types import SimpleNamespace
@@ -338,7 +339,10 @@ def test_breakaway_fs_is_the_middle_of_the_ramp_step_that_holds_the_true_fs():
     th1, th2 = (np.round(out[name][0, :-1] / rad) * rad for name in ("th1", "th2"))
     log = log_io.Log(name="breakaway_fwd_1", dt=dt, u=u, th1=th1, th2=th2)
     j = int(np.flatnonzero(u > plant["fs"])[0])
-    found = estimator.breakaway_fs(log, {**plant, "u0": 0.0})
+    backward = log_io.Log(name="breakaway_bwd_1", dt=dt, u=-u[:300], th1=-th1[:300], th2=-th2[:300])
+    found, mirrored = estimator.breakaways_fs([log, backward], {**plant, "u0": 0.0})
+    assert mirrored == estimator.breakaways_fs([backward], {**plant, "u0": 0.0})[0]  # the batch changes nothing
+    assert found == estimator.breakaways_fs([log], {**plant, "u0": 0.0})[0] and mirrored.fs == found.fs
     assert log.breakaway and u[j - 1] < plant["fs"] <= u[j]
     assert found.fs == pytest.approx(0.5 * (u[j - 1] + u[j]), rel=1e-12) and found.width == pytest.approx(step)
     # uniform within its step: sd step / sqrt(12); two breakaways at the same fs: step / sqrt(24)
@@ -568,21 +572,27 @@ def test_logs_that_do_not_determine_a_parameter_are_refused_in_one_line(tmp_path
     assert not out.exists()
 
 
-def test_the_event_guard_during_a_fit_is_a_rejected_step_and_ends_a_direct_simulation(monkeypatch):
-    log = log_io.read_log(SHIPPED / "pulses_1.csv", 8192)
-    start = {**estimator.equation_error([log]), "fs": 0.25}
-    calm = estimator.output_error(segments.pieces(log), start, 2 * np.pi / 8192)
+@pytest.fixture(scope="module")
+def fits_alone():
+    """(shipped pulses_1 and pulses_2, their start values, each one's output-error fit run alone)."""
+    logs = [log_io.read_log(SHIPPED / f"pulses_{i}.csv", 8192) for i in (1, 2)]
+    start = {**estimator.equation_error(logs), "fs": 0.25}
+    return logs, start, [estimator.output_error(segments.pieces(log), start, 2 * np.pi / 8192) for log in logs]
+
+
+def test_the_event_guard_during_a_fit_is_a_rejected_step_and_ends_a_direct_simulation(fits_alone, monkeypatch):
+    (log, _), start, (calm, _) = fits_alone
     real, calls = estimator.simulate_batch, []
 
     def guarded(*args, **kwargs):  # the first step the optimiser tries meets too many events
         calls.append(len(calls))
-        if len(calls) == 5:  # calls 1-4: the start's batch of each piece, then its u0-perturbed plant (the Jacobian)
+        if len(calls) == 2:  # call 1: the start, every piece with its perturbed plants (the Jacobian) in one batch
             raise simulation.TooManyEvents("simulation: too many events in one sample interval (degenerate input?)")
         return real(*args, **kwargs)
 
     monkeypatch.setattr(estimator, "simulate_batch", guarded)
     fit = estimator.output_error(segments.pieces(log), start, 2 * np.pi / 8192)
-    assert len(calls) > 5
+    assert len(calls) > 2
     for p in ("J1", "J2", "k", "fc"):
         assert fit.values[p] == pytest.approx(calm.values[p], rel=1e-3)
 
@@ -595,6 +605,34 @@ def test_the_event_guard_during_a_fit_is_a_rejected_step_and_ends_a_direct_simul
     monkeypatch.setattr(simulation, "_MAX_PIECES", 1)
     with pytest.raises(Rest2restError, match=r"^simulation: too many events in one sample interval \(degenerate input\?\)$"):
         simulation.simulate(TABLE1, np.full(50, 0.5), 0.005, 0.0)
+
+
+def test_fits_side_by_side_take_the_steps_of_each_fit_alone(fits_alone, monkeypatch):
+    """Two segments' fits in lockstep, their simulations batched, end bit for bit where each alone ends;
+    a batch one of whose jobs meets the event guard gives inf to that job only."""
+    rad = 2 * np.pi / 8192
+    logs, start, fits = fits_alone
+    done = []
+    together = estimator.SideBySide(rad).fit([segments.pieces(log) for log in logs], start, done.append)
+    assert sorted(done) == [0, 1]
+    for fit, alone in zip(together, fits):
+        assert np.array_equal(fit.result.x, alone.result.x) and fit.result.nfev == alone.result.nfev
+        assert np.array_equal(fit.covariance, alone.covariance)
+    quiet = np.zeros(100)
+    calm = estimator.job(log_io.Log(name="rest", dt=logs[0].dt, u=quiet, th1=quiet, th2=quiet), [start])
+    storm = estimator.job(logs[1], [start, {**start, "k": 2.0}])
+    monkeypatch.setattr(simulation, "_MAX_PIECES", 1)  # a sample of the pulses needs 2 pieces: the guard
+    r_calm, r_storm = estimator._residuals([calm, storm], rad)
+    assert np.array_equal(r_calm, estimator._residuals([calm], rad)[0]) and np.all(np.isinf(r_storm))
+    with pytest.raises(Rest2restError, match="pulses_1: the simulator cannot follow"):  # the first one's error, no hang
+        estimator.SideBySide(rad).fit([segments.pieces(log) for log in logs], start, done.append)
+    assert sorted(done) == [0, 1]  # a fit that raised is not reported fitted
+    monkeypatch.undo()
+    late = estimator.job(dataclasses.replace(logs[1], dt=logs[1].dt * (1 + 1e-15)), [start])  # another rig clock
+    both = estimator._simulate([estimator.job(logs[1], [start]), late])
+    for got, alone in zip(both, (estimator._simulate([estimator.job(logs[1], [start])])[0], estimator._simulate([late])[0])):
+        assert all(np.array_equal(g, a) for g, a in zip(got, alone))
+    assert not np.array_equal(both[0][0], both[1][0])  # each simulated with its own dt
 
 
 @pytest.mark.parametrize(("symptom", "message"), [

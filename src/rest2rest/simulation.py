@@ -201,6 +201,11 @@ def _take(p: _Piece, i) -> _Piece:
     return _Piece(*(f[i] for f in p))
 
 
+def _rows(e, i):
+    """The states e (a tuple of arrays, _eval's) of the trials i."""
+    return tuple(v[i] for v in e)
+
+
 def _eval(p: _Piece, t):
     """State at local time t (s): th1, th2, w1, w2, and y'' (1/s^2), y''' (1/s^3) of the oscillator."""
     C, S = _cs(p.D, p.w, t)
@@ -215,16 +220,26 @@ def _eval(p: _Piece, t):
     return c + p.al1 * Y, c + p.al2 * Y, cd + p.al1 * v, cd + p.al2 * v, y, v, y2, y3
 
 
-def _u_sum(p: _Piece, t):
-    """Stuck mode: u_sum (N m) and its rate (N m/s) at local time t."""
-    _, _, _, _, y, v, y2, _ = _eval(p, t)
+def _u_sum_of(p: _Piece, e):
+    """Stuck mode: u_sum (N m) and its rate (N m/s) from the state e = _eval(p, t)."""
+    _, _, _, _, y, v, y2, _ = e
     return p.u + p.k * y + p.beta * v, p.k * v + p.beta * y2
 
 
-def _w1_event(p: _Piece, t):
-    """Sliding mode: g = s w1 (rad/s) and g' (rad/s^2)."""
-    _, _, w1, _, _, _, y2, _ = _eval(p, t)
+def _u_sum(p: _Piece, t):
+    """Stuck mode: u_sum (N m) and its rate (N m/s) at local time t."""
+    return _u_sum_of(p, _eval(p, t))
+
+
+def _w1_of(p: _Piece, e):
+    """Sliding mode: g = s w1 (rad/s) and g' (rad/s^2) from the state e = _eval(p, t)."""
+    _, _, w1, _, _, _, y2, _ = e
     return p.s * w1, p.s * (p.a + p.al1 * y2)
+
+
+def _w1_event(p: _Piece, t):
+    """Sliding mode: g = s w1 (rad/s) and g' (rad/s^2) at local time t."""
+    return _w1_of(p, _eval(p, t))
 
 
 def _w1_extremum(p: _Piece, t):
@@ -360,10 +375,11 @@ def _next_inflection(p: _Piece):
     return _first_zero(y3, -p.sig * y3 - p.om2 * y2, p.D, p.w)
 
 
-def _stuck_events(p: _Piece, b):
-    """Breakaway time in [0, b] (s; inf if none) and direction, for stuck trials (u_sum monotone)."""
-    us0 = _u_sum(p, np.zeros_like(b))[0]
-    usb = _u_sum(p, b)[0]
+def _stuck_events(p: _Piece, b, e0, eb):
+    """Breakaway time in [0, b] (s; inf if none) and direction, for stuck trials (u_sum monotone);
+    e0, eb: their states _eval at 0 and b."""
+    us0 = _u_sum_of(p, e0)[0]
+    usb = _u_sum_of(p, eb)[0]
     now = np.abs(us0) > p.fs
     up = ~now & (usb > p.fs)
     down = ~now & ~up & (usb < -p.fs)
@@ -382,8 +398,9 @@ def _stuck_events(p: _Piece, b):
     return t, direction
 
 
-def _stop_time(p: _Piece, g0, b):
-    """First time in [0, b] (s; inf if none) where g = s w1 of sliding trials reaches 0 (g0 = g(0)).
+def _stop_time(p: _Piece, g0, b, e0, eb):
+    """First time in [0, b] (s; inf if none) where g = s w1 of sliding trials reaches 0 (g0 = g(0);
+    e0, eb: their states _eval at 0 and b).
 
     g' is monotone on the piece, so: g0 > 0 >= g(b) is a single crossing; g0 > 0, g(b) > 0 and
     g'(0) < 0 < g'(b) is a dip to an interior minimum, a stop if g is <= 0 there.  At slip onset
@@ -391,8 +408,8 @@ def _stop_time(p: _Piece, g0, b):
     chatter; it stops only after a positive excursion, past the interior maximum of a falling g.
     A g0 < 0 (round-off just past a stop) stops at once.
     """
-    d0 = _w1_event(p, np.zeros_like(b))[1]
-    gb, db = _w1_event(p, b)
+    d0 = _w1_of(p, e0)[1]
+    gb, db = _w1_of(p, eb)
     cross = (g0 > 0) & (gb <= 0)
     after_max = (g0 == 0) & (gb <= 0) & (d0 > 0) & (db < 0)
     dip = (g0 > 0) & (gb > 0) & (d0 < 0) & (db > 0)
@@ -430,19 +447,20 @@ def _crossing_time(p: _Piece, th1_0, t_end):
 _NONE, _STOP, _CROSS, _BREAK = 0, 1, 2, 3
 
 
-def _events(tr: _Trials, p: _Piece, x, b):
-    """First event of each trial in [0, b]: time (s), kind (_NONE.._BREAK), breakaway direction."""
+def _events(tr: _Trials, p: _Piece, x, b, e0, eb):
+    """First event of each trial in [0, b]: time (s), kind (_NONE.._BREAK), breakaway direction
+    (e0, eb: the states _eval at 0 and b, each evaluated once for all trials)."""
     t = np.full(b.shape, np.inf)
     kind = np.zeros(b.shape, np.int8)
     direction = np.zeros(b.shape)
     st = np.flatnonzero(p.s == 0)
     if st.size:
-        t[st], direction[st] = _stuck_events(_take(p, st), b[st])
+        t[st], direction[st] = _stuck_events(_take(p, st), b[st], _rows(e0, st), _rows(eb, st))
         kind[st] = np.where(np.isfinite(t[st]), _BREAK, _NONE)
     sl = np.flatnonzero(p.s != 0)
     if sl.size:
         q = _take(p, sl)
-        t_stop = _stop_time(q, q.s * x[sl, 2], b[sl])
+        t_stop = _stop_time(q, q.s * x[sl, 2], b[sl], _rows(e0, sl), _rows(eb, sl))
         k_sl = np.where(np.isfinite(t_stop), _STOP, _NONE)
         if tr.ripple is not None:
             t_cross = _crossing_time(q, x[sl, 0], np.minimum(t_stop, b[sl]))
@@ -464,19 +482,27 @@ def _friction_now(tr: _Trials, x, mode, sector, u: np.ndarray):
 
 
 def _piece_step(tr: _Trials, ix, x, mode, sector, acc, rem, u: np.ndarray):
-    """Advance trials ix to their next event or inflection or the end of the interval; True where done."""
+    """Advance trials ix to their next event or inflection or the end of the interval; True where done.
+    acc (T, 3): the energy bookkeeping (J), updated; None: none kept (a fit wants only the angles)."""
     xs, md, sec, r, u = x[ix], mode[ix], sector[ix], rem[ix], u[ix]
     p = _piece(tr, ix, xs, md, sec, u)
     t_infl = _next_inflection(p)
     end = t_infl >= r
     b = np.where(end, r, t_infl)
-    t_ev, kind, direction = _events(tr, p, xs, b)
-    tau = np.where(kind != _NONE, t_ev, b)
-    th1, th2, w1, w2, *_ = _eval(p, tau)
-    dth1 = th1 - xs[:, 0]
-    acc[ix, 0] += u * dth1
-    acc[ix, 1] += p.s * p.fc * dth1
-    acc[ix, 2] += p.beta * _damping_integral(p, tau)
+    eb = _eval(p, b)
+    t_ev, kind, direction = _events(tr, p, xs, b, _eval(p, np.zeros_like(b)), eb)
+    event = kind != _NONE
+    tau = np.where(event, t_ev, b)
+    th1, th2, w1, w2 = eb[:4]
+    if event.any():  # only the trials with an event end before b
+        j = np.flatnonzero(event)
+        th1, th2, w1, w2 = (v.copy() for v in eb[:4])
+        th1[j], th2[j], w1[j], w2[j] = _eval(_take(p, j), tau[j])[:4]
+    if acc is not None:
+        dth1 = th1 - xs[:, 0]
+        acc[ix, 0] += u * dth1
+        acc[ix, 1] += p.s * p.fc * dth1
+        acc[ix, 2] += p.beta * _damping_integral(p, tau)
     stop = kind == _STOP
     w1 = np.where(stop, 0.0, w1)
     x[ix] = np.stack([th1, th2, w1, w2], axis=1)
@@ -490,11 +516,12 @@ def _piece_step(tr: _Trials, ix, x, mode, sector, acc, rem, u: np.ndarray):
     return (kind == _NONE) & end
 
 
-def _run(tr: _Trials, u_steps: np.ndarray, h, x0: np.ndarray) -> dict[str, np.ndarray]:
+def _run(tr: _Trials, u_steps: np.ndarray, h, x0: np.ndarray, energy: bool = True) -> dict[str, np.ndarray]:
     """Simulate all trials over len(u_steps) intervals; outputs shaped (steps + 1, T).
 
     u_steps: (steps,) torque of every trial, or (steps, T) each trial's own, N m.
     h: interval length, s: a number, or (steps, T) per interval and trial.
+    energy: also the cumulative W_in, W_friction, W_damping (J); False: the states only.
     """
     n_trials, n_steps = x0.shape[0], len(u_steps)
     n_out = n_steps + 1
@@ -507,10 +534,11 @@ def _run(tr: _Trials, u_steps: np.ndarray, h, x0: np.ndarray) -> dict[str, np.nd
         pos = x[:, 0] * tr.n_sectors / (2.0 * np.pi)
         sector = np.where(mode < 0, np.ceil(pos) - 1, np.floor(pos)).astype(np.int64)
     h = np.broadcast_to(h, (n_steps, n_trials))
-    acc = np.zeros((n_trials, 3))  # input work, friction loss, damping loss (J)
+    acc = np.zeros((n_trials, 3)) if energy else None  # input work, friction loss, damping loss (J)
     out = {name: np.empty((n_out, n_trials)) for name in ("th1", "th2", "w1", "w2", "f")}
     out["mode"] = np.empty((n_out, n_trials), np.int8)
-    out.update({name: np.empty((n_out, n_trials)) for name in ("W_in", "W_friction", "W_damping")})
+    if energy:
+        out.update({name: np.empty((n_out, n_trials)) for name in ("W_in", "W_friction", "W_damping")})
     for i in range(n_out):
         u = u_steps[i] if i < n_steps else np.zeros(n_trials)
         f, u_sum, fs = _friction_now(tr, x, mode, sector, u)
@@ -521,7 +549,8 @@ def _run(tr: _Trials, u_steps: np.ndarray, h, x0: np.ndarray) -> dict[str, np.nd
         for j, name in enumerate(("th1", "th2", "w1", "w2")):
             out[name][i] = x[:, j]
         out["mode"][i], out["f"][i] = mode, f
-        out["W_in"][i], out["W_friction"][i], out["W_damping"][i] = acc.T
+        if energy:
+            out["W_in"][i], out["W_friction"][i], out["W_damping"][i] = acc.T
         if i == n_steps:
             break
         rem = h[i].copy()
@@ -550,7 +579,7 @@ def _check_intervals(intervals, n_trials: int, n_steps: int) -> np.ndarray | Non
     return h
 
 
-def _simulate(cols, u, dt, settle, ripples, x0, substeps, intervals=None) -> dict[str, np.ndarray]:
+def _simulate(cols, u, dt, settle, ripples, x0, substeps, intervals=None, energy=True) -> dict[str, np.ndarray]:
     u, dt, n_settle = _check_profile(u, dt, settle, substeps, per_trial=True)
     n_samples = u.shape[-1] + n_settle
     omega = float(np.max(np.sqrt(cols["k"] * (1.0 / cols["J1"] + 1.0 / cols["J2"]))))
@@ -564,11 +593,12 @@ def _simulate(cols, u, dt, settle, ripples, x0, substeps, intervals=None) -> dic
     u_steps = np.repeat(np.concatenate([u, np.zeros(u.shape[:-1] + (n_settle,))], axis=-1), substeps, axis=-1).T
     held = _check_intervals(intervals, n_trials, n_samples)
     h = dt / substeps if held is None else np.repeat(held / substeps, substeps, axis=1).T
-    out = _run(tr, u_steps, h, x0)
+    out = _run(tr, u_steps, h, x0, energy)
     th1, th2, w1, w2 = out["th1"], out["th2"], out["w1"], out["w2"]
     out["spring"] = tr.k * (th1 - th2)
-    out["E"] = 0.5 * (tr.J1 * w1**2 + tr.J2 * w2**2 + tr.k * (th1 - th2) ** 2)
-    out = {name: out[name].T for name in COLUMNS[1:]}
+    if energy:
+        out["E"] = 0.5 * (tr.J1 * w1**2 + tr.J2 * w2**2 + tr.k * (th1 - th2) ** 2)
+    out = {name: out[name].T for name in COLUMNS[1:] if name in out}
     out["t"] = np.arange(n_samples * substeps + 1) / substeps * dt
     if held is not None:
         out["t_true"] = np.concatenate([np.zeros((n_trials, 1)), np.cumsum(h.T, axis=1)], axis=1)
@@ -576,7 +606,7 @@ def _simulate(cols, u, dt, settle, ripples, x0, substeps, intervals=None) -> dic
 
 
 def simulate_batch(
-    plants, u, dt: float, settle: float, ripples=None, x0=None, substeps: int = 1, intervals=None
+    plants, u, dt: float, settle: float, ripples=None, x0=None, substeps: int = 1, intervals=None, energy: bool = True
 ) -> dict[str, np.ndarray]:
     """Simulate T trials of the same input profile (or each its own), each with its own plant and friction ripple.
 
@@ -598,8 +628,12 @@ def simulate_batch(
     cumulative W_in (input work), W_friction (friction loss), W_damping (damping loss), J, with
     W_in = W_friction + W_damping + E - E(0).  With intervals, also "t_true" (T, n): the true
     time of each output point, s ("t" stays the nominal grid).
+    energy: False leaves out E, W_in, W_friction, W_damping and their bookkeeping (a fit's many
+    evaluations want only the angles; the other outputs are bit for bit the same).
     """
-    return _simulate(_plant_arrays(plants), u, dt, settle, ripples, x0, substeps, intervals)
+    if not isinstance(energy, bool):
+        raise Rest2restError(f"energy: expected True or False, got {energy!r}")
+    return _simulate(_plant_arrays(plants), u, dt, settle, ripples, x0, substeps, intervals, energy)
 
 
 def simulate(plant: Plant, u, dt: float, settle: float, ripple=None, x0=None, substeps: int = 1) -> pd.DataFrame:
