@@ -201,6 +201,29 @@ def test_statistics_artefacts_of_a_simulated_batch(batches, tmp_path):
     assert abs(trials.frame["err1_pct"][worst]) == trials.frame["err1_pct"].abs().max()
 
 
+def test_a_corrected_batch_has_each_move_s_landing_moves_used_and_total_time(batches, tmp_path):
+    design, _ = batches["nonrobust"]
+    trials, out = tmp_path / "corrected.parquet", tmp_path / "stats"
+    assert run_cli("trials", "--backend", "sim", "--plant", design.parent / "plant.yaml", "--profile", design, "--count", 3, "--seed", 3,
+                   "--correction", "moves=1", "--out", trials) == 0
+    assert run_cli("statistics", "--trials", trials, "--design", design, "--rest-band", 0.02, "--out-dir", out) == 0
+    table = artefacts.read(out / "trials.parquet", "trial_stats").frame
+    records = artefacts.read(trials, "trials").meta["trial_table"]
+    count = 100 * 2 * np.pi / 8192  # one encoder count, % of xf = 1 rad
+    for row, record in zip(table.itertuples(), records):
+        moves = record["moves"]
+        assert row.moves_used == len(moves) - 1 <= 1 and row.stopped == record["stopped"]
+        assert row.total_time == moves[-1]["stuck"] and moves[-1]["start"] < row.total_time
+        first = 100 * (moves[0]["landing_true"] - 1.0)
+        assert row.err1_move0_pct_true == pytest.approx(first) and abs(row.err1_move0_pct - first) <= count
+        if row.moves_used:  # the correction lands closer, and where the record ends (disk 1 stays stuck)
+            assert abs(row.err1_move1_pct_true) < abs(first) / 5
+            assert row.err1_move1_pct_true == pytest.approx(row.err1_pct_true, abs=1e-9)
+        else:
+            assert np.isnan(row.err1_move1_pct_true)
+    assert table["moves_used"].sum() >= 1
+
+
 def test_comparison_and_paper_table(batches, tmp_path):
     stats = [_stats(tmp_path, batches, v) / "trials.parquet" for v in statistics.LP_VARIANTS]
     cmp_path, paper_path = tmp_path / "c.parquet", tmp_path / "p.parquet"

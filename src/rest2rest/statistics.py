@@ -247,13 +247,16 @@ def trial_table(t, th1, th2, true: dict, ctx: dict, rest_band: float) -> pd.Data
 
 
 def correction_table(meta: dict, xf: float) -> pd.DataFrame:
-    """A corrected batch's per-trial figures from its trial table (trials.correction): moves_used,
-    and for each move m (0 = the first) err1_move{m}_pct and err1_move{m}_pct_true, disk 1's landing
-    after it, 100 (th1 - xf) / xf from the encoder (refined by the ringing fit's offset only where
-    the next move was designed from it) and from the true state (NaN when the move was not made or
-    disk 1 did not stick); stopped: why the trial stopped correcting."""
+    """A corrected batch's per-trial figures from its trial table (trials.correction): moves_used
+    (corrections made); total_time (s), when disk 1 stuck after its last move (NaN if it did not
+    stick: the time to rest of the record then says more); for each move m (0 = the first)
+    err1_move{m}_pct and err1_move{m}_pct_true, disk 1's landing after it, 100 (th1 - xf) / xf from
+    the encoder (refined by the ringing fit's offset only where the next move was designed from
+    it) and from the true state (NaN when the move was not made or disk 1 did not stick);
+    stopped: why the trial stopped correcting."""
     rows = meta["trial_table"]
-    columns: dict = {"moves_used": np.array([len(r["moves"]) - 1 for r in rows], dtype=np.int32)}
+    columns: dict = {"moves_used": np.array([len(r["moves"]) - 1 for r in rows], dtype=np.int32),
+                     "total_time": np.array([r["moves"][-1].get("stuck", np.nan) for r in rows], dtype=float)}
     for m in range(meta["correction"]["moves"] + 1):
         for key, suffix in (("landing", ""), ("landing_true", "_true")):
             columns[f"err1_move{m}_pct{suffix}"] = np.array(
