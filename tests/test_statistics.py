@@ -204,8 +204,8 @@ def test_statistics_artefacts_of_a_simulated_batch(batches, tmp_path):
 def test_a_corrected_batch_has_each_move_s_landing_moves_used_and_total_time(batches, tmp_path):
     design, _ = batches["nonrobust"]
     trials, out = tmp_path / "corrected.parquet", tmp_path / "stats"
-    assert run_cli("trials", "--backend", "sim", "--plant", design.parent / "plant.yaml", "--profile", design, "--count", 3, "--seed", 3,
-                   "--correction", "moves=1", "--out", trials) == 0
+    assert run_cli("trials", "--backend", "sim", "--plant", design.parent / "plant.yaml", "--profile", design,
+                   "--count", 3, "--seed", 3, "--correction", "moves=1", "--out", trials) == 0
     assert run_cli("statistics", "--trials", trials, "--design", design, "--rest-band", 0.02, "--out-dir", out) == 0
     table = artefacts.read(out / "trials.parquet", "trial_stats").frame
     records = artefacts.read(trials, "trials").meta["trial_table"]
