@@ -15,7 +15,7 @@ from rest2rest.design.spec import DesignSpec
 from rest2rest.errors import Rest2restError
 from rest2rest.plant import TABLE1, design_matrices, scaled_plants, zoh
 from rest2rest.robustness import (MAX_PLANTS, Grid, Tolerance, _Design, box_outcome, check_box_points, curves,
-                                  insensitivity, surface)
+                                  exact_draw, insensitivity, surface)
 from rest2rest.simulation import simulate
 
 MODEL = replace(TABLE1, beta=0.0)
@@ -181,6 +181,24 @@ def test_the_worst_over_a_box_is_the_worst_of_direct_simulations_of_its_corners(
     assert got["worst_th1_err_pct"] == pytest.approx(worst, rel=1e-9)
 
 
+def test_a_corrected_trial_over_the_box_lands_where_its_last_move_stuck_and_closer_than_open_loop(designs):
+    from rest2rest.encoder import COUNTS_PER_REV
+    from rest2rest.trials.correction import Correction
+    from rest2rest.trials.moves import first_move
+    from rest2rest.trials.sim import corrected_batch
+
+    d, box, corr = designs[0], {"k": 0.1, "fc": 0.05}, Correction(moves=1)
+    open_loop = box_outcome(MODEL, d.u, d.meta, box, 2, SETTLE)
+    corrected = box_outcome(MODEL, d.u, d.meta, box, 2, SETTLE, (MODEL, corr))
+    plants = scaled_plants(MODEL, {"fc": 1.0 + np.repeat([-0.05, 0.05], 2), "k": 1.0 + np.tile([-0.1, 0.1], 2)})
+    _, _, moves, _ = corrected_batch(exact_draw(plants), MODEL, first_move(d.u, d.meta, corr.aim), d.meta, SETTLE,
+                                     COUNTS_PER_REV, corr)
+    landed = max(abs(100 * (m[-1]["landing_true"] - d.meta["xf"]) / d.meta["xf"]) for m in moves)
+    assert corrected["check_points"] == 4 and corrected["not_stopped"] == 0
+    assert corrected["worst_th1_err_pct"] == pytest.approx(landed, abs=1e-9)  # disk 1 stays where it stuck
+    assert corrected["worst_th1_err_pct"] < open_loop["worst_th1_err_pct"] / 5
+
+
 def test_a_map_holds_every_pair_of_errors_and_its_axes_agree_with_the_curves(designs):
     grid = Grid(parameters=("k", "fc"), span=0.1, points=3)
     table = surface(MODEL, designs[:1], grid, SETTLE)
@@ -264,6 +282,24 @@ def test_the_command_writes_curves_insensitivity_and_a_map(files, capsys):
     assert png.read_bytes()[:4] == map_png.read_bytes()[:4] == b"\x89PNG"
 
 
+def test_moves_zero_leaves_the_curves_byte_identical_and_a_corrected_stage_says_so(files, capsys):
+    from rest2rest import artefacts
+
+    root, plant, made = files
+    args = ("sensitivity", "--plant", plant, "--designs", made["nonrobust"], "--parameters", "fc", "--span", "0.05",
+            "--points", "3")
+    paths = {name: root / f"moves_{name}.parquet" for name in ("none", "zero", "one")}
+    for name, extra in (("none", ()), ("zero", ("--correction", "moves=0", "aim=0.9")), ("one", ("--correction", "moves=1"))):
+        code, err = _run(capsys, *args, *extra, "--out", paths[name])
+        assert code == 0, err
+    assert paths["none"].read_bytes() == paths["zero"].read_bytes()
+    open_loop, corrected = (artefacts.read(paths[n]) for n in ("none", "one"))
+    assert "correction" not in open_loop.meta and corrected.meta["correction"]["moves"] == 1
+    assert corrected.provenance["config"]["sensitivity"]["correction"]["moves"] == 1
+    worst = {n: a.frame["th1_final_err_pct"].abs().max() for n, a in (("none", open_loop), ("one", corrected))}
+    assert worst["one"] < worst["none"] / 5
+
+
 @pytest.mark.parametrize(("args", "message"), [
     (("--parameters", "k", "mass"), "parameters: expected names among"),
     (("--span", "0"), "span: must be a number in (0, 1)"),
@@ -275,6 +311,9 @@ def test_the_command_writes_curves_insensitivity_and_a_map(files, capsys):
     (("--designs", "nonrobust", "other"), "made on another plant"),
     (("--designs", "robust", "robust"), "designs: two of variant robust"),
     (("--settle", "0.1"), "settle: must be a number of seconds in"),
+    (("--correction", "moves=-1"), "trials.correction.moves: must be an integer in [0, 5]"),
+    (("--correction", "moves=1", "observe=0.01"), "trials.correction.observe: 0.01 s is shorter than"),
+    (("--correction", "moves"), "--correction: expected KEY=VALUE"),
 ])
 def test_bad_requests_end_in_one_line_and_no_artefact(files, capsys, args, message):
     root, plant, made = files

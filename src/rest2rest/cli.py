@@ -303,6 +303,13 @@ def _simulate(args) -> None:
 
 # sensitivity ------------------------------------------------------------------------------------
 
+def _stage_correction_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--correction", nargs="*", default=[], metavar="KEY=VALUE",
+                   help="measure each grid point's corrected trial (the keys of trials --correction; exact simulator, "
+                   "quantised encoders, no other spread) instead of the design open loop; moves=0, the default, "
+                   "is open loop")
+
+
 def _sensitivity_args(p: argparse.ArgumentParser) -> None:
     from .robustness import CURVE_PARAMETERS, Grid, Tolerance
     from .trials.batch import SETTLE
@@ -328,6 +335,7 @@ def _sensitivity_args(p: argparse.ArgumentParser) -> None:
                    help="the map over two parameters at once (the same grid on each) instead of the curves")
     p.add_argument("--out", required=True, help="output .parquet: the curves, or with --grid the map")
     p.add_argument("--insensitivity", help="curves only: also write the insensitivity widths to this .parquet")
+    _stage_correction_arg(p)
 
 
 def _sensitivity(args) -> None:
@@ -337,7 +345,7 @@ def _sensitivity(args) -> None:
     grid = Grid(parameters=parameters, span=args.span, points=args.points)
     tol = Tolerance(position_pct=args.tolerance_pct, energy=args.tolerance_energy)
     result = run_sensitivity(args.plant, args.designs, grid, args.settle, tol, args.out, pair=args.grid is not None,
-                             insensitivity_out=args.insensitivity)
+                             insensitivity_out=args.insensitivity, correction=_correction(args.correction))
     print(f"{len(result)} grid points of {args.out}" if args.grid else result.to_string(index=False))
 
 
@@ -363,6 +371,7 @@ def _pareto_args(p: argparse.ArgumentParser) -> None:
                    help="grid points per boxed parameter of the check (at most 10^6 plants in all); default %(default)s")
     p.add_argument("--settle", type=float, default=SETTLE, help="seconds simulated after each profile; default %(default)g")
     p.add_argument("--designs", nargs="*", default=[], help="design .parquet artefacts measured alike (made on --plant)")
+    _stage_correction_arg(p)
     p.add_argument("--out", required=True, help="output .parquet")
 
 
@@ -372,7 +381,7 @@ def _pareto(args) -> None:
 
     spec = DesignSpec(variant="minimax", dt=args.dt, umax=args.umax, xf=args.xf, epsilon=args.epsilon, max_tf=args.max_tf)
     table = run_pareto(args.plant, spec, _minimax(args), args.factors, args.check_points, args.settle, args.designs,
-                       args.out)
+                       args.out, _correction(args.correction))
     print(table.to_string(index=False))
 
 

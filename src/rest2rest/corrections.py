@@ -21,12 +21,12 @@ from .encoder import COUNTS_PER_REV, quantise
 from .errors import Rest2restError
 from .plant import PARAMETERS
 from .plant_io import load_plant
+from .robustness import exact_draw
 from .simulation import simulate_batch
 from .trials.batch import read_profile
 from .trials.correction import Correction
 from .trials.moves import first_move
 from .trials.sim import corrected_batch
-from .trials.spread import Draw
 
 COLUMNS = ("e_k", "e_fc", "corrections", "th1_err_pct", "total_time")
 
@@ -58,14 +58,12 @@ def corrections_table(model, u, design_meta: dict, corr: Correction, box: dict, 
         raise Rest2restError("--correction: moves must be at least 1 for the corrections grid")
     corr.check_window(model)
     plants, e_k, e_fc = box_grid(model, box, points)
-    xf, dt, n = design_meta["xf"], design_meta["dt"], e_k.size
+    xf, dt = design_meta["xf"], design_meta["dt"]
     open_loop = simulate_batch(plants, u, dt, settle)
     frames = [pd.DataFrame({"e_k": e_k, "e_fc": e_fc, "corrections": 0,
                             "th1_err_pct": 100 * (open_loop["th1"][:, -1] - xf) / xf,
                             "total_time": last_stick(open_loop["t"], quantise(open_loop["th1"], COUNTS_PER_REV))})]
-    draw = Draw(plants=plants, ripples=None, intervals=None, friction_factor=np.ones(n), ripple_phase=np.zeros(n),
-                clock_scale=np.zeros(n))
-    _, _, moves, _ = corrected_batch(draw, model, first_move(u, design_meta, corr.aim), design_meta, settle,
+    _, _, moves, _ = corrected_batch(exact_draw(plants), model, first_move(u, design_meta, corr.aim), design_meta, settle,
                                      COUNTS_PER_REV, corr)
     for m in range(1, corr.moves + 1):
         last = [mv[min(m, len(mv) - 1)] for mv in moves]

@@ -18,6 +18,12 @@ from rest, the design's profile then u = 0 through the settle window.  From the 
   stop at tf that ends the move is not one);
 - reverses: disk 1 slid backwards at any sample (w1 < 0).
 
+With a trials.correction of moves > 0 (`--correction`) each grid point is the corrected trial
+instead (trials/correction.py): the design's first move (redesigned for aim xf), then up to
+`moves` corrections designed on the model updated from the quantised encoders alone, on the
+exact simulator with no other spread; the figures are those of its whole record (tf: the first
+move's), and moves = 0 leaves every artefact as it was.
+
 The insensitivity of a design to p is the widest interval of e containing 0 on the grid over
 which |th1_final_err_pct| <= the position tolerance (% of xf) and the residual vibration energy
 <= the energy tolerance (J): the designer's figure of merit beside tf.  An interval that reaches
@@ -35,6 +41,7 @@ import pandas as pd
 
 from . import artefacts
 from .design import lp
+from .encoder import COUNTS_PER_REV
 from .design.minimax import Minimax
 from .errors import Rest2restError
 from .plant import PARAMETERS, Plant, scaled_plants
@@ -42,6 +49,10 @@ from .plant_io import load_plant
 from .simulation import simulate_batch
 from .statistics import ringing_period
 from .trials.batch import read_profile
+from .trials.correction import Correction
+from .trials.moves import first_move
+from .trials.sim import corrected_batch, corrected_samples
+from .trials.spread import Draw
 
 # Plants one map or one check grid may hold: 10^6 (a 999 x 999 map) is about 5 minutes of batch simulation
 # at dt 5 ms (bench robustness: 61 x 61 in 1 s); beyond, a mistyped size, not a study.
@@ -183,22 +194,56 @@ BYTES_PER_SAMPLE = 200
 BLOCK_BYTES = 256 * 2**20
 
 
-def batch_outcome(plants: dict[str, np.ndarray], u: np.ndarray, meta: dict, settle: float) -> dict[str, np.ndarray]:
+def exact_draw(plants: dict[str, np.ndarray]) -> Draw:
+    """The plants (arrays (T,)) as a trial draw with no other spread: no ripple, no drift, exact clock."""
+    n = next(iter(plants.values())).size
+    return Draw(plants=plants, ripples=None, intervals=None, friction_factor=np.ones(n), ripple_phase=np.zeros(n),
+                clock_scale=np.zeros(n))
+
+
+def batch_outcome(plants: dict[str, np.ndarray], u: np.ndarray, meta: dict, settle: float,
+                  trial: tuple[Plant, Correction] | None = None) -> dict[str, np.ndarray]:
     """outcome() of u (N,) N m on every plant (arrays (T,)), simulated block by block; meta: the
-    design's dt (s), xf (rad) and N."""
+    design's artefact metadata (dt s, xf rad, N; for a corrected trial all its settings).  trial:
+    (the model plant, a trials.correction of moves > 0) for each plant's corrected trial instead."""
     dt = meta["dt"]
-    samples = u.size + math.ceil(settle / dt) + 1
+    if trial is None:
+        samples, N = u.size + math.ceil(settle / dt) + 1, meta["N"]
+
+        def run(part):
+            return simulate_batch(part, u, dt, settle)
+    else:
+        model, corr = trial
+        u = first_move(u, meta, corr.aim)
+        samples, N = corrected_samples(u.size, corr, dt, settle)[1] + 1, u.size
+
+        def run(part):
+            return corrected_batch(exact_draw(part), model, u, meta, settle, COUNTS_PER_REV, corr)[0]
     block = max(1, BLOCK_BYTES // (BYTES_PER_SAMPLE * samples))
     size = next(iter(plants.values())).size
     parts = []
     for start in range(0, size, block):
         part = {p: v[start:start + block] for p, v in plants.items()}
-        parts.append(outcome(simulate_batch(part, u, dt, settle), part, meta["xf"], meta["N"], dt))
+        parts.append(outcome(run(part), part, meta["xf"], N, dt))
     return {k: np.concatenate([part[k] for part in parts]) for k in parts[0]}
 
 
-def _simulate(d: _Design, plants: dict, settle: float) -> dict[str, np.ndarray]:
-    return batch_outcome(plants, d.u, d.meta, settle)
+def corrected_trial(model: Plant, corr: Correction | None) -> tuple[Plant, Correction] | None:
+    """batch_outcome's trial for a trials.correction: None (the design open loop) for none or moves = 0,
+    else checked: its observation window long enough on the model."""
+    if corr is None or corr.moves == 0:
+        return None
+    corr.check_window(model)
+    return model, corr
+
+
+def correction_config(corr: Correction | None) -> dict:
+    """The correction's entry of a stage's config and metadata: none for moves = 0 (artefacts unchanged)."""
+    return {} if corr is None or corr.moves == 0 else {"correction": asdict(corr)}
+
+
+def _simulate(d: _Design, plants: dict, settle: float, trial=None) -> dict[str, np.ndarray]:
+    return batch_outcome(plants, d.u, d.meta, settle, trial)
 
 
 def _check_settle(settle, model: Plant, span: float) -> None:
@@ -208,54 +253,58 @@ def _check_settle(settle, model: Plant, span: float) -> None:
                              f"disk 2 on the grid at least), got {settle!r}")
 
 
-def curves(model: Plant, designs: list[_Design], grid: Grid, settle: float) -> pd.DataFrame:
-    """One row per (design, parameter, rel_error): the outcome on the plant with that one error."""
+def curves(model: Plant, designs: list[_Design], grid: Grid, settle: float, trial=None) -> pd.DataFrame:
+    """One row per (design, parameter, rel_error): the outcome on the plant with that one error
+    (trial: batch_outcome's)."""
     e = grid.rel_errors
     frames = []
     for d in designs:
         stacked = {p: np.ones(e.size * len(grid.parameters)) for p in grid.parameters}
         for i, p in enumerate(grid.parameters):
             stacked[p][i * e.size:(i + 1) * e.size] = 1.0 + e
-        result = _simulate(d, scaled_plants(model, stacked), settle)
+        result = _simulate(d, scaled_plants(model, stacked), settle, trial)
         frames.append(pd.DataFrame({"design": d.name, "parameter": np.repeat(grid.parameters, e.size),
                                     "rel_error": np.tile(e, len(grid.parameters)), **result}))
     return pd.concat(frames, ignore_index=True)[list(CURVE_COLUMNS)]
 
 
-def surface(model: Plant, designs: list[_Design], grid: Grid, settle: float) -> pd.DataFrame:
-    """One row per (design, e_x, e_y): the outcome with both parameters of the grid in error."""
+def surface(model: Plant, designs: list[_Design], grid: Grid, settle: float, trial=None) -> pd.DataFrame:
+    """One row per (design, e_x, e_y): the outcome with both parameters of the grid in error (trial:
+    batch_outcome's)."""
     if len(grid.parameters) != 2:
         raise Rest2restError(f"grid: a map needs two parameters, got {', '.join(grid.parameters)}")
     px, py = grid.parameters
     ex, ey = (a.ravel() for a in np.meshgrid(grid.rel_errors, grid.rel_errors, indexing="ij"))
     frames = []
     for d in designs:
-        result = _simulate(d, scaled_plants(model, {px: 1.0 + ex, py: 1.0 + ey}), settle)
+        result = _simulate(d, scaled_plants(model, {px: 1.0 + ex, py: 1.0 + ey}), settle, trial)
         frames.append(pd.DataFrame({"design": d.name, "parameter_x": px, "rel_error_x": ex,
                                     "parameter_y": py, "rel_error_y": ey, **result}))
     return pd.concat(frames, ignore_index=True)[list(MAP_COLUMNS)]
 
 
 def run_sensitivity(plant_path, design_paths, grid: Grid, settle: float, tol: Tolerance, out, pair: bool = False,
-                    insensitivity_out=None) -> pd.DataFrame:
+                    insensitivity_out=None, correction: Correction | None = None) -> pd.DataFrame:
     """`rest2rest sensitivity`: the curves artefact over grid.parameters (the insensitivity widths
     in its metadata and, with insensitivity_out, as their own table), or with pair the map artefact
-    over the two parameters of the grid.  Returns the widths (curves) or the map's table."""
+    over the two parameters of the grid; with a correction of moves > 0, of the corrected trials.
+    Returns the widths (curves) or the map's table."""
     model = load_plant(plant_path)
     _check_settle(settle, model, grid.span)
+    trial = corrected_trial(model, correction)
     designs = _designs(model, design_paths)
     inputs = {f"design:{d.name}": d.path for d in designs} | {"plant": plant_path}
-    config = {"grid": asdict(grid), "settle": settle, "tolerance": asdict(tol)}
+    config = {"grid": asdict(grid), "settle": settle, "tolerance": asdict(tol), **correction_config(correction)}
     meta = {"model_plant": model.as_dict(), "xf": designs[0].meta["xf"], "dt": designs[0].meta["dt"],
             "designs": {d.name: {"N": d.meta["N"], "tf": d.meta["tf"]} for d in designs}, **config}
     prov = artefacts.provenance({"sensitivity": config}, inputs)
     if pair:
         if insensitivity_out is not None:
             raise Rest2restError("--insensitivity: the widths come from the curves, not from a map (--grid)")
-        table = surface(model, designs, grid, settle)
+        table = surface(model, designs, grid, settle, trial)
         artefacts.write(out, "sensitivity_map", table, meta, prov)
         return table
-    table = curves(model, designs, grid, settle)
+    table = curves(model, designs, grid, settle, trial)
     widths = insensitivity(table, tol)
     widths.insert(2, "N", [meta["designs"][n]["N"] for n in widths["design"]])
     widths.insert(3, "tf", [meta["designs"][n]["tf"] for n in widths["design"]])
@@ -307,39 +356,45 @@ PARETO_COLUMNS = ("design", "tf_factor", "N", "tf", "bound_rad", "worst_th1_err_
                   "not_stopped", "check_points")
 
 
-def box_outcome(model: Plant, u: np.ndarray, meta: dict, box: dict, points: int, settle: float) -> dict:
-    """The worst of a design's outcome over a dense grid (points per axis) of the box: the largest
-    |final error of disk 1| (% of xf), the largest residual vibration energy (J) among the points
-    where disk 1 stopped for good, and how many points it did not."""
+def box_outcome(model: Plant, u: np.ndarray, meta: dict, box: dict, points: int, settle: float, trial=None) -> dict:
+    """The worst of a design's outcome (trial: its corrected trial's, batch_outcome) over a dense
+    grid (points per axis) of the box: the largest |final error of disk 1| (% of xf), the largest
+    residual vibration energy (J) among the points where disk 1 stopped for good, and how many
+    points it did not."""
     axes = [np.linspace(-box[p], box[p], points) for p in sorted(box)]
     grid = np.array(np.meshgrid(*axes, indexing="ij")).reshape(len(box), -1)
     plants = scaled_plants(model, {p: 1.0 + grid[i] for i, p in enumerate(sorted(box))})
-    result = batch_outcome(plants, u, meta, settle)
+    result = batch_outcome(plants, u, meta, settle, trial)
     energy = result["residual_vibration_energy"]
     return {"worst_th1_err_pct": float(np.abs(result["th1_final_err_pct"]).max()),
             "worst_residual_energy": float(np.nanmax(energy)) if np.isfinite(energy).any() else math.nan,
             "not_stopped": int(np.isnan(energy).sum()), "check_points": int(grid.shape[1])}
 
 
-def run_pareto(plant_path, spec, mm, factors, points: int, settle: float, design_paths, out) -> pd.DataFrame:
+def run_pareto(plant_path, spec, mm, factors, points: int, settle: float, design_paths, out,
+               correction: Correction | None = None) -> pd.DataFrame:
     """`rest2rest pareto`: per tf_factor the minimax design's LP bound and its worst case measured
-    by the exact simulator on a dense grid over the box; the given designs measured alike."""
+    by the exact simulator on a dense grid over the box (with a correction of moves > 0: of its
+    corrected trial); the given designs measured alike."""
     model = load_plant(plant_path)
     _check_settle(settle, model, max(mm.box.values()))
     check_box_points(points, mm.box)
+    trial = corrected_trial(model, correction)
     factors = sorted({float(f) for f in factors})
     given = _designs(model, design_paths)
     rows = []
     for d in given:
         rows.append({"design": d.name, "tf_factor": math.nan, "N": d.meta["N"], "tf": d.meta["tf"], "bound_rad": math.nan,
-                     **box_outcome(model, d.u, d.meta, mm.box, points, settle)})
+                     **box_outcome(model, d.u, d.meta, mm.box, points, settle, trial)})
     for factor in factors:
         made = lp.design(model, spec, Minimax(box=mm.box, scenarios=mm.scenarios, points=mm.points, tf_factor=factor))
-        meta = {"dt": spec.dt, "xf": spec.xf, "N": made.N}
-        rows.append({"design": "minimax", "tf_factor": factor, "N": made.N, "tf": made.tf,
-                     "bound_rad": made.objective_value, **box_outcome(model, made.u, meta, mm.box, points, settle)})
+        # The corrected trial redesigns the first move from the design's own settings (first_move).
+        meta = {"dt": spec.dt, "xf": spec.xf, "N": made.N} if trial is None else lp.design_table(made)[1]
+        rows.append({"design": "minimax", "tf_factor": factor, "N": made.N, "tf": made.tf, "bound_rad": made.objective_value,
+                     **box_outcome(model, made.u, meta, mm.box, points, settle, trial)})
     table = pd.DataFrame(rows)[list(PARETO_COLUMNS)]
-    config = {"spec": asdict(spec), "minimax": asdict(mm), "factors": factors, "check_points": points, "settle": settle}
+    config = {"spec": asdict(spec), "minimax": asdict(mm), "factors": factors, "check_points": points, "settle": settle,
+              **correction_config(correction)}
     artefacts.write(out, "pareto", table, {"model_plant": model.as_dict(), **config},
                     artefacts.provenance({"pareto": config}, {f"design:{d.name}": d.path for d in given} | {"plant": plant_path}))
     return table

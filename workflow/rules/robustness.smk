@@ -1,5 +1,7 @@
 # Robustness to model error: every design on the model plant with one parameter in error (curves
-# and insensitivity widths), and the mapped designs with two at once; then their figures.
+# and insensitivity widths), and the mapped designs with two at once; then their figures.  With
+# trials.correction.moves > 0 every grid point is the corrected trial (much slower: one LP per
+# correction per point).
 
 
 rule sensitivity_curves:
@@ -16,6 +18,7 @@ rule sensitivity_curves:
         settle=config["robustness"]["settle"],
         position_pct=config["robustness"]["tolerance"]["position_pct"],
         energy=config["robustness"]["tolerance"]["energy"],
+        correction=correction_pairs,
     log:
         "logs/robustness/curves.log",
     benchmark:
@@ -27,7 +30,7 @@ rule sensitivity_curves:
             "sensitivity --plant {input.plant:q} --designs {input.designs:q} --parameters {params.parameters:q}"
             " --span {params.span:q} --points {params.points:q} --settle {params.settle:q}"
             " --tolerance-pct {params.position_pct:q} --tolerance-energy {params.energy:q}"
-            " --out {output.curves:q} --insensitivity {output.insensitivity:q} > {log:q} 2>&1"
+            " --correction {params.correction:q} --out {output.curves:q} --insensitivity {output.insensitivity:q} > {log:q} 2>&1"
         )
 
 
@@ -42,6 +45,7 @@ rule sensitivity_map:
         span=config["robustness"]["span"],
         points=config["robustness"]["points"],
         settle=config["robustness"]["settle"],
+        correction=correction_pairs,
     log:
         "logs/robustness/map.log",
     benchmark:
@@ -51,7 +55,8 @@ rule sensitivity_map:
     shell:
         r2r(
             "sensitivity --plant {input.plant:q} --designs {input.designs:q} --grid {params.grid:q}"
-            " --span {params.span:q} --points {params.points:q} --settle {params.settle:q} --out {output.surface:q} > {log:q} 2>&1"
+            " --span {params.span:q} --points {params.points:q} --settle {params.settle:q}"
+            " --correction {params.correction:q} --out {output.surface:q} > {log:q} 2>&1"
         )
 
 
@@ -71,6 +76,7 @@ rule pareto:
         factors=sorted(config["design"]["minimax"]["pareto"]["factors"]),
         check_points=config["design"]["minimax"]["pareto"]["check_points"],
         settle=config["robustness"]["settle"],
+        correction=correction_pairs,
     log:
         "logs/robustness/pareto.log",
     benchmark:
@@ -82,6 +88,7 @@ rule pareto:
             "pareto --plant {input.plant:q} --dt {params.dt:q} --umax {params.umax:q} --xf {params.xf:q}"
             " --epsilon {params.epsilon:q} --max-tf {params.max_tf:q} {params.minimax:q} --factors {params.factors:q}"
             " --check-points {params.check_points:q} --settle {params.settle:q} --designs {input.designs:q}"
+            " --correction {params.correction:q}"
             " --out {output.pareto:q} > {log:q} 2>&1"
         )
 
