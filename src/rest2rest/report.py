@@ -30,7 +30,8 @@ from .statistics import ENCODER, TRUE_STATES, has_true_states
 
 # Order of the stages on the page, with the heading each kind gets in the provenance table.
 KIND_ORDER = ("plant", "design", "trials", "position_stats", "outliers", "trial_stats", "spring_stats",
-              "comparison", "paper_claims", "sensitivity_curves", "sensitivity_map", "insensitivity", "pareto")
+              "comparison", "paper_claims", "sensitivity_curves", "sensitivity_map", "insensitivity", "pareto",
+              "corrections")
 # The designs' figures (design metadata): name, unit.
 DESIGN_FIGURES = (
     ("N", "samples N", "-"), ("dt", "sample period dt", "s"), ("tf", "final time tf = N dt", "s"),
@@ -109,6 +110,22 @@ CAPTIONS = {
         "The minimax design's time-robustness trade-off: for each tf factor (×), the worst |final error| of disk 1 "
         "and the worst residual vibration energy the exact simulator finds on a dense grid over the design's box of "
         "model errors, against tf; nonrobust and robust measured on the same grid."),
+    "corrections": (
+        "What measurement buys: for each design, the worst |final error| of disk 1 (% of xf, log scale) over the grid "
+        "of the box of k and fc errors against the longest total time to disk 1's last stick, open loop (0) and with "
+        "1, 2 corrections of the trial of trials.correction (exact simulator, quantised encoders; numbers: "
+        "corrections, shared where a further correction changed nothing). Dashed: each design's open-loop floor "
+        "tf^2 dfc / (2 Jt), which no open-loop profile beats; dotted: 1 % of xf."),
+}
+# Why a corrected trial stopped correcting (corrections.stop_kind of trials/sim.py's reasons).
+STOP_KINDS = {
+    "within": "within the stop rule's encoder counts of the target",
+    "overshot by": "overshot (positive torque cannot move back)",
+    "no correction move": "no correction LP for the distance left (shorter than the least move that breaks disk 1 away "
+                          "and brings the ringing disk 2 to rest)",
+    "predicted error": "the correction's predicted error not below the distance left",
+    "all": "every allowed correction made",
+    "disk": "disk 1 did not stick in time",
 }
 # Why friction error moves the stop point (stated when this run finds fc dominant).
 WHY_FRICTION = ("With positive pulses only, friction alone brings the structure to rest: by momentum balance "
@@ -602,6 +619,69 @@ def pareto_section(fronts: dict[str, artefacts.Artefact]) -> str:
             + html_table(table))
 
 
+ORDINALS = ("first", "second", "third", "fourth", "fifth")  # of corrections (trials.correction.MAX_MOVES)
+
+
+def corrections_section(grids: dict[str, artefacts.Artefact]) -> str:
+    """The open-loop floor, where each design's worst case sits open loop and corrected, and what
+    measurement bought, from the corrections grids (rest2rest corrections)."""
+    if not grids:
+        return ""
+    variants = _ordered(grids)
+    first = grids[variants[0]].meta
+    moves = len(first["worst_pct"]) - 1
+    box = ", ".join(f"{p} ±{plain(100 * e)} %" for p, e in sorted(first["box"].items()))
+    c = first["correction"]
+    nonrobust_tf = grids["nonrobust"].meta["tf"] if "nonrobust" in grids else None
+    rows, sentences, made_last, stops = [], [], 0, {}
+    for v in variants:
+        m, f = grids[v].meta, grids[v].frame
+        worst, times = m["worst_pct"], m["max_time"]
+        by = {k: g.sort_values(["e_k", "e_fc"])["th1_err_pct"].to_numpy() for k, g in f.groupby("corrections")}
+        made_last += int((by[moves] != by[moves - 1]).sum()) if moves > 1 else 0
+        for kind, n in m.get("stopped", {}).items():
+            stops[kind] = stops.get(kind, 0) + n
+        rows.append({"design": v, "tf, s": m["tf"], "open-loop floor, % of xf": m["floor_pct"],
+                     **{f"worst after {i} correction(s), % of xf" if i else "worst open loop, % of xf": worst[i]
+                        for i in range(moves + 1)},
+                     "longest total time, s": times[-1],
+                     **({"total time / nonrobust tf": times[-1] / nonrobust_tf} if nonrobust_tf else {})})
+        sentences.append(f"{_e(v)} {plain(worst[0])} % open loop (floor {plain(m['floor_pct'])} %), "
+                         f"{plain(worst[1])} % after one correction, disk 1's last stick at most {plain(times[-1])} s")
+    best_open = min(variants, key=lambda v: grids[v].meta["worst_pct"][0])
+    corrected = max(grids[v].meta["worst_pct"][-1] for v in variants)
+    longest = max(grids[v].meta["max_time"][-1] for v in variants)
+    bo = grids[best_open].meta
+    points = first["points"]
+    text = (f"No open-loop design lands better over the box's fc errors than the floor tf² Δfc / (2 Jt) (docs/method.md, "
+            f"sections 10 and 11): Δfc is the box's fc error, so the floor grows with tf. Measured by the exact simulator "
+            f"on a {points} x {points} grid over {_e(box)}, with quantised encoders and the trial of trials.correction "
+            f"(first move aimed at {plain(c['aim'])} xf, estimator {_e(c['estimator'])}, observation "
+            f"{plain(c['observe'])} s, correction variant {_e(c['variant'])}, at most {moves} corrections): "
+            + "; ".join(sentences) + ". "
+            f"Open loop the best is {_e(best_open)}, {plain(bo['worst_pct'][0])} %, "
+            f"{plain(100 * (bo['worst_pct'][0] / bo['floor_pct'] - 1))} % above its floor of {plain(bo['floor_pct'])} %. "
+            f"What measurement bought: with corrections no design's worst case exceeds {plain(corrected)} % of xf "
+            f"({'within' if corrected <= 1 else 'above'} the 1 % target), "
+            f"{'below' if corrected < min(grids[v].meta['floor_pct'] for v in variants) else 'not below'} every "
+            "design's floor, for a total time of "
+            f"at most {plain(longest)} s"
+            + (f", {plain(longest / nonrobust_tf)} times the nonrobust tf (target: at most 3)" if nonrobust_tf else "")
+            + ".")
+    if moves > 1:
+        text += (f" {made_last} of the grids' {points * points * len(variants)} plants made a {ORDINALS[moves - 1]} "
+                 "correction" + (": the stop rule ended the others before it." if made_last else
+                                 f": the stop rule ended every trial before it, so the points of {moves - 1} and "
+                                 f"{moves} corrections coincide."))
+    total = sum(stops.values())
+    if total:
+        text += " Why the trials stopped correcting: " + "; ".join(
+            f"{STOP_KINDS.get(kind, kind)}, {n} of {total}" for kind, n in sorted(stops.items(), key=lambda kv: -kv[1])
+        ) + "."
+    return ("<h2>Past the open-loop floor: corrections</h2>"
+            f"<p class=\"note\">{text}</p>" + html_table(pd.DataFrame(rows)))
+
+
 def caption(path: Path) -> str:
     """The caption of a figure file, by its name; a per-design figure names its design."""
     stem = path.stem
@@ -706,6 +786,7 @@ def render(artefact_paths, figure_paths, sweeps=(), out="reports/index.html") ->
     body.append(statistics_section(_one(loaded, "trial_stats"), _one(loaded, "position_stats"), batches))
     body.append(robustness_section(_one(loaded, "sensitivity_curves"), _one(loaded, "insensitivity")))
     body.append(pareto_section(_one(loaded, "pareto")))
+    body.append(corrections_section(_one(loaded, "corrections")))
     body.append("<h2>Figures</h2>" + "".join(figure_html(p) for p in figures))
     body.append(sweeps_section(sweeps, out))
     body.append(provenance_section(loaded, figures))

@@ -10,6 +10,7 @@ rule report:
             rules.sensitivity_curves.output.insensitivity,
             *([rules.sensitivity_map.output.surface] if MAPPED else []),
             *([rules.pareto.output.pareto] if spec.MINIMAX in VARIANTS else []),
+            *expand(rules.corrections.output.corrections, variant=CORRECTED),
         ],
         figures=[
             *([rules.identification_residuals_figure.output.figure] if IDENTIFIED else []),
@@ -20,6 +21,7 @@ rule report:
             rules.sensitivity_curves_figure.output.figure,
             *([rules.sensitivity_map_figure.output.figure] if MAPPED else []),
             *([rules.pareto_figure.output.figure] if spec.MINIMAX in VARIANTS else []),
+            *([rules.corrections_figure.output.figure] if CORRECTED else []),
         ],
     output:
         page="reports/index.html",

@@ -156,10 +156,13 @@ rule pareto_figure:
         )
 
 
-# What measurement buys (issue 20, docs/method.md section 11): each design's worst landing over the
-# minimax box's check grid, open loop and with 1 and 2 corrections of trials.correction (its moves
-# raised to 2 for the figure).  Not part of `all` (some minutes per design): ask for
-# reports/figures/corrections.png.
+# What measurement buys (issue 20, docs/method.md section 11): each corrected design's worst landing
+# over the minimax box's check grid, open loop and with 1 and 2 corrections of trials.correction (its
+# moves raised to 2 for the figure), for the report.  The designs: the paper's pair and minimax, the
+# ones the report's corrections section weighs; a baseline's grid costs as much (about 25 CPU s).
+CORRECTED = [v for v in VARIANTS if v in (*spec.LP_VARIANTS, spec.MINIMAX)]
+
+
 rule corrections:
     input:
         plant=plant_file(),
@@ -188,9 +191,13 @@ rule corrections:
 
 rule corrections_figure:
     input:
-        corrections=expand(rules.corrections.output.corrections, variant=VARIANTS),
+        corrections=expand(rules.corrections.output.corrections, variant=CORRECTED),
     output:
-        figure="reports/figures/corrections.png",
+        figure=report(
+            "reports/figures/corrections.png",
+            caption="../report/corrections.rst",
+            category="Robustness",
+        ),
     log:
         "logs/figures/corrections.log",
     benchmark:
