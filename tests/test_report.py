@@ -279,3 +279,48 @@ def test_the_page_fits_the_window_with_captions_and_table_headers(run, tmp_path,
     got = check_layout(page, tmp_path, len(figures), width)
     if width == 1400:  # at the reading width no figure scrolls: each shows whole, at 8 pt or more
         assert got["image_scale"] <= 1.0 and got["wide"] == [], got
+
+
+def _grid(variant: str, tf: float, floor: float, worst: list[float], changed: int = 0) -> artefacts.Artefact:
+    """A hand-made 2 x 2 corrections grid: |error| worst[m] at one plant per number of corrections m."""
+    rows = []
+    for m, w in enumerate(worst):
+        for i, (ek, efc) in enumerate(((-0.1, -0.05), (-0.1, 0.05), (0.1, -0.05), (0.1, 0.05))):
+            moved = m == len(worst) - 1 and 0 < i <= changed
+            rows.append({"e_k": ek, "e_fc": efc, "corrections": m, "total_time": tf * (1 + 1.5 * min(m, 1)),
+                         "th1_err_pct": -w if i == 0 else (-w / 2 if moved else -w / 4)})
+    meta = {"variant": variant, "tf": tf, "xf": 1.0, "box": {"fc": 0.05, "k": 0.1}, "points": 2,
+            "correction": {"aim": 0.85, "estimator": "fc_k", "observe": 0.5, "variant": "auto", "moves": len(worst) - 1},
+            "floor_pct": floor, "worst_pct": worst, "max_time": [tf * (1 + 1.5 * min(m, 1)) for m in range(len(worst))],
+            "stopped": {"within": 3, "no correction move": 1}}
+    return artefacts.Artefact("corrections", 1, pd.DataFrame(rows), meta, {})
+
+
+def test_the_corrections_section_states_the_floor_each_design_and_what_measurement_bought():
+    grids = {"nonrobust": _grid("nonrobust", 0.575, 7.24, [17.0, 0.52, 0.52]),
+             "minimax": _grid("minimax", 0.635, 8.83, [9.78, 0.35, 0.35], changed=1)}
+    text = html.unescape(re.sub(r"<[^>]+>", " ", report.corrections_section(grids)))
+    assert "nonrobust 17 % open loop (floor 7.24 %), 0.52 % after one correction" in text
+    assert "minimax 9.78 % open loop (floor 8.83 %), 0.35 % after one correction" in text
+    assert "Open loop the best is minimax, 9.78 %, 10.8 % above its floor of 8.83 %" in text
+    assert "no design's worst case exceeds 0.52 % of xf (within the 1 % target), below every design's floor" in text
+    assert "at most 1.59 s, 2.76 times the nonrobust tf" in text
+    assert "1 of the grids' 8 plants made a second correction" in text
+    assert (f"{report.STOP_KINDS['within']}, 6 of 8; {report.STOP_KINDS['no correction move']}, 2 of 8") in text
+    short = {"nonrobust": _grid("nonrobust", 0.575, 7.24, [17.0, 8.0])}
+    text = html.unescape(re.sub(r"<[^>]+>", " ", report.corrections_section(short)))
+    assert "exceeds 8 % of xf (above the 1 % target), not below every design's floor" in text
+    assert "second correction" not in text
+    assert report.corrections_section({}) == ""
+
+
+def test_every_stop_reason_of_a_corrected_trial_has_its_words_on_the_page():
+    from rest2rest.corrections import stop_kind
+    from rest2rest.trials.moves import stop_reason
+
+    reasons = [stop_reason(1e-4, 7.7e-4, 1), stop_reason(-0.01, 7.7e-4, 1), "all 2 correction move(s) made",
+               "no correction move: design: no feasible robust design with tf <= design.max_tf = 0.54 s",
+               "predicted error 0.002 rad is not below the remaining 0.001 rad",
+               "disk 1 did not stick within 1.0 s after move 0"]
+    assert [stop_kind(r) in report.STOP_KINDS for r in reasons] == [True] * len(reasons)
+    assert len({stop_kind(r) for r in reasons}) == len(reasons)
