@@ -222,6 +222,7 @@ def expected(run: Path) -> tuple[dict[tuple[str, str], list[str]], list[str]]:
                 f"trials and {left['robust']} of the robust ones are not at rest by the end of the record;",
                 f"(each time disk 2 still ringing by more than the band: with disk 1 stuck only beta damps it, time "
                 f"constant 2 J2/beta, about {tau:.0f} s)"]
+    wrong += corrections_rows(run, design["nonrobust"]["tf"])[1]
     lp = [f"project's nonrobust design has $N = {design['nonrobust']['N']}$, $t_f = {design['nonrobust']['tf']:.3f}$ s; "
           f"the robust design has $N = {design['robust']['N']}$, $t_f = {design['robust']['tf']:.3f}$ s."]
     return ({("docs/results.md", "With the default config"): headline,
@@ -256,7 +257,30 @@ def quick_start_rows(run: Path) -> dict[tuple[str, str], list[str]]:
     for r in _read(run, "results/stats/paper.parquet").frame.itertuples(index=False):
         rows[("README.md", f"| {r.claim} |")] = [
             f"| {r.claim} | {r.this_run} | {'holds' if r.holds else 'does not hold'} |"]
-    return rows
+    return rows | corrections_rows(run, tf0)[0]
+
+
+CORRECTED = ("nonrobust", "robust", "minimax")  # the corrections grids of the default run (robustness.smk)
+
+
+def corrections_rows(run: Path, tf0: float) -> tuple[dict[tuple[str, str], list[str]], list[str]]:
+    """README's corrections table, row by row: each corrected design's open-loop floor, its worst
+    final error over the box open loop and after each number of corrections, its longest total time
+    and that over the nonrobust tf; and what the sentence before the table says of them."""
+    rows, wrong = {}, []
+    for v in CORRECTED:
+        grid = _read(run, f"results/robustness/corrections/{v}.parquet")
+        m, f = grid.meta, grid.frame
+        worst, time = m["worst_pct"], m["max_time"][-1]
+        rows[("README.md", f"| `{v}` with corrections |")] = [
+            f"| `{v}` with corrections | {m['floor_pct']:.1f} | {worst[0]:.1f} | "
+            + " | ".join(f"{w:.2f}" for w in worst[1:]) + f" | {time:.2f} | {time / tf0:.2f} |"]
+        if not (max(worst[1:]) <= 1.0 and time <= 3 * tf0 and worst[0] > m["floor_pct"]):
+            wrong.append(f"{v}: corrections not within 1 % of xf and 3 x the nonrobust tf, or open loop below its floor")
+        once, twice = (f[f["corrections"] == c]["th1_err_pct"].to_numpy() for c in (1, 2))
+        if (once != twice).any():
+            wrong.append(f"{v}: a grid plant made a second correction")
+    return rows, wrong
 
 
 def check(texts: dict[str, str], sentences: dict[tuple[str, str], list[str]]) -> list[str]:

@@ -24,9 +24,11 @@ VARIANTS = len(CONFIG["design"]["variants"])  # the shipped config: the two LPs 
 # Everything downstream of every trial batch: statistics of each variant, the comparison, the figures, the report.
 STATS_JOBS = {"statistics": VARIANTS, "comparison": 1, "extreme_trials_figure": 1, "positions_figure": VARIANTS,
               "spring_torque_figure": 1, "report": 1}
-# Downstream of every design but not of the trials: the sensitivity stage and its figures.
+# Downstream of every design but not of the trials: the sensitivity stage and its figures (and the
+# corrections figure; each corrected design's grid is downstream of that design alone).
 SENSITIVITY_JOBS = {"sensitivity_curves": 1, "sensitivity_map": 1, "sensitivity_curves_figure": 1,
-                    "sensitivity_map_figure": 1, "pareto": 1, "pareto_figure": 1}
+                    "sensitivity_map_figure": 1, "pareto": 1, "pareto_figure": 1, "corrections_figure": 1}
+CORRECTED = len({"nonrobust", "robust", "minimax"} & set(CONFIG["design"]["variants"]))  # robustness.smk
 ENV = dict(os.environ)
 OVERRIDE_HINT = "put overrides in a second config file: --configfile config/config.yaml my.yaml"
 
@@ -114,8 +116,8 @@ def test_full_run_ends_with_the_report_of_statistics_and_figures(full_run):
         assert len(stats.frame) == 25 and stats.meta["rest_band"] == 0.02
     page = (full_run / "reports/index.html").read_text()
     # identification residuals, input profiles, extreme trials, positions of each variant, spring torque,
-    # sensitivity curves and map, the minimax pareto front
-    assert page.count("<img ") == 7 + VARIANTS and "Plant (identified)" in page and "The paper against this run" in page
+    # sensitivity curves and map, the minimax pareto front, the corrections
+    assert page.count("<img ") == 8 + VARIANTS and "Past the open-loop floor: corrections" in page and "Plant (identified)" in page and "The paper against this run" in page
     assert "<h2>Robustness to model error</h2>" in page and "dominates the spread in this run" in page
     widths = artefacts.read(full_run / "results/robustness/insensitivity.parquet", "insensitivity").frame
     assert set(widths["design"]) == set(CONFIG["design"]["variants"]) and set(widths["parameter"]) == {"k", "fc", "J1", "J2"}
@@ -139,7 +141,7 @@ def test_the_default_report_fits_the_window_with_captions_and_table_headers(full
     with its text at 8 pt or more, every table with a header row."""
     from test_report import check_layout
 
-    check_layout(full_run / "reports/index.html", tmp_path, figures=7 + VARIANTS, width=width)
+    check_layout(full_run / "reports/index.html", tmp_path, figures=8 + VARIANTS, width=width)
 
 
 def test_snakemake_report_has_every_flagged_figure(full_run):
@@ -147,7 +149,8 @@ def test_snakemake_report_has_every_flagged_figure(full_run):
     assert proc.returncode == 0, proc.stderr[-3000:]
     page = (full_run / "reports/report.html").read_text()
     for name in ("identification_residuals.png", "input_profiles.png", "extreme_trials.png", "positions_nonrobust.png",
-                 "positions_robust.png", "spring_torque.png", "sensitivity_curves.png", "sensitivity_map.png", "pareto.png"):
+                 "positions_robust.png", "spring_torque.png", "sensitivity_curves.png", "sensitivity_map.png", "pareto.png",
+                 "corrections.png"):
         assert name in page
 
 
@@ -197,6 +200,7 @@ ROBUST_DESIGN_OUTPUTS = {
     "results/robustness/curves.parquet", "results/robustness/insensitivity.parquet", "results/robustness/map_k_fc.parquet",
     "results/robustness/pareto.parquet", "reports/figures/pareto.png",
     "reports/figures/sensitivity_curves.png", "reports/figures/sensitivity_map.png",
+    "results/robustness/corrections/robust.parquet", "reports/figures/corrections.png",
 }
 
 
@@ -215,14 +219,14 @@ def test_a_deleted_design_is_rebuilt_with_its_downstream_only(full_run, tmp_path
     assert _job_outputs(dry.stdout + dry.stderr) == ROBUST_DESIGN_OUTPUTS
     assert {line.split()[0]: int(line.split()[1]) for line in _job_table(dry.stdout + dry.stderr)} == {
         "all": 1, "design": 1, "input_profiles_figure": 1, "trials_sim": 1, **STATS_JOBS, "statistics": 1,
-        "positions_figure": 1, **SENSITIVITY_JOBS}
+        "positions_figure": 1, **SENSITIVITY_JOBS, "corrections": 1}
     shutil.copy2(kept, design)  # the same file and time stamp back: nothing to do again
     assert _nothing_to_do(full_run)
 
 
 # Everything downstream of the plant the designs use.
 PLANT_JOBS = {"all": 1, "design": VARIANTS, "input_profiles_figure": 1, "trials_sim": VARIANTS, **STATS_JOBS,
-              **SENSITIVITY_JOBS}
+              **SENSITIVITY_JOBS, "corrections": CORRECTED}
 IDENTIFY_JOBS = {**PLANT_JOBS, "identify": 1, "identification_residuals_figure": 1}
 
 
@@ -278,7 +282,8 @@ def test_changing_the_trial_seed_reruns_the_trials_only(full_run, tmp_path):
 
 # What each config change reruns: its own rule and what lies downstream, nothing else.
 TRIALS_JOBS = {"all": 1, "trials_sim": VARIANTS, **STATS_JOBS}
-LP_JOBS = {**PLANT_JOBS, "design": 2, "trials_sim": 2, "statistics": 2, "positions_figure": 2}  # nonrobust, robust
+LP_JOBS = {**PLANT_JOBS, "design": 2, "trials_sim": 2, "statistics": 2, "positions_figure": 2,
+           "corrections": 2}  # nonrobust, robust
 RERUNS = {
     "statistics:\n  rest_band: 0.03\n": {"all": 1, **STATS_JOBS},
     "statistics:\n  bootstrap:\n    samples: 5000\n": {"all": 1, "comparison": 1, "report": 1},
