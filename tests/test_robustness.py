@@ -325,3 +325,23 @@ def test_bad_requests_end_in_one_line_and_no_artefact(files, capsys, args, messa
     assert code == 2
     assert err.count("\n") == 1 and message in err and err.startswith("rest2rest sensitivity: error:")
     assert not out.exists() and not surface_out.exists()
+
+
+def test_a_corrected_pareto_measures_each_minimax_design_s_corrected_trial(files):
+    from rest2rest import artefacts
+    from rest2rest.design.minimax import Minimax
+    from rest2rest.robustness import run_pareto
+    from rest2rest.trials.correction import Correction
+
+    root, plant, made = files
+    spec = DesignSpec(variant="minimax", dt=0.005, umax=0.6, xf=1.0)
+    mm = Minimax(box={"fc": 0.05, "k": 0.1}, scenarios="vertices")
+    paths = {m: root / f"pareto_{m}.parquet" for m in (0, 1)}
+    for moves, path in paths.items():
+        run_pareto(plant, spec, mm, [1.1], 2, SETTLE, [made["nonrobust"]], path, Correction(moves=moves))
+    open_loop, corrected = (artefacts.read(paths[m], "pareto") for m in (0, 1))
+    assert "correction" not in open_loop.meta and corrected.provenance["config"]["pareto"]["correction"]["moves"] == 1
+    pd.testing.assert_frame_equal(open_loop.frame.drop(columns=["worst_th1_err_pct", "worst_residual_energy"]),
+                                  corrected.frame.drop(columns=["worst_th1_err_pct", "worst_residual_energy"]))
+    ratio = corrected.frame["worst_th1_err_pct"] / open_loop.frame["worst_th1_err_pct"]
+    assert (ratio < 0.2).all(), ratio  # the same designs, each corrected trial landing far closer
