@@ -118,6 +118,7 @@ use rule sensitivity_curves as sweep_sensitivity with:
         settle=sweep_value("robustness", "settle"),
         position_pct=sweep_value("robustness", "tolerance", "position_pct"),
         energy=sweep_value("robustness", "tolerance", "energy"),
+        correction=lambda w: correction_args(sweep_config(w)["trials"]["correction"]),
     log:
         f"{SWEEP_LOGS}/robustness/curves.log",
     benchmark:
