@@ -222,6 +222,15 @@ def test_a_corrected_batch_has_each_move_s_landing_moves_used_and_total_time(bat
         else:
             assert np.isnan(row.err1_move1_pct_true)
     assert table["moves_used"].sum() >= 1
+    # The report's statistics table shows them: corrections made, median over min .. max.
+    from rest2rest import report
+    page = report.statistics_section({"nonrobust": artefacts.read(out / "trials.parquet", "trial_stats")}, {},
+                                     {"nonrobust": artefacts.read(trials, "trials")})
+    used = table["moves_used"]
+    assert (f"<td class=\"text\">corrections made</td><td class=\"text\">-</td><td class=\"text\">encoders</td>"
+            f"<td class=\"text\">{int(used.median()) if used.median().is_integer() else used.median()}<br><small>"
+            f"{used.min()} .. {used.max()}</small></td>") in page
+    assert page.count("landing after the first move") == 2  # encoders and true states
 
 
 def test_comparison_and_paper_table(batches, tmp_path):

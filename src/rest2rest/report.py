@@ -56,6 +56,12 @@ TRIAL_FIGURES = {
     "time_to_rest": ("time to rest", "s", 1.0),
     "ringing_at_end": ("disk 2 ringing in the last period", "mrad", 1e3),
 }
+# A corrected batch's per-trial figures (statistics.correction_table), shown when every batch has them.
+CORRECTED_FIGURES = {
+    "err1_move0_pct": ("disk 1's landing after the first move", "% of xf", 1.0),
+    "moves_used": ("corrections made", "-", 1.0),
+    "total_time": ("total time to disk 1's last stick", "s", 1.0),
+}
 # The compared figures (statistics.COMPARED): name, display unit, scale from the artefact's unit.
 COMPARED_NAMES = {
     "steady_state_error_spread": ("spread of disk 1's steady-state error (std across trials)", "pp of xf", 1.0),
@@ -444,7 +450,8 @@ def statistics_section(trial_stats: dict[str, artefacts.Artefact], positions: di
     first = trial_stats[order[0]].meta
     sim = any(has_true_states(trial_stats[v].frame) for v in order)
     rows = []
-    for column, (name, unit, scale) in TRIAL_FIGURES.items():
+    corrected = all("moves_used" in trial_stats[v].frame.columns for v in order)
+    for column, (name, unit, scale) in {**TRIAL_FIGURES, **(CORRECTED_FIGURES if corrected else {})}.items():
         if column == "ringing_at_end":
             continue
         for basis, col in ((ENCODER, column), (TRUE_STATES, f"{column}_true")):
