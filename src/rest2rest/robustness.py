@@ -41,8 +41,8 @@ import pandas as pd
 
 from . import artefacts
 from .design import lp
-from .encoder import COUNTS_PER_REV
 from .design.minimax import Minimax
+from .encoder import COUNTS_PER_REV
 from .errors import Rest2restError
 from .plant import PARAMETERS, Plant, scaled_plants
 from .plant_io import load_plant
