@@ -504,7 +504,7 @@ def test_sigkill_mid_trial_of_the_loop_or_of_the_top_process_turns_the_motor_off
         time.sleep(0.2)  # the last commands are in
         latency = _motor_off_after(emu, t_kill)
     # The emulator's receipt, not the watchdog's write: the pty hands the bytes over in a kernel
-    # worker, which at load 9 to 13 took 40 to 200 ms in about half the runs (main and this branch
+    # worker, which at load 9 to 13 took 40 to 270 ms in about half the runs (main and this branch
     # alike), while the watchdog's ANO and DI left 7 to 20 ms after the kill (CLOCK_MONOTONIC).
     assert latency <= 0.1, f"the motor went off {latency * 1e3:.1f} ms after the kill"
     journal = next((tmp_path / "raw" / "robust").iterdir())
