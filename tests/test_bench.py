@@ -18,6 +18,7 @@ import pytest
 import yaml
 
 from rest2rest import artefacts
+from rest2rest.bench.correction import online_step_benchmark, write_correction_benchmark
 from rest2rest.bench.design import design_benchmark, write_design_benchmark
 from rest2rest.bench.minimax import CASES, minimax_benchmark, write_minimax_benchmark
 from rest2rest.bench.robustness import robustness_benchmark, write_robustness_benchmark
@@ -117,6 +118,18 @@ def test_the_design_benchmark_table_is_what_it_measured(tmp_path):
     assert (markdown_table(tmp_path / "design.md").iloc[2:]["baseline_s"] == "").all()  # "Empty baseline cells"
     assert "Empty baseline cells: not run" in text
     assert table["ours_s"].sum() + both["baseline_s"].sum() <= elapsed
+
+
+def test_the_online_step_benchmark_rows_are_what_they_measured(tmp_path):
+    """The rig path's online step on a 2 x 2 grid and its baseline on one plant: the counts asked
+    for, median within max, and every timed step a part of the run."""
+    table, elapsed = run_timed(lambda: online_step_benchmark(points=2, baseline=1))
+    write_correction_benchmark(table, tmp_path / "correction.md")
+    text = assert_written(table, tmp_path / "correction.md")
+    assert list(table["solves"]) == [4, 1] and table["what"][1].startswith("baseline")
+    assert (table["median_ms"] <= table["max_ms"]).all() and (table["no_move"] <= table["solves"]).all()
+    assert (table["budget_ms"] == 50).all() and "online step" in text
+    assert table["max_ms"].sum() / 1e3 <= elapsed
 
 
 def test_the_minimax_benchmark_table_is_what_it_measured(tmp_path):

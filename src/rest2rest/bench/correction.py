@@ -14,7 +14,7 @@ import pandas as pd
 
 from ..design.lp import design, design_table
 from ..design.spec import DesignSpec
-from ..encoder import quantise
+from ..encoder import COUNTS_PER_REV, quantise
 from ..errors import Rest2restError
 from ..plant import TABLE1
 from ..simulation import simulate_batch
@@ -83,7 +83,8 @@ def correction_benchmark(points: int = 10, dt: float = 0.005, baseline_runs: int
     ])
 
 
-def online_step_benchmark(points: int = 5, dt: float = 0.005, baseline: int = 3, counts_per_rev: int = 8192) -> pd.DataFrame:
+def online_step_benchmark(points: int = 5, dt: float = 0.005, baseline: int = 3,
+                          counts_per_rev: int = COUNTS_PER_REV) -> pd.DataFrame:
     """The whole online step of the rig path (rig/corrected.py) for the first correction of each
     plant on the grid: the window's ringing and k, fc from the landing of one trial, the next move;
     baseline: the same step with fc by one simulation per halving (estimate_fc, max_rows 1), on
