@@ -286,13 +286,14 @@ def test_guide_estimate_brackets_the_minimum_in_one_round(variant, n_min):
 
 
 def test_missed_speculation_gives_the_same_design():
-    """Umax 1.2 N m, xf 0.3 rad, 0.5 ms: the guide's N* = 693 is one short (seen), so the
-    speculative objective LP there is wasted, counted, and the design is the LP at N = 694."""
-    s = spec("nonrobust", dt=0.0005, umax=1.2, xf=0.3)
+    """Umax 0.6 N m, xf 0.5 rad, 1 ms: the guide's N* = 444 is one long (seen), so the speculative
+    objective LP there, which proves 444 feasible in place of its phase-1 LP, is wasted, counted,
+    and the design is the LP at N = 443."""
+    s = spec("nonrobust", dt=0.001, xf=0.5)
     d = design(TABLE1, s)
-    assert d.trail[:2] == ((692, False), (693, False)) and d.N == 694
-    assert d.u.tobytes() == fresh_objective_design(s, 694).tobytes()
-    assert d.lp_solves == min_samples(TABLE1, s)[2] + 2
+    assert d.trail[:2] == ((443, True), (444, True)) and d.N == 443
+    assert d.u.tobytes() == fresh_objective_design(s, 443).tobytes()
+    assert d.lp_solves == min_samples(TABLE1, s)[2] - 1 + 2
 
 
 def test_no_coulomb_friction_is_refused():

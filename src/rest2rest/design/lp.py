@@ -36,8 +36,8 @@ from .minimax import Minimax, minimax_design, nonrobust_spec, sliding_matrices
 from .shaping import shaped_design
 from .spec import BASELINES, LP_VARIANTS, MINIMAX, DesignSpec
 
-# At fine dt the search is guided by the minimal tf at GUIDE_FACTOR times dt, recursively,
-# down to about _GUIDE_SAMPLES samples (Table 1: 0.5 ms <- 2.5 ms <- 12.5 ms).
+# The search is guided by the minimal tf at GUIDE_FACTOR times dt, recursively, down to about
+# _GUIDE_SAMPLES samples (Table 1: 0.5 ms <- 2.5 ms <- 12.5 ms; 5 ms <- 10 ms: `guide_factor`).
 GUIDE_FACTOR = 5
 _GUIDE_SAMPLES = 40
 # A dip of w1 below -REVERSAL_TOL, rad/s, counts as disk 1 reversing; smaller dips are round-off.
@@ -508,6 +508,19 @@ def _highs(solver: str) -> highspy.Highs:
     return h
 
 
+def _dense_highs(simplex: str) -> highspy.Highs:
+    """HiGHS for a DenseLP by the "dual" (Devex pricing) or "primal" simplex, without presolve: on
+    these LPs of some hundred dense rows both halve the time of the defaults (dual, steepest edge,
+    presolve), the objective LP's primal from its all-slack start, the phase-1 dual across hot starts."""
+    h = _highs("simplex")
+    h.setOptionValue("presolve", "off")
+    if simplex == "primal":
+        h.setOptionValue("simplex_strategy", 4)
+    else:
+        h.setOptionValue("simplex_dual_edge_weight_strategy", 1)
+    return h
+
+
 def _solve(lp: highspy.HighsLp) -> tuple[str, highspy.Highs]:
     # Interior point without crossover: the banded LP solves in O(N) per iteration, and the
     # crossover to a vertex is both the slow part and, near the minimal N, the fragile one.
@@ -518,18 +531,102 @@ def _solve(lp: highspy.HighsLp) -> tuple[str, highspy.Highs]:
     return h.modelStatusToString(h.getModelStatus()), h
 
 
+def markov_form(model: LPModel, C: int) -> tuple[np.ndarray, np.ndarray]:
+    """The LP's states eliminated over C samples: z(j+1) = free[j] + sum_{i<=j} markov[j-i] v(i),
+    markov[i] = Az^i Bz (C, n), free[j] = Az^j z(1) (C+1, n)."""
+    both = np.empty((C + 1, model.n, 2))  # [Az^i Bz, Az^i z(1)]
+    both[0] = np.column_stack([model.Bz, np.linalg.solve(model.M_inv, model.x0)])
+    for i in range(C):
+        both[i + 1] = model.Az @ both[i]
+    return both[:C, :, 0], both[:, :, 1]
+
+
+def eliminated_rows(model: LPModel, markov: np.ndarray, free: np.ndarray, c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(H, h0) with c x(j+1) = H[j-1] v + h0[j-1], j = 1..C, for c in physical state units:
+    H (C, C) lower triangular (a Toeplitz matrix of the functional's Markov parameters)."""
+    g = markov @ (c @ model.M_inv)
+    C = len(g)
+    lag = np.arange(C)[:, None] - np.arange(C)[None, :]
+    return np.where(lag >= 0, g[np.clip(lag, 0, None)], 0.0), free[1:] @ (c @ model.M_inv)
+
+
+def dense_columns(A: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(start, index, value) of a dense matrix column-wise, its round-off zeros dropped (per row)."""
+    keep = np.abs(A) > _ROUND_OFF * np.abs(A).max(axis=1, keepdims=True)
+    cols, rows = np.nonzero(keep.T)
+    start = np.zeros(A.shape[1] + 1, dtype=np.int32)
+    np.cumsum(np.bincount(cols, minlength=A.shape[1]), out=start[1:])
+    return start, rows.astype(np.int32), A[rows, cols]
+
+
+@dataclass(frozen=True)
+class DenseLP:
+    """An LP with a dense constraint matrix A: row_lower <= A x <= row_upper, lower <= x <= upper."""
+
+    A: np.ndarray
+    cost: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+    row_lower: np.ndarray
+    row_upper: np.ndarray
+    sense: highspy.ObjSense
+
+    def pass_to(self, h: highspy.Highs) -> None:
+        """Pass it to h through the arrays interface (a HighsLp's attributes copy element by element)."""
+        start, index, value = dense_columns(self.A)
+        rows, cols = self.A.shape
+        h.passModel(cols, rows, len(value), int(highspy.MatrixFormat.kColwise), int(self.sense), 0.0,
+                    self.cost, self.lower, self.upper, self.row_lower, self.row_upper, start[:-1], index, value,
+                    np.zeros(cols, dtype=np.int32))
+
+
+def eliminated_lp(plant: Plant, spec: DesignSpec, N: int, model: LPModel | None = None) -> DenseLP:
+    """The objective LP of `sparse_lp` (objective=True) with the states eliminated (`markov_form`):
+    columns v(1..N) and m, dense rows, the terminal rows z(N+1) = target hard.
+    velocity_margin: maximise m, w1(j) dt - m >= 0 for x(2..N), m >= eps dt;
+    spring_torque: minimise m >= |k (th1 - th2)| at x(2..N+1), w1(j) dt >= eps dt for x(2..N)."""
+    model = model or lp_model(plant, spec)
+    n, inf = model.n, highspy.kHighsInf
+    markov, free = markov_form(model, N)
+    H, h0 = eliminated_rows(model, markov, free, _w1_dt(spec, n))
+    terminal = markov[::-1].T, model.target - free[N]
+    lower, upper, cost = np.full(N + 1, -plant.fc), np.full(N + 1, spec.umax - plant.fc), np.zeros(N + 1)
+    lower[0] = breakaway_bound(plant, spec, model.x0)
+    cost[N], upper[N] = 1.0, inf
+    margin = np.zeros((N - 1, 1))
+    if spec.objective == "velocity_margin":
+        lower[N], sense = spec.epsilon * spec.dt, highspy.ObjSense.kMaximize
+        margin[:] = -1.0
+        blocks = [(H[:N - 1], margin, -h0[:N - 1], inf)]
+    else:
+        lower[N], sense = 0.0, highspy.ObjSense.kMinimize
+        twist = np.zeros(n)
+        twist[:2] = plant.k, -plant.k  # spring torque k (th1 - th2), N m
+        T, t0 = eliminated_rows(model, markov, free, twist)
+        blocks = [(H[:N - 1], margin, spec.epsilon * spec.dt - h0[:N - 1], inf),
+                  (T, -np.ones((N, 1)), -inf, -t0), (-T, -np.ones((N, 1)), -inf, t0)]
+    blocks.append((terminal[0], np.zeros((n, 1)), terminal[1], terminal[1]))
+    A = np.vstack([np.hstack(b[:2]) for b in blocks])
+    row_lower = np.concatenate([np.broadcast_to(b[2], len(b[0])) for b in blocks])
+    row_upper = np.concatenate([np.broadcast_to(b[3], len(b[0])) for b in blocks])
+    return DenseLP(A, cost, lower, upper, row_lower, row_upper, sense)
+
+
 class Phase1:
     """The phase-1 LPs of one design (plant, spec) at any horizon N <= cap (spec.max_samples).
 
-    Up to SIMPLEX_SAMPLES samples they share one HiGHS model of a few more samples than asked
-    for, its horizon set by bounds alone, so that every solve after the first is a dual simplex
-    hot-started from the last optimal basis (a handful of iterations between neighbouring N).
-    Block j of that model has the columns [v(j), z(j+1), s+(j), s-(j)], the slacks elastic terms
-    of its dynamics rows at cost 1.  At horizon N only s+-(N) are free (>= 0); z(j+1) is the
-    target for j >= N and v(j) = 0 beyond N, so the blocks past N are fixed and consistent (the
-    rest at xf is an equilibrium), and the no-reversal rows of x(N+1) on are dropped: the LP is
-    sparse_lp(objective=False) at N with fixed columns added.  Larger N: sparse_lp afresh by the
-    interior point.  One instance is one solver state: use it from one thread at a time.
+    Up to SIMPLEX_SAMPLES samples they share one HiGHS model of C samples, a few more than asked
+    for, with the states eliminated (`markov_form`): columns v(1..C) and the elastic slacks s+, s-
+    of the terminal rows; rows w1(j) dt >= eps dt of x(j+1), j = 1..C-1, and the terminal rows
+    z(C+1) - P (s+ - s-) = target.  At horizon N, v(j) = 0 beyond N, so z(C+1) - target =
+    P (z(N+1) - target) with P = Az^(C-N) (the rest at xf is an equilibrium): setting P's
+    2 n^2 coefficients, the bounds of v and the no-reversal rows of x(N+1) on dropped makes the
+    LP sparse_lp(objective=False) at N with the states eliminated, the same optimum (the least
+    total terminal violation at N + 1).  Every solve after the first is a dual simplex
+    hot-started from the last optimal basis, a handful of iterations between neighbouring N,
+    on a dense model of C + n rows, cheaper per iteration than the banded one.  Larger N:
+    sparse_lp afresh by the interior point.  One instance is one solver state: use it from
+    one thread at a time.
     """
 
     def __init__(self, plant: Plant, spec: DesignSpec, model: LPModel | None = None) -> None:
@@ -556,46 +653,43 @@ class Phase1:
     def _build(self, C: int) -> None:
         model, spec, plant = self.model, self.spec, self.plant
         n, inf = model.n, highspy.kHighsInf
-        w = 3 * n + 1
-        rows = _Rows()
-        v_cols, z_col = _dynamics(rows, model, C, w)
-        plus = z_col + n
-        minus = plus + n
-        rows.entries(np.arange(C * n), plus, np.ones(C * n))
-        rows.entries(np.arange(C * n), minus, -np.ones(C * n))
-        self.reversal = rows.functional(model, _w1_dt(spec, n), z_col[:-1], None, spec.epsilon * spec.dt, inf)
-        lower, upper, cost = np.full(C * w, -inf), np.full(C * w, inf), np.zeros(C * w)
-        lower[v_cols], upper[v_cols] = -plant.fc, spec.umax - plant.fc
+        markov, free = markov_form(model, C)
+        H, h0 = eliminated_rows(model, markov, free, _w1_dt(spec, n))
+        A = np.zeros((C - 1 + n, C + 2 * n))
+        A[:C - 1, :C] = H[:C - 1]  # x(2..C)
+        A[C - 1:, :C] = markov[::-1].T  # z(C+1)
+        A[C - 1:, C:C + n], A[C - 1:, C + n:] = -np.eye(n), np.eye(n)  # P = I: horizon C
+        lower, upper = np.full(C + 2 * n, 0.0), np.full(C + 2 * n, inf)
+        lower[:C], upper[:C] = -plant.fc, spec.umax - plant.fc
         lower[0] = breakaway_bound(plant, spec, model.x0)
-        lower[plus], upper[plus], cost[plus] = 0.0, 0.0, 1.0
-        lower[minus], upper[minus], cost[minus] = 0.0, 0.0, 1.0
-        self.v_cols, self.z_col, self.plus, self.minus = v_cols, z_col, plus, minus
+        cost = np.zeros(C + 2 * n)
+        cost[C:] = 1.0
+        self.reversal_lower = spec.epsilon * spec.dt - h0[:C - 1]
+        terminal = model.target - free[C]
         self.lower, self.upper = lower, upper
-        self.highs = _highs("simplex")
-        self.highs.passModel(rows.lp(cost, lower, upper, highspy.ObjSense.kMinimize))
-        self.capacity, self.N = C, None
+        self.highs = _dense_highs("dual")
+        DenseLP(A, cost, lower, upper, np.concatenate([self.reversal_lower, terminal]),
+                np.concatenate([np.full(C - 1, inf), terminal]), highspy.ObjSense.kMinimize).pass_to(self.highs)
+        self.capacity, self.N, self.P = C, C, np.eye(n)
 
     def _horizon(self, N: int) -> None:
-        """Set the bounds of horizon N, changing only those that differ from the last horizon's."""
-        inf = highspy.kHighsInf
-        lower, upper = self.lower.copy(), self.upper.copy()
-        lower[self.v_cols[N:]] = upper[self.v_cols[N:]] = 0.0
-        lower[self.z_col[N - 1:]] = upper[self.z_col[N - 1:]] = self.model.target
-        upper[self.plus[N - 1]] = upper[self.minus[N - 1]] = inf
-        row_lower = np.full(len(self.reversal), self.spec.epsilon * self.spec.dt)
-        row_lower[N - 1:] = -inf
-        if self.N is None:
-            cols = np.arange(len(lower))
-            rows = np.arange(len(row_lower))
-        else:
-            cols = np.flatnonzero((lower != self.col_bounds[0]) | (upper != self.col_bounds[1]))
-            rows = np.flatnonzero(row_lower != self.row_lower)
-        if len(cols):
-            self.highs.changeColsBounds(len(cols), cols.astype(np.int32), lower[cols], upper[cols])
-        if len(rows):
-            self.highs.changeRowsBounds(len(rows), self.reversal[rows].astype(np.int32), row_lower[rows],
-                                        np.full(len(rows), inf))
-        self.N, self.col_bounds, self.row_lower = N, (lower, upper), row_lower
+        """Set horizon N: the bounds of v and of the no-reversal rows between it and the last
+        horizon's, and P = Az^(C-N) in the slacks' terminal coefficients."""
+        if N == self.N:
+            return
+        C, n, inf = self.capacity, self.model.n, highspy.kHighsInf
+        a, b = sorted((N, self.N))
+        cols = np.arange(a, b, dtype=np.int32)
+        lower, upper = (self.lower[cols], self.upper[cols]) if N > self.N else (np.zeros(b - a),) * 2
+        self.highs.changeColsBounds(b - a, cols, lower, upper)
+        rows = np.arange(a - 1, b - 1, dtype=np.int32)  # x(a+1..b)
+        row_lower = self.reversal_lower[rows] if N > self.N else np.full(b - a, -inf)
+        self.highs.changeRowsBounds(b - a, rows, row_lower, np.full(b - a, inf))
+        P = np.linalg.matrix_power(self.model.Az, C - N)
+        for i, j in zip(*np.nonzero((P != 0) | (self.P != 0))):  # the modal blocks' zeros stay
+            self.highs.changeCoeff(C - 1 + i, C + j, -P[i, j])
+            self.highs.changeCoeff(C - 1 + i, C + n + j, P[i, j])
+        self.N, self.P = N, P
 
 
 def phase1_violation(plant: Plant, spec: DesignSpec, N: int) -> float:
@@ -678,8 +772,8 @@ def design(plant: Plant, spec: DesignSpec, minimax: Minimax | None = None) -> De
     if spec.variant == MINIMAX:
         return _minimax(plant, spec, minimax or Minimax())
 
-    def objective_lp(n: int) -> tuple[str, highspy.Highs]:
-        return _solve(sparse_lp(plant, spec, n, objective=True))
+    def objective_lp(n: int) -> tuple[str, highspy.Highs, int]:
+        return _objective_solve(plant, spec, n)
 
     # Speculation: the objective LP at the guide's candidate N* solves beside the search's
     # first round (N* - 1, N*), which usually proves N* minimal.  Solved, it proves N* feasible
@@ -694,33 +788,42 @@ def design(plant: Plant, spec: DesignSpec, minimax: Minimax | None = None) -> De
             return lambda: speculative[n].result()[0] == "Optimal"
 
         N, trail, solves, _ = _guided_search(plant, spec, estimate=False, candidate=speculate)
-        status, h = speculative[N].result() if N in speculative else objective_lp(N)
+        solved = speculative[N].result() if N in speculative else objective_lp(N)
     solves += len(speculative) + (N not in speculative)
-    return _objective_design(plant, spec, N, status, h, trail, solves)
+    return _objective_design(plant, spec, N, solved, trail, solves)
 
 
-def design_at(plant: Plant, spec: DesignSpec, N: int, solver: str = "ipm") -> Design:
+def design_at(plant: Plant, spec: DesignSpec, N: int, solver: str | None = None) -> Design:
     """The design of an LP variant at a given N (at least the minimal one, N = design(...).N): the
     secondary objective's profile with N samples, e.g. the velocity margin of a longer move.
-    solver "simplex": HiGHS's dual simplex, two to three times faster on a correction's LP of some
-    80 samples, for an N clear of the minimal one (where the interior point is the robust choice)."""
-    if solver == "ipm":
-        status, h = _solve(sparse_lp(plant, spec, N, objective=True))
-    else:
-        h = _highs(solver)
-        h.passModel(sparse_lp(plant, spec, N, objective=True))
-        h.run()
-        status = h.modelStatusToString(h.getModelStatus())
-    return _objective_design(plant, spec, N, status, h, (), 1)
+    solver: None as `design` (`_objective_solve`), "simplex" the eliminated LP by dual simplex,
+    "ipm" the banded LP by interior point."""
+    return _objective_design(plant, spec, N, _objective_solve(plant, spec, N, solver), (), 1)
 
 
-def _objective_design(plant: Plant, spec: DesignSpec, N: int, status: str, h: highspy.Highs,
+def _objective_solve(plant: Plant, spec: DesignSpec, N: int, solver: str | None = None
+                     ) -> tuple[str, highspy.Highs, int]:
+    """The objective LP at N solved: up to SIMPLEX_SAMPLES samples (solver None) the states
+    eliminated (`eliminated_lp`) by dual simplex, which there solves it in a third less time
+    than the interior point the banded one (and ends on a vertex, the optimum to 1e-10);
+    above, the banded LP by interior point, whose work grows linearly in N.  Returns its status,
+    the solver and the stride of its v columns."""
+    if solver == "ipm" or (solver is None and N > SIMPLEX_SAMPLES):
+        model = lp_model(plant, spec)
+        return *_solve(sparse_lp(plant, spec, N, objective=True, model=model)), model.n + 1
+    h = _dense_highs("primal")
+    eliminated_lp(plant, spec, N).pass_to(h)
+    h.run()
+    return h.modelStatusToString(h.getModelStatus()), h, 1
+
+
+def _objective_design(plant: Plant, spec: DesignSpec, N: int, solved: tuple[str, highspy.Highs, int],
                       trail: tuple, solves: int) -> Design:
-    """The Design of the objective LP solved at N (HiGHS h, its status)."""
+    """The Design of the objective LP solved at N (`_objective_solve`: status, HiGHS, v's stride)."""
+    status, h, w = solved
     if status != "Optimal":
         raise Rest2restError(f"design: the objective LP at N = {N} returned {status!r}")
     Ad, Bd, _ = sampled_model(plant, spec)
-    w = Ad.shape[0] + 1
     u = np.clip(np.asarray(h.getSolution().col_value)[: N * w : w] + plant.fc, 0.0, spec.umax)
     states = simulate_design_model(Ad, Bd, u, plant.fc, start_state(spec, Ad.shape[0]))
     objective_value = float(h.getInfo().objective_function_value)
@@ -769,10 +872,10 @@ def _guided_search(
     lo, cap = lower_bound_samples(plant, spec), spec.max_samples
     if lo >= cap:
         raise _no_design(spec)
-    guide_solves, proven = 0, {}
-    if lo > GUIDE_FACTOR * _GUIDE_SAMPLES:
+    guide_solves, proven, factor = 0, {}, guide_factor(lo)
+    if factor:
         # The coarse grid may need one coarse sample more than the cap allows the fine one.
-        coarse = replace(spec, dt=spec.dt * GUIDE_FACTOR, max_tf=spec.max_tf + spec.dt * GUIDE_FACTOR)
+        coarse = replace(spec, dt=spec.dt * factor, max_tf=spec.max_tf + spec.dt * factor)
         try:
             _, _, guide_solves, guide_tf = _guided_search(plant, coarse, estimate=True)
         except Rest2restError:  # no guide: search unguided, and report failure at this dt
@@ -812,6 +915,14 @@ def _guided_search(
         if fa > fb:  # the crossing lies in (b, N]: b is infeasible and N feasible
             crossing = min(b + fb * (b - a) / (fa - fb), N)
     return N, trail, guide_solves + len(violation), crossing * spec.dt
+
+
+def guide_factor(lo: int) -> int | None:
+    """The coarse period of the guide, in periods dt, of a search whose bound is lo samples: GUIDE_FACTOR,
+    or the largest factor that leaves the guide _GUIDE_SAMPLES samples (2 at the pipeline's 5 ms, where
+    a guide of 2 dt, some ten LPs of 60 samples, saves the search as many of 120); None below 2 of them."""
+    factor = min(GUIDE_FACTOR, lo // _GUIDE_SAMPLES)
+    return factor if factor >= 2 else None
 
 
 def _no_design(spec: DesignSpec) -> Rest2restError:
