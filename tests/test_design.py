@@ -615,6 +615,22 @@ def test_bracket_search_threshold_near_cap():
     assert not failures, f"{len(failures)} cases return a wrong N, e.g. (lo, t, cap, guess, N) = {failures[:5]}"
 
 
+@pytest.mark.parametrize("lo", [0, 7, 106])
+def test_bracket_search_finds_threshold_whatever_the_prediction(lo):
+    """A prediction of the minimum, good, off or absurd, never costs the threshold; an exact one
+    settles the search in the round after the first."""
+    cap = lo + 400
+    for t in range(lo + 1, lo + 60):
+        for prediction in (t, t - 0.5, t + 3, t - 7, lo - 5.0, lo + 1.5, 10.0**6, None):
+            calls: list[int] = []
+            N, trail = bracket_search(threshold_predicate(t, calls), lo, cap, None, predict=lambda: prediction)
+            assert N == t, (t, prediction)
+            check_trail(trail, lo, cap, t)
+            assert sorted(calls) == sorted(n for n, _ in trail)
+            if prediction == t and t > lo + 3:
+                assert len(trail) <= 4 and (t, True) in trail, (t, trail)
+
+
 def test_bracket_search_first_probes_outside_range_are_clamped():
     """First probes above the cap or at/below lo still find the threshold."""
     assert bracket_search(lambda n, _: n >= 5, 0, 10, first=[20, 30])[0] == 5

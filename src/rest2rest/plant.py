@@ -13,7 +13,6 @@ import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
-from scipy.linalg import expm
 
 from .errors import Rest2restError
 
@@ -194,6 +193,25 @@ def zoh(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray
     M[:n, n] = B
     E = expm(M * dt)
     return E[:n, :n], E[:n, n]
+
+
+# Taylor terms of `expm` after scaling to a 1-norm <= 1/2: the remainder is below 0.5^19 / 19! ~ 1e-23.
+_EXPM_TERMS = 18
+
+
+def expm(M: np.ndarray) -> np.ndarray:
+    """exp(M) of a small square matrix by scaling and squaring a Taylor series, as exact as scipy's
+    Pade form (to round-off) without importing scipy.linalg (a third of a small design's start-up)."""
+    norm = float(np.abs(M).sum(axis=0).max())
+    squarings = max(0, math.ceil(math.log2(norm / 0.5))) if norm > 0.5 else 0
+    X = M / 2.0**squarings
+    term = E = np.eye(len(M))
+    for k in range(1, _EXPM_TERMS + 1):
+        term = term @ X / k
+        E = E + term
+    for _ in range(squarings):
+        E = E @ E
+    return E
 
 
 def sensitivity_names(robust_to: tuple[str, ...]) -> tuple[str, ...]:

@@ -19,7 +19,7 @@ from ..errors import Rest2restError
 from ..plant import TABLE1
 from ..simulation import simulate_batch
 from ..trials.correction import SOLVE_BUDGET, Correction
-from ..trials.moves import correction_move, correction_spec, first_move, stick_sample
+from ..trials.moves import correction_move, correction_spec, correction_variant, first_move, stick_sample
 from . import timed, write_benchmark
 
 
@@ -60,7 +60,8 @@ def correction_benchmark(points: int = 10, dt: float = 0.005, baseline_runs: int
     for i, start in starts:
         plant = replace(TABLE1, **{p: float(plants[p][i]) for p in ("k", "fc", "fs")})
         c0 = time.process_time()
-        move, t = timed(lambda: _move_or_none(plant, correction_spec(meta, corr, start, meta["N"]), corr.tf_factor))
+        spec = correction_spec(meta, corr, start, meta["N"], correction_variant(corr, k_updated=True))
+        move, t = timed(lambda: _move_or_none(plant, spec, corr.tf_factor))
         cpu.append(time.process_time() - c0)
         times.append(t)
         samples.append(math.nan if move is None else move.N)

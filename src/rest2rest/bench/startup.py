@@ -3,6 +3,7 @@ small design run, each a fresh interpreter, against the bare interpreter in the 
 
 from __future__ import annotations
 
+import os
 import statistics
 import subprocess
 import sys
@@ -36,9 +37,12 @@ def _commands(work: Path) -> dict[str, list[str]]:
 
 
 def _wall_time(command: list[str], cwd: Path) -> float:
-    """Seconds from starting `command` to its exit; an error if it fails."""
+    """Seconds from starting `command` to its exit; an error if it fails.  PYTHONDONTWRITEBYTECODE is
+    dropped from its environment, so that the warm-up caches the byte code as an installed package's
+    is (else every run compiles the package's sources, a third of a design run's time)."""
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
     proc, seconds = timed(lambda: subprocess.run(command, cwd=cwd, stdout=subprocess.DEVNULL,
-                                                 stderr=subprocess.PIPE, text=True))
+                                                 stderr=subprocess.PIPE, text=True, env=env))
     if proc.returncode != 0:
         last = (proc.stderr.strip().splitlines() or [""])[-1]
         raise Rest2restError(f"bench startup: {' '.join(command[1:])} exited with {proc.returncode}: {last}")
@@ -74,5 +78,6 @@ def write_startup_benchmark(table: pd.DataFrame, out: str | Path) -> None:
                     "commands interleaved run by run.  Baseline, measured in the same run: the bare interpreter "
                     f"`{BARE}`; x_bare = median / its median.  `import numpy, pandas` is what `--help` and "
                     "`--version` must not pay; the design run (Table 1 plant, umax 0.6 N m, xf 1 rad) pays numpy "
-                    "and the LP, but neither pandas nor scipy.sparse.  Targets: `rest2rest --help` under 0.25 s "
+                    "and the LP, but neither pandas nor scipy.  The package's byte code is cached by the warm-up "
+                    "(PYTHONDONTWRITEBYTECODE unset for the commands).  Targets: `rest2rest --help` under 0.25 s "
                     "(issue 10), the design run under 0.4 s (issue 24).")

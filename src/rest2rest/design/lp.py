@@ -56,6 +56,8 @@ FEASIBILITY_TOL = 1e-9
 # Phase-1 LPs of up to this many samples: dual simplex, hot-started across N (`Phase1`); above:
 # interior point, whose work grows linearly in N where the simplex's grows faster.
 SIMPLEX_SAMPLES = 400
+# Rounds of a search that may test the secant's estimate of the minimal N (`bracket_search`).
+PREDICTED_ROUNDS = 2
 
 
 
@@ -706,7 +708,8 @@ def sparse_feasible(plant: Plant, spec: DesignSpec, N: int) -> bool:
 
 
 def bracket_search(
-    feasible: Callable[[int, int], bool], lo: int, cap: int, first: Sequence[int] | None = None, workers: int = 2
+    feasible: Callable[[int, int], bool], lo: int, cap: int, first: Sequence[int] | None = None, workers: int = 2,
+    predict: Callable[[], float | None] | None = None,
 ) -> tuple[int | None, tuple[tuple[int, bool], ...]]:
     """Smallest feasible N in (lo, cap], given N = lo infeasible; None if none is.
 
@@ -715,11 +718,14 @@ def bracket_search(
     rank of N in its round, so that a solver may keep one state per slot: slot i sees the
     i-th smallest N of every round, whichever thread runs it.  Until the minimum is bracketed the
     rounds gallop in doubling steps, up from lo or down from the smallest feasible N; then
-    they split the bracket evenly.  Returns (N, trail); N - 1 is either lo or in the trail
-    as infeasible.  Feasibility is taken to be monotone in N above lo.
+    they split the bracket evenly, unless predict() (the solver's estimate of the minimal N from
+    what it has seen, or None) lies in the bracket: then the round tests the estimate and the
+    values just below it, in at most PREDICTED_ROUNDS rounds (a poor estimate cannot stall it).  Returns (N, trail); N - 1 is either lo or in the trail as infeasible.
+    Feasibility is taken to be monotone in N above lo.
     """
     trail: list[tuple[int, bool]] = []
     hi: int | None = None
+    predicted = 0
     if first is None:
         step = max(1, lo // 50)  # the minimum lies some per cent above the rigid-body bound
         points = [lo + step * (i + 1) for i in range(workers)]
@@ -735,8 +741,13 @@ def bracket_search(
             hi = min([p for p, ok in results if ok] + ([hi] if hi is not None else []), default=None)
             lo = max([lo] + [p for p, ok in results if not ok and (hi is None or p < hi)])
             step *= 2
+            top = cap if hi is None else hi - 1
+            guess = predict() if predict is not None and predicted < PREDICTED_ROUNDS else None
+            if guess is not None and lo + 1 < math.ceil(guess - 1e-9) <= top:
+                points = [math.ceil(guess - 1e-9) - i for i in range(workers)]
+                predicted += 1
             # Gallops probe the nearest neighbour first: the minimum is often right there.
-            if hi is None:
+            elif hi is None:
                 points = [lo + 1 + step * i for i in range(workers)]
             elif hi - lo > (workers + 1) * step:
                 points = [hi - 1 - step * i for i in range(workers)]
@@ -896,7 +907,15 @@ def _guided_search(
         violation[n] = slots[slot].violation(n)
         return violation[n] <= FEASIBILITY_TOL
 
-    N, trail = bracket_search(feasible, lo, cap, first)
+    def secant() -> float | None:
+        """The crossing of the secant through the two largest infeasible N, where it falls (else None)."""
+        below = sorted(n for n, x in violation.items() if x > FEASIBILITY_TOL)[-2:]
+        if len(below) < 2 or violation[below[0]] <= violation[below[1]]:
+            return None
+        (a, fa), (b, fb) = ((n, violation[n]) for n in below)
+        return b + fb * (b - a) / (fa - fb)
+
+    N, trail = bracket_search(feasible, lo, cap, first, predict=secant)
     if N is None:
         raise _no_design(spec)
     if not estimate:
@@ -935,6 +954,15 @@ def _no_design(spec: DesignSpec) -> Rest2restError:
 # ------------------------------------------------------------------------------ artefact
 
 
+def _solver_note(d: Design) -> str:
+    """How the design's profile was solved (`_objective_solve`; minimax: its LP by interior point)."""
+    if d.spec.variant in BASELINES:
+        return "closed form, no LP"
+    if d.spec.variant == MINIMAX or d.N > SIMPLEX_SAMPLES:
+        return f"highspy {version('highspy')}: interior point (ipx), no crossover"
+    return f"highspy {version('highspy')}: states eliminated, primal simplex"
+
+
 def design_table(d: Design) -> tuple[dict[str, np.ndarray], dict]:
     """The design artefact: its columns, one row per sample t = j dt, j = 0..N, and scalar metadata.
 
@@ -951,7 +979,7 @@ def design_table(d: Design) -> tuple[dict[str, np.ndarray], dict]:
         **d.spec.settings(),
         "N": d.N,
         "tf": d.tf,
-        "solver": f"highspy {version('highspy')}: interior point (ipx), no crossover",
+        "solver": _solver_note(d),
         "status": d.status,
         "objective_value": d.objective_value,
         "rigid_body_tf": rigid_body_min_time(d.plant, d.spec.umax, d.spec.xf),

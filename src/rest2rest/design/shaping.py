@@ -32,7 +32,7 @@ import numpy as np
 
 from ..errors import Rest2restError
 from ..plant import Plant
-from ..simulation import simulate
+from ..simulation import simulate_batch
 from .spec import DesignSpec
 
 _BISECTIONS = 60  # on tau: the bracket shrinks 2^60-fold, below double precision
@@ -121,6 +121,6 @@ def shaped_design(plant: Plant, spec: DesignSpec):
         raise Rest2restError(f"design: the {spec.variant} pulse takes tf = {N * spec.dt:.3f} s > design.max_tf = "
                              f"{spec.max_tf} s")
     u = u[:N]
-    sim = simulate(replace(plant, beta=0.0), u, spec.dt, 0.0)
-    states = sim[["th1", "th2", "w1", "w2"]].to_numpy()
+    sim = simulate_batch([replace(plant, beta=0.0)], u, spec.dt, 0.0)  # arrays: the design stage runs without pandas
+    states = np.column_stack([sim[name][0] for name in ("th1", "th2", "w1", "w2")])
     return u, states, tau
