@@ -9,6 +9,8 @@ the between-sample velocity minimum against a dense grid.
 from __future__ import annotations
 
 import math
+import subprocess
+import sys
 from dataclasses import replace
 
 import highspy
@@ -23,6 +25,7 @@ from rest2rest.design.lp import (
     _solve,
     bracket_search,
     design,
+    design_at,
     lower_bound_samples,
     min_samples,
     min_w1_between_samples,
@@ -299,6 +302,35 @@ def test_missed_speculation_gives_the_same_design():
 def test_no_coulomb_friction_is_refused():
     with pytest.raises(Rest2restError, match="plant.fc: .*fc > 0"):
         design(replace(TABLE1, fc=0.0), spec("nonrobust"))
+
+
+@pytest.mark.parametrize("objective", OBJECTIVES)
+@pytest.mark.parametrize("variant,start", [("nonrobust", None), ("robust", None), ("nonrobust", (0.8, 0.79, 0.3))])
+def test_the_eliminated_objective_lp_has_the_banded_lps_optimum(variant, start, objective):
+    """Up to SIMPLEX_SAMPLES the objective LP eliminates the states (primal simplex): its optimum is the
+    banded LP's by interior point, from rest and from a stuck, ringing start, and its profile ends at
+    rest on the design model (the margin of a longer move, the torque bound of the minimal one)."""
+    s = spec(variant, objective=objective, start=start, damped=start is not None)
+    N = design(TABLE1, s).N + (5 if objective == "velocity_margin" else 0)
+    eliminated, banded = design_at(TABLE1, s, N, "simplex"), design_at(TABLE1, s, N, "ipm")
+    assert eliminated.objective_value == pytest.approx(banded.objective_value, rel=1e-6)
+    v = eliminated.validation()
+    assert v["terminal_position_residual"] < 1e-9 and v["terminal_velocity_residual"] < 1e-8
+    assert v["min_w1_samples"] >= EPS - 1e-9
+
+
+def test_the_design_stage_imports_neither_scipy_nor_pandas(tmp_path):
+    """`rest2rest design` pays numpy, highspy and pyarrow only: scipy.linalg (zoh's exponential) and
+    pandas were most of its start-up."""
+    plant = tmp_path / "plant.yaml"
+    plant.write_text("".join(f"{k}: {v}\n" for k, v in TABLE1.as_dict().items()))
+    argv = ["design", "--plant", str(plant), "--variant", "nonrobust", "--dt", "0.005", "--umax", "0.6", "--xf", "1",
+            "--out", str(tmp_path / "d.parquet")]
+    code = (f"import sys\nfrom rest2rest.cli import main\ntry:\n    main({argv!r})\nexcept SystemExit as e:\n"
+            "    assert not e.code, e.code\nprint(sorted({m.split('.')[0] for m in sys.modules} & {'scipy', 'pandas'}))\n")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.splitlines()[-1] == "[]"
 
 
 @pytest.mark.parametrize("variant", ["nonrobust", "robust"])
