@@ -3,6 +3,7 @@ condensed LP and plain bisection (`rest2rest bench design`)."""
 
 from __future__ import annotations
 
+import statistics
 from pathlib import Path
 
 import pandas as pd
@@ -29,6 +30,21 @@ def baseline_search(plant: Plant, spec: DesignSpec) -> tuple[int, int]:
     return N, solves + more
 
 
+# Repeats of a timing while their total stays under REPEAT_BUDGET s: the median of a few runs of a
+# 50 ms design, one run of a minute's.
+REPEATS, REPEAT_BUDGET = 5, 2.0
+
+
+def median_timed(fn):
+    """(fn(), the median seconds of up to REPEATS runs of it, the runs): runs are added while their
+    total stays under REPEAT_BUDGET s, so a busy machine's one slow run does not make the figure."""
+    result, seconds = timed(fn)
+    times = [seconds]
+    while len(times) < REPEATS and sum(times) * (len(times) + 1) / len(times) < REPEAT_BUDGET:
+        times.append(timed(fn)[1])
+    return result, statistics.median(times), len(times)
+
+
 def design_benchmark(dts=(0.005, 0.001, 0.0005), fine_dts=(0.0001,), umax=0.6) -> pd.DataFrame:
     """Full min-time search of both LP variants (the condensed baseline knows no other): ours
     (sparse LP, highspy, guided parallel search, plus the secondary-objective solve) against the
@@ -37,7 +53,7 @@ def design_benchmark(dts=(0.005, 0.001, 0.0005), fine_dts=(0.0001,), umax=0.6) -
     for dt in (*dts, *fine_dts):
         for variant in LP_VARIANTS:
             spec = DesignSpec(variant=variant, dt=dt, umax=umax, xf=1.0, epsilon=1e-3)
-            ours, t_ours = timed(lambda: design(TABLE1, spec))
+            ours, t_ours, runs = median_timed(lambda: design(TABLE1, spec))
             row = {
                 "dt_s": dt,
                 "variant": variant,
@@ -45,13 +61,14 @@ def design_benchmark(dts=(0.005, 0.001, 0.0005), fine_dts=(0.0001,), umax=0.6) -
                 "tf_s": ours.tf,
                 "ours_s": t_ours,
                 "ours_lp_solves": ours.lp_solves,
+                "runs": runs,
                 "baseline_N": None,
                 "baseline_s": None,
                 "baseline_lp_solves": None,
                 "speedup": None,
             }
             if dt in dts:
-                (n_base, solves), t_base = timed(lambda: baseline_search(TABLE1, spec))
+                (n_base, solves), t_base, _ = median_timed(lambda: baseline_search(TABLE1, spec))
                 row.update(baseline_N=n_base, baseline_s=t_base, baseline_lp_solves=solves, speedup=t_base / t_ours)
             rows.append(row)
     return pd.DataFrame(rows)
@@ -60,10 +77,13 @@ def design_benchmark(dts=(0.005, 0.001, 0.0005), fine_dts=(0.0001,), umax=0.6) -
 def write_design_benchmark(table: pd.DataFrame, out: str | Path) -> None:
     write_benchmark(table, out, "Minimum-time LP design benchmark",
                     "Plant: Table 1, Umax 0.6 N m, xf 1 rad, eps 1e-3.\n\n"
-                    "ours: sparse LP (states as variables) through highspy; the search two phase-1 LPs at a time "
-                    "(up to 400 samples: one model per slot, the horizon set by bounds, hot-started dual simplex; "
-                    "above: interior point), at fine dt opened at the minimal tf extrapolated from the phase-1 "
-                    "violations at 5 x dt, with the secondary-objective LP (interior point) at that guess solved "
-                    "beside the first round in place of its phase-1 LP there.  baseline: the paper's condensed LP through "
+                    "ours: highspy; up to 400 samples the LPs with the states eliminated (the search's phase-1 LPs "
+                    "one dense model per slot, the horizon set by bounds, hot-started dual simplex; the objective LP "
+                    "by primal simplex), above that banded (states as variables) by interior point.  The search two "
+                    "phase-1 LPs at a time, opened at the minimal tf extrapolated from the phase-1 violations at "
+                    "5 x dt (2 x dt at 5 ms), with the secondary-objective LP at that guess solved beside the first "
+                    "round in place of its phase-1 LP there.  baseline: the paper's condensed LP through "
                     "scipy.optimize.linprog(method='highs'), plain bisection on N from the rigid-body bound.  "
-                    "speedup = baseline_s / ours_s.  Empty baseline cells: not run (dense N x N too large).")
+                    "ours_s, baseline_s: wall time in-process, each the median of up to 5 runs while they total "
+                    "under 2 s (runs: ours').  speedup = baseline_s / ours_s.  Empty baseline cells: not run "
+                    "(dense N x N too large).")
