@@ -10,10 +10,12 @@ A correction move (DesignSpec.start) starts instead from disk 1 stuck and disk 2
 x(1) = [th1_0, th2_0, 0, w2_0], and breaks away against the spring: u(1) >= fs + eps + k (th1_0 - th2_0).
 
 The LP keeps the states as variables ("sparse" form), in modal coordinates: its
-constraint matrix is banded and block sparse and scales to fine dt.  Feasibility of an N
-is decided by a phase-1 LP; the minimal N by a guided search (`min_samples`); the profile
-at that N by a secondary objective.  The paper's "condensed" form (states eliminated,
-dense rows of Markov parameters) is kept in `rest2rest.design.condensed` as the benchmark baseline.
+constraint matrix is banded and block sparse and scales to fine dt.  Up to SIMPLEX_SAMPLES
+samples the same LP has its states eliminated (`markov_form`: dense rows, which the simplex
+solves faster at that size).  Feasibility of an N is decided by a phase-1 LP; the minimal N
+by a guided search (`min_samples`); the profile at that N by a secondary objective.  The
+paper's condensed form (states eliminated, scipy's linprog, plain bisection) is kept in
+`rest2rest.design.condensed` as the benchmark baseline.
 """
 
 
@@ -53,8 +55,9 @@ NEWTON_STEPS = 3
 _ROUND_OFF = 1e-13
 # Largest total terminal violation (scaled states, rad) of a phase-1 LP counted as feasible.
 FEASIBILITY_TOL = 1e-9
-# Phase-1 LPs of up to this many samples: dual simplex, hot-started across N (`Phase1`); above:
-# interior point, whose work grows linearly in N where the simplex's grows faster.
+# LPs of up to this many samples: the states eliminated, by simplex (phase-1 LPs hot-started across N,
+# `Phase1`); above: banded, by interior point, whose work grows linearly in N where the dense simplex's
+# grows as N^2 to N^3.
 SIMPLEX_SAMPLES = 400
 # Rounds of a search that may test the secant's estimate of the minimal N (`bracket_search`).
 PREDICTED_ROUNDS = 2
