@@ -629,7 +629,7 @@ class Phase1:
     LP sparse_lp(objective=False) at N with the states eliminated, the same optimum (the least
     total terminal violation at N + 1).  Every solve after the first is a dual simplex
     hot-started from the last optimal basis, a handful of iterations between neighbouring N,
-    on a dense model of C + n rows, cheaper per iteration than the banded one.  Larger N:
+    on a dense model of C + n rows (at dt 5 ms half the banded model's time).  Larger N:
     sparse_lp afresh by the interior point.  One instance is one solver state: use it from
     one thread at a time.
     """
@@ -723,8 +723,9 @@ def bracket_search(
     rounds gallop in doubling steps, up from lo or down from the smallest feasible N; then
     they split the bracket evenly, unless predict() (the solver's estimate of the minimal N from
     what it has seen, or None) lies in the bracket: then the round tests the estimate and the
-    values just below it, in at most PREDICTED_ROUNDS rounds (a poor estimate cannot stall it).  Returns (N, trail); N - 1 is either lo or in the trail as infeasible.
-    Feasibility is taken to be monotone in N above lo.
+    values just below it, in at most PREDICTED_ROUNDS rounds (a poor estimate cannot stall it).
+    Returns (N, trail); N - 1 is either lo or in the trail as infeasible.  Feasibility is taken
+    to be monotone in N above lo.
     """
     trail: list[tuple[int, bool]] = []
     hi: int | None = None
@@ -810,7 +811,7 @@ def design(plant: Plant, spec: DesignSpec, minimax: Minimax | None = None) -> De
 def design_at(plant: Plant, spec: DesignSpec, N: int, solver: str | None = None) -> Design:
     """The design of an LP variant at a given N (at least the minimal one, N = design(...).N): the
     secondary objective's profile with N samples, e.g. the velocity margin of a longer move.
-    solver: None as `design` (`_objective_solve`), "simplex" the eliminated LP by dual simplex,
+    solver: None as `design` (`_objective_solve`), "simplex" the eliminated LP by primal simplex,
     "ipm" the banded LP by interior point."""
     return _objective_design(plant, spec, N, _objective_solve(plant, spec, N, solver), (), 1)
 
@@ -818,10 +819,10 @@ def design_at(plant: Plant, spec: DesignSpec, N: int, solver: str | None = None)
 def _objective_solve(plant: Plant, spec: DesignSpec, N: int, solver: str | None = None
                      ) -> tuple[str, highspy.Highs, int]:
     """The objective LP at N solved: up to SIMPLEX_SAMPLES samples (solver None) the states
-    eliminated (`eliminated_lp`) by dual simplex, which there solves it in a third less time
-    than the interior point the banded one (and ends on a vertex, the optimum to 1e-10);
-    above, the banded LP by interior point, whose work grows linearly in N.  Returns its status,
-    the solver and the stride of its v columns."""
+    eliminated (`eliminated_lp`) by primal simplex, in about a third of the interior point's time
+    on the banded LP at dt 5 ms (its vertex is that optimum to about 1e-8 in u); above, the banded
+    LP by interior point, whose work grows linearly in N.  Returns its status, the solver and the
+    stride of its v columns."""
     if solver == "ipm" or (solver is None and N > SIMPLEX_SAMPLES):
         model = lp_model(plant, spec)
         return *_solve(sparse_lp(plant, spec, N, objective=True, model=model)), model.n + 1
