@@ -546,7 +546,8 @@ def markov_form(model: LPModel, C: int) -> tuple[np.ndarray, np.ndarray]:
     return both[:C, :, 0], both[:, :, 1]
 
 
-def eliminated_rows(model: LPModel, markov: np.ndarray, free: np.ndarray, c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def eliminated_rows(model: LPModel, markov: np.ndarray, free: np.ndarray, c: np.ndarray
+                    ) -> tuple[np.ndarray, np.ndarray]:
     """(H, h0) with c x(j+1) = H[j-1] v + h0[j-1], j = 1..C, for c in physical state units:
     H (C, C) lower triangular (a Toeplitz matrix of the functional's Markov parameters)."""
     g = markov @ (c @ model.M_inv)
