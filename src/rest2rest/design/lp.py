@@ -718,13 +718,14 @@ def bracket_search(
     """Smallest feasible N in (lo, cap], given N = lo infeasible; None if none is.
 
     Each round tests `workers` values of N at once (HiGHS releases the GIL), the first
-    round the values `first` (default: just above lo).  feasible(N, slot) is called with the
+    round the values `first` (default: 4 and 8 % above lo).  feasible(N, slot) is called with the
     rank of N in its round, so that a solver may keep one state per slot: slot i sees the
     i-th smallest N of every round, whichever thread runs it.  Until the minimum is bracketed the
     rounds gallop in doubling steps, up from lo or down from the smallest feasible N; then
     they split the bracket evenly, unless predict() (the solver's estimate of the minimal N from
-    what it has seen, or None) lies in the bracket: then the round tests the estimate and the
-    values just below it, in at most PREDICTED_ROUNDS rounds (a poor estimate cannot stall it).
+    what it has seen, or None) lies above lo (and below the cap while none is feasible): then the
+    round tests the estimate (at most hi - 1) and the values just below it (above lo), in at most
+    PREDICTED_ROUNDS rounds (a poor estimate cannot stall it).
     Returns (N, trail); N - 1 is either lo or in the trail as infeasible.  Feasibility is taken
     to be monotone in N above lo.
     """
@@ -732,7 +733,7 @@ def bracket_search(
     hi: int | None = None
     predicted = 0
     if first is None:
-        step = max(1, lo // 50)  # the minimum lies some per cent above the rigid-body bound
+        step = max(1, lo // 25)  # the minimum lies some per cent above the rigid-body bound
         points = [lo + step * (i + 1) for i in range(workers)]
     else:
         step, points = 1, list(first)
@@ -748,8 +749,10 @@ def bracket_search(
             step *= 2
             top = cap if hi is None else hi - 1
             guess = predict() if predict is not None and predicted < PREDICTED_ROUNDS else None
-            if guess is not None and lo + 1 < math.ceil(guess - 1e-9) <= top:
-                points = [math.ceil(guess - 1e-9) - i for i in range(workers)]
+            # An estimate at or above a feasible N tests just below it; one of lo + 1, lo + 1 and above.
+            estimate = None if guess is None else min(math.ceil(guess - 1e-9), top)
+            if estimate is not None and lo < estimate and (hi is not None or guess <= cap):
+                points = [max(estimate, lo + workers) - i for i in range(workers)]
                 predicted += 1
             # Gallops probe the nearest neighbour first: the minimum is often right there.
             elif hi is None:
