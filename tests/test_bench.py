@@ -18,6 +18,7 @@ import pytest
 import yaml
 
 from rest2rest import artefacts
+from rest2rest.bench.correction import correction_benchmark, write_correction_benchmark
 from rest2rest.bench.design import design_benchmark, write_design_benchmark
 from rest2rest.bench.minimax import CASES, minimax_benchmark, write_minimax_benchmark
 from rest2rest.bench.robustness import robustness_benchmark, write_robustness_benchmark
@@ -117,6 +118,18 @@ def test_the_design_benchmark_table_is_what_it_measured(tmp_path):
     assert (markdown_table(tmp_path / "design.md").iloc[2:]["baseline_s"] == "").all()  # "Empty baseline cells"
     assert "Empty baseline cells: not run" in text
     assert table["ours_s"].sum() + both["baseline_s"].sum() <= elapsed
+
+
+def test_the_correction_benchmark_times_corrections_that_move(tmp_path):
+    """Each first correction of a 3 x 3 grid is designed (the variant trials.correction resolves; an
+    unresolved one would be refused, every solve a no_move), and the table is what it timed."""
+    table, elapsed = run_timed(lambda: correction_benchmark(points=3, baseline_runs=1))
+    write_correction_benchmark(table, tmp_path / "correction.md")
+    assert_written(table, tmp_path / "correction.md")
+    row = table.iloc[0]
+    assert 0 < row["solves"] <= 9 and row["no_move"] < row["solves"] and row["N_median"] > 0
+    assert row["median_ms"] <= row["max_ms"] and row["cpu_median_ms"] <= row["cpu_max_ms"]
+    assert table["median_ms"].sum() / 1e3 <= elapsed
 
 
 def test_the_minimax_benchmark_table_is_what_it_measured(tmp_path):
