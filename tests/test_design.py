@@ -9,6 +9,8 @@ the between-sample velocity minimum against a dense grid.
 from __future__ import annotations
 
 import math
+import subprocess
+import sys
 from dataclasses import replace
 
 import highspy
@@ -23,6 +25,7 @@ from rest2rest.design.lp import (
     _solve,
     bracket_search,
     design,
+    design_at,
     lower_bound_samples,
     min_samples,
     min_w1_between_samples,
@@ -286,18 +289,48 @@ def test_guide_estimate_brackets_the_minimum_in_one_round(variant, n_min):
 
 
 def test_missed_speculation_gives_the_same_design():
-    """Umax 1.2 N m, xf 0.3 rad, 0.5 ms: the guide's N* = 693 is one short (seen), so the
-    speculative objective LP there is wasted, counted, and the design is the LP at N = 694."""
-    s = spec("nonrobust", dt=0.0005, umax=1.2, xf=0.3)
+    """Umax 0.6 N m, xf 0.5 rad, 1 ms: the guide's N* = 444 is one long (seen), so the speculative
+    objective LP there, which proves 444 feasible in place of its phase-1 LP, is wasted, counted,
+    and the design is the LP at N = 443."""
+    s = spec("nonrobust", dt=0.001, xf=0.5)
     d = design(TABLE1, s)
-    assert d.trail[:2] == ((692, False), (693, False)) and d.N == 694
-    assert d.u.tobytes() == fresh_objective_design(s, 694).tobytes()
-    assert d.lp_solves == min_samples(TABLE1, s)[2] + 2
+    assert d.trail[:2] == ((443, True), (444, True)) and d.N == 443
+    assert d.u.tobytes() == fresh_objective_design(s, 443).tobytes()
+    assert d.lp_solves == min_samples(TABLE1, s)[2] - 1 + 2
 
 
 def test_no_coulomb_friction_is_refused():
     with pytest.raises(Rest2restError, match="plant.fc: .*fc > 0"):
         design(replace(TABLE1, fc=0.0), spec("nonrobust"))
+
+
+@pytest.mark.parametrize("objective", OBJECTIVES)
+@pytest.mark.parametrize("variant,start", [("nonrobust", None), ("robust", None), ("nonrobust", (0.8, 0.79, 0.3))])
+def test_the_eliminated_objective_lp_has_the_banded_lps_optimum(variant, start, objective):
+    """Up to SIMPLEX_SAMPLES the objective LP eliminates the states (primal simplex): its optimum is the
+    banded LP's by interior point, from rest and from a stuck, ringing start, and its profile ends at
+    rest on the design model (the margin of a longer move, the torque bound of the minimal one)."""
+    s = spec(variant, objective=objective, start=start, damped=start is not None)
+    N = design(TABLE1, s).N + (5 if objective == "velocity_margin" else 0)
+    eliminated, banded = design_at(TABLE1, s, N, "simplex"), design_at(TABLE1, s, N, "ipm")
+    assert eliminated.objective_value == pytest.approx(banded.objective_value, rel=1e-6)
+    v = eliminated.validation()
+    assert v["terminal_position_residual"] < 1e-9 and v["terminal_velocity_residual"] < 1e-8
+    assert v["min_w1_samples"] >= EPS - 1e-9
+
+
+def test_the_design_stage_imports_neither_scipy_nor_pandas(tmp_path):
+    """`rest2rest design` pays numpy, highspy and pyarrow only: scipy.linalg (zoh's exponential) and
+    pandas were most of its start-up."""
+    plant = tmp_path / "plant.yaml"
+    plant.write_text("".join(f"{k}: {v}\n" for k, v in TABLE1.as_dict().items()))
+    argv = ["design", "--plant", str(plant), "--variant", "nonrobust", "--dt", "0.005", "--umax", "0.6", "--xf", "1",
+            "--out", str(tmp_path / "d.parquet")]
+    code = (f"import sys\nfrom rest2rest.cli import main\ntry:\n    main({argv!r})\nexcept SystemExit as e:\n"
+            "    assert not e.code, e.code\nprint(sorted({m.split('.')[0] for m in sys.modules} & {'scipy', 'pandas'}))\n")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.splitlines()[-1] == "[]"
 
 
 @pytest.mark.parametrize("variant", ["nonrobust", "robust"])
@@ -612,6 +645,22 @@ def test_bracket_search_threshold_near_cap():
                     if N != t:
                         failures.append((lo, t, cap, guess, N))
     assert not failures, f"{len(failures)} cases return a wrong N, e.g. (lo, t, cap, guess, N) = {failures[:5]}"
+
+
+@pytest.mark.parametrize("lo", [0, 7, 106])
+def test_bracket_search_finds_threshold_whatever_the_prediction(lo):
+    """A prediction of the minimum, good, off or absurd, never costs the threshold; an exact one
+    settles the search in the round after the first."""
+    cap = lo + 400
+    for t in range(lo + 1, lo + 60):
+        for prediction in (t, t - 0.5, t + 3, t - 7, lo - 5.0, lo + 1.5, 10.0**6, None):
+            calls: list[int] = []
+            N, trail = bracket_search(threshold_predicate(t, calls), lo, cap, None, predict=lambda: prediction)
+            assert N == t, (t, prediction)
+            check_trail(trail, lo, cap, t)
+            assert sorted(calls) == sorted(n for n, _ in trail)
+            if prediction == t and t > lo + 3:
+                assert len(trail) <= 4 and (t, True) in trail, (t, trail)
 
 
 def test_bracket_search_first_probes_outside_range_are_clamped():
