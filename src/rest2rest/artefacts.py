@@ -208,17 +208,21 @@ def require_regular(path: str | Path) -> None:
         raise Rest2restError(f"{path}: not a regular file")
 
 
-def read(path: str | Path, kind: str | None = None) -> Artefact:
-    """Read an artefact; refuse a wrong kind or schema version with a one-line error."""
-    table, found, found_version, meta, prov = read_table(path, kind)
+def read(path: str | Path, kind: str | None = None, columns: list[str] | None = None) -> Artefact:
+    """Read an artefact (only `columns`, if given); refuse a wrong kind or schema version with a
+    one-line error."""
+    table, found, found_version, meta, prov = read_table(path, kind, columns)
     return Artefact(kind=found, schema_version=found_version, frame=table.to_pandas(), meta=meta, provenance=prov)
 
 
-def read_table(path: str | Path, kind: str | None = None) -> tuple[pa.Table, str, int, dict, dict]:
+def read_table(path: str | Path, kind: str | None = None,
+               columns: list[str] | None = None) -> tuple[pa.Table, str, int, dict, dict]:
     """`read` without pandas: the arrow table, kind, schema version, meta and provenance."""
     require_regular(path)
     try:
-        table = pq.read_table(path)
+        # ParquetFile, not pq.read_table: that one imports pyarrow.dataset (tens of ms in every process).
+        with pq.ParquetFile(path) as source:
+            table = source.read(columns=columns)
     except FileNotFoundError:
         raise Rest2restError(f"{path}: no such file") from None
     except (OSError, pa.ArrowException) as exc:
@@ -243,6 +247,9 @@ def read_table(path: str | Path, kind: str | None = None) -> tuple[pa.Table, str
         raise Rest2restError(
             f"{path}: {found!r} artefact has schema version {found_version}; this rest2rest reads version {expected}"
         )
+    missing = [c for c in columns or () if c not in table.column_names]  # ParquetFile.read skips them silently
+    if missing:
+        raise Rest2restError(f"{path}: {found!r} artefact lacks column(s) {', '.join(missing)}")
     return table, found, found_version, meta, prov
 
 

@@ -434,24 +434,34 @@ def _plot_corrections(args) -> None:
 # plot-sensitivity -------------------------------------------------------------------------------
 
 def _plot_sensitivity_args(p: argparse.ArgumentParser) -> None:
-    p.description = ("Plot the sensitivity curves of the designs (--curves), the two-parameter map (--map) or the "
-                     "minimax design's time-robustness trade-off (--pareto).")
-    source = p.add_mutually_exclusive_group(required=True)
-    source.add_argument("--curves", help="a sensitivity curves .parquet")
-    source.add_argument("--map", help="a sensitivity map .parquet")
-    source.add_argument("--pareto", help="a pareto .parquet")
-    p.add_argument("--out", required=True, help="output image (.png)")
+    p.description = ("Plot the sensitivity curves of the designs (--curves), the two-parameter map (--map) and/or the "
+                     "minimax design's time-robustness trade-off (--pareto), each given one figure; several in one "
+                     "process share its start-up.")
+    p.add_argument("--curves", help="a sensitivity curves .parquet")
+    p.add_argument("--map", help="a sensitivity map .parquet")
+    p.add_argument("--pareto", help="a pareto .parquet")
+    p.add_argument("--out", nargs="+", required=True,
+                   help="output image (.png) of each source given, in the order curves, map, pareto")
+
+
+# plot-sensitivity's sources: option -> (artefact kind, figure function name in rest2rest.figures).
+_SENSITIVITY_SOURCES = {"curves": ("sensitivity_curves", "sensitivity_curves"),
+                        "map": ("sensitivity_map", "sensitivity_map"), "pareto": ("pareto", "pareto")}
 
 
 def _plot_sensitivity(args) -> None:
-    from .figures import pareto, save, sensitivity_curves, sensitivity_map
+    sources = [name for name in _SENSITIVITY_SOURCES if getattr(args, name) is not None]
+    if not sources:
+        raise Rest2restError("give at least one of --curves, --map, --pareto")
+    if len(args.out) != len(sources):
+        raise Rest2restError(f"--out: {len(args.out)} image(s) for {len(sources)} source(s) "
+                             f"({', '.join('--' + s for s in sources)}): one each, in that order")
+    from . import figures
     from .robustness import read_table
 
-    kinds = {"curves": ("sensitivity_curves", sensitivity_curves), "map": ("sensitivity_map", sensitivity_map),
-             "pareto": ("pareto", pareto)}
-    source = next(name for name in kinds if getattr(args, name) is not None)
-    kind, figure = kinds[source]
-    save(figure(read_table(getattr(args, source), kind)), args.out)
+    tables = [read_table(getattr(args, name), _SENSITIVITY_SOURCES[name][0]) for name in sources]  # all read first
+    for name, table, out in zip(sources, tables, args.out):
+        figures.save(getattr(figures, _SENSITIVITY_SOURCES[name][1])(table), out)
 
 
 # trials -----------------------------------------------------------------------------------------
@@ -668,8 +678,8 @@ def _plot_extremes(args) -> None:
     from . import artefacts
     from .figures import extreme_trials, save
 
-    batches = [artefacts.read(path, "trials") for path in args.trials]
-    stats = [artefacts.read(path, "trial_stats") for path in args.stats]
+    batches = [artefacts.read(path, "trials", ["trial", "t", "th1", "th2"]) for path in args.trials]
+    stats = [artefacts.read(path, "trial_stats", ["trial", "err1_pct", "err2_pct"]) for path in args.stats]
     made_from = {s.provenance["inputs"].get("trials") for s in stats}
     for path, batch in zip(args.trials, batches):
         if artefacts.file_hash(path) not in made_from:
@@ -681,20 +691,33 @@ def _plot_extremes(args) -> None:
 
 def _plot_positions_args(p: argparse.ArgumentParser) -> None:
     p.description = ("Box plots of each disk's position across the trials over time: the first 0.2 s, the whole "
-                     "record and the steady state from just before tf, in three panels.")
-    p.add_argument("--positions", required=True, help="position statistics .parquet")
-    p.add_argument("--outliers", required=True, help="outliers .parquet of the same batch")
-    p.add_argument("--out", required=True, help="output image (.png)")
+                     "record and the steady state from just before tf, in three panels; one figure per batch "
+                     "(several in one process share its start-up).")
+    p.add_argument("--positions", nargs="+", required=True, help="position statistics .parquet of each batch")
+    p.add_argument("--outliers", nargs="+", required=True, help="outliers .parquet of the same batches, in order")
+    p.add_argument("--out", nargs="+", required=True, help="output image (.png) of each batch, in order")
+
+
+# The columns figures.positions draws.
+_POSITION_COLUMNS = ["disk", "t", "q1", "median", "q3", "whisker_low", "whisker_high", "mean", "min", "max"]
 
 
 def _plot_positions(args) -> None:
     from . import artefacts
     from .figures import positions, save
 
-    stats, outliers = artefacts.read(args.positions, "position_stats"), artefacts.read(args.outliers, "outliers")
-    if stats.provenance["inputs"] != outliers.provenance["inputs"]:
-        raise Rest2restError(f"{args.outliers}: the outliers of another batch than {args.positions}")
-    save(positions(stats, outliers), args.out)
+    if not len(args.positions) == len(args.outliers) == len(args.out):
+        raise Rest2restError(f"{len(args.positions)} --positions, {len(args.outliers)} --outliers and {len(args.out)} "
+                             "--out: one of each per batch")
+    pairs = []
+    for stats_path, outliers_path in zip(args.positions, args.outliers):  # every input checked before any figure
+        stats = artefacts.read(stats_path, "position_stats", _POSITION_COLUMNS)
+        outliers = artefacts.read(outliers_path, "outliers", ["disk", "t", "th"])
+        if stats.provenance["inputs"] != outliers.provenance["inputs"]:
+            raise Rest2restError(f"{outliers_path}: the outliers of another batch than {stats_path}")
+        pairs.append((stats, outliers))
+    for (stats, outliers), out in zip(pairs, args.out):
+        save(positions(stats, outliers), out)
 
 
 # plot-spring ------------------------------------------------------------------------------------
@@ -709,7 +732,7 @@ def _plot_spring(args) -> None:
     from . import artefacts
     from .figures import save, spring_torque
 
-    save(spring_torque([artefacts.read(path, "spring_stats") for path in args.spring]), args.out)
+    save(spring_torque([artefacts.read(path, "spring_stats", ["t", "max", "mean"]) for path in args.spring]), args.out)
 
 
 # report -----------------------------------------------------------------------------------------

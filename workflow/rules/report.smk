@@ -15,11 +15,9 @@ rule report:
             *([rules.identification_residuals_figure.output.figure] if IDENTIFIED else []),
             rules.input_profiles_figure.output.figure,
             rules.extreme_trials_figure.output.figure,
-            *expand(rules.positions_figure.output.figure, variant=VARIANTS),
+            *rules.positions_figure.output,
             rules.spring_torque_figure.output.figure,
-            rules.sensitivity_curves_figure.output.figure,
-            *([rules.sensitivity_map_figure.output.figure] if MAPPED else []),
-            *([rules.pareto_figure.output.figure] if spec.MINIMAX in VARIANTS else []),
+            *rules.sensitivity_figures.output,
         ],
     output:
         page="reports/index.html",

@@ -86,67 +86,33 @@ rule pareto:
         )
 
 
-rule sensitivity_curves_figure:
+# The robustness figures in one job (one process: the start-up paid once), each from its own
+# artefact; the map and the pareto front only where their artefacts are made.
+ROBUSTNESS_FIGURES = {
+    "curves": (rules.sensitivity_curves.output.curves, "sensitivity_curves"),
+    **({"map": (rules.sensitivity_map.output.surface, "sensitivity_map")} if MAPPED else {}),
+    **({"pareto": (rules.pareto.output.pareto, "pareto")} if spec.MINIMAX in VARIANTS else {}),
+}
+
+
+rule sensitivity_figures:
     input:
-        curves=rules.sensitivity_curves.output.curves,
+        **{source: artefact for source, (artefact, _) in ROBUSTNESS_FIGURES.items()},
     output:
-        figure=report(
-            "reports/figures/sensitivity_curves.png",
-            caption="../report/sensitivity_curves.rst",
-            category="Robustness",
-        ),
+        **{
+            figure: report(f"reports/figures/{figure}.png", caption=f"../report/{figure}.rst", category="Robustness")
+            for _, figure in ROBUSTNESS_FIGURES.values()
+        },
+    params:
+        sources=lambda wildcards, input: [f"--{source}={input[source]}" for source in ROBUSTNESS_FIGURES],
     log:
-        "logs/figures/sensitivity_curves.log",
+        "logs/figures/sensitivity.log",
     benchmark:
-        "benchmarks/figures/sensitivity_curves.tsv"
+        "benchmarks/figures/sensitivity.tsv"
     conda:
         "../envs/rest2rest.yaml"
     shell:
-        r2r(
-            "plot-sensitivity --curves {input.curves:q} --out {output.figure:q} > {log:q} 2>&1"
-        )
-
-
-rule sensitivity_map_figure:
-    input:
-        surface=rules.sensitivity_map.output.surface,
-    output:
-        figure=report(
-            "reports/figures/sensitivity_map.png",
-            caption="../report/sensitivity_map.rst",
-            category="Robustness",
-        ),
-    log:
-        "logs/figures/sensitivity_map.log",
-    benchmark:
-        "benchmarks/figures/sensitivity_map.tsv"
-    conda:
-        "../envs/rest2rest.yaml"
-    shell:
-        r2r(
-            "plot-sensitivity --map {input.surface:q} --out {output.figure:q} > {log:q} 2>&1"
-        )
-
-
-rule pareto_figure:
-    input:
-        pareto=rules.pareto.output.pareto,
-    output:
-        figure=report(
-            "reports/figures/pareto.png",
-            caption="../report/pareto.rst",
-            category="Robustness",
-        ),
-    log:
-        "logs/figures/pareto.log",
-    benchmark:
-        "benchmarks/figures/pareto.tsv"
-    conda:
-        "../envs/rest2rest.yaml"
-    shell:
-        r2r(
-            "plot-sensitivity --pareto {input.pareto:q} --out {output.figure:q} > {log:q} 2>&1"
-        )
+        r2r("plot-sensitivity {params.sources:q} --out {output:q} > {log:q} 2>&1")
 
 
 # What measurement buys (issue 20, docs/method.md section 11): each design's worst landing over the

@@ -65,27 +65,32 @@ rule extreme_trials_figure:
         )
 
 
+# The position box plots of every variant in one job: one process draws them all, paying Python's
+# and matplotlib's start-up once instead of once per variant (about 1 s of CPU each).
 rule positions_figure:
     input:
-        positions=rules.statistics.output.positions,
-        outliers=rules.statistics.output.outliers,
+        positions=expand(rules.statistics.output.positions, variant=VARIANTS),
+        outliers=expand(rules.statistics.output.outliers, variant=VARIANTS),
     output:
-        figure=report(
-            "reports/figures/positions_{variant}.png",
-            caption="../report/positions.rst",
-            category="Trials",
-            subcategory="{variant}",
-        ),
+        **{
+            variant: report(
+                f"reports/figures/positions_{variant}.png",
+                caption="../report/positions.rst",
+                category="Trials",
+                subcategory=variant,
+            )
+            for variant in VARIANTS
+        },
     log:
-        "logs/figures/positions_{variant}.log",
+        "logs/figures/positions.log",
     benchmark:
-        "benchmarks/figures/positions_{variant}.tsv"
+        "benchmarks/figures/positions.tsv"
     conda:
         "../envs/rest2rest.yaml"
     shell:
         r2r(
             "plot-positions --positions {input.positions:q} --outliers {input.outliers:q}"
-            " --out {output.figure:q} > {log:q} 2>&1"
+            " --out {output:q} > {log:q} 2>&1"
         )
 
 
