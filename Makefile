@@ -58,6 +58,7 @@ bench: $(STAMP)
 	$(BIN)/rest2rest bench startup --out reports/benchmarks/startup.md
 	$(BIN)/rest2rest bench logs --out reports/benchmarks/logs.md
 	$(BIN)/rest2rest bench correction --out reports/benchmarks/correction.md
+	$(BIN)/rest2rest bench workflow --out reports/benchmarks/workflow.md
 
 lint: $(STAMP)
 	$(BIN)/snakemake --lint

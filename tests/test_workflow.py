@@ -22,11 +22,11 @@ ROOT = Path(__file__).resolve().parents[1]
 CONFIG = yaml.safe_load((ROOT / "config/config.yaml").read_text())
 VARIANTS = len(CONFIG["design"]["variants"])  # the shipped config: the two LPs and three baselines
 # Everything downstream of every trial batch: statistics of each variant, the comparison, the figures, the report.
-STATS_JOBS = {"statistics": VARIANTS, "comparison": 1, "extreme_trials_figure": 1, "positions_figure": VARIANTS,
+# The position box plots of every variant are one job (positions_figure), as are the robustness figures.
+STATS_JOBS = {"statistics": VARIANTS, "comparison": 1, "extreme_trials_figure": 1, "positions_figure": 1,
               "spring_torque_figure": 1, "report": 1}
 # Downstream of every design but not of the trials: the sensitivity stage and its figures.
-SENSITIVITY_JOBS = {"sensitivity_curves": 1, "sensitivity_map": 1, "sensitivity_curves_figure": 1,
-                    "sensitivity_map_figure": 1, "pareto": 1, "pareto_figure": 1}
+SENSITIVITY_JOBS = {"sensitivity_curves": 1, "sensitivity_map": 1, "pareto": 1, "sensitivity_figures": 1}
 ENV = dict(os.environ)
 OVERRIDE_HINT = "put overrides in a second config file: --configfile config/config.yaml my.yaml"
 
@@ -187,12 +187,14 @@ def test_a_second_run_elsewhere_gives_byte_identical_results_and_report(full_run
 
 
 # A deleted design: that design again, and everything downstream of it (its batch and statistics,
-# the comparison, the figures that show it, the report); nothing of the other variant or the plant.
+# the comparison, the figures that show it, the report); nothing of the other variant or the plant
+# but its position figure, drawn in the one job of every variant's.
 ROBUST_DESIGN_OUTPUTS = {
     "results/design/robust.parquet", "results/trials/sim/robust.parquet",
     *(f"results/stats/robust/{table}.parquet" for table in STATS_TABLES),
     "results/stats/comparison.parquet", "results/stats/paper.parquet",
-    "reports/figures/input_profiles.png", "reports/figures/extreme_trials.png", "reports/figures/positions_robust.png",
+    "reports/figures/input_profiles.png", "reports/figures/extreme_trials.png",
+    *(f"reports/figures/positions_{variant}.png" for variant in CONFIG["design"]["variants"]),
     "reports/figures/spring_torque.png", "reports/index.html",
     "results/robustness/curves.parquet", "results/robustness/insensitivity.parquet", "results/robustness/map_k_fc.parquet",
     "results/robustness/pareto.parquet", "reports/figures/pareto.png",
@@ -215,7 +217,7 @@ def test_a_deleted_design_is_rebuilt_with_its_downstream_only(full_run, tmp_path
     assert _job_outputs(dry.stdout + dry.stderr) == ROBUST_DESIGN_OUTPUTS
     assert {line.split()[0]: int(line.split()[1]) for line in _job_table(dry.stdout + dry.stderr)} == {
         "all": 1, "design": 1, "input_profiles_figure": 1, "trials_sim": 1, **STATS_JOBS, "statistics": 1,
-        "positions_figure": 1, **SENSITIVITY_JOBS}
+        **SENSITIVITY_JOBS}
     shutil.copy2(kept, design)  # the same file and time stamp back: nothing to do again
     assert _nothing_to_do(full_run)
 
@@ -278,7 +280,7 @@ def test_changing_the_trial_seed_reruns_the_trials_only(full_run, tmp_path):
 
 # What each config change reruns: its own rule and what lies downstream, nothing else.
 TRIALS_JOBS = {"all": 1, "trials_sim": VARIANTS, **STATS_JOBS}
-LP_JOBS = {**PLANT_JOBS, "design": 2, "trials_sim": 2, "statistics": 2, "positions_figure": 2}  # nonrobust, robust
+LP_JOBS = {**PLANT_JOBS, "design": 2, "trials_sim": 2, "statistics": 2}  # nonrobust, robust
 RERUNS = {
     "statistics:\n  rest_band: 0.03\n": {"all": 1, **STATS_JOBS},
     "statistics:\n  bootstrap:\n    samples: 5000\n": {"all": 1, "comparison": 1, "report": 1},

@@ -952,6 +952,30 @@ def _bench_startup(args) -> None:
     print(table.to_string(index=False))
 
 
+def _bench_workflow_args(p: argparse.ArgumentParser) -> None:
+    from .bench.workflow import workflow_benchmark
+
+    defaults = {name: _parameter_default(workflow_benchmark, name) for name in ("root", "baseline", "runs", "cores")}
+    p.description = ("Time the default `snakemake --cores` run from a fresh copy of the workflow files, against the "
+                     "workflow files of a baseline git revision (one job per figure) run the same way in the same "
+                     "run; both sides' outputs must be byte-identical.")
+    p.add_argument("--root", default=defaults["root"], help="the checkout whose workflow is timed; default %(default)s")
+    p.add_argument("--baseline", default=defaults["baseline"],
+                   help="git revision of root whose workflow files are the baseline ('' for none); default %(default)s")
+    p.add_argument("--runs", type=int, default=defaults["runs"], help="runs of each side, the median reported; "
+                   "default %(default)s")
+    p.add_argument("--cores", type=int, default=defaults["cores"], help="snakemake --cores; default %(default)s")
+    p.add_argument("--out", default="reports/benchmarks/workflow.md", help="output markdown file; default %(default)s")
+
+
+def _bench_workflow(args) -> None:
+    from .bench.workflow import workflow_benchmark, write_workflow_benchmark
+
+    table = workflow_benchmark(args.root, args.baseline or None, args.runs, args.cores)
+    write_workflow_benchmark(table, args.out)
+    print(table.to_string(index=False))
+
+
 def _bench_process_args(p: argparse.ArgumentParser) -> None:
     from .bench.process import process_benchmark
 
@@ -1084,7 +1108,8 @@ COMMANDS = (
             _sweep_summary),
     Command("plot-sweep", "figures of a sweep: tf and the time-robustness trade-off", _plot_sweep_args, _plot_sweep),
     Command("sweep-report", "a sweep's page: one self-contained HTML page", _sweep_report_args, _sweep_report),
-    Command("bench", "benchmarks: design, process, sim, rig, identification, logs, minimax, robustness, startup",
+    Command("bench", "benchmarks: design, process, sim, rig, identification, logs, minimax, robustness, startup, "
+            "correction, workflow",
             _bench_args),
 )
 
@@ -1104,6 +1129,8 @@ BENCHMARKS = (
     Command("startup", "the CLI's start-up time against the bare interpreter", _bench_startup_args, _bench_startup),
     Command("correction", "the correction LP's online solve time against a design from rest", _bench_correction_args,
             _bench_correction),
+    Command("workflow", "the whole default Snakemake run against the one-job-per-figure workflow",
+            _bench_workflow_args, _bench_workflow),
 )
 
 
