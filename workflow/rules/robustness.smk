@@ -112,7 +112,9 @@ rule sensitivity_figures:
     conda:
         "../envs/rest2rest.yaml"
     shell:
-        r2r("plot-sensitivity {params.sources:q} --out {output:q} > {log:q} 2>&1")
+        r2r(
+            "plot-sensitivity {params.sources:q} --out {output:q} > {log:q} 2>&1"
+        )
 
 
 # What measurement buys (issue 20, docs/method.md section 11): each design's worst landing over the
