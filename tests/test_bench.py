@@ -27,6 +27,7 @@ from rest2rest.cli import main
 from rest2rest.design.lp import min_samples
 from rest2rest.design.minimax import minimax_lp, scenario_plants
 from rest2rest.design.spec import LP_VARIANTS, DesignSpec
+from rest2rest.errors import Rest2restError
 from rest2rest.plant import TABLE1
 from rest2rest.trials.batch import SETTLE
 
@@ -246,3 +247,49 @@ def test_bad_benchmark_options_are_one_line_before_any_work(tmp_path, capsys, ar
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and message.format(file=file) in err, err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a-file"]
+
+
+def _fake_run(outputs: dict[str, str]):
+    """A stand-in for one Snakemake run of bench workflow: its figures, and the work directory it ran in."""
+    def run(work: Path, cores: int) -> dict:
+        assert (work / "Snakefile").is_file() and (work / "workflow").is_dir()  # a copy to run from
+        return {"wall_s": 30.0 if work.name.endswith("-0") else 40.0, "cpu_s": 50.0, "jobs": 31, "identify_s": 9.0,
+                "figure_jobs": 6, "figures_s": 12.0, "outputs": outputs}
+    return run
+
+
+def test_bench_workflow_compares_the_tree_with_the_baseline_revision_and_refuses_other_outputs(monkeypatch, tmp_path):
+    from rest2rest.bench import workflow
+
+    monkeypatch.setattr(workflow, "_run", _fake_run({"results/a.parquet": "1"}))
+    table = workflow.workflow_benchmark(ROOT, workflow.BASELINE_REVISION, runs=1)
+    assert list(table["workflow"]) == ["this tree", f"revision {workflow.BASELINE_REVISION} (one job per figure)"]
+    assert list(table["speedup"]) == [40.0 / 30.0, 1.0]
+    workflow.write_workflow_benchmark(table, tmp_path / "workflow.md")
+    assert list(markdown_table(tmp_path / "workflow.md")["workflow"]) == list(table["workflow"])
+    hashes = iter([{"results/a.parquet": "1"}, {"results/a.parquet": "2"}])
+    monkeypatch.setattr(workflow, "_run", lambda work, cores: {**_fake_run({})(work, cores), "outputs": next(hashes)})
+    with pytest.raises(Rest2restError, match=r"outputs differ in 1 file\(s\), first results/a.parquet: not the same run"):
+        workflow.workflow_benchmark(ROOT, workflow.BASELINE_REVISION, runs=1)
+
+
+@pytest.mark.parametrize(("kwargs", "message"), [
+    ({"runs": 0}, "--runs must be an integer >= 1, got 0"),
+    ({"cores": True}, "--cores must be an integer >= 1, got True"),
+    ({"root": ROOT / "workflow"}, "is not a rest2rest checkout (no Snakefile, workflow"),
+    ({"baseline": "no-such-revision"}, "--baseline no-such-revision: git archive failed"),
+])
+def test_bench_workflow_refuses_a_bad_request_in_one_line(kwargs, message):
+    from rest2rest.bench import workflow
+
+    with pytest.raises(Rest2restError, match=re.escape(message)):
+        workflow.workflow_benchmark(**{"root": ROOT, **kwargs})
+
+
+def test_bench_workflow_hashes_every_output_but_the_benchmarks(tmp_path):
+    from rest2rest.bench.workflow import _outputs
+
+    for path in ("results/a.parquet", "reports/figures/f.png", "reports/benchmarks/x.md", "logs/l.log"):
+        (tmp_path / path).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / path).write_text(path)
+    assert sorted(_outputs(tmp_path)) == ["reports/figures/f.png", "results/a.parquet"]

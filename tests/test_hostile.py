@@ -7,15 +7,13 @@ from __future__ import annotations
 
 import re
 import shlex
-import shutil
-import subprocess
-import sys
 import warnings
 from pathlib import Path
 
 import pytest
 import yaml
 
+from conftest import ROOT, cli as _cli, copy_workflow, snakemake as _snakemake
 from rest2rest import artefacts
 from rest2rest.cli import main
 from rest2rest.config import check_workflow_path
@@ -23,15 +21,9 @@ from rest2rest.errors import Rest2restError
 from rest2rest.plant import TABLE1
 from rest2rest.sweeps import load_sweep
 
-ROOT = Path(__file__).resolve().parents[1]
 SCHEMA = ROOT / "workflow/schemas/config.schema.yaml"
 # $(), backticks, ;, quotes, a blank, non-ASCII and a leading dash: each a name that must work, quoted.
 HOSTILE = ["x$(touch INJ)", "x`touch INJ`", "x;touch INJ", "q'\"q", "a b", "é✓", "-dash"]
-
-
-def _cli(capsys, *args) -> tuple[int, str]:
-    code = main([str(a) for a in args])
-    return code, capsys.readouterr().err
 
 
 def _one_line(err: str, *parts: str) -> None:
@@ -64,10 +56,7 @@ def test_shell_every_field_of_every_rule_command_is_quoted():
 @pytest.fixture(scope="module")
 def hostile_sweeps(tmp_path_factory) -> Path:
     """A workflow copy with one sweep per hostile name (a nominal plant and the rigid design only)."""
-    root = tmp_path_factory.mktemp("hostile")
-    for item in ("Snakefile", "workflow", "config", "profiles", "data"):
-        source = ROOT / item
-        (shutil.copytree if source.is_dir() else shutil.copy)(source, root / item)
+    root = copy_workflow(tmp_path_factory.mktemp("hostile"))
     sweeps = root / "config/sweeps"
     for old in sweeps.iterdir():
         old.unlink()
@@ -75,11 +64,6 @@ def hostile_sweeps(tmp_path_factory) -> Path:
         (sweeps / f"{name}.tsv").write_text("design.umax\n0.6\n")
         (sweeps / f"{name}.yaml").write_text("design: {plant: nominal, variants: [rigid]}\n")
     return root
-
-
-def _snakemake(workdir: Path, *args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([str(Path(sys.executable).parent / "snakemake"), *args], cwd=workdir,
-                          capture_output=True, text=True)
 
 
 def test_shell_hostile_sweep_names_run_their_rules_and_nothing_else(hostile_sweeps):

@@ -10,6 +10,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from conftest import cli as _cli
 from rest2rest.design.lp import design, design_table
 from rest2rest.design.spec import DesignSpec
 from rest2rest.errors import Rest2restError
@@ -234,23 +235,16 @@ def files(tmp_path_factory):
     return root, plant, made
 
 
-def _run(capsys, *args) -> tuple[int, str]:
-    from rest2rest.cli import main
-
-    code = main([str(a) for a in args])
-    return code, capsys.readouterr().err
-
-
 def test_the_command_writes_curves_insensitivity_and_a_map(files, capsys):
     from rest2rest import artefacts
 
     root, plant, made = files
     out, ins, surface_out = root / "curves.parquet", root / "ins.parquet", root / "map.parquet"
     designs = ("--designs", made["nonrobust"], made["robust"], "--span", "0.2", "--points", "5")
-    code, err = _run(capsys, "sensitivity", "--plant", plant, *designs, "--parameters", "k", "fc", "--out", out,
+    code, err = _cli(capsys, "sensitivity", "--plant", plant, *designs, "--parameters", "k", "fc", "--out", out,
                      "--insensitivity", ins)
     assert code == 0, err
-    code, err = _run(capsys, "sensitivity", "--plant", plant, *designs, "--grid", "k", "fc", "--out", surface_out)
+    code, err = _cli(capsys, "sensitivity", "--plant", plant, *designs, "--grid", "k", "fc", "--out", surface_out)
     assert code == 0, err
     curves_art, ins_art, map_art = (artefacts.read(p) for p in (out, ins, surface_out))
     assert (curves_art.kind, ins_art.kind, map_art.kind) == ("sensitivity_curves", "insensitivity", "sensitivity_map")
@@ -259,7 +253,7 @@ def test_the_command_writes_curves_insensitivity_and_a_map(files, capsys):
     assert set(ins_art.frame["design"]) == {"nonrobust", "robust"}
     png, map_png = root / "curves.png", root / "map.png"
     for source, target in ((("--curves", out), png), (("--map", surface_out), map_png)):
-        code, err = _run(capsys, "plot-sensitivity", *source, "--out", target)
+        code, err = _cli(capsys, "plot-sensitivity", *source, "--out", target)
         assert code == 0, err
     assert png.read_bytes()[:4] == map_png.read_bytes()[:4] == b"\x89PNG"
 
@@ -282,7 +276,7 @@ def test_bad_requests_end_in_one_line_and_no_artefact(files, capsys, args, messa
     args = [str(surface_out) if a == "MAP" else made.get(a, a) for a in args]
     if "--designs" not in args:
         args = ["--designs", made["nonrobust"], *args]
-    code, err = _run(capsys, "sensitivity", "--plant", plant, "--points", "5", *args, "--out", out)
+    code, err = _cli(capsys, "sensitivity", "--plant", plant, "--points", "5", *args, "--out", out)
     assert code == 2
     assert err.count("\n") == 1 and message in err and err.startswith("rest2rest sensitivity: error:")
     assert not out.exists() and not surface_out.exists()

@@ -14,11 +14,12 @@ from pathlib import Path
 import pytest
 import yaml
 
+import conftest
+from conftest import ROOT, copy_workflow
 from rest2rest import artefacts
 from rest2rest.plant_io import load_plant
 from rest2rest.statistics import TABLES as STATS_TABLES
 
-ROOT = Path(__file__).resolve().parents[1]
 CONFIG = yaml.safe_load((ROOT / "config/config.yaml").read_text())
 VARIANTS = len(CONFIG["design"]["variants"])  # the shipped config: the two LPs and three baselines
 # Everything downstream of every trial batch: statistics of each variant, the comparison, the figures, the report.
@@ -45,23 +46,13 @@ def path_without_the_venv(tmp_path_factory):
 
 
 def snakemake(workdir: Path, *args: str) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [str(Path(sys.executable).parent / "snakemake"), *args],
-        cwd=workdir,
-        env=ENV,
-        capture_output=True,
-        text=True,
-    )
+    return conftest.snakemake(workdir, *args, env=ENV)
 
 
 @pytest.fixture(scope="module")
 def workflow_copy(tmp_path_factory) -> Path:
     """The workflow files only, as a user's fresh clone has them."""
-    root = tmp_path_factory.mktemp("pipeline")
-    for item in ("Snakefile", "workflow", "config", "profiles", "data"):
-        source = ROOT / item
-        (shutil.copytree if source.is_dir() else shutil.copy)(source, root / item)
-    return root
+    return copy_workflow(tmp_path_factory.mktemp("pipeline"))
 
 
 @pytest.fixture(scope="module")
@@ -170,10 +161,7 @@ def test_second_run_does_nothing(full_run):
 def test_a_second_run_elsewhere_gives_byte_identical_results_and_report(full_run, tmp_path_factory):
     """Identification, designs, batches, statistics, comparison, robustness, figures and report:
     no time stamp, host or path inside any of them, so a rerun changes no file."""
-    again = tmp_path_factory.mktemp("again")
-    for item in ("Snakefile", "workflow", "config", "profiles", "data"):
-        source = full_run / item
-        (shutil.copytree if source.is_dir() else shutil.copy)(source, again / item)
+    again = copy_workflow(tmp_path_factory.mktemp("again"), full_run)
     proc = snakemake(again, "--cores", "2")
     assert proc.returncode == 0, proc.stderr[-3000:]
     def outputs(root: Path) -> set[str]:
@@ -379,9 +367,7 @@ def test_config_refusals_at_load(workflow_copy, tmp_path, override, error):
 
 
 def test_a_key_missing_from_the_config_is_refused_at_load(tmp_path):
-    for item in ("Snakefile", "workflow", "config"):
-        source = ROOT / item
-        (shutil.copytree if source.is_dir() else shutil.copy)(source, tmp_path / item)
+    copy_workflow(tmp_path, items=("Snakefile", "workflow", "config"))
     config = tmp_path / "config/config.yaml"
     text = config.read_text()
     assert "\n  count: 25" in text

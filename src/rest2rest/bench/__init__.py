@@ -2,7 +2,8 @@
 (with a .csv copy): design (the min-time LP search), process (whole design processes at fine dt),
 sim (the simulated batch), rig (the rig loop's timing through the emulator), identification (accuracy
 and coverage on random truths), minimax (the scenario LP's size and solve time), robustness (the
-sensitivity map), startup (the CLI's start-up time)."""
+sensitivity map), startup (the CLI's start-up time), correction (the correction LP), workflow (the
+whole default Snakemake run)."""
 
 from __future__ import annotations
 

@@ -36,8 +36,11 @@ def _copy(root: Path, target: Path) -> None:
 
 def _archive(root: Path, revision: str, target: Path) -> None:
     """The workflow files of a git revision of the checkout at root, extracted into target."""
-    proc = subprocess.run(["git", "-C", str(root), "archive", "--format=tar", revision, *WORKFLOW_FILES],
-                          capture_output=True)
+    try:
+        proc = subprocess.run(["git", "-C", str(root), "archive", "--format=tar", revision, *WORKFLOW_FILES],
+                              capture_output=True)
+    except FileNotFoundError:
+        raise Rest2restError(f"bench workflow: --baseline {revision}: no git to read it with") from None
     if proc.returncode != 0:
         last = (proc.stderr.decode(errors="replace").strip().splitlines() or [""])[-1]
         raise Rest2restError(f"bench workflow: --baseline {revision}: git archive failed: {last}")
@@ -92,10 +95,11 @@ def workflow_benchmark(root: str | Path = ".", baseline: str | None = BASELINE_R
     results: dict[str, list[dict]] = {side: [] for side in sides}
     with tempfile.TemporaryDirectory(prefix="rest2rest-workflow-") as tmp:
         for i in range(runs):
-            for j, (side, make) in enumerate(sides.items()):
-                work = Path(tmp) / f"run{i}-{j}"
+            works = {side: Path(tmp) / f"run{i}-{j}" for j, side in enumerate(sides)}
+            for side, work in works.items():  # every copy made before any run: a bad --baseline fails at once
                 work.mkdir()
-                make(work)
+                sides[side](work)
+            for side, work in works.items():
                 results[side].append(_run(work, cores))
     reference, *others = [run["outputs"] for side in results.values() for run in side]
     for hashes in others:
