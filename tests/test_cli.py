@@ -172,7 +172,7 @@ COMMANDS = ["plant", "excite", "synth-logs", "identify", "plot-identification", 
             "plot-extremes", "plot-positions", "plot-spring", "report", "sweep-summary", "plot-sweep",
             "sweep-report", "bench"]
 BENCHMARKS = ["design", "process", "sim", "rig", "identification", "logs", "minimax", "robustness", "startup",
-              "correction"]
+              "correction", "workflow"]
 
 
 @pytest.mark.parametrize("command", [*COMMANDS, *(f"bench {b}" for b in BENCHMARKS)])
