@@ -76,6 +76,8 @@ def test_shell_hostile_sweep_names_run_their_rules_and_nothing_else(hostile_swee
 
 
 def test_shell_a_sweep_name_that_cannot_work_is_refused_at_load(hostile_sweeps, tmp_path):
+    """Braces, end to end: the workflow stops while it is read, in one line (load_sweep's own refusal;
+    the other names it refuses are below)."""
     (hostile_sweeps / "config/sweeps/{x}.tsv").write_text("design.umax\n0.6\n")
     try:
         proc = _snakemake(hostile_sweeps, "--cores", "1", "--dry-run")
@@ -86,9 +88,8 @@ def test_shell_a_sweep_name_that_cannot_work_is_refused_at_load(hostile_sweeps, 
         "rest2rest: config/sweeps/{x}.tsv: a sweep's name cannot hold braces"), proc.stderr
 
 
-@pytest.mark.parametrize(("name", "message"), [("{x}", "cannot hold braces"), ("a\\b", "a backslash"),
-                                               ("a\tb", "a control character")])
-def test_shell_sweep_names_with_braces_backslashes_or_controls_are_refused(tmp_path, name, message):
+@pytest.mark.parametrize(("name", "message"), [("a\\b", "a backslash"), ("a\tb", "a control character")])
+def test_shell_sweep_names_with_backslashes_or_controls_are_refused(tmp_path, name, message):
     config = yaml.safe_load((ROOT / "config/config.yaml").read_text())
     path = tmp_path / f"{name}.tsv"
     path.write_text("design.umax\n0.6\n")
@@ -273,15 +274,25 @@ def test_traceback_an_input_that_is_a_fifo_is_refused_not_waited_on(tmp_path, ca
     _one_line(err, f"{name}: not a regular file")
 
 
+@pytest.fixture(scope="module")
+def robustness_artefacts(rigid, tmp_path_factory) -> dict[str, Path]:
+    """The rigid design's sensitivity curves and map, made once for every damage done to copies of them."""
+    plant, _, design = rigid
+    root = tmp_path_factory.mktemp("robustness")
+    made = {}
+    for source, grid in (("curves", ()), ("map", ("--grid", "k", "fc"))):
+        made[source] = root / f"{source}.parquet"
+        assert main(["sensitivity", "--plant", str(plant), "--designs", str(design), "--span", "0.2", "--points", "3",
+                     *grid, "--out", str(made[source])]) == 0
+    return made
+
+
 @pytest.mark.parametrize("damage", ["drop", "empty", "text"])
 @pytest.mark.parametrize("source", ["curves", "map"])
-def test_traceback_a_damaged_robustness_artefact_of_the_right_kind_is_one_line(rigid, tmp_path, capsys, source, damage):
-    plant, _, design = rigid
+def test_traceback_a_damaged_robustness_artefact_of_the_right_kind_is_one_line(robustness_artefacts, tmp_path, capsys,
+                                                                             source, damage):
     made = tmp_path / f"{source}.parquet"
-    grid = ("--grid", "k", "fc") if source == "map" else ()
-    assert _cli(capsys, "sensitivity", "--plant", plant, "--designs", design, "--span", "0.2", "--points", "3", *grid,
-                "--out", made)[0] == 0
-    art = artefacts.read(made)
+    art = artefacts.read(robustness_artefacts[source])
     frame = {"drop": art.frame.drop(columns="th1_final_err_pct"), "empty": art.frame.iloc[:0],
              "text": art.frame.assign(rel_error="x") if source == "curves" else art.frame.iloc[:-1]}[damage]
     artefacts.write(made, art.kind, frame, art.meta, art.provenance)

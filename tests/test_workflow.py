@@ -313,8 +313,9 @@ def test_changing_umax_reruns_designs_and_dependents_only(full_run, tmp_path):
     assert dry.returncode == 0, dry.stderr
     jobs = {line.split()[0]: int(line.split()[1]) for line in _job_table(dry.stdout + dry.stderr)}
     assert jobs == PLANT_JOBS
-    assert snakemake(full_run, "--cores", "2", "--configfile", "config/config.yaml", str(override)).returncode == 0
-    assert artefacts.read(full_run / "results/design/nonrobust.parquet").meta["umax"] == 0.5
+    target = "results/design/nonrobust.parquet"  # the design the dry run lists, made: not all 30 jobs again
+    assert snakemake(full_run, target, "--cores", "2", "--configfile", "config/config.yaml", str(override)).returncode == 0
+    assert artefacts.read(full_run / target).meta["umax"] == 0.5
 
 
 def _job_table(text: str) -> list[str]:
