@@ -9,12 +9,11 @@ from pathlib import Path
 import pytest
 import yaml
 
+from rest2rest.bench.workflow import WORKFLOW_FILES  # what a user's fresh clone runs the workflow from
 from rest2rest.cli import main
 from rest2rest.plant import TABLE1 as TABLE1_PLANT, Plant
 
 ROOT = Path(__file__).resolve().parents[1]
-# What a user's fresh clone runs the workflow from.
-WORKFLOW_FILES = ("Snakefile", "workflow", "config", "profiles", "data")
 
 # The analytic cases take beta = 0 (Table 1 does not give it).
 TABLE1 = {**TABLE1_PLANT.as_dict(), "beta": 0.0}

@@ -1,11 +1,8 @@
 """Parameter sweeps: the table's checks and names, and a small sweep through the workflow."""
 
 import math
-import os
 import shlex
 import shutil
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -14,10 +11,10 @@ import pytest
 import yaml
 from snakemake.utils import Paramspace
 
+from conftest import ROOT, copy_workflow, snakemake
 from rest2rest import artefacts, sweeps
 from rest2rest.errors import Rest2restError
 
-ROOT = Path(__file__).resolve().parents[1]
 SCHEMA = ROOT / "workflow/schemas/config.schema.yaml"
 CONFIG = yaml.safe_load((ROOT / "config/config.yaml").read_text())
 
@@ -117,16 +114,9 @@ statistics:
 """
 
 
-def snakemake(workdir: Path, *args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([str(Path(sys.executable).parent / "snakemake"), *args], cwd=workdir, capture_output=True,
-                          text=True, env=dict(os.environ))
-
-
 @pytest.fixture(scope="module")
 def tiny_run(tmp_path_factory) -> Path:
-    root = tmp_path_factory.mktemp("sweep")
-    for item in ("Snakefile", "workflow", "config", "profiles", "data"):
-        (shutil.copytree if (ROOT / item).is_dir() else shutil.copy)(ROOT / item, root / item)
+    root = copy_workflow(tmp_path_factory.mktemp("sweep"))
     for old in (root / "config/sweeps").iterdir():
         old.unlink()
     (root / "config/sweeps/tiny.tsv").write_text(TINY)
@@ -255,8 +245,7 @@ def test_the_summary_takes_each_combination_as_key_value_words():
 
 def test_each_sweep_design_command_carries_its_variants_settings_from_the_combination(tmp_path):
     """robust gets the combination's robust_to, the LPs its objective, minimax its box; a baseline none of them."""
-    for item in ("Snakefile", "workflow", "config", "data"):
-        (shutil.copytree if (ROOT / item).is_dir() else shutil.copy)(ROOT / item, tmp_path / item)
+    copy_workflow(tmp_path, items=("Snakefile", "workflow", "config", "data"))
     for old in (tmp_path / "config/sweeps").iterdir():
         old.unlink()
     (tmp_path / "config/sweeps/tiny.tsv").write_text(TINY)
