@@ -133,23 +133,26 @@ def test_the_default_report_fits_the_window_with_captions_and_table_headers(full
     check_layout(full_run / "reports/index.html", tmp_path, figures=7 + VARIANTS, width=width)
 
 
-def test_snakemake_report_has_every_flagged_figure(full_run):
+@pytest.fixture(scope="module")
+def snakemake_report(full_run) -> tuple[subprocess.CompletedProcess, str]:
+    """Snakemake's own report of the full run (reports/report.html), built once: the process and the page."""
     proc = snakemake(full_run, "--report", "reports/report.html")
     assert proc.returncode == 0, proc.stderr[-3000:]
-    page = (full_run / "reports/report.html").read_text()
+    return proc, (full_run / "reports/report.html").read_text()
+
+
+def test_snakemake_report_has_every_flagged_figure(snakemake_report):
+    _, page = snakemake_report
     for name in ("identification_residuals.png", "input_profiles.png", "extreme_trials.png", "positions_nonrobust.png",
                  "positions_robust.png", "spring_torque.png", "sensitivity_curves.png", "sensitivity_map.png", "pareto.png"):
         assert name in page
 
 
-def test_snakemake_report_captions_build_without_docutils_errors(full_run):
+def test_snakemake_report_captions_build_without_docutils_errors(snakemake_report):
     """The RST captions of workflow/report/ render cleanly: no docutils error block in the report."""
-    proc = snakemake(full_run, "--report", "reports/report_captions.html")
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    page = (full_run / "reports/report_captions.html").read_text()
+    proc, page = snakemake_report
     assert "System Message" not in page and "ERROR/" not in page
     assert not [line for line in (proc.stdout + proc.stderr).splitlines() if "(ERROR/" in line or "(WARNING/" in line]
-    (full_run / "reports/report_captions.html").unlink()
 
 
 def test_second_run_does_nothing(full_run):
