@@ -474,3 +474,26 @@ def test_shell_a_sweep_link_is_a_url_whatever_the_name():
 
     page = sweeps_section(["reports/sweep_a b#1.html"], "reports/index.html")
     assert 'href="sweep_a%20b%231.html"' in page and ">a b#1</a>" in page
+
+
+def test_option_several_figures_in_one_process_want_one_image_each(robustness_artefacts, tmp_path, capsys):
+    """plot-sensitivity and plot-positions draw several figures in one process: a count of --out that
+    does not match their sources is one line and no image; matching, every image is written."""
+    curves, surface = robustness_artefacts["curves"], robustness_artefacts["map"]
+    code, err = _cli(capsys, "plot-sensitivity", "--curves", curves, "--map", surface, "--out", tmp_path / "a.png")
+    assert code == 2
+    _one_line(err, "--out: 1 image(s) for 2 source(s) (--curves, --map): one each, in that order")
+    code, err = _cli(capsys, "plot-sensitivity", "--out", tmp_path / "a.png")
+    assert code == 2
+    _one_line(err, "give at least one of --curves, --map, --pareto")
+    code, err = _cli(capsys, "plot-positions", "--positions", "p.parquet", "--outliers", "o.parquet", "--out",
+                     tmp_path / "a.png", tmp_path / "b.png")
+    assert code == 2
+    _one_line(err, "1 --positions, 1 --outliers and 2 --out: one of each per batch")
+    assert list(tmp_path.iterdir()) == []
+    assert _cli(capsys, "plot-sensitivity", "--map", surface, "--curves", curves, "--out", tmp_path / "c.png",
+                tmp_path / "m.png")[0] == 0
+    for source, image in (("--curves", "c.png"), ("--map", "m.png")):  # in the order curves, map: each as drawn alone
+        made = robustness_artefacts[source.removeprefix("--")]
+        assert _cli(capsys, "plot-sensitivity", source, made, "--out", tmp_path / "alone.png")[0] == 0
+        assert (tmp_path / "alone.png").read_bytes() == (tmp_path / image).read_bytes()
