@@ -7,15 +7,13 @@ from __future__ import annotations
 
 import re
 import shlex
-import shutil
-import subprocess
-import sys
 import warnings
 from pathlib import Path
 
 import pytest
 import yaml
 
+from conftest import ROOT, cli as _cli, copy_workflow, snakemake as _snakemake
 from rest2rest import artefacts
 from rest2rest.cli import main
 from rest2rest.config import check_workflow_path
@@ -23,15 +21,9 @@ from rest2rest.errors import Rest2restError
 from rest2rest.plant import TABLE1
 from rest2rest.sweeps import load_sweep
 
-ROOT = Path(__file__).resolve().parents[1]
 SCHEMA = ROOT / "workflow/schemas/config.schema.yaml"
 # $(), backticks, ;, quotes, a blank, non-ASCII and a leading dash: each a name that must work, quoted.
 HOSTILE = ["x$(touch INJ)", "x`touch INJ`", "x;touch INJ", "q'\"q", "a b", "é✓", "-dash"]
-
-
-def _cli(capsys, *args) -> tuple[int, str]:
-    code = main([str(a) for a in args])
-    return code, capsys.readouterr().err
 
 
 def _one_line(err: str, *parts: str) -> None:
@@ -64,10 +56,7 @@ def test_shell_every_field_of_every_rule_command_is_quoted():
 @pytest.fixture(scope="module")
 def hostile_sweeps(tmp_path_factory) -> Path:
     """A workflow copy with one sweep per hostile name (a nominal plant and the rigid design only)."""
-    root = tmp_path_factory.mktemp("hostile")
-    for item in ("Snakefile", "workflow", "config", "profiles", "data"):
-        source = ROOT / item
-        (shutil.copytree if source.is_dir() else shutil.copy)(source, root / item)
+    root = copy_workflow(tmp_path_factory.mktemp("hostile"))
     sweeps = root / "config/sweeps"
     for old in sweeps.iterdir():
         old.unlink()
@@ -75,11 +64,6 @@ def hostile_sweeps(tmp_path_factory) -> Path:
         (sweeps / f"{name}.tsv").write_text("design.umax\n0.6\n")
         (sweeps / f"{name}.yaml").write_text("design: {plant: nominal, variants: [rigid]}\n")
     return root
-
-
-def _snakemake(workdir: Path, *args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([str(Path(sys.executable).parent / "snakemake"), *args], cwd=workdir,
-                          capture_output=True, text=True)
 
 
 def test_shell_hostile_sweep_names_run_their_rules_and_nothing_else(hostile_sweeps):
@@ -92,6 +76,8 @@ def test_shell_hostile_sweep_names_run_their_rules_and_nothing_else(hostile_swee
 
 
 def test_shell_a_sweep_name_that_cannot_work_is_refused_at_load(hostile_sweeps, tmp_path):
+    """Braces, end to end: the workflow stops while it is read, in one line (load_sweep's own refusal;
+    the other names it refuses are below)."""
     (hostile_sweeps / "config/sweeps/{x}.tsv").write_text("design.umax\n0.6\n")
     try:
         proc = _snakemake(hostile_sweeps, "--cores", "1", "--dry-run")
@@ -102,9 +88,8 @@ def test_shell_a_sweep_name_that_cannot_work_is_refused_at_load(hostile_sweeps, 
         "rest2rest: config/sweeps/{x}.tsv: a sweep's name cannot hold braces"), proc.stderr
 
 
-@pytest.mark.parametrize(("name", "message"), [("{x}", "cannot hold braces"), ("a\\b", "a backslash"),
-                                               ("a\tb", "a control character")])
-def test_shell_sweep_names_with_braces_backslashes_or_controls_are_refused(tmp_path, name, message):
+@pytest.mark.parametrize(("name", "message"), [("a\\b", "a backslash"), ("a\tb", "a control character")])
+def test_shell_sweep_names_with_backslashes_or_controls_are_refused(tmp_path, name, message):
     config = yaml.safe_load((ROOT / "config/config.yaml").read_text())
     path = tmp_path / f"{name}.tsv"
     path.write_text("design.umax\n0.6\n")
@@ -289,15 +274,25 @@ def test_traceback_an_input_that_is_a_fifo_is_refused_not_waited_on(tmp_path, ca
     _one_line(err, f"{name}: not a regular file")
 
 
+@pytest.fixture(scope="module")
+def robustness_artefacts(rigid, tmp_path_factory) -> dict[str, Path]:
+    """The rigid design's sensitivity curves and map, made once for every damage done to copies of them."""
+    plant, _, design = rigid
+    root = tmp_path_factory.mktemp("robustness")
+    made = {}
+    for source, grid in (("curves", ()), ("map", ("--grid", "k", "fc"))):
+        made[source] = root / f"{source}.parquet"
+        assert main(["sensitivity", "--plant", str(plant), "--designs", str(design), "--span", "0.2", "--points", "3",
+                     *grid, "--out", str(made[source])]) == 0
+    return made
+
+
 @pytest.mark.parametrize("damage", ["drop", "empty", "text"])
 @pytest.mark.parametrize("source", ["curves", "map"])
-def test_traceback_a_damaged_robustness_artefact_of_the_right_kind_is_one_line(rigid, tmp_path, capsys, source, damage):
-    plant, _, design = rigid
+def test_traceback_a_damaged_robustness_artefact_of_the_right_kind_is_one_line(robustness_artefacts, tmp_path, capsys,
+                                                                             source, damage):
     made = tmp_path / f"{source}.parquet"
-    grid = ("--grid", "k", "fc") if source == "map" else ()
-    assert _cli(capsys, "sensitivity", "--plant", plant, "--designs", design, "--span", "0.2", "--points", "3", *grid,
-                "--out", made)[0] == 0
-    art = artefacts.read(made)
+    art = artefacts.read(robustness_artefacts[source])
     frame = {"drop": art.frame.drop(columns="th1_final_err_pct"), "empty": art.frame.iloc[:0],
              "text": art.frame.assign(rel_error="x") if source == "curves" else art.frame.iloc[:-1]}[damage]
     artefacts.write(made, art.kind, frame, art.meta, art.provenance)
@@ -479,3 +474,26 @@ def test_shell_a_sweep_link_is_a_url_whatever_the_name():
 
     page = sweeps_section(["reports/sweep_a b#1.html"], "reports/index.html")
     assert 'href="sweep_a%20b%231.html"' in page and ">a b#1</a>" in page
+
+
+def test_option_several_figures_in_one_process_want_one_image_each(robustness_artefacts, tmp_path, capsys):
+    """plot-sensitivity and plot-positions draw several figures in one process: a count of --out that
+    does not match their sources is one line and no image; matching, every image is written."""
+    curves, surface = robustness_artefacts["curves"], robustness_artefacts["map"]
+    code, err = _cli(capsys, "plot-sensitivity", "--curves", curves, "--map", surface, "--out", tmp_path / "a.png")
+    assert code == 2
+    _one_line(err, "--out: 1 image(s) for 2 source(s) (--curves, --map): one each, in that order")
+    code, err = _cli(capsys, "plot-sensitivity", "--out", tmp_path / "a.png")
+    assert code == 2
+    _one_line(err, "give at least one of --curves, --map, --pareto")
+    code, err = _cli(capsys, "plot-positions", "--positions", "p.parquet", "--outliers", "o.parquet", "--out",
+                     tmp_path / "a.png", tmp_path / "b.png")
+    assert code == 2
+    _one_line(err, "1 --positions, 1 --outliers and 2 --out: one of each per batch")
+    assert list(tmp_path.iterdir()) == []
+    assert _cli(capsys, "plot-sensitivity", "--map", surface, "--curves", curves, "--out", tmp_path / "c.png",
+                tmp_path / "m.png")[0] == 0
+    for source, image in (("--curves", "c.png"), ("--map", "m.png")):  # in the order curves, map: each as drawn alone
+        made = robustness_artefacts[source.removeprefix("--")]
+        assert _cli(capsys, "plot-sensitivity", source, made, "--out", tmp_path / "alone.png")[0] == 0
+        assert (tmp_path / "alone.png").read_bytes() == (tmp_path / image).read_bytes()

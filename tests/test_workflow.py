@@ -14,20 +14,22 @@ from pathlib import Path
 import pytest
 import yaml
 
+import conftest
+from conftest import ROOT, copy_workflow
 from rest2rest import artefacts
 from rest2rest.plant_io import load_plant
 from rest2rest.statistics import TABLES as STATS_TABLES
 
-ROOT = Path(__file__).resolve().parents[1]
 CONFIG = yaml.safe_load((ROOT / "config/config.yaml").read_text())
 VARIANTS = len(CONFIG["design"]["variants"])  # the shipped config: the two LPs and three baselines
 # Everything downstream of every trial batch: statistics of each variant, the comparison, the figures, the report.
-STATS_JOBS = {"statistics": VARIANTS, "comparison": 1, "extreme_trials_figure": 1, "positions_figure": VARIANTS,
+# The position box plots of every variant are one job (positions_figure), as are the robustness figures.
+STATS_JOBS = {"statistics": VARIANTS, "comparison": 1, "extreme_trials_figure": 1, "positions_figure": 1,
               "spring_torque_figure": 1, "report": 1}
-# Downstream of every design but not of the trials: the sensitivity stage and its figures (and the
-# corrections figure; each corrected design's grid is downstream of that design alone).
-SENSITIVITY_JOBS = {"sensitivity_curves": 1, "sensitivity_map": 1, "sensitivity_curves_figure": 1,
-                    "sensitivity_map_figure": 1, "pareto": 1, "pareto_figure": 1, "corrections_figure": 1}
+# Downstream of every design but not of the trials: the sensitivity stage, its figures (one job) and the
+# corrections figure; each corrected design's grid is downstream of that design alone.
+SENSITIVITY_JOBS = {"sensitivity_curves": 1, "sensitivity_map": 1, "pareto": 1, "sensitivity_figures": 1,
+                    "corrections_figure": 1}
 CORRECTED = len({"nonrobust", "robust", "minimax"} & set(CONFIG["design"]["variants"]))  # robustness.smk
 ENV = dict(os.environ)
 OVERRIDE_HINT = "put overrides in a second config file: --configfile config/config.yaml my.yaml"
@@ -47,23 +49,13 @@ def path_without_the_venv(tmp_path_factory):
 
 
 def snakemake(workdir: Path, *args: str) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [str(Path(sys.executable).parent / "snakemake"), *args],
-        cwd=workdir,
-        env=ENV,
-        capture_output=True,
-        text=True,
-    )
+    return conftest.snakemake(workdir, *args, env=ENV)
 
 
 @pytest.fixture(scope="module")
 def workflow_copy(tmp_path_factory) -> Path:
     """The workflow files only, as a user's fresh clone has them."""
-    root = tmp_path_factory.mktemp("pipeline")
-    for item in ("Snakefile", "workflow", "config", "profiles", "data"):
-        source = ROOT / item
-        (shutil.copytree if source.is_dir() else shutil.copy)(source, root / item)
-    return root
+    return copy_workflow(tmp_path_factory.mktemp("pipeline"))
 
 
 @pytest.fixture(scope="module")
@@ -144,24 +136,27 @@ def test_the_default_report_fits_the_window_with_captions_and_table_headers(full
     check_layout(full_run / "reports/index.html", tmp_path, figures=8 + VARIANTS, width=width)
 
 
-def test_snakemake_report_has_every_flagged_figure(full_run):
+@pytest.fixture(scope="module")
+def snakemake_report(full_run) -> tuple[subprocess.CompletedProcess, str]:
+    """Snakemake's own report of the full run (reports/report.html), built once: the process and the page."""
     proc = snakemake(full_run, "--report", "reports/report.html")
     assert proc.returncode == 0, proc.stderr[-3000:]
-    page = (full_run / "reports/report.html").read_text()
+    return proc, (full_run / "reports/report.html").read_text()
+
+
+def test_snakemake_report_has_every_flagged_figure(snakemake_report):
+    _, page = snakemake_report
     for name in ("identification_residuals.png", "input_profiles.png", "extreme_trials.png", "positions_nonrobust.png",
                  "positions_robust.png", "spring_torque.png", "sensitivity_curves.png", "sensitivity_map.png", "pareto.png",
                  "corrections.png"):
         assert name in page
 
 
-def test_snakemake_report_captions_build_without_docutils_errors(full_run):
+def test_snakemake_report_captions_build_without_docutils_errors(snakemake_report):
     """The RST captions of workflow/report/ render cleanly: no docutils error block in the report."""
-    proc = snakemake(full_run, "--report", "reports/report_captions.html")
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    page = (full_run / "reports/report_captions.html").read_text()
+    proc, page = snakemake_report
     assert "System Message" not in page and "ERROR/" not in page
     assert not [line for line in (proc.stdout + proc.stderr).splitlines() if "(ERROR/" in line or "(WARNING/" in line]
-    (full_run / "reports/report_captions.html").unlink()
 
 
 def test_second_run_does_nothing(full_run):
@@ -173,10 +168,7 @@ def test_second_run_does_nothing(full_run):
 def test_a_second_run_elsewhere_gives_byte_identical_results_and_report(full_run, tmp_path_factory):
     """Identification, designs, batches, statistics, comparison, robustness, figures and report:
     no time stamp, host or path inside any of them, so a rerun changes no file."""
-    again = tmp_path_factory.mktemp("again")
-    for item in ("Snakefile", "workflow", "config", "profiles", "data"):
-        source = full_run / item
-        (shutil.copytree if source.is_dir() else shutil.copy)(source, again / item)
+    again = copy_workflow(tmp_path_factory.mktemp("again"), full_run)
     proc = snakemake(again, "--cores", "2")
     assert proc.returncode == 0, proc.stderr[-3000:]
     def outputs(root: Path) -> set[str]:
@@ -190,12 +182,14 @@ def test_a_second_run_elsewhere_gives_byte_identical_results_and_report(full_run
 
 
 # A deleted design: that design again, and everything downstream of it (its batch and statistics,
-# the comparison, the figures that show it, the report); nothing of the other variant or the plant.
+# the comparison, the figures that show it, the report); nothing of the other variant or the plant
+# but its position figure, drawn in the one job of every variant's.
 ROBUST_DESIGN_OUTPUTS = {
     "results/design/robust.parquet", "results/trials/sim/robust.parquet",
     *(f"results/stats/robust/{table}.parquet" for table in STATS_TABLES),
     "results/stats/comparison.parquet", "results/stats/paper.parquet",
-    "reports/figures/input_profiles.png", "reports/figures/extreme_trials.png", "reports/figures/positions_robust.png",
+    "reports/figures/input_profiles.png", "reports/figures/extreme_trials.png",
+    *(f"reports/figures/positions_{variant}.png" for variant in CONFIG["design"]["variants"]),
     "reports/figures/spring_torque.png", "reports/index.html",
     "results/robustness/curves.parquet", "results/robustness/insensitivity.parquet", "results/robustness/map_k_fc.parquet",
     "results/robustness/pareto.parquet", "reports/figures/pareto.png",
@@ -219,7 +213,7 @@ def test_a_deleted_design_is_rebuilt_with_its_downstream_only(full_run, tmp_path
     assert _job_outputs(dry.stdout + dry.stderr) == ROBUST_DESIGN_OUTPUTS
     assert {line.split()[0]: int(line.split()[1]) for line in _job_table(dry.stdout + dry.stderr)} == {
         "all": 1, "design": 1, "input_profiles_figure": 1, "trials_sim": 1, **STATS_JOBS, "statistics": 1,
-        "positions_figure": 1, **SENSITIVITY_JOBS, "corrections": 1}
+        **SENSITIVITY_JOBS, "corrections": 1}
     shutil.copy2(kept, design)  # the same file and time stamp back: nothing to do again
     assert _nothing_to_do(full_run)
 
@@ -282,8 +276,7 @@ def test_changing_the_trial_seed_reruns_the_trials_only(full_run, tmp_path):
 
 # What each config change reruns: its own rule and what lies downstream, nothing else.
 TRIALS_JOBS = {"all": 1, "trials_sim": VARIANTS, **STATS_JOBS}
-LP_JOBS = {**PLANT_JOBS, "design": 2, "trials_sim": 2, "statistics": 2, "positions_figure": 2,
-           "corrections": 2}  # nonrobust, robust
+LP_JOBS = {**PLANT_JOBS, "design": 2, "trials_sim": 2, "statistics": 2, "corrections": 2}  # nonrobust, robust
 RERUNS = {
     "statistics:\n  rest_band: 0.03\n": {"all": 1, **STATS_JOBS},
     "statistics:\n  bootstrap:\n    samples: 5000\n": {"all": 1, "comparison": 1, "report": 1},
@@ -328,8 +321,9 @@ def test_changing_umax_reruns_designs_and_dependents_only(full_run, tmp_path):
     assert dry.returncode == 0, dry.stderr
     jobs = {line.split()[0]: int(line.split()[1]) for line in _job_table(dry.stdout + dry.stderr)}
     assert jobs == PLANT_JOBS
-    assert snakemake(full_run, "--cores", "2", "--configfile", "config/config.yaml", str(override)).returncode == 0
-    assert artefacts.read(full_run / "results/design/nonrobust.parquet").meta["umax"] == 0.5
+    target = "results/design/nonrobust.parquet"  # the design the dry run lists, made: not all 30 jobs again
+    assert snakemake(full_run, target, "--cores", "2", "--configfile", "config/config.yaml", str(override)).returncode == 0
+    assert artefacts.read(full_run / target).meta["umax"] == 0.5
 
 
 def _job_table(text: str) -> list[str]:
@@ -382,9 +376,7 @@ def test_config_refusals_at_load(workflow_copy, tmp_path, override, error):
 
 
 def test_a_key_missing_from_the_config_is_refused_at_load(tmp_path):
-    for item in ("Snakefile", "workflow", "config"):
-        source = ROOT / item
-        (shutil.copytree if source.is_dir() else shutil.copy)(source, tmp_path / item)
+    copy_workflow(tmp_path, items=("Snakefile", "workflow", "config"))
     config = tmp_path / "config/config.yaml"
     text = config.read_text()
     assert "\n  count: 25" in text
