@@ -284,7 +284,7 @@ def test_moves_zero_leaves_the_curves_byte_identical_and_a_corrected_stage_says_
             "--points", "3")
     paths = {name: root / f"moves_{name}.parquet" for name in ("none", "zero", "one")}
     for name, extra in (("none", ()), ("zero", ("--correction", "moves=0", "aim=0.9")), ("one", ("--correction", "moves=1"))):
-        code, err = _run(capsys, *args, *extra, "--out", paths[name])
+        code, err = _cli(capsys, *args, *extra, "--out", paths[name])
         assert code == 0, err
     assert paths["none"].read_bytes() == paths["zero"].read_bytes()
     open_loop, corrected = (artefacts.read(paths[n]) for n in ("none", "one"))

@@ -187,7 +187,6 @@ def zoh(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray
 
     Both come from one block exponential expm([[A, B], [0, 0]] dt).
     """
-    from scipy.linalg import expm  # here, not at the top: the figures import this module and need no scipy
 
     n = A.shape[0]
     M = np.zeros((n + 1, n + 1))
