@@ -664,3 +664,20 @@ def test_a_result_that_cannot_be_right_is_refused(symptom, message):
                              2 * np.pi / 8192)  # the healthy case passes
     with pytest.raises(Rest2restError, match=re.escape(message)):
         estimator.refuse_bad_fit([[log]], [fit], residuals, values, ci, diag, 2 * np.pi / 8192)
+
+
+@pytest.mark.parametrize("n", [segments.SG_WINDOW, 2 * segments.SG_WINDOW, 1000])
+@pytest.mark.parametrize("deriv", [1, 2])
+def test_the_savitzky_golay_derivative_is_scipys_to_round_off(n, deriv):
+    """Quantised random walks (encoder steps of 8192 counts/rev): segments.savgol against
+    scipy.signal.savgol_filter (mode interp) at the interior and both edges; fewer samples than the
+    window refused as scipy refuses them."""
+    from scipy import signal
+
+    step = 2 * np.pi / 8192
+    x = np.round(np.cumsum(np.random.default_rng(n + deriv).normal(size=n)) * 3) * step
+    ours = segments.savgol(x, deriv, 0.005)
+    theirs = signal.savgol_filter(x, segments.SG_WINDOW, segments.SG_ORDER, deriv=deriv, delta=0.005)
+    assert np.abs(ours - theirs).max() <= 1e-13 * np.abs(theirs).max()
+    with pytest.raises(ValueError):
+        segments.savgol(x[: segments.SG_WINDOW - 1], deriv, 0.005)

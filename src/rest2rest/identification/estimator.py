@@ -65,7 +65,7 @@ from typing import NamedTuple
 
 import numpy as np
 import pandas as pd
-from scipy import optimize, stats
+from scipy import optimize, special
 
 from .. import artefacts
 from ..encoder import rad_per_count
@@ -470,18 +470,18 @@ def identify(logs: list[Log], counts_per_rev: int, max_segments: int = MAX_SEGME
     L = len(units)
     if L > 1:  # every fitted segment is an independent estimate: the between-segment scatter, t quantile
         se = {p: float(v.std(ddof=1) / math.sqrt(L)) for p, v in per_seg.items()}
-        q = {p: stats.t.ppf(0.975, L - 1) for p in per_seg}
+        q = {p: special.stdtrit(L - 1, 0.975) for p in per_seg}
         Lg = int(good.sum())
         if Lg > 1:
             se["fc"] = float(math.sqrt(fc_l.var(ddof=1) / Lg + (values["fc"] * (s_mean - sp[good].mean()))**2 * d_var))
-            q["fc"] = stats.t.ppf(0.975, Lg - 1)
+            q["fc"] = special.stdtrit(Lg - 1, 0.975)
     else:  # one segment: the cluster sandwich of its fit
         cov, pieces_fc = fits[0].covariance, fits[0].fc_pieces
         se = {p: float(math.sqrt(cov[i, i])) for i, p in enumerate(SHARED)}
         se["fc"] = float(pieces_fc.std(ddof=1) / math.sqrt(pieces_fc.size))
         q = {p: Z95 for p in per_seg}
     se["fs"] = fs_se
-    q["fs"] = stats.t.ppf(0.975, len(fs_values) - 1) if len(fs_values) > 1 else Z95
+    q["fs"] = special.stdtrit(len(fs_values) - 1, 0.975) if len(fs_values) > 1 else Z95
     ci = {p: (values[p] - q[p] * se[p], values[p] + q[p] * se[p]) for p in (*PARAMETERS, "u0")}
     Plant(**{p: values[p] for p in PARAMETERS})  # refuses a non-physical result (fs < fc, ...)
     flat = iter(r[0] for r in _residuals([job(stretch, [values]) for seg in units for stretch in seg], rad))

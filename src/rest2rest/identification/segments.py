@@ -16,8 +16,9 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+import math
+
 import numpy as np
-from scipy import signal
 
 from ..errors import Rest2restError
 from .logs import Log
@@ -30,10 +31,28 @@ RING_SAMPLES = 140  # of such a stretch, its first 0.7 s (disk 2 ringing after t
 MIN_MOVING = SG_WINDOW  # samples in which a disk's encoder steps, per piece, for the segment to be eligible
 
 
+def savgol(x: np.ndarray, deriv: int, delta: float) -> np.ndarray:
+    """The deriv-th derivative (per delta s) of x by Savitzky-Golay: the degree-SG_ORDER least-squares
+    polynomial over each centred window of SG_WINDOW samples, and over the first and last window at
+    the edges (scipy.signal.savgol_filter's mode 'interp', to round-off; scipy.signal is not imported
+    for it: its import, which pulls in scipy.stats, cost more than the shipped logs' cutting)."""
+    if x.size < SG_WINDOW:
+        raise ValueError(f"savgol: {x.size} samples, fewer than the window's {SG_WINDOW}")
+    m = SG_WINDOW // 2
+    V = np.vander(np.arange(-m, m + 1, dtype=float), SG_ORDER + 1, increasing=True)
+    weights = math.factorial(deriv) * np.linalg.pinv(V)[deriv] / delta**deriv
+    out = np.empty(x.size)
+    out[m:x.size - m] = np.correlate(x, weights, "valid")
+    for lo, at in ((0, np.arange(m)), (x.size - SG_WINDOW, np.arange(SG_WINDOW - m, SG_WINDOW))):
+        poly = np.polyder(np.polyfit(np.arange(SG_WINDOW, dtype=float), x[lo:lo + SG_WINDOW], SG_ORDER), deriv)
+        out[lo + at] = np.polyval(poly, at) / delta**deriv
+    return out
+
+
 def derivatives(log: Log):
     """Savitzky-Golay w1, w2 (rad/s) and a1, a2 (rad/s^2) of a log's angles."""
-    d = lambda x, k: signal.savgol_filter(x, SG_WINDOW, SG_ORDER, deriv=k, delta=log.dt)  # noqa: E731
-    return d(log.th1, 1), d(log.th2, 1), d(log.th1, 2), d(log.th2, 2)
+    return (savgol(log.th1, 1, log.dt), savgol(log.th2, 1, log.dt), savgol(log.th1, 2, log.dt),
+            savgol(log.th2, 2, log.dt))
 
 
 def cuts(u: np.ndarray) -> list[int]:
@@ -189,7 +208,7 @@ def _start_state(log: Log, a: int, span_start: bool) -> tuple | None:
         return log.x0
     if span_start:
         window = log.th2[max(a - 2 * SG_WINDOW + 1, 0): a + 1]
-        w2 = (signal.savgol_filter(window, SG_WINDOW, SG_ORDER, deriv=1, delta=log.dt, mode="interp")[-1]
+        w2 = (savgol(window, 1, log.dt)[-1]
               if np.any(window != window[-1]) else 0.0)  # encoder 2 did not step: at rest, exactly
         return (float(log.th1[a]), float(log.th2[a]), 0.0, float(w2))
     lo = max(a - SG_WINDOW, 0)
