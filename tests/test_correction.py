@@ -217,6 +217,22 @@ def test_the_record_keeps_the_true_states_and_each_move_its_estimate(corrected):
             assert set(mv[1]) >= {"N", "start", "fc", "k", "start_state", "predicted_error", "landing"}
 
 
+def test_a_landing_the_stop_rule_ends_pays_for_no_fc_estimate(monkeypatch):
+    import rest2rest.trials.sim as sim
+    d = design(DAMPED, DesignSpec(variant="nonrobust", dt=DT, umax=UMAX, xf=1.0))
+    _, meta = design_table(d)
+    corr = Correction(moves=2)
+    from rest2rest.trials.moves import first_move
+    estimated, real = [], sim.estimate_fc
+    monkeypatch.setattr(sim, "estimate_fc", lambda models, *a: estimated.append(len(models)) or real(models, *a))
+    _, _, moves, stopped = corrected_batch(grid_draw(DAMPED, GRID), DAMPED, first_move(d.u, meta, corr.aim), meta,
+                                           1.0, 8192, corr)
+    assert any(why.startswith(("within", "overshot")) for why in stopped)
+    # an estimate for each correction made and each one the LP or the predicted error turned down
+    turned_down = sum(why.startswith(("no correction move", "predicted error")) for why in stopped)
+    assert sum(estimated) == sum(len(mv) - 1 for mv in moves) + turned_down
+
+
 def test_moves_zero_is_the_open_loop_batch_byte_for_byte(tmp_path, plant_yaml):
     from rest2rest.design.lp import design as make
     profile = tmp_path / "design.parquet"

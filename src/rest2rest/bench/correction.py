@@ -19,8 +19,8 @@ from ..errors import Rest2restError
 from ..plant import TABLE1
 from ..simulation import simulate_batch
 from ..trials.correction import SOLVE_BUDGET, Correction
-from ..trials.moves import (FC_ROWS, correction_move, correction_spec, estimate_fc, first_move, next_move, stick_sample,
-                            window_estimate)
+from ..trials.moves import (FC_ROWS, correction_move, correction_spec, estimate_fc, first_move, landing_stop, next_move,
+                            stick_sample, window_estimate)
 from . import timed, write_benchmark
 
 
@@ -104,6 +104,8 @@ def online_step_benchmark(points: int = 5, dt: float = 0.005, baseline: int = 3,
         stuck = stick_sample(enc1[i], u0.size, n_obs, round(1.0 / dt))
         t = out["t"][:stuck + n_obs + 1]
         ringing, k = window_estimate(t, enc1[i], enc2[i], stuck, n_obs, model, corr, counts_per_rev)
+        if landing_stop(ringing, meta, corr, counts_per_rev) is not None:
+            return False
         fc = estimate_fc([replace(model, k=k)], u0[None, :], np.zeros((1, 4)), np.array([stuck + n_obs]),
                          np.array([ringing.th1]), dt, max_rows)[0]
         move, _ = next_move(model, float(fc), k, ringing, (stuck + n_obs + n_budget) * dt, 1, meta, corr, u0.size,

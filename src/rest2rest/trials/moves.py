@@ -195,6 +195,12 @@ def window_estimate(t: np.ndarray, th1_enc: np.ndarray, th2_enc: np.ndarray, stu
     return ringing, updated_k(model, ringing, corr.estimator)
 
 
+def landing_stop(ringing: Ringing, design_meta: dict, corr: Correction, counts_per_rev: int) -> str | None:
+    """Why no correction follows the landing at ringing.th1 (rad; stop_reason), or None.  The rule
+    needs the landing only, so both backends ask it before they pay for the fc estimate."""
+    return stop_reason(design_meta["xf"] - ringing.th1, 2 * math.pi / counts_per_rev, corr.stop_counts)
+
+
 @dataclass(frozen=True)
 class NextMove:
     """A correction move: its design on the updated plant, the start state it was designed from
@@ -215,13 +221,10 @@ def next_move(model: Plant, fc: float, k: float, ringing: Ringing, t_start: floa
               corr: Correction, max_samples: int, counts_per_rev: int) -> tuple[NextMove | None, str | None]:
     """Correction move `index` starting at t_start (s, on the ringing's clock) on the model updated
     to fc (N m) and k (N m/rad), from disk 2's ringing predicted to t_start; at most max_samples
-    long.  (the move, None), or (None, why not): the stop rule, an LP that cannot meet it, or a
-    predicted error not below the remaining distance."""
+    long; for a landing the stop rule let through (landing_stop).  (the move, None), or (None, why
+    not): an LP that cannot meet it, or a predicted error not below the remaining distance."""
     plant = updated_plant(model, fc, k)
     remaining = design_meta["xf"] - ringing.th1
-    why = stop_reason(remaining, 2 * math.pi / counts_per_rev, corr.stop_counts)
-    if why is not None:
-        return None, why
     y, dy = ringing.at(t_start)
     start = (ringing.th1, ringing.th1 + y, dy)
     try:

@@ -16,7 +16,7 @@ from ..plant_io import load_plant
 from ..simulation import simulate, simulate_batch
 from .batch import check_batch, check_settle, read_profile, write_batch
 from .correction import Correction
-from .moves import estimate_fc, first_move, next_move, stick_sample, window_estimate
+from .moves import estimate_fc, first_move, landing_stop, next_move, stick_sample, window_estimate
 from .spread import Draw, Spread, draw
 
 def simulate_trials(nominal: Plant, u, dt: float, settle: float, spread: Spread, count: int, seed: int):
@@ -223,15 +223,20 @@ def _landings(b: _Batch, active: np.ndarray, m: int, out: dict, enc1: np.ndarray
 
 
 def _estimates(b: _Batch, active: np.ndarray, sticks: dict, enc1: np.ndarray, enc2: np.ndarray, n_obs: int,
-               corr: Correction, encoder_counts: int, dt: float) -> dict:
-    """{row a: (ringing, k, fc)} of the stuck trials: the window's ringing and k, then fc from the
-    landing, all trials at once (estimate_fc)."""
-    rows = list(sticks)
+               design_meta: dict, corr: Correction, encoder_counts: int, dt: float) -> dict:
+    """{row a: (ringing, k, fc)} of the stuck trials the stop rule lets through (landing_stop; the
+    others stopped, no fc estimated): the window's ringing and k, then fc from the landing, all
+    trials at once (estimate_fc)."""
     fits = {}
-    for a in rows:
-        i, j = active[a], sticks[a]
+    for a, j in sticks.items():
+        i = active[a]
         t = (b.starts[i] + np.arange(j + n_obs + 1)) * dt
         fits[a] = window_estimate(t, enc1[a], enc2[a], j, n_obs, b.models[i], corr, encoder_counts)
+        why = landing_stop(fits[a][0], design_meta, corr, encoder_counts)
+        if why is not None:
+            b.stopped[i] = why
+            del fits[a]
+    rows = list(fits)
     if not rows:
         return {}
     trial_models = [replace(b.models[active[a]], k=fits[a][1]) for a in rows]
@@ -323,7 +328,7 @@ def corrected_batch(d: Draw, nominal: Plant, u0, design_meta: dict, settle: floa
             for i in active:
                 b.stopped[i] = b.stopped[i] or f"all {corr.moves} correction move(s) made"
             break
-        estimates = _estimates(b, active, sticks, enc1, enc2, n_obs, corr, encoder_counts, dt)
+        estimates = _estimates(b, active, sticks, enc1, enc2, n_obs, design_meta, corr, encoder_counts, dt)
         active = _corrections(b, active, m, sticks, estimates, out, design_meta, corr, u0.size, encoder_counts)
     _tail(d, b, seg, total, dt)
     return _outputs(b, d, total, dt, encoder_counts), d, b.moves, b.stopped

@@ -21,7 +21,7 @@ from ...encoder import rad_per_count
 from ...errors import Rest2restError
 from ...plant import Plant
 from ..correction import Correction
-from ..moves import estimate_fc, next_move, stick_sample, window_estimate
+from ..moves import estimate_fc, landing_stop, next_move, stick_sample, window_estimate
 from ..sim import corrected_samples
 from .link import RigFault
 from .settings import RigSettings, check_current, current_units, units_torque
@@ -136,8 +136,9 @@ class CorrectedTrial:
 
     def _solve(self, rows: list, m: int, stuck: int, model: Plant, x0: np.ndarray, u: np.ndarray):
         """Correction move m + 1 from the encoder record of move m (next_move): (the move, None) or
-        (None, why not).  RigFault if the estimate or the solve fails, or the move's current is
-        outside the ANO table; the collector runs meanwhile (no tick is due)."""
+        (None, why not; the stop rule is asked before any fc estimate).  RigFault if the estimate or
+        the solve fails, or the move's current is outside the ANO table; the collector runs
+        meanwhile (no tick is due)."""
         p = self.plan
         dt, counts_per_rev = p.design_meta["dt"], p.s.counts_per_rev
         start, step = self.starts[-1], rad_per_count(counts_per_rev)
@@ -150,6 +151,9 @@ class CorrectedTrial:
         try:
             ringing, k = window_estimate(t, enc[:, 0], enc[:, 1], stuck - start, self.n_obs, model, p.corr,
                                          counts_per_rev)
+            why = landing_stop(ringing, p.design_meta, p.corr, counts_per_rev)
+            if why is not None:
+                return None, why
             fc = estimate_fc([replace(model, k=k)], applied[None, :], x0[None, :],
                              np.array([stuck - start + self.n_obs]), np.array([ringing.th1]), dt)[0]
             move, why = next_move(model, float(fc), k, ringing, (stuck + self.n_obs + self.n_budget) * dt, m + 1,
