@@ -233,6 +233,26 @@ def test_a_landing_the_stop_rule_ends_pays_for_no_fc_estimate(monkeypatch):
     assert sum(estimated) == sum(len(mv) - 1 for mv in moves) + turned_down
 
 
+def test_the_rig_asks_the_stop_rule_before_it_pays_for_an_fc_estimate(monkeypatch):
+    """Encoder 1 stuck one count short of xf, disk 2 still: the step ends the corrections, and an
+    fc estimate (made to fail here) is never started."""
+    from rest2rest.encoder import rad_per_count
+    from rest2rest.trials.rig import corrected
+    from rest2rest.trials.rig.settings import RigSettings
+
+    def no_estimate(*_):
+        raise AssertionError("fc estimated")
+
+    monkeypatch.setattr(corrected, "estimate_fc", no_estimate)
+    s = RigSettings(port="fake://", between="none")
+    meta = {"dt": DT, "xf": 1.0, "umax": 0.06}
+    trial = corrected.CorrectedPlan(np.full(4, 0.06), meta, DAMPED, Correction(moves=1), 1.0, s).trial()
+    stuck, near = 20, round(1.0 / rad_per_count(s.counts_per_rev)) - 1
+    rows = [(j, 0 if j < stuck else near, 0 if j < stuck else near) for j in range(stuck + trial.n_obs + 1)]
+    move, why = trial._solve(rows, 0, stuck, DAMPED, np.zeros(4), np.full(4, 0.06))
+    assert move is None and why.startswith("within 1 encoder count(s) of the target")
+
+
 def test_moves_zero_is_the_open_loop_batch_byte_for_byte(tmp_path, plant_yaml):
     from rest2rest.design.lp import design as make
     profile = tmp_path / "design.parquet"
