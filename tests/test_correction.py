@@ -164,7 +164,7 @@ def test_fc_estimate_from_the_first_move_recovers_the_plant_fc(corrected):
 def plain_fc_bisection(models, u, x0, read, landing):
     """estimate_fc's reference: FC_STEPS halvings, one exact simulation of every trial per halving."""
     from rest2rest.trials.moves import FC_RANGE, FC_STEPS
-    fc, fs = np.array([m.fc for m in models]), np.array([m.fs for m in models])
+    fc = np.array([m.fc for m in models])
     lo, hi = np.full(len(models), FC_RANGE[0]), np.full(len(models), FC_RANGE[1])
     for _ in range(FC_STEPS):
         mid = 0.5 * (lo + hi)
@@ -215,6 +215,42 @@ def test_the_record_keeps_the_true_states_and_each_move_its_estimate(corrected):
             assert out["move"][i, start - 1] == 0 and out["move"][i, start] == 1
             assert out["u"][i, start] >= DAMPED.fs  # the correction breaks disk 1 away at its start
             assert set(mv[1]) >= {"N", "start", "fc", "k", "start_state", "predicted_error", "landing"}
+
+
+def test_a_landing_the_stop_rule_ends_pays_for_no_fc_estimate(monkeypatch):
+    import rest2rest.trials.sim as sim
+    d = design(DAMPED, DesignSpec(variant="nonrobust", dt=DT, umax=UMAX, xf=1.0))
+    _, meta = design_table(d)
+    corr = Correction(moves=2)
+    from rest2rest.trials.moves import first_move
+    estimated, real = [], sim.estimate_fc
+    monkeypatch.setattr(sim, "estimate_fc", lambda models, *a: estimated.append(len(models)) or real(models, *a))
+    _, _, moves, stopped = corrected_batch(grid_draw(DAMPED, GRID), DAMPED, first_move(d.u, meta, corr.aim), meta,
+                                           1.0, 8192, corr)
+    assert any(why.startswith(("within", "overshot")) for why in stopped)
+    # an estimate for each correction made and each one the LP or the predicted error turned down
+    turned_down = sum(why.startswith(("no correction move", "predicted error")) for why in stopped)
+    assert sum(estimated) == sum(len(mv) - 1 for mv in moves) + turned_down
+
+
+def test_the_rig_asks_the_stop_rule_before_it_pays_for_an_fc_estimate(monkeypatch):
+    """Encoder 1 stuck one count short of xf, disk 2 still: the step ends the corrections, and an
+    fc estimate (made to fail here) is never started."""
+    from rest2rest.encoder import rad_per_count
+    from rest2rest.trials.rig import corrected
+    from rest2rest.trials.rig.settings import RigSettings
+
+    def no_estimate(*_):
+        raise AssertionError("fc estimated")
+
+    monkeypatch.setattr(corrected, "estimate_fc", no_estimate)
+    s = RigSettings(port="fake://", between="none")
+    meta = {"dt": DT, "xf": 1.0, "umax": 0.06}
+    trial = corrected.CorrectedPlan(np.full(4, 0.06), meta, DAMPED, Correction(moves=1), 1.0, s).trial()
+    stuck, near = 20, round(1.0 / rad_per_count(s.counts_per_rev)) - 1
+    rows = [(j, 0 if j < stuck else near, 0 if j < stuck else near) for j in range(stuck + trial.n_obs + 1)]
+    move, why = trial._solve(rows, 0, stuck, DAMPED, np.zeros(4), np.full(4, 0.06))
+    assert move is None and why.startswith("within 1 encoder count(s) of the target")
 
 
 def test_moves_zero_is_the_open_loop_batch_byte_for_byte(tmp_path, plant_yaml):
