@@ -393,11 +393,16 @@ def test_option_of_the_other_backend_or_off_the_configs_bounds_is_refused(rigid,
     assert list(tmp_path.iterdir()) == []
 
 
+def _sim_batch(capsys, plant, design, batch) -> None:
+    """A two-trial sim batch of the design on the plant, written to batch."""
+    assert _cli(capsys, "trials", "--backend", "sim", "--plant", plant, "--profile", design, "--count", "2",
+                "--seed", "0", "--out", batch)[0] == 0
+
+
 def test_meaningless_statistics_that_overflow_are_refused(rigid, tmp_path, capsys):
     plant, _, design = rigid
     batch = tmp_path / "t.parquet"
-    assert _cli(capsys, "trials", "--backend", "sim", "--plant", plant, "--profile", design, "--count", "2",
-                "--seed", "0", "--out", batch)[0] == 0
+    _sim_batch(capsys, plant, design, batch)
     art = artefacts.read(batch)
     frame = art.frame.assign(th1=art.frame["th1"] * 1e300)
     artefacts.write(batch, art.kind, frame, art.meta, art.provenance)
@@ -412,8 +417,7 @@ def test_meaningless_statistics_that_overflow_are_refused(rigid, tmp_path, capsy
 def test_kept_statistics_that_cannot_write_one_table_keep_the_previous_four(rigid, tmp_path, capsys):
     plant, _, design = rigid
     batch, stats = tmp_path / "t.parquet", tmp_path / "stats"
-    assert _cli(capsys, "trials", "--backend", "sim", "--plant", plant, "--profile", design, "--count", "2",
-                "--seed", "0", "--out", batch)[0] == 0
+    _sim_batch(capsys, plant, design, batch)
     assert _cli(capsys, "statistics", "--trials", batch, "--design", design, "--out-dir", stats)[0] == 0
     before = {p.name: p.read_bytes() for p in stats.iterdir()}
     (stats / "spring.parquet").unlink()
@@ -430,8 +434,7 @@ def test_meaningless_statistics_of_a_batch_run_on_another_plant_are_refused(rigi
     """A batch run (with a plant check bypassed, as by a tampered file) on another plant than the design's."""
     plant, other, design = rigid
     batch = tmp_path / "t.parquet"
-    assert _cli(capsys, "trials", "--backend", "sim", "--plant", plant, "--profile", design, "--count", "2",
-                "--seed", "0", "--out", batch)[0] == 0
+    _sim_batch(capsys, plant, design, batch)
     art = artefacts.read(batch)
     meta = {**art.meta, "nominal_plant": {**art.meta["nominal_plant"], "k": 1.7}}
     artefacts.write(batch, art.kind, art.frame, meta, art.provenance)
