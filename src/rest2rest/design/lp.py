@@ -299,10 +299,10 @@ def baseline_min_w1(plant: Plant, u: np.ndarray, states: np.ndarray, dt: float) 
     values, taus = sliding_w1_minima(model, u - model.fc, states, dt)
     i = values.argmin(axis=1)
     lowest, when = values[np.arange(len(u)), i], taus[np.arange(len(u)), i]
-    rest = np.flatnonzero(~(forward & (lowest > 0)))
-    for level in np.unique(u[rest]):  # the simulator holds one input for all its trials
-        j = rest[u[rest] == level]
-        sim = simulate_batch([model] * len(j), [level], dt, 0.0, x0=states[j], substeps=BASELINE_SUBSTEPS)
+    j = np.flatnonzero(~(forward & (lowest > 0)))
+    if len(j):  # one batch, a trial per interval with its own input: the simulator's loop runs once
+        sim = simulate_batch([model] * len(j), u[j, None], dt, 0.0, x0=states[j], substeps=BASELINE_SUBSTEPS,
+                             energy=False)
         k = sim["w1"][:, 1:].argmin(axis=1)
         lowest[j] = sim["w1"][np.arange(len(j)), 1 + k]
         when[j] = sim["t"][1 + k]

@@ -121,6 +121,7 @@ def shaped_design(plant: Plant, spec: DesignSpec):
         raise Rest2restError(f"design: the {spec.variant} pulse takes tf = {N * spec.dt:.3f} s > design.max_tf = "
                              f"{spec.max_tf} s")
     u = u[:N]
-    sim = simulate_batch([replace(plant, beta=0.0)], u, spec.dt, 0.0)  # arrays: the design stage runs without pandas
+    # arrays: the design stage runs without pandas; energy=False: the same states, no energy bookkeeping
+    sim = simulate_batch([replace(plant, beta=0.0)], u, spec.dt, 0.0, energy=False)
     states = np.column_stack([sim[name][0] for name in ("th1", "th2", "w1", "w2")])
     return u, states, tau
