@@ -204,8 +204,9 @@ def simulate_design_model(Ad: np.ndarray, Bd: np.ndarray, u: np.ndarray, fc: flo
     x = np.zeros((len(u) + 1, Ad.shape[0]))
     if x0 is not None:
         x[0] = x0
-    for j, uj in enumerate(u):
-        x[j + 1] = Ad @ x[j] + Bd * (uj - fc)
+    drive = np.multiply.outer(np.asarray(u) - fc, Bd)  # Bd (u(j) - fc), the same products as one by one
+    for j in range(len(u)):
+        np.add(Ad @ x[j], drive[j], out=x[j + 1])
     return x
 
 
