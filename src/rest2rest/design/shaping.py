@@ -74,7 +74,7 @@ def rigid_motion(u: np.ndarray, plant: Plant, dt: float) -> tuple[float, float]:
     Jt = plant.J1 + plant.J2
     x = v = 0.0
     rest = 0.0
-    for j, uj in enumerate(u):
+    for j, uj in enumerate(np.asarray(u, dtype=float).tolist()):  # Python floats: the same IEEE sums, faster
         if v == 0.0 and uj <= plant.fs:
             continue
         a = (uj - plant.fc) / Jt
