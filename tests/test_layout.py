@@ -4,8 +4,11 @@ from __future__ import annotations
 
 import ast
 import re
+import subprocess
+import sys
 from pathlib import Path
 
+import pytest
 import yaml
 
 from rest2rest.plant import TABLE1
@@ -48,8 +51,9 @@ def import_graph() -> dict[str, set[str]]:
 
 def test_the_graph_reader_sees_relative_and_nested_imports():
     graph = import_graph()
-    assert "rest2rest.trials.batch" in graph["rest2rest.trials.rig"]  # from .batch import ...
-    assert "rest2rest.artefacts" in graph["rest2rest.trials.rig"]  # from .. import artefacts
+    assert "rest2rest.trials.batch" in graph["rest2rest.trials.rig.trials"]  # from ..batch import ...
+    assert "rest2rest.artefacts" in graph["rest2rest.trials.rig.trials"]  # from ... import artefacts
+    assert "rest2rest.trials.rig.link" in graph["rest2rest.trials.rig"]  # from . import link, in the package's __init__
     assert "rest2rest.design.lp" in graph["rest2rest.cli"]  # inside a handler
 
 
@@ -108,3 +112,23 @@ def test_table1_is_defined_once_and_the_shipped_config_uses_it():
     assert _source_lines(r"0\.00214") == ["plant.py:" + str(_line_of("plant.py", "TABLE1 = "))]
     config = yaml.safe_load((ROOT / "config" / "config.yaml").read_text())
     assert config["plant"] == TABLE1.as_dict()
+
+
+HEAVY = ("pandas", "scipy", "highspy", "matplotlib")  # what the config check and --help must not load
+
+
+@pytest.mark.parametrize("code", [
+    # What every Snakemake start runs (workflow/rules/common.smk): the shipped config checked in full.
+    "from rest2rest import yamlio\nfrom rest2rest.config import validate_config\n"
+    f"path = {str(ROOT / 'config' / 'config.yaml')!r}\n"
+    "validate_config(yamlio.load(open(path).read(), path), "
+    f"{str(ROOT / 'workflow' / 'schemas' / 'config.schema.yaml')!r})",
+    "from rest2rest.cli import main\ntry:\n    main(['--help'])\nexcept SystemExit as e:\n    assert e.code == 0, e.code",
+])
+def test_the_config_check_and_help_load_no_heavy_library(code):
+    """In a fresh interpreter: neither path imports pandas, scipy, highspy nor matplotlib, which the
+    stages themselves need (the light classes the config check reads live in checks.py)."""
+    probe = f"import sys\n{code}\nprint(sorted({{m.split('.')[0] for m in sys.modules}} & {set(HEAVY)!r}))"
+    proc = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.splitlines()[-1] == "[]"

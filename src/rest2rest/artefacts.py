@@ -17,19 +17,17 @@ import os
 import tempfile
 from contextlib import contextmanager
 from dataclasses import dataclass
-from importlib.metadata import version
 from collections.abc import Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
-import pyarrow as pa
-import pyarrow.parquet as pq
 
 from .errors import Rest2restError
 
-if TYPE_CHECKING:
+if TYPE_CHECKING:  # pyarrow is imported where a file is read or written: the config check imports this module
     import pandas as pd
+    import pyarrow as pa
 
 # Schema version of each artefact kind: bump when its columns or metadata change meaning.
 SCHEMA_VERSIONS = {"plant": 1, "design": 1, "simulation": 1, "trials": 2, "rig_trial": 1, "position_stats": 1, "outliers": 1,
@@ -80,6 +78,8 @@ def provenance(config: dict, inputs: dict[str, str | Path]) -> dict:
     inputs maps a role (e.g. "plant") to the input file; roles keep the record independent
     of where the files live.
     """
+    from importlib.metadata import version
+
     return {
         "package_version": version("rest2rest"),
         "config": _plain(config),
@@ -176,6 +176,8 @@ def together(directory: str | Path | None = None):
 def _numeric_table(columns: Mapping[str, np.ndarray]) -> pa.Table:
     """The table of numeric (integer or float) numpy columns, from their buffers: pa.table would
     import pandas (to ask whether each array is a pandas object), which a design run does not need."""
+    import pyarrow as pa
+
     arrays = []
     for name, values in columns.items():
         values = np.ascontiguousarray(values)
@@ -188,6 +190,9 @@ def _numeric_table(columns: Mapping[str, np.ndarray]) -> pa.Table:
 def write(path: str | Path, kind: str, frame: pd.DataFrame | Mapping[str, np.ndarray], meta: dict, prov: dict) -> None:
     """Write frame (a DataFrame, or numeric columns by name: the same file) with kind, schema
     version, meta and provenance, atomically."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
     table = _numeric_table(frame) if isinstance(frame, Mapping) else pa.Table.from_pandas(frame, preserve_index=False)
     table = table.replace_schema_metadata(
         {
@@ -218,6 +223,9 @@ def read(path: str | Path, kind: str | None = None, columns: list[str] | None = 
 def read_table(path: str | Path, kind: str | None = None,
                columns: list[str] | None = None) -> tuple[pa.Table, str, int, dict, dict]:
     """`read` without pandas: the arrow table, kind, schema version, meta and provenance."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
     require_regular(path)
     try:
         # ParquetFile, not pq.read_table: that one imports pyarrow.dataset (tens of ms in every process).
@@ -269,6 +277,8 @@ def require_meta(art: Artefact, path: str | Path, keys: dict[str, type]) -> None
 def numeric_column(table: pa.Table, path: str | Path, kind: str, column: str) -> np.ndarray:
     """A column of a `read_table` table as floats, refused as `require_columns` does (missing, not
     numeric, not finite), without pandas."""
+    import pyarrow as pa
+
     if column not in table.column_names:
         raise Rest2restError(f"{path}: {kind!r} artefact lacks column(s) {column}")
     values = table.column(column)

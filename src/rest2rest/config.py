@@ -8,12 +8,11 @@ from pathlib import Path
 import jsonschema
 
 from . import yamlio
+from .checks import Grid, Tolerance, check_box_points, check_samples
 from .design.minimax import Minimax
 from .design.spec import VARIANTS, DesignSpec
 from .errors import Rest2restError
 from .plant import Plant
-from .robustness import Grid, Tolerance, check_box_points
-from .statistics import check_samples
 from .trials.batch import check_settle
 from .trials.correction import Correction
 from .trials.rig import check_config as check_rig
@@ -114,7 +113,7 @@ def check_relations(config: dict) -> None:
 
 
 def check_robustness(config: dict) -> None:
-    """The robustness section's grids and tolerances (bounds defined in rest2rest.robustness).
+    """The robustness section's grids and tolerances (bounds defined in rest2rest.checks).
     robustness.map.variants may name variants not configured: the map takes those that are."""
     r = config["robustness"]
     for where, parameters in (("robustness", r["parameters"]), ("robustness.map", r["map"]["parameters"])):

@@ -3,12 +3,11 @@
 from __future__ import annotations
 
 from pathlib import Path
-
 from typing import TYPE_CHECKING
 
 import numpy as np
 
-from . import artefacts, yamlio
+from . import artefacts
 from .errors import Rest2restError
 from .plant import PARAMETERS, UNITS, Plant
 
@@ -31,6 +30,8 @@ def load_plant(path: str | Path) -> Plant:
         return Plant.from_mapping(dict(zip(names, estimate.tolist())), source=str(path))
     if path.suffix not in (".yaml", ".yml"):
         raise Rest2restError(f"{path}: a plant is a .yaml file or a plant .parquet artefact")
+    from . import yamlio  # here: a design job reads its plant from the parquet artefact, without YAML
+
     artefacts.require_regular(path)
     try:
         text = path.read_text()

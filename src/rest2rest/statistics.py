@@ -24,6 +24,7 @@ import numpy as np
 import pandas as pd
 
 from . import artefacts
+from .checks import check_samples
 from .design.spec import LP_VARIANTS, VARIANTS
 from .errors import Rest2restError
 
@@ -491,17 +492,6 @@ def read_trial_stats(paths) -> dict[str, tuple[artefacts.Artefact, Path]]:
     if missing:
         raise Rest2restError(f"the comparison needs both variants; no trial statistics of {', '.join(missing)} given")
     return found
-
-
-# Bootstrap resamples of the comparison (CLI and config statistics.bootstrap.samples alike).
-SAMPLES_RANGE = (100, 1_000_000)
-
-
-def check_samples(samples) -> None:
-    """Refuse a number of bootstrap resamples outside SAMPLES_RANGE, before any is drawn."""
-    lo, hi = SAMPLES_RANGE
-    if isinstance(samples, bool) or not isinstance(samples, int) or not lo <= samples <= hi:
-        raise Rest2restError(f"samples: must be an integer in [{lo}, {hi}], got {samples!r}")
 
 
 def run_comparison(stats_paths, samples: int, seed: int, out_comparison, out_paper) -> tuple[pd.DataFrame, pd.DataFrame]:

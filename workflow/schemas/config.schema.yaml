@@ -173,7 +173,7 @@ properties:
               velocity: {type: integer, minimum: 1, description: "rpm"}
               pwm_limit: {type: integer, minimum: 0}
   robustness:
-    description: the sensitivity stage (bounds checked at load by rest2rest.robustness)
+    description: the sensitivity stage (bounds checked at load by rest2rest.checks)
     type: object
     additionalProperties: false
     required: [parameters, span, points, settle, map, tolerance]

@@ -26,13 +26,16 @@ from __future__ import annotations
 import itertools
 import math
 from dataclasses import dataclass, field, replace
+from typing import TYPE_CHECKING
 
-import highspy
 import numpy as np
 
 from ..errors import Rest2restError
 from ..plant import Plant, design_matrices, scaled_plants, zoh
 from .spec import DesignSpec
+
+if TYPE_CHECKING:
+    import highspy
 
 BOX_PARAMETERS = ("k", "fc", "J1", "J2")
 MEAN_WEIGHT = 0.1  # of the mean scenario error beside the worst, in the LP's cost
@@ -111,6 +114,7 @@ def minimax_lp(model: Plant, scenarios: list[Plant], spec: DesignSpec, N: int, r
     component, then t >= every e.  Cost t + MEAN_WEIGHT mean(e): among the inputs of least worst
     error, the one with the least error on average, not an arbitrary one.  reversal=False drops
     the no-reversal rows (to find which constraints make it infeasible)."""
+    import highspy  # here, not at the top: the config check reads Minimax and must not load the solver
     import scipy.sparse as sp  # here, not at the top: a design of another variant does not pay its import
 
     n, S, dt = 4, len(scenarios), spec.dt

@@ -8,7 +8,8 @@ per-tick wire time;
 counter: the separate encoder counter's protocol;
 rig: the rig backend, a package: settings (config, ANO calibration, bandwidth budget), link (the
 serial links and their probe), loop (one trial's real-time loop and its faults), homing, journal,
-run (the journalled batch under the watchdog);
+run (the journalled batch under the watchdog), trials (that batch run and written as the trials
+artefact);
 watchdog: the trial loop in a child process whose parent turns the motor off if it dies, and back;
 realtime: SCHED_FIFO and locked memory for the loop, where permitted;
 emulator: an emulated controller, encoder counter and rig on a pty or TCP port, with fault injection.

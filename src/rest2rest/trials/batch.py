@@ -4,14 +4,17 @@ the checks of a batch request and the one writer of a batch."""
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 
 from .. import artefacts
 from ..design.spec import VARIANTS
 from ..errors import Rest2restError
 from ..plant import Plant
+
+if TYPE_CHECKING:
+    import pandas as pd  # imported where a table is built: the config check reads this module's checks
 
 # Long-format columns of a trials artefact: the encoder view, then the simulator's true states
 # (NaN in a rig batch, which cannot see them).  A rig batch adds TIMING_COLUMNS.
@@ -92,4 +95,6 @@ def write_batch(out_path, frame: pd.DataFrame, settings: dict, design_meta: dict
 
 def trial_table(art: artefacts.Artefact) -> pd.DataFrame:
     """The per-trial side table of a trials artefact as a DataFrame, one row per trial."""
+    import pandas as pd
+
     return pd.DataFrame(art.meta["trial_table"])
