@@ -12,11 +12,11 @@ import pytest
 
 from conftest import cli as _cli
 from rest2rest.design.lp import design, design_table
+from rest2rest.checks import MAX_PLANTS, Grid, Tolerance, check_box_points
 from rest2rest.design.spec import DesignSpec
 from rest2rest.errors import Rest2restError
 from rest2rest.plant import TABLE1, design_matrices, scaled_plants, zoh
-from rest2rest.robustness import (MAX_PLANTS, Grid, Tolerance, _Design, box_outcome, check_box_points, curves,
-                                  exact_draw, insensitivity, surface)
+from rest2rest.robustness import _Design, box_outcome, curves, exact_draw, insensitivity, surface
 from rest2rest.simulation import simulate
 
 MODEL = replace(TABLE1, beta=0.0)
