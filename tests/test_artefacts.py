@@ -54,6 +54,20 @@ def test_required_metadata_and_columns_are_of_their_kind():
         artefacts.require_columns(art, "d.parquet", ("x", "ok"))
 
 
+def test_a_numeric_column_read_without_pandas_is_floats_and_refuses_a_missing_value(tmp_path):
+    path = tmp_path / "a.parquet"
+    artefacts.write(path, "plant", pd.DataFrame({"n": [1, 2**53 + 1], "x": [0.5, None], "s": ["a", "b"]}), {}, {})
+    table = artefacts.read_table(path, "plant")[0]
+    n = artefacts.numeric_column(table, path, "plant", "n")
+    assert n.dtype == float and n.tolist() == [1.0, float(2**53 + 1)]  # as float() rounds it
+    with pytest.raises(Rest2restError, match=f"^{path}: column 'x' has a non-finite value in row 1$"):
+        artefacts.numeric_column(table, path, "plant", "x")
+    with pytest.raises(Rest2restError, match="column .s. is not numeric"):
+        artefacts.numeric_column(table, path, "plant", "s")
+    with pytest.raises(Rest2restError, match="'plant' artefact lacks column\\(s\\) y"):
+        artefacts.numeric_column(table, path, "plant", "y")
+
+
 def test_written_files_are_readable_by_others(tmp_path):
     path = _written(tmp_path)
     artefacts.write(path, "plant", pd.DataFrame({"x": [1.0]}), {}, {})

@@ -284,7 +284,9 @@ def numeric_column(table: pa.Table, path: str | Path, kind: str, column: str) ->
     values = table.column(column)
     if not (pa.types.is_integer(values.type) or pa.types.is_floating(values.type)):
         raise Rest2restError(f"{path}: column {column!r} is not numeric ({values.type})")
-    values = values.to_numpy().astype(float)  # nulls become NaN
+    # Through Python floats (None: NaN), for the small tables read here (a plant's six rows): arrow's
+    # to_numpy imports pandas, most of a design job's start-up.
+    values = np.array(values.to_pylist(), dtype=float)
     bad = np.flatnonzero(~np.isfinite(values))
     if bad.size:
         raise Rest2restError(f"{path}: column {column!r} has a non-finite value in row {bad[0]}")
