@@ -23,7 +23,7 @@ from rest2rest.bench.design import design_benchmark, write_design_benchmark
 from rest2rest.bench.minimax import CASES, minimax_benchmark, write_minimax_benchmark
 from rest2rest.bench.robustness import robustness_benchmark, write_robustness_benchmark
 from rest2rest.bench.sim import simulation_benchmark, write_simulation_benchmark
-from rest2rest.bench.startup import BARE
+from rest2rest.bench.startup import BARE, ROWS
 from rest2rest.cli import main
 from rest2rest.design.lp import min_samples
 from rest2rest.design.minimax import minimax_lp, scenario_plants
@@ -193,16 +193,23 @@ def test_the_robustness_benchmark_table_is_what_it_measured(design_file, tmp_pat
 
 def test_the_startup_benchmark_table_is_what_it_measured(tmp_path, capsys):
     out = tmp_path / "startup.md"
-    code, elapsed = run_timed(lambda: main(["bench", "startup", "--runs", "1", "--out", str(out)]))
+    code, elapsed = run_timed(lambda: main(["bench", "startup", "--runs", "1", "--root", str(ROOT), "--out", str(out)]))
     assert code == 0
-    table = pd.read_csv(out.with_suffix(".csv"))
+    table = pd.read_csv(out.with_suffix(".csv"), keep_default_na=False, na_values=[""])
     text = assert_written(table, out)
-    assert table["command"].tolist() == [BARE, 'python -c "import numpy, pandas"', "python -m rest2rest --help",
-                                         "python -m rest2rest --version",
-                                         "python -m rest2rest design (nonrobust, dt 0.005 s)"]
+    assert table["command"].tolist() == [BARE, 'python -c "import numpy"', 'python -c "import numpy, pandas"',
+                                         "python -m rest2rest --help", "python -m rest2rest --version",
+                                         "python -m rest2rest design (nonrobust, dt 0.005 s)",
+                                         'python -c "import rest2rest.config"', "python -m snakemake --version",
+                                         "python -m snakemake -n (the shipped config)"]
     assert (table["runs"] == 1).all() and "of 1 run(s)" in text
     assert (table["min_ms"] == table["median_ms"]).all() and (table["max_ms"] == table["median_ms"]).all()  # one run
     np.testing.assert_allclose(table["x_bare"], table["median_ms"] / table["median_ms"].iloc[0], rtol=2e-5)  # .csv
+    median = dict(zip(table["command"], table["median_ms"]))
+    assert table["baseline"].fillna("").tolist() == [ROWS[c] or "" for c in table["command"]]
+    np.testing.assert_allclose(table["over_ms"].iloc[1:], [median[c] - median[ROWS[c]] for c in table["command"].iloc[1:]],
+                               rtol=2e-5, atol=1e-3)
+    assert np.isnan(table["over_ms"].iloc[0])
     assert table["median_ms"].sum() / 1e3 <= elapsed
 
 

@@ -339,7 +339,11 @@ def test_ctrl_c_is_one_line_and_exit_130(plant_yaml, tmp_path, capsys, monkeypat
     assert not (tmp_path / "d.parquet").exists()
 
 
-def test_errors_of_a_benchmark_name_it(capsys):
+def test_errors_of_a_benchmark_name_it(capsys, tmp_path):
     assert main(["bench", "startup", "--runs", "0"]) == 2
     err = capsys.readouterr().err
     assert err.startswith("rest2rest bench startup: error:") and err.count("\n") == 1
+    assert main(["bench", "startup", "--root", str(tmp_path), "--out", str(tmp_path / "s.md")]) == 2
+    assert capsys.readouterr().err == (f"rest2rest bench startup: error: bench startup: {tmp_path} is not a rest2rest "
+                                       "checkout (no Snakefile, workflow, config, profiles, data)\n")
+    assert not (tmp_path / "s.md").exists()

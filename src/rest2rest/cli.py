@@ -942,19 +942,23 @@ def _bench_logs(args) -> None:
 def _bench_startup_args(p: argparse.ArgumentParser) -> None:
     from .bench.startup import startup_benchmark
 
-    p.description = ("Time the start-up of `python -m rest2rest --help`, `--version` and a small design run, "
-                     "each a fresh process, against the bare interpreter and an import of numpy and pandas "
-                     "in the same run; write the medians and their ratio to the bare interpreter.")
+    p.description = ("Time the start-up of `python -m rest2rest --help`, `--version`, a small design run, "
+                     "`import rest2rest.config` (what every Snakemake start adds) and `snakemake -n` on the "
+                     "shipped config, each a fresh process, against the bare interpreter, an import of numpy "
+                     "(and pandas) and `snakemake --version` in the same run; write the medians, their ratio to "
+                     "the bare interpreter and their excess over each row's baseline.")
     p.add_argument("--runs", type=int, default=_parameter_default(startup_benchmark, "runs"),
                    help="timed runs of each command (after one untimed warm-up), the median reported; "
                    "default %(default)s")
+    p.add_argument("--root", default=_parameter_default(startup_benchmark, "root"),
+                   help="the checkout whose workflow files the dry run copies; default %(default)s")
     p.add_argument("--out", default="reports/benchmarks/startup.md", help="output markdown file; default %(default)s")
 
 
 def _bench_startup(args) -> None:
     from .bench.startup import startup_benchmark, write_startup_benchmark
 
-    table = startup_benchmark(runs=args.runs)
+    table = startup_benchmark(runs=args.runs, root=args.root)
     write_startup_benchmark(table, args.out)
     print(table.to_string(index=False))
 
@@ -1140,7 +1144,8 @@ BENCHMARKS = (
             _bench_minimax),
     Command("robustness", "the sensitivity map against one simulation per point", _bench_robustness_args,
             _bench_robustness),
-    Command("startup", "the CLI's start-up time against the bare interpreter", _bench_startup_args, _bench_startup),
+    Command("startup", "start-up of the CLI, the config check and a dry run against the bare interpreter",
+            _bench_startup_args, _bench_startup),
     Command("correction", "the correction LP's online solve time against a design from rest", _bench_correction_args,
             _bench_correction),
     Command("workflow", "the whole default Snakemake run against the one-job-per-figure workflow",
