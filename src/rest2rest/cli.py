@@ -1215,10 +1215,14 @@ def _refuse_unused(args, dests: tuple[str, ...], why: str) -> None:
         raise Rest2restError(f"{', '.join(unused)}: {why}")
 
 
-def _add_commands(parser: argparse.ArgumentParser, table, dest: str, metavar: str, help: str) -> None:
-    """One lazily built subparser of `parser` per Command of `table`, in table order."""
+def _add_commands(parser: argparse.ArgumentParser, table, dest: str, metavar: str, help: str,
+                  only: str | None = None) -> None:
+    """One lazily built subparser of `parser` per Command of `table`, in table order; only the one named
+    `only` if that names one (argparse translates each parser's help texts as it makes it: some 0.5 ms a
+    parser, the other 25 of them a tenth of a design job's start)."""
     sub = parser.add_subparsers(dest=dest, required=True, metavar=metavar, help=help, parser_class=_LazyParser)
-    for command in table:
+    chosen = [command for command in table if command.name == only]
+    for command in chosen or table:
         sub.add_parser(command.name, help=command.help, command=command)
 
 
@@ -1235,15 +1239,17 @@ class _Version(argparse.Action):
         parser.exit()
 
 
-def build_parser(complete: bool = False) -> argparse.ArgumentParser:
-    """The rest2rest parser; its subcommands' options are declared when parsed, or all now if complete."""
+def build_parser(complete: bool = False, only: str | None = None) -> argparse.ArgumentParser:
+    """The rest2rest parser; its subcommands' options are declared when parsed, or all now if complete.
+    With `only` naming a command (the first word of the command line), that command's parser alone:
+    any other first word (an option, a typo) gets them all, for the usage and the list of choices."""
     parser = _Parser(
         prog="rest2rest",
         description="Rest-to-rest motion of a two-mass torsional oscillator with friction: "
         "LP pulse designs and their artefacts. SI units throughout (rad, s, N m).",
     )
     parser.add_argument("--version", action=_Version, help="print the version of rest2rest and exit")
-    _add_commands(parser, COMMANDS, dest="command", metavar="COMMAND", help="the pipeline stage to run")
+    _add_commands(parser, COMMANDS, dest="command", metavar="COMMAND", help="the pipeline stage to run", only=only)
     if complete:
         _declare_all(parser)
     return parser
@@ -1277,7 +1283,8 @@ def main(argv: list[str] | None = None) -> int:
     previous = signal.signal(signal.SIGTERM, _terminate)
     prog = "rest2rest"
     try:
-        args = build_parser().parse_args(argv)
+        argv = sys.argv[1:] if argv is None else argv
+        args = build_parser(only=argv[0] if argv else None).parse_args(argv)
         prog = args.prog
         args.run(args)
     except Rest2restError as exc:
