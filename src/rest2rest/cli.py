@@ -942,19 +942,23 @@ def _bench_logs(args) -> None:
 def _bench_startup_args(p: argparse.ArgumentParser) -> None:
     from .bench.startup import startup_benchmark
 
-    p.description = ("Time the start-up of `python -m rest2rest --help`, `--version` and a small design run, "
-                     "each a fresh process, against the bare interpreter and an import of numpy and pandas "
-                     "in the same run; write the medians and their ratio to the bare interpreter.")
+    p.description = ("Time the start-up of `python -m rest2rest --help`, `--version`, a small design run, "
+                     "`import rest2rest.config` (what every Snakemake start adds) and `snakemake -n` on the "
+                     "shipped config, each a fresh process, against the bare interpreter, an import of numpy "
+                     "(and pandas) and `snakemake --version` in the same run; write the medians, their ratio to "
+                     "the bare interpreter and their excess over each row's baseline.")
     p.add_argument("--runs", type=int, default=_parameter_default(startup_benchmark, "runs"),
                    help="timed runs of each command (after one untimed warm-up), the median reported; "
                    "default %(default)s")
+    p.add_argument("--root", default=_parameter_default(startup_benchmark, "root"),
+                   help="the checkout whose workflow files the dry run copies; default %(default)s")
     p.add_argument("--out", default="reports/benchmarks/startup.md", help="output markdown file; default %(default)s")
 
 
 def _bench_startup(args) -> None:
     from .bench.startup import startup_benchmark, write_startup_benchmark
 
-    table = startup_benchmark(runs=args.runs)
+    table = startup_benchmark(runs=args.runs, root=args.root)
     write_startup_benchmark(table, args.out)
     print(table.to_string(index=False))
 
@@ -1140,7 +1144,8 @@ BENCHMARKS = (
             _bench_minimax),
     Command("robustness", "the sensitivity map against one simulation per point", _bench_robustness_args,
             _bench_robustness),
-    Command("startup", "the CLI's start-up time against the bare interpreter", _bench_startup_args, _bench_startup),
+    Command("startup", "start-up of the CLI, the config check and a dry run against the bare interpreter",
+            _bench_startup_args, _bench_startup),
     Command("correction", "the correction LP's online solve time against a design from rest", _bench_correction_args,
             _bench_correction),
     Command("workflow", "the whole default Snakemake run against the one-job-per-figure workflow",
@@ -1210,10 +1215,14 @@ def _refuse_unused(args, dests: tuple[str, ...], why: str) -> None:
         raise Rest2restError(f"{', '.join(unused)}: {why}")
 
 
-def _add_commands(parser: argparse.ArgumentParser, table, dest: str, metavar: str, help: str) -> None:
-    """One lazily built subparser of `parser` per Command of `table`, in table order."""
+def _add_commands(parser: argparse.ArgumentParser, table, dest: str, metavar: str, help: str,
+                  only: str | None = None) -> None:
+    """One lazily built subparser of `parser` per Command of `table`, in table order; only the one named
+    `only` if that names one (argparse translates each parser's help texts as it makes it: some 0.5 ms a
+    parser, the other 25 of them a tenth of a design job's start)."""
     sub = parser.add_subparsers(dest=dest, required=True, metavar=metavar, help=help, parser_class=_LazyParser)
-    for command in table:
+    chosen = [command for command in table if command.name == only]
+    for command in chosen or table:
         sub.add_parser(command.name, help=command.help, command=command)
 
 
@@ -1230,15 +1239,17 @@ class _Version(argparse.Action):
         parser.exit()
 
 
-def build_parser(complete: bool = False) -> argparse.ArgumentParser:
-    """The rest2rest parser; its subcommands' options are declared when parsed, or all now if complete."""
+def build_parser(complete: bool = False, only: str | None = None) -> argparse.ArgumentParser:
+    """The rest2rest parser; its subcommands' options are declared when parsed, or all now if complete.
+    With `only` naming a command (the first word of the command line), that command's parser alone:
+    any other first word (an option, a typo) gets them all, for the usage and the list of choices."""
     parser = _Parser(
         prog="rest2rest",
         description="Rest-to-rest motion of a two-mass torsional oscillator with friction: "
         "LP pulse designs and their artefacts. SI units throughout (rad, s, N m).",
     )
     parser.add_argument("--version", action=_Version, help="print the version of rest2rest and exit")
-    _add_commands(parser, COMMANDS, dest="command", metavar="COMMAND", help="the pipeline stage to run")
+    _add_commands(parser, COMMANDS, dest="command", metavar="COMMAND", help="the pipeline stage to run", only=only)
     if complete:
         _declare_all(parser)
     return parser
@@ -1272,7 +1283,8 @@ def main(argv: list[str] | None = None) -> int:
     previous = signal.signal(signal.SIGTERM, _terminate)
     prog = "rest2rest"
     try:
-        args = build_parser().parse_args(argv)
+        argv = sys.argv[1:] if argv is None else argv
+        args = build_parser(only=argv[0] if argv else None).parse_args(argv)
         prog = args.prog
         args.run(args)
     except Rest2restError as exc:
