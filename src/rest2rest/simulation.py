@@ -147,7 +147,7 @@ def _check_x0(x0, n_trials: int) -> np.ndarray:
 
 def _cs(D, w, t):
     """Basis C(t), S(t) of y'' = -D y: C(0) = 1, S(0) = 0, C' = -D S, S' = C (w = sqrt|D|, 1/s)."""
-    if np.all(D > 0):
+    if (D > 0).all():
         wt = w * t
         return np.cos(wt), np.sin(wt) / w
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
@@ -163,7 +163,7 @@ def _first_zero(z0, P, D, w):
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
         phase = np.mod(-np.arctan2(z0, P / w), np.pi)
         t = np.where(phase < _MIN_PHASE, phase + np.pi, phase) / w
-        if not np.all(D > 0):
+        if not (D > 0).all():
             rho = -z0 * w / P
             t_over = np.where((rho > 0) & (rho < 1), np.arctanh(rho) / w, np.inf)
             t_crit = -z0 / P
@@ -195,6 +195,11 @@ class _Piece(NamedTuple):
     beta: np.ndarray
     bound: np.ndarray  # next sector boundary in the sliding direction, rad
     u: np.ndarray  # motor torque held over the interval, N m
+
+
+def _nonzero(mask) -> np.ndarray:
+    """Indices of the true entries of a 1-D mask (np.flatnonzero without its ravel)."""
+    return mask.nonzero()[0]
 
 
 def _take(p: _Piece, i) -> _Piece:
@@ -283,7 +288,7 @@ def _root(fun, lo, hi, f_lo):
     lo, hi = lo.copy(), hi.copy()
     sign = np.sign(f_lo)
     t = np.where(sign == 0, lo, 0.5 * (lo + hi))
-    todo = np.flatnonzero(sign != 0)
+    todo = _nonzero(sign != 0)
     for _ in range(200):
         if todo.size == 0:
             return t
@@ -305,7 +310,8 @@ def _root(fun, lo, hi, f_lo):
 
 
 class _Trials:
-    """Per-trial parameters (T,) and the stuck/sliding oscillator constants derived from them."""
+    """Per-trial parameters (T,) and the stuck/sliding oscillator constants derived from them, stacked so that
+    one fancy index gathers a piece's constants (a step's cost is its count of numpy calls, not their size)."""
 
     def __init__(self, cols: dict[str, np.ndarray], ripple: np.ndarray | None):
         self.J1, self.J2, self.k = cols["J1"], cols["J2"], cols["k"]
@@ -320,6 +326,11 @@ class _Trials:
         self.sig = np.stack([0.5 * self.beta / self.J2, 0.5 * self.beta * mu])
         self.D = self.om2 - self.sig**2
         self.w = np.sqrt(np.abs(self.D))
+        zero, one = np.zeros_like(self.J1), np.ones_like(self.J1)
+        # per mode: sig, om2, D, w, al1, al2 (th1 = c + al1 y, th2 = c + al2 y), shape (6, 2, T)
+        self.modal = np.stack([self.sig, self.om2, self.D, self.w, np.stack([zero, self.J2 / self.Jt]),
+                               np.stack([one, -self.J1 / self.Jt])])
+        self.const = np.stack([self.J1, self.J2, self.k, self.Jt, self.beta, self.fc, self.fs])  # (7, T)
 
     def friction(self, i, sector):
         """fc, fs (N m) of trials i in their current sectors."""
@@ -332,10 +343,12 @@ class _Trials:
 def _piece(tr: _Trials, i, x, mode, sector, u: np.ndarray) -> _Piece:
     """Closed-form motion of trials i from states x (n, 4) in their current modes and sectors, under u (n,) N m."""
     th1, th2, w1, w2 = x.T
-    J1, J2, k, Jt = tr.J1[i], tr.J2[i], tr.k[i], tr.Jt[i]
-    fc, fs = tr.friction(i, sector)
+    J1, J2, k, Jt, beta, fc, fs = tr.const[:, i]
+    if tr.ripple is not None:
+        r = tr.ripple[i, sector % tr.n_sectors]
+        fc, fs = fc * r, fs * r
     slide = mode != 0
-    m = slide.astype(np.intp)
+    sig, om2, D, w, al1, al2 = tr.modal[:, slide.astype(np.intp), i]
     s = mode.astype(float)
     F = u - s * fc
     yeq = np.where(slide, F * J2 / (k * Jt), 0.0)
@@ -352,16 +365,16 @@ def _piece(tr: _Trials, i, x, mode, sector, u: np.ndarray) -> _Piece:
         yeq=yeq,
         y0=y - yeq,
         v0=np.where(slide, w1 - w2, w2 - w1),
-        sig=tr.sig[m, i],
-        om2=tr.om2[m, i],
-        D=tr.D[m, i],
-        w=tr.w[m, i],
-        al1=np.where(slide, J2 / Jt, 0.0),
-        al2=np.where(slide, -J1 / Jt, 1.0),
+        sig=sig,
+        om2=om2,
+        D=D,
+        w=w,
+        al1=al1,
+        al2=al2,
         fc=fc,
         fs=fs,
         k=k,
-        beta=tr.beta[i],
+        beta=beta,
         bound=bound,
         u=u,
     )
@@ -375,9 +388,9 @@ def _next_inflection(p: _Piece):
     return _first_zero(y3, -p.sig * y3 - p.om2 * y2, p.D, p.w)
 
 
-def _stuck_events(p: _Piece, b, e0, eb):
-    """Breakaway time in [0, b] (s; inf if none) and direction, for stuck trials (u_sum monotone);
-    e0, eb: their states _eval at 0 and b."""
+def _stuck_events(p: _Piece, b, e0, eb, stuck):
+    """Breakaway time in [0, b] (s; inf if none) and direction, for the stuck trials (u_sum monotone; the
+    others' entries are meaningless); e0, eb: the states _eval at 0 and b."""
     us0 = _u_sum_of(p, e0)[0]
     usb = _u_sum_of(p, eb)[0]
     now = np.abs(us0) > p.fs
@@ -385,7 +398,7 @@ def _stuck_events(p: _Piece, b, e0, eb):
     down = ~now & ~up & (usb < -p.fs)
     t = np.where(now, 0.0, np.inf)
     direction = np.where(now, np.sign(us0), np.where(up, 1.0, -1.0))
-    j = np.flatnonzero(up | down)
+    j = _nonzero((up | down) & stuck)
     if j.size:
         q = _take(p, j)
         thr = np.where(up[j], q.fs, -q.fs)
@@ -398,9 +411,9 @@ def _stuck_events(p: _Piece, b, e0, eb):
     return t, direction
 
 
-def _stop_time(p: _Piece, g0, b, e0, eb):
-    """First time in [0, b] (s; inf if none) where g = s w1 of sliding trials reaches 0 (g0 = g(0);
-    e0, eb: their states _eval at 0 and b).
+def _stop_time(p: _Piece, g0, b, e0, eb, slide):
+    """First time in [0, b] (s; inf if none) where g = s w1 of the sliding trials reaches 0 (g0 = g(0);
+    e0, eb: the states _eval at 0 and b; the others' entries are meaningless).
 
     g' is monotone on the piece, so: g0 > 0 >= g(b) is a single crossing; g0 > 0, g(b) > 0 and
     g'(0) < 0 < g'(b) is a dip to an interior minimum, a stop if g is <= 0 there.  At slip onset
@@ -414,9 +427,9 @@ def _stop_time(p: _Piece, g0, b, e0, eb):
     after_max = (g0 == 0) & (gb <= 0) & (d0 > 0) & (db < 0)
     dip = (g0 > 0) & (gb > 0) & (d0 < 0) & (db > 0)
     t = np.where(g0 < 0, 0.0, np.inf)
-    lo, hi, f_lo = np.zeros_like(b), b.copy(), g0.copy()
-    j = np.flatnonzero(after_max | dip)
+    j = _nonzero((after_max | dip) & slide)
     if j.size:
+        lo, hi, f_lo = np.zeros_like(b), b.copy(), g0.copy()
         q = _take(p, j)
         te = _root(lambda i, tt: _w1_extremum(_take(q, i), tt), np.zeros(j.size), b[j], d0[j])
         ge = _w1_event(q, te)[0]
@@ -425,19 +438,23 @@ def _stop_time(p: _Piece, g0, b, e0, eb):
         hi[j] = np.where(am, b[j], te)
         f_lo[j] = np.where(am, ge, g0[j])
         cross[j] = np.where(am, ge > 0, ge <= 0)
-    j = np.flatnonzero(cross)
+    else:
+        lo, hi, f_lo = None, b, g0
+    j = _nonzero(cross & slide)
     if j.size:
         q = _take(p, j)
-        t[j] = _root(lambda i, tt: _w1_event(_take(q, i), tt), lo[j], hi[j], f_lo[j])
+        t[j] = _root(lambda i, tt: _w1_event(_take(q, i), tt), np.zeros(j.size) if lo is None else lo[j], hi[j],
+                     f_lo[j])
     return t
 
 
-def _crossing_time(p: _Piece, th1_0, t_end):
-    """Time in [0, t_end] (s; inf if none) where th1 reaches the next sector boundary (sliding, th1 monotone)."""
+def _crossing_time(p: _Piece, th1_0, t_end, slide):
+    """Time in [0, t_end] (s; inf if none) where th1 of the sliding trials reaches the next sector boundary
+    (th1 monotone; the others' entries are meaningless)."""
     p0 = p.s * (th1_0 - p.bound)
     pe = _sector_event(p, t_end)[0]
     t = np.where(p0 >= 0, 0.0, np.inf)
-    j = np.flatnonzero((p0 < 0) & (pe >= 0))
+    j = _nonzero((p0 < 0) & (pe >= 0) & slide)
     if j.size:
         q = _take(p, j)
         t[j] = _root(lambda i, tt: _sector_event(_take(q, i), tt), np.zeros(j.size), t_end[j], p0[j])
@@ -449,26 +466,29 @@ _NONE, _STOP, _CROSS, _BREAK = 0, 1, 2, 3
 
 def _events(tr: _Trials, p: _Piece, x, b, e0, eb):
     """First event of each trial in [0, b]: time (s), kind (_NONE.._BREAK), breakaway direction
-    (e0, eb: the states _eval at 0 and b, each evaluated once for all trials)."""
-    t = np.full(b.shape, np.inf)
-    kind = np.zeros(b.shape, np.int8)
-    direction = np.zeros(b.shape)
-    st = np.flatnonzero(p.s == 0)
-    if st.size:
-        t[st], direction[st] = _stuck_events(_take(p, st), b[st], _rows(e0, st), _rows(eb, st))
-        kind[st] = np.where(np.isfinite(t[st]), _BREAK, _NONE)
-    sl = np.flatnonzero(p.s != 0)
-    if sl.size:
-        q = _take(p, sl)
-        t_stop = _stop_time(q, q.s * x[sl, 2], b[sl], _rows(e0, sl), _rows(eb, sl))
-        k_sl = np.where(np.isfinite(t_stop), _STOP, _NONE)
+    (e0, eb: the states _eval at 0 and b, each evaluated once for all trials).  The stuck and the
+    sliding trials' tests run elementwise on all trials and are picked by mode (fewer numpy calls
+    than splitting the batch); only the trials with an event inside find its root."""
+    stuck = p.s == 0
+    slide = ~stuck
+    n_stuck = np.count_nonzero(stuck)
+    with np.errstate(invalid="ignore", over="ignore"):  # the other mode's entries, discarded
+        if n_stuck:
+            t_st, direction = _stuck_events(p, b, e0, eb, stuck)
+            if n_stuck == b.size:  # the sliding trials' tests skipped: none is
+                return t_st, np.where(np.isfinite(t_st), _BREAK, _NONE).astype(np.int8), direction
+        t_sl = _stop_time(p, p.s * x[:, 2], b, e0, eb, slide)
+        k_sl = np.where(np.isfinite(t_sl), _STOP, _NONE)
         if tr.ripple is not None:
-            t_cross = _crossing_time(q, x[sl, 0], np.minimum(t_stop, b[sl]))
+            t_cross = _crossing_time(p, x[:, 0], np.minimum(t_sl, b), slide)
             first = np.isfinite(t_cross)  # t_cross <= t_stop: a boundary reached at the stop is crossed first
             k_sl = np.where(first, _CROSS, k_sl)
-            t_stop = np.where(first, t_cross, t_stop)
-        t[sl], kind[sl] = t_stop, k_sl
-    return t, kind, direction
+            t_sl = np.where(first, t_cross, t_sl)
+    if not n_stuck:
+        return t_sl, k_sl.astype(np.int8), np.zeros(b.shape)
+    t = np.where(stuck, t_st, t_sl)
+    kind = np.where(stuck, np.where(np.isfinite(t_st), _BREAK, _NONE), k_sl).astype(np.int8)
+    return t, kind, np.where(stuck, direction, 0.0)
 
 
 # --------------------------------------------------------------------------- time stepping
@@ -489,13 +509,14 @@ def _piece_step(tr: _Trials, ix, x, mode, sector, acc, rem, u: np.ndarray):
     t_infl = _next_inflection(p)
     end = t_infl >= r
     b = np.where(end, r, t_infl)
-    eb = _eval(p, b)
-    t_ev, kind, direction = _events(tr, p, xs, b, _eval(p, np.zeros_like(b)), eb)
+    e = _eval(p, np.stack([np.zeros_like(b), b]))  # at 0 and at b in one evaluation
+    e0, eb = tuple(v[0] for v in e), tuple(v[1] for v in e)
+    t_ev, kind, direction = _events(tr, p, xs, b, e0, eb)
     event = kind != _NONE
     tau = np.where(event, t_ev, b)
     th1, th2, w1, w2 = eb[:4]
     if event.any():  # only the trials with an event end before b
-        j = np.flatnonzero(event)
+        j = _nonzero(event)
         th1, th2, w1, w2 = (v.copy() for v in eb[:4])
         th1[j], th2[j], w1[j], w2[j] = _eval(_take(p, j), tau[j])[:4]
     if acc is not None:
