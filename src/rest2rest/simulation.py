@@ -187,6 +187,10 @@ class _Piece(NamedTuple):
     om2: np.ndarray
     D: np.ndarray
     w: np.ndarray
+    nsig: np.ndarray  # -sig, -om2, -2 sig and a/2, once per piece rather than once per evaluation
+    nom2: np.ndarray
+    n2sig: np.ndarray
+    ha: np.ndarray
     al1: np.ndarray  # th1 = c + al1 y, th2 = c + al2 y
     al2: np.ndarray
     fc: np.ndarray  # friction of the current sector, N m
@@ -214,12 +218,13 @@ def _rows(e, i):
 def _eval(p: _Piece, t):
     """State at local time t (s): th1, th2, w1, w2, and y'' (1/s^2), y''' (1/s^3) of the oscillator."""
     C, S = _cs(p.D, p.w, t)
-    e = np.exp(-p.sig * t)
-    y = e * ((C + p.sig * S) * p.y0 + S * p.v0)
-    v = e * (-p.om2 * S * p.y0 + (C - p.sig * S) * p.v0)
-    y2 = -2.0 * p.sig * v - p.om2 * y
-    y3 = -2.0 * p.sig * y2 - p.om2 * v
-    c = p.c0 + t * (p.c1 + 0.5 * p.a * t)
+    e = np.exp(p.nsig * t)
+    sS = p.sig * S
+    y = e * ((C + sS) * p.y0 + S * p.v0)
+    v = e * (p.nom2 * S * p.y0 + (C - sS) * p.v0)
+    y2 = p.n2sig * v - p.om2 * y
+    y3 = p.n2sig * y2 - p.om2 * v
+    c = p.c0 + t * (p.c1 + p.ha * t)
     cd = p.c1 + p.a * t
     Y = p.yeq + y
     return c + p.al1 * Y, c + p.al2 * Y, cd + p.al1 * v, cd + p.al2 * v, y, v, y2, y3
@@ -327,9 +332,9 @@ class _Trials:
         self.D = self.om2 - self.sig**2
         self.w = np.sqrt(np.abs(self.D))
         zero, one = np.zeros_like(self.J1), np.ones_like(self.J1)
-        # per mode: sig, om2, D, w, al1, al2 (th1 = c + al1 y, th2 = c + al2 y), shape (6, 2, T)
+        # per mode: sig, om2, D, w, al1, al2 (th1 = c + al1 y, th2 = c + al2 y), -sig, -om2, -2 sig; (9, 2, T)
         self.modal = np.stack([self.sig, self.om2, self.D, self.w, np.stack([zero, self.J2 / self.Jt]),
-                               np.stack([one, -self.J1 / self.Jt])])
+                               np.stack([one, -self.J1 / self.Jt]), -self.sig, -self.om2, -2.0 * self.sig])
         self.const = np.stack([self.J1, self.J2, self.k, self.Jt, self.beta, self.fc, self.fs])  # (7, T)
 
     def friction(self, i, sector):
@@ -340,52 +345,53 @@ class _Trials:
         return self.fc[i] * r, self.fs[i] * r
 
 
+def _sliding(th1, th2, w1, w2, J1, J2, k, Jt, u, s, fc):
+    """Sliding mode's c0, c1 (rad, rad/s), a (rad/s^2), yeq, y (rad), v0 (rad/s) of a piece."""
+    F = u - s * fc
+    return ((J1 * th1 + J2 * th2) / Jt, (J1 * w1 + J2 * w2) / Jt, F / Jt, F * J2 / (k * Jt), th1 - th2, w1 - w2)
+
+
+def _stuck(th1, th2, w1, w2):
+    """Stuck mode's c0, c1, a, yeq, y, v0 of a piece (as _sliding)."""
+    zero = np.zeros(th1.shape)  # shared: no field of a piece is ever written
+    return th1, zero, zero, zero, th2 - th1, w2 - w1
+
+
 def _piece(tr: _Trials, i, x, mode, sector, u: np.ndarray) -> _Piece:
-    """Closed-form motion of trials i from states x (n, 4) in their current modes and sectors, under u (n,) N m."""
+    """Closed-form motion of trials i from states x (n, 4) in their current modes and sectors, under u (n,) N m.
+    A batch in one mode computes that mode's closed form only; a mixed one picks each trial's by its mode."""
     th1, th2, w1, w2 = x.T
     J1, J2, k, Jt, beta, fc, fs = tr.const[:, i]
     if tr.ripple is not None:
         r = tr.ripple[i, sector % tr.n_sectors]
         fc, fs = fc * r, fs * r
     slide = mode != 0
-    sig, om2, D, w, al1, al2 = tr.modal[:, slide.astype(np.intp), i]
+    n_slide = np.count_nonzero(slide)
     s = mode.astype(float)
-    F = u - s * fc
-    yeq = np.where(slide, F * J2 / (k * Jt), 0.0)
-    y = np.where(slide, th1 - th2, th2 - th1)
+    if n_slide == slide.size:
+        sig, om2, D, w, al1, al2, nsig, nom2, n2sig = tr.modal[:, 1, i]
+        c0, c1, a, yeq, y, v0 = _sliding(th1, th2, w1, w2, J1, J2, k, Jt, u, s, fc)
+    elif n_slide == 0:
+        sig, om2, D, w, al1, al2, nsig, nom2, n2sig = tr.modal[:, 0, i]
+        c0, c1, a, yeq, y, v0 = _stuck(th1, th2, w1, w2)
+    else:
+        sig, om2, D, w, al1, al2, nsig, nom2, n2sig = tr.modal[:, slide.astype(np.intp), i]
+        c0, c1, a, yeq, y, v0 = (np.where(slide, q, r) for q, r in zip(_sliding(th1, th2, w1, w2, J1, J2, k, Jt, u, s, fc),
+                                                                        _stuck(th1, th2, w1, w2)))
     if tr.ripple is None:
         bound = np.full(s.shape, np.inf)
     else:
         bound = (sector + (mode > 0)) * (2.0 * np.pi / tr.n_sectors)
-    return _Piece(
-        s=s,
-        c0=np.where(slide, (J1 * th1 + J2 * th2) / Jt, th1),
-        c1=np.where(slide, (J1 * w1 + J2 * w2) / Jt, 0.0),
-        a=np.where(slide, F / Jt, 0.0),
-        yeq=yeq,
-        y0=y - yeq,
-        v0=np.where(slide, w1 - w2, w2 - w1),
-        sig=sig,
-        om2=om2,
-        D=D,
-        w=w,
-        al1=al1,
-        al2=al2,
-        fc=fc,
-        fs=fs,
-        k=k,
-        beta=beta,
-        bound=bound,
-        u=u,
-    )
+    return _Piece(s=s, c0=c0, c1=c1, a=a, yeq=yeq, y0=y - yeq, v0=v0, sig=sig, om2=om2, D=D, w=w, nsig=nsig, nom2=nom2,
+                  n2sig=n2sig, ha=0.5 * a, al1=al1, al2=al2, fc=fc, fs=fs, k=k, beta=beta, bound=bound, u=u)
 
 
 def _next_inflection(p: _Piece):
     """First zero of y''' after local time 0 (s): w1' (sliding) and u_sum (stuck) are monotone before it."""
-    y2 = -2.0 * p.sig * p.v0 - p.om2 * p.y0
-    y3 = -2.0 * p.sig * y2 - p.om2 * p.v0
+    y2 = p.n2sig * p.v0 - p.om2 * p.y0
+    y3 = p.n2sig * y2 - p.om2 * p.v0
     # y''' solves the homogeneous oscillator: y'''(t) = exp(-sig t) (y3 C + (y4 + sig y3) S)
-    return _first_zero(y3, -p.sig * y3 - p.om2 * y2, p.D, p.w)
+    return _first_zero(y3, p.nsig * y3 - p.om2 * y2, p.D, p.w)
 
 
 def _stuck_events(p: _Piece, b, e0, eb, stuck):
