@@ -502,7 +502,7 @@ def _events(tr: _Trials, p: _Piece, x, b, e0, eb):
 
 def _friction_now(tr: _Trials, x, mode, sector, u: np.ndarray):
     """Friction torque f (N m) just after the current instant and u_sum (N m), under u (T,) N m."""
-    fc, fs = tr.friction(tr.index, sector)
+    fc, fs = (tr.fc, tr.fs) if tr.ripple is None else tr.friction(tr.index, sector)
     u_sum = u - tr.k * (x[:, 0] - x[:, 1]) - tr.beta * (x[:, 2] - x[:, 3])
     return np.where(mode != 0, mode * fc, u_sum), u_sum, fs
 
@@ -519,28 +519,28 @@ def _piece_step(tr: _Trials, ix, x, mode, sector, acc, rem, u: np.ndarray):
     e0, eb = tuple(v[0] for v in e), tuple(v[1] for v in e)
     t_ev, kind, direction = _events(tr, p, xs, b, e0, eb)
     event = kind != _NONE
-    tau = np.where(event, t_ev, b)
     th1, th2, w1, w2 = eb[:4]
-    if event.any():  # only the trials with an event end before b
+    tau, done = b, end  # no event (the common case): every trial reaches b in its mode
+    if event.any():  # only the trials with an event end before b, and change mode or sector there
+        tau, done = np.where(event, t_ev, b), ~event & end
         j = _nonzero(event)
         th1, th2, w1, w2 = (v.copy() for v in eb[:4])
         th1[j], th2[j], w1[j], w2[j] = _eval(_take(p, j), tau[j])[:4]
+        stop = kind == _STOP
+        w1 = np.where(stop, 0.0, w1)
+        # w1 reached 0: slide on in the direction of u_sum if it beats static friction, else stick
+        u_sum = u - p.k * (th1 - th2) + p.beta * w2
+        new_mode = np.where(np.abs(u_sum) > p.fs, np.sign(u_sum), 0.0)
+        mode[ix] = np.where(stop, new_mode, np.where(kind == _BREAK, direction, md))
+        sector[ix] = sec + np.where(kind == _CROSS, p.s, 0.0).astype(sector.dtype)
     if acc is not None:
         dth1 = th1 - xs[:, 0]
         acc[ix, 0] += u * dth1
         acc[ix, 1] += p.s * p.fc * dth1
         acc[ix, 2] += p.beta * _damping_integral(p, tau)
-    stop = kind == _STOP
-    w1 = np.where(stop, 0.0, w1)
     x[ix] = np.stack([th1, th2, w1, w2], axis=1)
-    # w1 reached 0: slide on in the direction of u_sum if it beats static friction, else stick
-    u_sum = u - p.k * (th1 - th2) + p.beta * w2
-    new_mode = np.where(np.abs(u_sum) > p.fs, np.sign(u_sum), 0.0)
-    md = np.where(stop, new_mode, np.where(kind == _BREAK, direction, md))
-    mode[ix] = md
-    sector[ix] = sec + np.where(kind == _CROSS, p.s, 0.0).astype(sector.dtype)
     rem[ix] = r - tau
-    return (kind == _NONE) & end
+    return done
 
 
 def _run(tr: _Trials, u_steps: np.ndarray, h, x0: np.ndarray, energy: bool = True) -> dict[str, np.ndarray]:
@@ -562,7 +562,8 @@ def _run(tr: _Trials, u_steps: np.ndarray, h, x0: np.ndarray, energy: bool = Tru
         sector = np.where(mode < 0, np.ceil(pos) - 1, np.floor(pos)).astype(np.int64)
     h = np.broadcast_to(h, (n_steps, n_trials))
     acc = np.zeros((n_trials, 3)) if energy else None  # input work, friction loss, damping loss (J)
-    out = {name: np.empty((n_out, n_trials)) for name in ("th1", "th2", "w1", "w2", "f")}
+    states = np.empty((n_out, n_trials, 4))  # th1, th2, w1, w2: one write per sample
+    out = {"f": np.empty((n_out, n_trials))}
     out["mode"] = np.empty((n_out, n_trials), np.int8)
     if energy:
         out.update({name: np.empty((n_out, n_trials)) for name in ("W_in", "W_friction", "W_damping")})
@@ -573,21 +574,21 @@ def _run(tr: _Trials, u_steps: np.ndarray, h, x0: np.ndarray, energy: bool = Tru
         if brk.any():
             mode[brk] = np.sign(u_sum[brk])
             f = _friction_now(tr, x, mode, sector, u)[0]
-        for j, name in enumerate(("th1", "th2", "w1", "w2")):
-            out[name][i] = x[:, j]
+        states[i] = x
         out["mode"][i], out["f"][i] = mode, f
         if energy:
             out["W_in"][i], out["W_friction"][i], out["W_damping"][i] = acc.T
         if i == n_steps:
             break
         rem = h[i].copy()
-        ix = np.arange(n_trials)
+        ix = tr.index
         for _ in range(_MAX_PIECES):
             if ix.size == 0:
                 break
             ix = ix[~_piece_step(tr, ix, x, mode, sector, acc, rem, u)]
         else:
             raise TooManyEvents("simulation: too many events in one sample interval (degenerate input?)")
+    out.update({name: states[:, :, j].copy() for j, name in enumerate(("th1", "th2", "w1", "w2"))})
     return out
 
 
