@@ -111,17 +111,21 @@ def synthetic_logs(truth: Plant, imp: Imperfections, seed: int, dt: float = DT,
     profiles = excitation_profiles(dt)
     rng = np.random.default_rng(seed)
     n = len(profiles)
-    logs = {}
-    for i, (name, u) in enumerate(profiles.items()):
-        u = _rested(name, u, rest)
-        factor = _drift(imp, i, n)
-        ripple = _ripple(imp, [rng.uniform(0.0, 2.0 * np.pi)])[0]
-        plant = {**truth.as_dict(), "fc": truth.fc * factor, "fs": truth.fs * factor}
-        out = simulate_batch({p: [plant[p]] for p in PARAMETERS}, u + imp.offset, dt, 0.0, ripples=ripple)
-        modulus = COUNTER_MODULI[i % 2]
-        start = rng.integers(0, modulus, size=2)
-        logs[name] = _log_frame(u, out["th1"][0, :-1], out["th2"][0, :-1], dt, imp.counts_per_rev, modulus, start)
-    return logs
+    us = [_rested(name, u, rest) for name, u in profiles.items()]
+    # the draws in the order of one log after the other: its ripple phase, then its counters' start
+    draws = [(_ripple(imp, [rng.uniform(0.0, 2.0 * np.pi)])[0], rng.integers(0, COUNTER_MODULI[i % 2], size=2))
+             for i in range(n)]
+    factors = np.array([_drift(imp, i, n) for i in range(n)])
+    plants = {p: np.full(n, getattr(truth, p)) for p in PARAMETERS}
+    plants["fc"], plants["fs"] = truth.fc * factors, truth.fs * factors
+    u = np.zeros((n, max(v.size for v in us)))
+    for row, v in zip(u, us):
+        row[: v.size] = v + imp.offset
+    # all logs in one batch of the simulator: each trial's angles are bit for bit those of its log alone
+    out = simulate_batch(plants, u, dt, 0.0, ripples=np.stack([r for r, _ in draws]))
+    return {name: _log_frame(v, out["th1"][i, : v.size], out["th2"][i, : v.size], dt, imp.counts_per_rev,
+                             COUNTER_MODULI[i % 2], start)
+            for i, (name, v, (_, start)) in enumerate(zip(profiles, us, draws))}
 
 
 def long_pulse_log(truth: Plant, imp: Imperfections, seed: int, lines: int, stretch: int | None = None,
