@@ -397,8 +397,8 @@ def _next_inflection(p: _Piece):
 def _stuck_events(p: _Piece, b, e0, eb, stuck):
     """Breakaway time in [0, b] (s; inf if none) and direction, for the stuck trials (u_sum monotone; the
     others' entries are meaningless); e0, eb: the states _eval at 0 and b."""
-    us0 = _u_sum_of(p, e0)[0]
-    usb = _u_sum_of(p, eb)[0]
+    us0 = p.u + p.k * e0[4] + p.beta * e0[5]  # u_sum (_u_sum_of) at 0 and b
+    usb = p.u + p.k * eb[4] + p.beta * eb[5]
     now = np.abs(us0) > p.fs
     up = ~now & (usb > p.fs)
     down = ~now & ~up & (usb < -p.fs)
@@ -427,11 +427,12 @@ def _stop_time(p: _Piece, g0, b, e0, eb, slide):
     chatter; it stops only after a positive excursion, past the interior maximum of a falling g.
     A g0 < 0 (round-off just past a stop) stops at once.
     """
-    d0 = _w1_of(p, e0)[1]
+    d0 = p.s * (p.a + p.al1 * e0[6])  # g' at 0 (_w1_of)
     gb, db = _w1_of(p, eb)
-    cross = (g0 > 0) & (gb <= 0)
-    after_max = (g0 == 0) & (gb <= 0) & (d0 > 0) & (db < 0)
-    dip = (g0 > 0) & (gb > 0) & (d0 < 0) & (db > 0)
+    moving, stopped = g0 > 0, gb <= 0
+    cross = moving & stopped
+    after_max = (g0 == 0) & stopped & (d0 > 0) & (db < 0)
+    dip = moving & (gb > 0) & (d0 < 0) & (db > 0)
     t = np.where(g0 < 0, 0.0, np.inf)
     j = _nonzero((after_max | dip) & slide)
     if j.size:
@@ -478,18 +479,17 @@ def _events(tr: _Trials, p: _Piece, x, b, e0, eb):
     stuck = p.s == 0
     slide = ~stuck
     n_stuck = np.count_nonzero(stuck)
-    with np.errstate(invalid="ignore", over="ignore"):  # the other mode's entries, discarded
-        if n_stuck:
-            t_st, direction = _stuck_events(p, b, e0, eb, stuck)
-            if n_stuck == b.size:  # the sliding trials' tests skipped: none is
-                return t_st, np.where(np.isfinite(t_st), _BREAK, _NONE).astype(np.int8), direction
-        t_sl = _stop_time(p, p.s * x[:, 2], b, e0, eb, slide)
-        k_sl = np.where(np.isfinite(t_sl), _STOP, _NONE)
-        if tr.ripple is not None:
-            t_cross = _crossing_time(p, x[:, 0], np.minimum(t_sl, b), slide)
-            first = np.isfinite(t_cross)  # t_cross <= t_stop: a boundary reached at the stop is crossed first
-            k_sl = np.where(first, _CROSS, k_sl)
-            t_sl = np.where(first, t_cross, t_sl)
+    if n_stuck:
+        t_st, direction = _stuck_events(p, b, e0, eb, stuck)
+        if n_stuck == b.size:  # the sliding trials' tests skipped: none is
+            return t_st, np.where(np.isfinite(t_st), _BREAK, _NONE).astype(np.int8), direction
+    t_sl = _stop_time(p, p.s * x[:, 2], b, e0, eb, slide)
+    k_sl = np.where(np.isfinite(t_sl), _STOP, _NONE)
+    if tr.ripple is not None:
+        t_cross = _crossing_time(p, x[:, 0], np.minimum(t_sl, b), slide)
+        first = np.isfinite(t_cross)  # t_cross <= t_stop: a boundary reached at the stop is crossed first
+        k_sl = np.where(first, _CROSS, k_sl)
+        t_sl = np.where(first, t_cross, t_sl)
     if not n_stuck:
         return t_sl, k_sl.astype(np.int8), np.zeros(b.shape)
     t = np.where(stuck, t_st, t_sl)
