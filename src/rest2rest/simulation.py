@@ -147,7 +147,7 @@ def _check_x0(x0, n_trials: int) -> np.ndarray:
 
 def _cs(D, w, t):
     """Basis C(t), S(t) of y'' = -D y: C(0) = 1, S(0) = 0, C' = -D S, S' = C (w = sqrt|D|, 1/s)."""
-    if np.all(D > 0):
+    if (D > 0).all():
         wt = w * t
         return np.cos(wt), np.sin(wt) / w
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
@@ -163,7 +163,7 @@ def _first_zero(z0, P, D, w):
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
         phase = np.mod(-np.arctan2(z0, P / w), np.pi)
         t = np.where(phase < _MIN_PHASE, phase + np.pi, phase) / w
-        if not np.all(D > 0):
+        if not (D > 0).all():
             rho = -z0 * w / P
             t_over = np.where((rho > 0) & (rho < 1), np.arctanh(rho) / w, np.inf)
             t_crit = -z0 / P
@@ -187,6 +187,10 @@ class _Piece(NamedTuple):
     om2: np.ndarray
     D: np.ndarray
     w: np.ndarray
+    nsig: np.ndarray  # -sig, -om2, -2 sig and a/2, once per piece rather than once per evaluation
+    nom2: np.ndarray
+    n2sig: np.ndarray
+    ha: np.ndarray
     al1: np.ndarray  # th1 = c + al1 y, th2 = c + al2 y
     al2: np.ndarray
     fc: np.ndarray  # friction of the current sector, N m
@@ -195,6 +199,11 @@ class _Piece(NamedTuple):
     beta: np.ndarray
     bound: np.ndarray  # next sector boundary in the sliding direction, rad
     u: np.ndarray  # motor torque held over the interval, N m
+
+
+def _nonzero(mask) -> np.ndarray:
+    """Indices of the true entries of a 1-D mask (np.flatnonzero without its ravel)."""
+    return mask.nonzero()[0]
 
 
 def _take(p: _Piece, i) -> _Piece:
@@ -209,12 +218,13 @@ def _rows(e, i):
 def _eval(p: _Piece, t):
     """State at local time t (s): th1, th2, w1, w2, and y'' (1/s^2), y''' (1/s^3) of the oscillator."""
     C, S = _cs(p.D, p.w, t)
-    e = np.exp(-p.sig * t)
-    y = e * ((C + p.sig * S) * p.y0 + S * p.v0)
-    v = e * (-p.om2 * S * p.y0 + (C - p.sig * S) * p.v0)
-    y2 = -2.0 * p.sig * v - p.om2 * y
-    y3 = -2.0 * p.sig * y2 - p.om2 * v
-    c = p.c0 + t * (p.c1 + 0.5 * p.a * t)
+    e = np.exp(p.nsig * t)
+    sS = p.sig * S
+    y = e * ((C + sS) * p.y0 + S * p.v0)
+    v = e * (p.nom2 * S * p.y0 + (C - sS) * p.v0)
+    y2 = p.n2sig * v - p.om2 * y
+    y3 = p.n2sig * y2 - p.om2 * v
+    c = p.c0 + t * (p.c1 + p.ha * t)
     cd = p.c1 + p.a * t
     Y = p.yeq + y
     return c + p.al1 * Y, c + p.al2 * Y, cd + p.al1 * v, cd + p.al2 * v, y, v, y2, y3
@@ -283,7 +293,7 @@ def _root(fun, lo, hi, f_lo):
     lo, hi = lo.copy(), hi.copy()
     sign = np.sign(f_lo)
     t = np.where(sign == 0, lo, 0.5 * (lo + hi))
-    todo = np.flatnonzero(sign != 0)
+    todo = _nonzero(sign != 0)
     for _ in range(200):
         if todo.size == 0:
             return t
@@ -305,7 +315,8 @@ def _root(fun, lo, hi, f_lo):
 
 
 class _Trials:
-    """Per-trial parameters (T,) and the stuck/sliding oscillator constants derived from them."""
+    """Per-trial parameters (T,) and the stuck/sliding oscillator constants derived from them, stacked so that
+    one fancy index gathers a piece's constants (a step's cost is its count of numpy calls, not their size)."""
 
     def __init__(self, cols: dict[str, np.ndarray], ripple: np.ndarray | None):
         self.J1, self.J2, self.k = cols["J1"], cols["J2"], cols["k"]
@@ -320,6 +331,11 @@ class _Trials:
         self.sig = np.stack([0.5 * self.beta / self.J2, 0.5 * self.beta * mu])
         self.D = self.om2 - self.sig**2
         self.w = np.sqrt(np.abs(self.D))
+        zero, one = np.zeros_like(self.J1), np.ones_like(self.J1)
+        # per mode: sig, om2, D, w, al1, al2 (th1 = c + al1 y, th2 = c + al2 y), -sig, -om2, -2 sig; (9, 2, T)
+        self.modal = np.stack([self.sig, self.om2, self.D, self.w, np.stack([zero, self.J2 / self.Jt]),
+                               np.stack([one, -self.J1 / self.Jt]), -self.sig, -self.om2, -2.0 * self.sig])
+        self.const = np.stack([self.J1, self.J2, self.k, self.Jt, self.beta, self.fc, self.fs])  # (7, T)
 
     def friction(self, i, sector):
         """fc, fs (N m) of trials i in their current sectors."""
@@ -329,63 +345,66 @@ class _Trials:
         return self.fc[i] * r, self.fs[i] * r
 
 
-def _piece(tr: _Trials, i, x, mode, sector, u: np.ndarray) -> _Piece:
-    """Closed-form motion of trials i from states x (n, 4) in their current modes and sectors, under u (n,) N m."""
-    th1, th2, w1, w2 = x.T
-    J1, J2, k, Jt = tr.J1[i], tr.J2[i], tr.k[i], tr.Jt[i]
-    fc, fs = tr.friction(i, sector)
-    slide = mode != 0
-    m = slide.astype(np.intp)
-    s = mode.astype(float)
+def _sliding(th1, th2, w1, w2, J1, J2, k, Jt, u, s, fc):
+    """Sliding mode's c0, c1 (rad, rad/s), a (rad/s^2), yeq, y (rad), v0 (rad/s) of a piece."""
     F = u - s * fc
-    yeq = np.where(slide, F * J2 / (k * Jt), 0.0)
-    y = np.where(slide, th1 - th2, th2 - th1)
+    return ((J1 * th1 + J2 * th2) / Jt, (J1 * w1 + J2 * w2) / Jt, F / Jt, F * J2 / (k * Jt), th1 - th2, w1 - w2)
+
+
+def _stuck(th1, th2, w1, w2):
+    """Stuck mode's c0, c1, a, yeq, y, v0 of a piece (as _sliding)."""
+    zero = np.zeros(th1.shape)  # shared: no field of a piece is ever written
+    return th1, zero, zero, zero, th2 - th1, w2 - w1
+
+
+def _piece(tr: _Trials, i, x, mode, sector, u: np.ndarray) -> _Piece:
+    """Closed-form motion of trials i from states x (n, 4) in their current modes and sectors, under u (n,) N m.
+    A batch in one mode computes that mode's closed form only; a mixed one picks each trial's by its mode."""
+    th1, th2, w1, w2 = x.T
+    J1, J2, k, Jt, beta, fc, fs = tr.const[:, i]
+    if tr.ripple is not None:
+        r = tr.ripple[i, sector % tr.n_sectors]
+        fc, fs = fc * r, fs * r
+    slide = mode != 0
+    n_slide = np.count_nonzero(slide)
+    s = mode.astype(float)
+    if n_slide == slide.size:
+        sig, om2, D, w, al1, al2, nsig, nom2, n2sig = tr.modal[:, 1, i]
+        c0, c1, a, yeq, y, v0 = _sliding(th1, th2, w1, w2, J1, J2, k, Jt, u, s, fc)
+    elif n_slide == 0:
+        sig, om2, D, w, al1, al2, nsig, nom2, n2sig = tr.modal[:, 0, i]
+        c0, c1, a, yeq, y, v0 = _stuck(th1, th2, w1, w2)
+    else:
+        sig, om2, D, w, al1, al2, nsig, nom2, n2sig = tr.modal[:, slide.astype(np.intp), i]
+        c0, c1, a, yeq, y, v0 = (np.where(slide, q, r) for q, r in zip(_sliding(th1, th2, w1, w2, J1, J2, k, Jt, u, s, fc),
+                                                                        _stuck(th1, th2, w1, w2)))
     if tr.ripple is None:
         bound = np.full(s.shape, np.inf)
     else:
         bound = (sector + (mode > 0)) * (2.0 * np.pi / tr.n_sectors)
-    return _Piece(
-        s=s,
-        c0=np.where(slide, (J1 * th1 + J2 * th2) / Jt, th1),
-        c1=np.where(slide, (J1 * w1 + J2 * w2) / Jt, 0.0),
-        a=np.where(slide, F / Jt, 0.0),
-        yeq=yeq,
-        y0=y - yeq,
-        v0=np.where(slide, w1 - w2, w2 - w1),
-        sig=tr.sig[m, i],
-        om2=tr.om2[m, i],
-        D=tr.D[m, i],
-        w=tr.w[m, i],
-        al1=np.where(slide, J2 / Jt, 0.0),
-        al2=np.where(slide, -J1 / Jt, 1.0),
-        fc=fc,
-        fs=fs,
-        k=k,
-        beta=tr.beta[i],
-        bound=bound,
-        u=u,
-    )
+    return _Piece(s=s, c0=c0, c1=c1, a=a, yeq=yeq, y0=y - yeq, v0=v0, sig=sig, om2=om2, D=D, w=w, nsig=nsig, nom2=nom2,
+                  n2sig=n2sig, ha=0.5 * a, al1=al1, al2=al2, fc=fc, fs=fs, k=k, beta=beta, bound=bound, u=u)
 
 
 def _next_inflection(p: _Piece):
     """First zero of y''' after local time 0 (s): w1' (sliding) and u_sum (stuck) are monotone before it."""
-    y2 = -2.0 * p.sig * p.v0 - p.om2 * p.y0
-    y3 = -2.0 * p.sig * y2 - p.om2 * p.v0
+    y2 = p.n2sig * p.v0 - p.om2 * p.y0
+    y3 = p.n2sig * y2 - p.om2 * p.v0
     # y''' solves the homogeneous oscillator: y'''(t) = exp(-sig t) (y3 C + (y4 + sig y3) S)
-    return _first_zero(y3, -p.sig * y3 - p.om2 * y2, p.D, p.w)
+    return _first_zero(y3, p.nsig * y3 - p.om2 * y2, p.D, p.w)
 
 
-def _stuck_events(p: _Piece, b, e0, eb):
-    """Breakaway time in [0, b] (s; inf if none) and direction, for stuck trials (u_sum monotone);
-    e0, eb: their states _eval at 0 and b."""
-    us0 = _u_sum_of(p, e0)[0]
-    usb = _u_sum_of(p, eb)[0]
+def _stuck_events(p: _Piece, b, e0, eb, stuck):
+    """Breakaway time in [0, b] (s; inf if none) and direction, for the stuck trials (u_sum monotone; the
+    others' entries are meaningless); e0, eb: the states _eval at 0 and b."""
+    us0 = p.u + p.k * e0[4] + p.beta * e0[5]  # u_sum (_u_sum_of) at 0 and b
+    usb = p.u + p.k * eb[4] + p.beta * eb[5]
     now = np.abs(us0) > p.fs
     up = ~now & (usb > p.fs)
     down = ~now & ~up & (usb < -p.fs)
     t = np.where(now, 0.0, np.inf)
     direction = np.where(now, np.sign(us0), np.where(up, 1.0, -1.0))
-    j = np.flatnonzero(up | down)
+    j = _nonzero((up | down) & stuck)
     if j.size:
         q = _take(p, j)
         thr = np.where(up[j], q.fs, -q.fs)
@@ -398,9 +417,9 @@ def _stuck_events(p: _Piece, b, e0, eb):
     return t, direction
 
 
-def _stop_time(p: _Piece, g0, b, e0, eb):
-    """First time in [0, b] (s; inf if none) where g = s w1 of sliding trials reaches 0 (g0 = g(0);
-    e0, eb: their states _eval at 0 and b).
+def _stop_time(p: _Piece, g0, b, e0, eb, slide):
+    """First time in [0, b] (s; inf if none) where g = s w1 of the sliding trials reaches 0 (g0 = g(0);
+    e0, eb: the states _eval at 0 and b; the others' entries are meaningless).
 
     g' is monotone on the piece, so: g0 > 0 >= g(b) is a single crossing; g0 > 0, g(b) > 0 and
     g'(0) < 0 < g'(b) is a dip to an interior minimum, a stop if g is <= 0 there.  At slip onset
@@ -408,15 +427,16 @@ def _stop_time(p: _Piece, g0, b, e0, eb):
     chatter; it stops only after a positive excursion, past the interior maximum of a falling g.
     A g0 < 0 (round-off just past a stop) stops at once.
     """
-    d0 = _w1_of(p, e0)[1]
+    d0 = p.s * (p.a + p.al1 * e0[6])  # g' at 0 (_w1_of)
     gb, db = _w1_of(p, eb)
-    cross = (g0 > 0) & (gb <= 0)
-    after_max = (g0 == 0) & (gb <= 0) & (d0 > 0) & (db < 0)
-    dip = (g0 > 0) & (gb > 0) & (d0 < 0) & (db > 0)
+    moving, stopped = g0 > 0, gb <= 0
+    cross = moving & stopped
+    after_max = (g0 == 0) & stopped & (d0 > 0) & (db < 0)
+    dip = moving & (gb > 0) & (d0 < 0) & (db > 0)
     t = np.where(g0 < 0, 0.0, np.inf)
-    lo, hi, f_lo = np.zeros_like(b), b.copy(), g0.copy()
-    j = np.flatnonzero(after_max | dip)
+    j = _nonzero((after_max | dip) & slide)
     if j.size:
+        lo, hi, f_lo = np.zeros_like(b), b.copy(), g0.copy()
         q = _take(p, j)
         te = _root(lambda i, tt: _w1_extremum(_take(q, i), tt), np.zeros(j.size), b[j], d0[j])
         ge = _w1_event(q, te)[0]
@@ -425,19 +445,23 @@ def _stop_time(p: _Piece, g0, b, e0, eb):
         hi[j] = np.where(am, b[j], te)
         f_lo[j] = np.where(am, ge, g0[j])
         cross[j] = np.where(am, ge > 0, ge <= 0)
-    j = np.flatnonzero(cross)
+    else:
+        lo, hi, f_lo = None, b, g0
+    j = _nonzero(cross & slide)
     if j.size:
         q = _take(p, j)
-        t[j] = _root(lambda i, tt: _w1_event(_take(q, i), tt), lo[j], hi[j], f_lo[j])
+        t[j] = _root(lambda i, tt: _w1_event(_take(q, i), tt), np.zeros(j.size) if lo is None else lo[j], hi[j],
+                     f_lo[j])
     return t
 
 
-def _crossing_time(p: _Piece, th1_0, t_end):
-    """Time in [0, t_end] (s; inf if none) where th1 reaches the next sector boundary (sliding, th1 monotone)."""
+def _crossing_time(p: _Piece, th1_0, t_end, slide):
+    """Time in [0, t_end] (s; inf if none) where th1 of the sliding trials reaches the next sector boundary
+    (th1 monotone; the others' entries are meaningless)."""
     p0 = p.s * (th1_0 - p.bound)
     pe = _sector_event(p, t_end)[0]
     t = np.where(p0 >= 0, 0.0, np.inf)
-    j = np.flatnonzero((p0 < 0) & (pe >= 0))
+    j = _nonzero((p0 < 0) & (pe >= 0) & slide)
     if j.size:
         q = _take(p, j)
         t[j] = _root(lambda i, tt: _sector_event(_take(q, i), tt), np.zeros(j.size), t_end[j], p0[j])
@@ -449,26 +473,28 @@ _NONE, _STOP, _CROSS, _BREAK = 0, 1, 2, 3
 
 def _events(tr: _Trials, p: _Piece, x, b, e0, eb):
     """First event of each trial in [0, b]: time (s), kind (_NONE.._BREAK), breakaway direction
-    (e0, eb: the states _eval at 0 and b, each evaluated once for all trials)."""
-    t = np.full(b.shape, np.inf)
-    kind = np.zeros(b.shape, np.int8)
-    direction = np.zeros(b.shape)
-    st = np.flatnonzero(p.s == 0)
-    if st.size:
-        t[st], direction[st] = _stuck_events(_take(p, st), b[st], _rows(e0, st), _rows(eb, st))
-        kind[st] = np.where(np.isfinite(t[st]), _BREAK, _NONE)
-    sl = np.flatnonzero(p.s != 0)
-    if sl.size:
-        q = _take(p, sl)
-        t_stop = _stop_time(q, q.s * x[sl, 2], b[sl], _rows(e0, sl), _rows(eb, sl))
-        k_sl = np.where(np.isfinite(t_stop), _STOP, _NONE)
-        if tr.ripple is not None:
-            t_cross = _crossing_time(q, x[sl, 0], np.minimum(t_stop, b[sl]))
-            first = np.isfinite(t_cross)  # t_cross <= t_stop: a boundary reached at the stop is crossed first
-            k_sl = np.where(first, _CROSS, k_sl)
-            t_stop = np.where(first, t_cross, t_stop)
-        t[sl], kind[sl] = t_stop, k_sl
-    return t, kind, direction
+    (e0, eb: the states _eval at 0 and b, each evaluated once for all trials).  The stuck and the
+    sliding trials' tests run elementwise on all trials and are picked by mode (fewer numpy calls
+    than splitting the batch); only the trials with an event inside find its root."""
+    stuck = p.s == 0
+    slide = ~stuck
+    n_stuck = np.count_nonzero(stuck)
+    if n_stuck:
+        t_st, direction = _stuck_events(p, b, e0, eb, stuck)
+        if n_stuck == b.size:  # the sliding trials' tests skipped: none is
+            return t_st, np.where(np.isfinite(t_st), _BREAK, _NONE).astype(np.int8), direction
+    t_sl = _stop_time(p, p.s * x[:, 2], b, e0, eb, slide)
+    k_sl = np.where(np.isfinite(t_sl), _STOP, _NONE)
+    if tr.ripple is not None:
+        t_cross = _crossing_time(p, x[:, 0], np.minimum(t_sl, b), slide)
+        first = np.isfinite(t_cross)  # t_cross <= t_stop: a boundary reached at the stop is crossed first
+        k_sl = np.where(first, _CROSS, k_sl)
+        t_sl = np.where(first, t_cross, t_sl)
+    if not n_stuck:
+        return t_sl, k_sl.astype(np.int8), np.zeros(b.shape)
+    t = np.where(stuck, t_st, t_sl)
+    kind = np.where(stuck, np.where(np.isfinite(t_st), _BREAK, _NONE), k_sl).astype(np.int8)
+    return t, kind, np.where(stuck, direction, 0.0)
 
 
 # --------------------------------------------------------------------------- time stepping
@@ -476,7 +502,7 @@ def _events(tr: _Trials, p: _Piece, x, b, e0, eb):
 
 def _friction_now(tr: _Trials, x, mode, sector, u: np.ndarray):
     """Friction torque f (N m) just after the current instant and u_sum (N m), under u (T,) N m."""
-    fc, fs = tr.friction(tr.index, sector)
+    fc, fs = (tr.fc, tr.fs) if tr.ripple is None else tr.friction(tr.index, sector)
     u_sum = u - tr.k * (x[:, 0] - x[:, 1]) - tr.beta * (x[:, 2] - x[:, 3])
     return np.where(mode != 0, mode * fc, u_sum), u_sum, fs
 
@@ -489,31 +515,32 @@ def _piece_step(tr: _Trials, ix, x, mode, sector, acc, rem, u: np.ndarray):
     t_infl = _next_inflection(p)
     end = t_infl >= r
     b = np.where(end, r, t_infl)
-    eb = _eval(p, b)
-    t_ev, kind, direction = _events(tr, p, xs, b, _eval(p, np.zeros_like(b)), eb)
+    e = _eval(p, np.stack([np.zeros_like(b), b]))  # at 0 and at b in one evaluation
+    e0, eb = tuple(v[0] for v in e), tuple(v[1] for v in e)
+    t_ev, kind, direction = _events(tr, p, xs, b, e0, eb)
     event = kind != _NONE
-    tau = np.where(event, t_ev, b)
     th1, th2, w1, w2 = eb[:4]
-    if event.any():  # only the trials with an event end before b
-        j = np.flatnonzero(event)
+    tau, done = b, end  # no event (the common case): every trial reaches b in its mode
+    if event.any():  # only the trials with an event end before b, and change mode or sector there
+        tau, done = np.where(event, t_ev, b), ~event & end
+        j = _nonzero(event)
         th1, th2, w1, w2 = (v.copy() for v in eb[:4])
         th1[j], th2[j], w1[j], w2[j] = _eval(_take(p, j), tau[j])[:4]
+        stop = kind == _STOP
+        w1 = np.where(stop, 0.0, w1)
+        # w1 reached 0: slide on in the direction of u_sum if it beats static friction, else stick
+        u_sum = u - p.k * (th1 - th2) + p.beta * w2
+        new_mode = np.where(np.abs(u_sum) > p.fs, np.sign(u_sum), 0.0)
+        mode[ix] = np.where(stop, new_mode, np.where(kind == _BREAK, direction, md))
+        sector[ix] = sec + np.where(kind == _CROSS, p.s, 0.0).astype(sector.dtype)
     if acc is not None:
         dth1 = th1 - xs[:, 0]
         acc[ix, 0] += u * dth1
         acc[ix, 1] += p.s * p.fc * dth1
         acc[ix, 2] += p.beta * _damping_integral(p, tau)
-    stop = kind == _STOP
-    w1 = np.where(stop, 0.0, w1)
     x[ix] = np.stack([th1, th2, w1, w2], axis=1)
-    # w1 reached 0: slide on in the direction of u_sum if it beats static friction, else stick
-    u_sum = u - p.k * (th1 - th2) + p.beta * w2
-    new_mode = np.where(np.abs(u_sum) > p.fs, np.sign(u_sum), 0.0)
-    md = np.where(stop, new_mode, np.where(kind == _BREAK, direction, md))
-    mode[ix] = md
-    sector[ix] = sec + np.where(kind == _CROSS, p.s, 0.0).astype(sector.dtype)
     rem[ix] = r - tau
-    return (kind == _NONE) & end
+    return done
 
 
 def _run(tr: _Trials, u_steps: np.ndarray, h, x0: np.ndarray, energy: bool = True) -> dict[str, np.ndarray]:
@@ -535,7 +562,8 @@ def _run(tr: _Trials, u_steps: np.ndarray, h, x0: np.ndarray, energy: bool = Tru
         sector = np.where(mode < 0, np.ceil(pos) - 1, np.floor(pos)).astype(np.int64)
     h = np.broadcast_to(h, (n_steps, n_trials))
     acc = np.zeros((n_trials, 3)) if energy else None  # input work, friction loss, damping loss (J)
-    out = {name: np.empty((n_out, n_trials)) for name in ("th1", "th2", "w1", "w2", "f")}
+    states = np.empty((n_out, n_trials, 4))  # th1, th2, w1, w2: one write per sample
+    out = {"f": np.empty((n_out, n_trials))}
     out["mode"] = np.empty((n_out, n_trials), np.int8)
     if energy:
         out.update({name: np.empty((n_out, n_trials)) for name in ("W_in", "W_friction", "W_damping")})
@@ -546,21 +574,21 @@ def _run(tr: _Trials, u_steps: np.ndarray, h, x0: np.ndarray, energy: bool = Tru
         if brk.any():
             mode[brk] = np.sign(u_sum[brk])
             f = _friction_now(tr, x, mode, sector, u)[0]
-        for j, name in enumerate(("th1", "th2", "w1", "w2")):
-            out[name][i] = x[:, j]
+        states[i] = x
         out["mode"][i], out["f"][i] = mode, f
         if energy:
             out["W_in"][i], out["W_friction"][i], out["W_damping"][i] = acc.T
         if i == n_steps:
             break
         rem = h[i].copy()
-        ix = np.arange(n_trials)
+        ix = tr.index
         for _ in range(_MAX_PIECES):
             if ix.size == 0:
                 break
             ix = ix[~_piece_step(tr, ix, x, mode, sector, acc, rem, u)]
         else:
             raise TooManyEvents("simulation: too many events in one sample interval (degenerate input?)")
+    out.update({name: states[:, :, j].copy() for j, name in enumerate(("th1", "th2", "w1", "w2"))})
     return out
 
 
