@@ -208,6 +208,13 @@ def _box_panel(ax, f, stride: int, width: float, c: str) -> None:
     ax.plot(f["t"], f["min"], color="0.55", lw=0.9)
 
 
+def _fliers(t: np.ndarray, out) -> list[np.ndarray]:
+    """The outliers' th (rad) at each sample time t (s), in their table's order: one comparison of
+    every outlier time with every sample time (np.isclose's tolerance), not one table scan per sample."""
+    th = out["th"].to_numpy()
+    return list(map(th.__getitem__, np.isclose(out["t"].to_numpy()[None, :], t[:, None])))
+
+
 def _extent(f) -> tuple[float, float]:
     """Lowest and highest position of the panel's data: min and max curves and the outliers."""
     values = np.concatenate([f["min"].to_numpy(), f["max"].to_numpy(), *f["fliers"]])
@@ -225,8 +232,7 @@ def positions(stats: Artefact, outliers: Artefact):
         fig, axes = plt.subplots(2, 3, figsize=(11.0, 7.2), width_ratios=(1.0, 2.0, 1.5), layout="constrained")
         for d, (start, whole, steady) in zip((1, 2), axes):
             f = stats.frame[stats.frame["disk"] == d].reset_index(drop=True)
-            out = outliers.frame[outliers.frame["disk"] == d]
-            f["fliers"] = [out.loc[np.isclose(out["t"], t), "th"].to_numpy() for t in f["t"]]
+            f["fliers"] = _fliers(f["t"].to_numpy(), outliers.frame[outliers.frame["disk"] == d])
             first = f[f["t"] <= START_SPAN + 1e-9]
             _box_panel(start, first, max(1, round(START_STRIDE / dt)), 0.6 * START_STRIDE, c)
             start.set_xlim(-dt, START_SPAN + dt)
