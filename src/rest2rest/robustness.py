@@ -242,8 +242,42 @@ def correction_config(corr: Correction | None) -> dict:
     return {} if corr is None or corr.moves == 0 else {"correction": asdict(corr)}
 
 
-def _simulate(d: _Design, plants: dict, settle: float, trial=None) -> dict[str, np.ndarray]:
-    return batch_outcome(plants, d.u, d.meta, settle, trial)
+def open_loop_outcomes(runs: list[tuple[dict, np.ndarray, dict]], settle: float) -> list[dict[str, np.ndarray]]:
+    """batch_outcome(plants, u, meta, settle) of each run (plants: arrays (T,); u (N,) N m; meta: dt s,
+    xf rad, N), open loop, the runs of one dt simulated as one batch, block by block: a batch's cost is
+    mostly per sample, not per plant.  Each row holds its run's u padded with zeros to the longest; the
+    simulation is causal and row by row, so a run's outcome is read from the first samples of its rows
+    and is its own batch_outcome's, bit for bit."""
+    results: list = [None] * len(runs)
+    for dt in dict.fromkeys(meta["dt"] for _, _, meta in runs):
+        chosen = [i for i, (_, _, meta) in enumerate(runs) if meta["dt"] == dt]
+        longest = max(runs[i][1].size for i in chosen)
+        profiles = np.stack([np.pad(runs[i][1], (0, longest - runs[i][1].size)) for i in chosen])
+        owner = np.concatenate([np.full(runs[i][0]["k"].size, j) for j, i in enumerate(chosen)])
+        plants = {p: np.concatenate([runs[i][0][p] for i in chosen]) for p in PARAMETERS}
+        block = max(1, BLOCK_BYTES // (BYTES_PER_SAMPLE * (longest + math.ceil(settle / dt) + 1)))
+        parts: dict[int, list] = {j: [] for j in range(len(chosen))}
+        for start in range(0, owner.size, block):
+            part = {p: v[start:start + block] for p, v in plants.items()}
+            rows = owner[start:start + block]
+            out = simulate_batch(part, profiles[rows], dt, settle)
+            for j in np.unique(rows):  # a run's rows are contiguous
+                a, b = np.searchsorted(rows, [j, j + 1])
+                u, meta = runs[chosen[j]][1:]
+                n = out["t"].size - (longest - u.size)  # its own samples: its profile, then the settle window
+                own = {k: v[:n] if k == "t" else v[a:b, :n] for k, v in out.items()}
+                parts[j].append(outcome(own, {p: v[a:b] for p, v in part.items()}, meta["xf"], meta["N"], dt))
+        for j, i in enumerate(chosen):
+            results[i] = {k: np.concatenate([part[k] for part in parts[j]]) for k in parts[j][0]}
+    return results
+
+
+def outcomes(runs: list[tuple[dict, np.ndarray, dict]], settle: float, trial=None) -> list[dict[str, np.ndarray]]:
+    """batch_outcome of each (plants, u, meta): open loop all in one batch (open_loop_outcomes), a
+    corrected trial (trial: batch_outcome's) run by run."""
+    if trial is None:
+        return open_loop_outcomes(runs, settle)
+    return [batch_outcome(plants, u, meta, settle, trial) for plants, u, meta in runs]
 
 
 def _check_settle(settle, model: Plant, span: float) -> None:
@@ -257,14 +291,14 @@ def curves(model: Plant, designs: list[_Design], grid: Grid, settle: float, tria
     """One row per (design, parameter, rel_error): the outcome on the plant with that one error
     (trial: batch_outcome's)."""
     e = grid.rel_errors
-    frames = []
-    for d in designs:
-        stacked = {p: np.ones(e.size * len(grid.parameters)) for p in grid.parameters}
-        for i, p in enumerate(grid.parameters):
-            stacked[p][i * e.size:(i + 1) * e.size] = 1.0 + e
-        result = _simulate(d, scaled_plants(model, stacked), settle, trial)
-        frames.append(pd.DataFrame({"design": d.name, "parameter": np.repeat(grid.parameters, e.size),
-                                    "rel_error": np.tile(e, len(grid.parameters)), **result}))
+    stacked = {p: np.ones(e.size * len(grid.parameters)) for p in grid.parameters}
+    for i, p in enumerate(grid.parameters):
+        stacked[p][i * e.size:(i + 1) * e.size] = 1.0 + e
+    plants = scaled_plants(model, stacked)
+    results = outcomes([(plants, d.u, d.meta) for d in designs], settle, trial)
+    frames = [pd.DataFrame({"design": d.name, "parameter": np.repeat(grid.parameters, e.size),
+                            "rel_error": np.tile(e, len(grid.parameters)), **result})
+              for d, result in zip(designs, results)]
     return pd.concat(frames, ignore_index=True)[list(CURVE_COLUMNS)]
 
 
@@ -275,11 +309,10 @@ def surface(model: Plant, designs: list[_Design], grid: Grid, settle: float, tri
         raise Rest2restError(f"grid: a map needs two parameters, got {', '.join(grid.parameters)}")
     px, py = grid.parameters
     ex, ey = (a.ravel() for a in np.meshgrid(grid.rel_errors, grid.rel_errors, indexing="ij"))
-    frames = []
-    for d in designs:
-        result = _simulate(d, scaled_plants(model, {px: 1.0 + ex, py: 1.0 + ey}), settle, trial)
-        frames.append(pd.DataFrame({"design": d.name, "parameter_x": px, "rel_error_x": ex,
-                                    "parameter_y": py, "rel_error_y": ey, **result}))
+    plants = scaled_plants(model, {px: 1.0 + ex, py: 1.0 + ey})
+    results = outcomes([(plants, d.u, d.meta) for d in designs], settle, trial)
+    frames = [pd.DataFrame({"design": d.name, "parameter_x": px, "rel_error_x": ex, "parameter_y": py,
+                            "rel_error_y": ey, **result}) for d, result in zip(designs, results)]
     return pd.concat(frames, ignore_index=True)[list(MAP_COLUMNS)]
 
 
@@ -356,19 +389,27 @@ PARETO_COLUMNS = ("design", "tf_factor", "N", "tf", "bound_rad", "worst_th1_err_
                   "not_stopped", "check_points")
 
 
-def box_outcome(model: Plant, u: np.ndarray, meta: dict, box: dict, points: int, settle: float, trial=None) -> dict:
-    """The worst of a design's outcome (trial: its corrected trial's, batch_outcome) over a dense
-    grid (points per axis) of the box: the largest |final error of disk 1| (% of xf), the largest
-    residual vibration energy (J) among the points where disk 1 stopped for good, and how many
-    points it did not."""
+def box_outcomes(model: Plant, designs: list[tuple[np.ndarray, dict]], box: dict, points: int, settle: float,
+                 trial=None) -> list[dict]:
+    """The worst of each design's outcome (u N m, meta as batch_outcome's; trial: its corrected
+    trial's) over a dense grid (points per axis) of the box, all designs open loop in one batch
+    (outcomes): the largest |final error of disk 1| (% of xf), the largest residual vibration
+    energy (J) among the points where disk 1 stopped for good, and how many points it did not."""
     axes = [np.linspace(-box[p], box[p], points) for p in sorted(box)]
     grid = np.array(np.meshgrid(*axes, indexing="ij")).reshape(len(box), -1)
     plants = scaled_plants(model, {p: 1.0 + grid[i] for i, p in enumerate(sorted(box))})
-    result = batch_outcome(plants, u, meta, settle, trial)
-    energy = result["residual_vibration_energy"]
-    return {"worst_th1_err_pct": float(np.abs(result["th1_final_err_pct"]).max()),
-            "worst_residual_energy": float(np.nanmax(energy)) if np.isfinite(energy).any() else math.nan,
-            "not_stopped": int(np.isnan(energy).sum()), "check_points": int(grid.shape[1])}
+    worst = []
+    for result in outcomes([(plants, u, meta) for u, meta in designs], settle, trial):
+        energy = result["residual_vibration_energy"]
+        worst.append({"worst_th1_err_pct": float(np.abs(result["th1_final_err_pct"]).max()),
+                      "worst_residual_energy": float(np.nanmax(energy)) if np.isfinite(energy).any() else math.nan,
+                      "not_stopped": int(np.isnan(energy).sum()), "check_points": int(grid.shape[1])})
+    return worst
+
+
+def box_outcome(model: Plant, u: np.ndarray, meta: dict, box: dict, points: int, settle: float, trial=None) -> dict:
+    """box_outcomes of one design."""
+    return box_outcomes(model, [(u, meta)], box, points, settle, trial)[0]
 
 
 def run_pareto(plant_path, spec, mm, factors, points: int, settle: float, design_paths, out,
@@ -382,17 +423,16 @@ def run_pareto(plant_path, spec, mm, factors, points: int, settle: float, design
     trial = corrected_trial(model, correction)
     factors = sorted({float(f) for f in factors})
     given = _designs(model, design_paths)
-    rows = []
+    rows, measured = [], [(d.u, d.meta) for d in given]
     for d in given:
-        rows.append({"design": d.name, "tf_factor": math.nan, "N": d.meta["N"], "tf": d.meta["tf"], "bound_rad": math.nan,
-                     **box_outcome(model, d.u, d.meta, mm.box, points, settle, trial)})
+        rows.append({"design": d.name, "tf_factor": math.nan, "N": d.meta["N"], "tf": d.meta["tf"], "bound_rad": math.nan})
     for factor in factors:
         made = lp.design(model, spec, Minimax(box=mm.box, scenarios=mm.scenarios, points=mm.points, tf_factor=factor))
         # The corrected trial redesigns the first move from the design's own settings (first_move).
-        meta = {"dt": spec.dt, "xf": spec.xf, "N": made.N} if trial is None else lp.design_table(made)[1]
-        rows.append({"design": "minimax", "tf_factor": factor, "N": made.N, "tf": made.tf, "bound_rad": made.objective_value,
-                     **box_outcome(model, made.u, meta, mm.box, points, settle, trial)})
-    table = pd.DataFrame(rows)[list(PARETO_COLUMNS)]
+        measured.append((made.u, {"dt": spec.dt, "xf": spec.xf, "N": made.N} if trial is None else lp.design_table(made)[1]))
+        rows.append({"design": "minimax", "tf_factor": factor, "N": made.N, "tf": made.tf, "bound_rad": made.objective_value})
+    worst = box_outcomes(model, measured, mm.box, points, settle, trial)  # every design in one batch
+    table = pd.DataFrame([{**row, **w} for row, w in zip(rows, worst)])[list(PARETO_COLUMNS)]
     config = {"spec": asdict(spec), "minimax": asdict(mm), "factors": factors, "check_points": points, "settle": settle,
               **correction_config(correction)}
     artefacts.write(out, "pareto", table, {"model_plant": model.as_dict(), **config},
