@@ -8,6 +8,7 @@ rule statistics:
     params:
         rest_band=config["statistics"]["rest_band"],
         out_dir=lambda wildcards, output: os.path.dirname(output[0]),
+    priority: CHAIN_PRIORITY
     log:
         "logs/stats/{variant}.log",
     benchmark:
@@ -53,6 +54,7 @@ rule extreme_trials_figure:
             caption="../report/extreme_trials.rst",
             category="Trials",
         ),
+    priority: CHAIN_PRIORITY
     log:
         "logs/figures/extreme_trials.log",
     benchmark:
@@ -81,6 +83,7 @@ rule positions_figure:
             )
             for variant in VARIANTS
         },
+    priority: CHAIN_PRIORITY
     log:
         "logs/figures/positions.log",
     benchmark:
