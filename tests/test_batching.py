@@ -54,3 +54,22 @@ def test_the_pareto_checks_of_several_designs_are_each_designs_own(runs):
     together = robustness.box_outcomes(TABLE1, designs, box, 3, SETTLE)
     assert together == [robustness.box_outcome(TABLE1, u, meta, box, 3, SETTLE) for u, meta in designs]
     assert len({w["worst_th1_err_pct"] for w in together}) == len(designs)  # not one design's figures repeated
+
+
+def test_a_corrected_batch_without_its_record_has_the_same_moves_and_stops():
+    from rest2rest.corrections import box_grid
+    from rest2rest.encoder import COUNTS_PER_REV
+    from rest2rest.trials.correction import Correction
+    from rest2rest.trials.moves import first_move
+    from rest2rest.trials.sim import corrected_batch
+
+    d = design(TABLE1, DesignSpec(variant="nonrobust", dt=0.005, umax=0.6, xf=1.0))
+    meta = {"variant": "nonrobust", "dt": 0.005, "umax": 0.6, "xf": 1.0, "N": d.N, "plant": TABLE1.as_dict()}
+    corr = Correction(moves=1, aim=0.85)
+    plants, _, _ = box_grid(TABLE1, {"k": 0.1, "fc": 0.05}, 2)
+    u0 = first_move(d.u, meta, corr.aim)
+    full = corrected_batch(robustness.exact_draw(plants), TABLE1, u0, meta, SETTLE, COUNTS_PER_REV, corr)
+    bare = corrected_batch(robustness.exact_draw(plants), TABLE1, u0, meta, SETTLE, COUNTS_PER_REV, corr, record=False)
+    assert bare[0] is None and full[0]["th1"].shape[0] == 4
+    assert bare[2:] == full[2:]
+    assert any(len(moves) == 2 for moves in full[2])  # a correction was made

@@ -72,7 +72,7 @@ def corrections_table(model, u, design_meta: dict, corr: Correction, box: dict, 
                             "th1_err_pct": 100 * (open_loop["th1"][:, -1] - xf) / xf,
                             "total_time": last_stick(open_loop["t"], quantise(open_loop["th1"], COUNTS_PER_REV))})]
     _, _, moves, stopped = corrected_batch(exact_draw(plants), model, first_move(u, design_meta, corr.aim), design_meta,
-                                           settle, COUNTS_PER_REV, corr)
+                                           settle, COUNTS_PER_REV, corr, record=False)  # the move records only
     for m in range(1, corr.moves + 1):
         last = [mv[min(m, len(mv) - 1)] for mv in moves]
         frames.append(pd.DataFrame({"e_k": e_k, "e_fc": e_fc, "corrections": m,

@@ -303,14 +303,15 @@ def _outputs(b: _Batch, d: Draw, total: int, dt: float, encoder_counts: int) -> 
 
 
 def corrected_batch(d: Draw, nominal: Plant, u0, design_meta: dict, settle: float, encoder_counts: int,
-                    corr: Correction):
+                    corr: Correction, record: bool = True):
     """The trials of draw d with corrections (trials/correction.py): the first move u0 (N m),
     then up to corr.moves correction moves, each designed on the model `nominal` updated from
     the encoders only (encoder_counts per revolution; trials/moves.py, shared with the rig
     backend); the true states are kept beside.
 
     Returns (the simulate_trials dict plus "u" and "move", (T, n); d; the per-trial move
-    records; the per-trial stop reasons).
+    records; the per-trial stop reasons).  record=False: None for the dict, and the record
+    after the last move's segment is not simulated (the move records need none of it).
     """
     dt = design_meta["dt"]
     u0 = np.asarray(u0, dtype=float)
@@ -330,5 +331,7 @@ def corrected_batch(d: Draw, nominal: Plant, u0, design_meta: dict, settle: floa
             break
         estimates = _estimates(b, active, sticks, enc1, enc2, n_obs, design_meta, corr, encoder_counts, dt)
         active = _corrections(b, active, m, sticks, estimates, out, design_meta, corr, u0.size, encoder_counts)
+    if not record:
+        return None, d, b.moves, b.stopped
     _tail(d, b, seg, total, dt)
     return _outputs(b, d, total, dt, encoder_counts), d, b.moves, b.stopped
