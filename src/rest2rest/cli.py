@@ -962,13 +962,19 @@ def _bench_startup(args) -> None:
 def _bench_workflow_args(p: argparse.ArgumentParser) -> None:
     from .bench.workflow import workflow_benchmark
 
+    from .bench.workflow import PACKAGE_REVISION
+
     defaults = {name: _parameter_default(workflow_benchmark, name) for name in ("root", "baseline", "runs", "cores")}
-    p.description = ("Time the default `snakemake --cores` run from a fresh copy of the workflow files, against the "
-                     "workflow files of a baseline git revision (one job per figure) run the same way in the same "
-                     "run; both sides' outputs must be byte-identical.")
+    p.description = ("Time the default `snakemake --cores` run from a fresh copy of the workflow files, against a "
+                     "git revision's workflow files and package (the package before the whole run's cuts) and the "
+                     "workflow files of a baseline git revision (one job per figure), run the same way in the same "
+                     "run; every side's outputs must be byte-identical.")
     p.add_argument("--root", default=defaults["root"], help="the checkout whose workflow is timed; default %(default)s")
     p.add_argument("--baseline", default=defaults["baseline"],
                    help="git revision of root whose workflow files are the baseline ('' for none); default %(default)s")
+    p.add_argument("--package", default=PACKAGE_REVISION,
+                   help="git revision of root whose workflow files and src/ package are a side ('' for none); "
+                   "default %(default)s")
     p.add_argument("--runs", type=int, default=defaults["runs"], help="runs of each side, the median reported; "
                    "default %(default)s")
     p.add_argument("--cores", type=int, default=defaults["cores"], help="snakemake --cores; default %(default)s")
@@ -978,7 +984,7 @@ def _bench_workflow_args(p: argparse.ArgumentParser) -> None:
 def _bench_workflow(args) -> None:
     from .bench.workflow import workflow_benchmark, write_workflow_benchmark
 
-    table = workflow_benchmark(args.root, args.baseline or None, args.runs, args.cores)
+    table = workflow_benchmark(args.root, args.baseline or None, args.runs, args.cores, args.package or None)
     write_workflow_benchmark(table, args.out)
     print(table.to_string(index=False))
 

@@ -1,13 +1,16 @@
 """Benchmark of the whole default run (`rest2rest bench workflow`): `snakemake --cores 2` on the
 shipped config from a fresh copy of the workflow files (as a user's clone has them), against the
 workflow files of a baseline git revision (one job per figure) run the same way in the same run,
-the runs interleaved.  Both copies call the installed package; their outputs must be byte-identical,
-or the comparison is refused."""
+the runs interleaved.  Both copies call the installed package; a third side, the workflow files and
+the package (src/) of the revision before issue 24's whole-run cuts, calls its own package, so the
+package's cuts are measured too.  Every side's outputs must be byte-identical, or the comparison is
+refused."""
 
 from __future__ import annotations
 
 import hashlib
 import io
+import os
 import resource
 import shutil
 import statistics
@@ -26,6 +29,9 @@ WORKFLOW_FILES = ("Snakefile", "workflow", "config", "profiles", "data")  # what
 # The last revision with one job per figure (38 jobs): issue 24's whole-run figure, 41.9 s on an idle
 # 2-core machine, was measured on it.
 BASELINE_REVISION = "60e595c"
+# The revision before the whole run's package cuts (batched sensitivity designs, the position figures'
+# outliers, the corrections grid without the record's tail): its workflow run on its own src/.
+PACKAGE_REVISION = "e568acb"
 
 
 def _copy(root: Path, target: Path) -> None:
@@ -34,10 +40,12 @@ def _copy(root: Path, target: Path) -> None:
         (shutil.copytree if source.is_dir() else shutil.copy)(source, target / item)
 
 
-def _archive(root: Path, revision: str, target: Path) -> None:
-    """The workflow files of a git revision of the checkout at root, extracted into target."""
+def _archive(root: Path, revision: str, target: Path, package: bool = False) -> None:
+    """The workflow files of a git revision of the checkout at root (package: and its src/, which
+    _run then imports instead of the installed package), extracted into target."""
     try:
-        proc = subprocess.run(["git", "-C", str(root), "archive", "--format=tar", revision, *WORKFLOW_FILES],
+        proc = subprocess.run(["git", "-C", str(root), "archive", "--format=tar", revision, *WORKFLOW_FILES,
+                               *(["src"] if package else [])],
                               capture_output=True)
     except FileNotFoundError:
         raise Rest2restError(f"bench workflow: --baseline {revision}: no git to read it with") from None
@@ -63,9 +71,12 @@ def _job_seconds(work: Path) -> dict[str, float]:
 
 def _run(work: Path, cores: int) -> dict:
     """One `snakemake --cores` run in work: wall time, CPU time of it and its jobs, jobs, outputs' hashes."""
+    env = dict(os.environ)
+    if (work / "src" / "rest2rest").is_dir():  # a revision's own package, ahead of the installed one
+        env["PYTHONPATH"] = os.pathsep.join([str(work / "src"), *filter(None, [env.get("PYTHONPATH")])])
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     proc, seconds = timed(lambda: subprocess.run([sys.executable, "-m", "snakemake", "--cores", str(cores)],
-                                                 cwd=work, capture_output=True, text=True))
+                                                 cwd=work, capture_output=True, text=True, env=env))
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     if proc.returncode != 0:
         last = (proc.stderr.strip().splitlines() or [""])[-1]
@@ -78,10 +89,11 @@ def _run(work: Path, cores: int) -> dict:
 
 
 def workflow_benchmark(root: str | Path = ".", baseline: str | None = BASELINE_REVISION, runs: int = 1,
-                       cores: int = 2) -> pd.DataFrame:
-    """Median over `runs` of each side's run (ours: the workflow files at root; the baseline: those of
-    git revision `baseline` of root, none if None), each from a fresh copy, the sides interleaved run
-    by run; speedup = baseline wall / ours.  Refused if the two sides' outputs differ."""
+                       cores: int = 2, package: str | None = None) -> pd.DataFrame:
+    """Median over `runs` of each side's run (ours: the workflow files at root; package: git revision
+    `package` of root with its own src/; the baseline: the workflow files of git revision `baseline`
+    of root; None: no such side), each from a fresh copy, the sides interleaved run by run; speedup =
+    baseline wall / ours (the last side's).  Refused if the sides' outputs differ."""
     for name, value, low in (("--runs", runs, 1), ("--cores", cores, 1)):
         if isinstance(value, bool) or not isinstance(value, int) or value < low:
             raise Rest2restError(f"bench workflow: {name} must be an integer >= {low}, got {value!r}")
@@ -90,6 +102,8 @@ def workflow_benchmark(root: str | Path = ".", baseline: str | None = BASELINE_R
     if missing:
         raise Rest2restError(f"bench workflow: {root} is not a rest2rest checkout (no {', '.join(missing)})")
     sides = {"this tree": lambda target: _copy(root, target)}
+    if package is not None:
+        sides[f"revision {package} (its own package)"] = lambda target: _archive(root, package, target, package=True)
     if baseline is not None:
         sides[f"revision {baseline} (one job per figure)"] = lambda target: _archive(root, baseline, target)
     results: dict[str, list[dict]] = {side: [] for side in sides}
@@ -114,7 +128,7 @@ def workflow_benchmark(root: str | Path = ".", baseline: str | None = BASELINE_R
             row[key] = statistics.median(run[key] for run in side_runs)
         rows.append(row)
     table = pd.DataFrame(rows)
-    table["speedup"] = table["wall_s"].iloc[-1] / table["wall_s"] if baseline is not None else float("nan")
+    table["speedup"] = table["wall_s"].iloc[-1] / table["wall_s"] if len(sides) > 1 else float("nan")
     return table
 
 
@@ -122,9 +136,10 @@ def write_workflow_benchmark(table: pd.DataFrame, out: str | Path) -> None:
     runs, cores = int(table["runs"].iloc[0]), int(table["cores"].iloc[0])
     write_benchmark(table, out, "Whole-run benchmark: the default `snakemake --cores` run",
                     f"Each row: `python -m snakemake --cores {cores}` on the shipped config in a fresh copy of "
-                    "the workflow files (Snakefile, workflow/, config/, profiles/, data/), the installed package "
-                    f"on both sides; median of {runs} run(s), the sides interleaved run by run; both sides' outputs "
-                    "(results/, reports/) checked byte-identical.  wall_s: start to exit; cpu_s: user + system "
+                    "the workflow files (Snakefile, workflow/, config/, profiles/, data/), the installed package, "
+                    "but a row 'its own package': that revision's workflow files on its own src/ (the package "
+                    f"before the whole run's cuts); median of {runs} run(s), the sides interleaved run by run; every "
+                    "side's outputs (results/, reports/) checked byte-identical.  wall_s: start to exit; cpu_s: user + system "
                     "time of Snakemake and every job; jobs: those with a benchmark file (every job but rule "
                     "all's); identify_s and figures_s: the identification job's and "
                     "the figure jobs' wall times from Snakemake's benchmark files.  speedup = the last row's "
