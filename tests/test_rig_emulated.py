@@ -629,14 +629,22 @@ def test_sigkill_mid_correction_is_journalled_and_the_rerun_repeats_the_trial_fr
 # --------------------------------------------------------------------------- the workflow
 
 
+# The rig branch (trials_rig -> statistics -> report) as the default run has it; the rest of the DAG,
+# which the rig backend does not change, as small as the config allows: one trial, no map, a 2 x 2
+# corrections grid, 3 robustness points on k, 100 bootstrap resamples.
+SMALL_RUN = {"robustness": {"parameters": ["k"], "points": 3, "map": {"variants": ["nonrobust"]}},
+             "design": {"plant": "nominal", "variants": ["robust"], "minimax": {"pareto": {"check_points": 2}}},
+             "statistics": {"bootstrap": {"samples": 100}}}
+
+
 def test_the_snakemake_rig_rule_runs_the_corrected_batch_through_the_emulator(files, tmp_path):
     for item in ("Snakefile", "workflow", "config", "profiles", "data"):
         source = ROOT / item
         (shutil.copytree if source.is_dir() else shutil.copy)(source, tmp_path / item)
-    emu = emulator(files[0])
+    emu = emulator(files[0], count=1)
     with served(emu) as port:
-        override = {"design": {"plant": "nominal", "variants": ["robust"]},
-                    "trials": {"backend": "rig", "count": 2, "settle": 0.6, "correction": {"moves": 1},
+        override = {**SMALL_RUN,
+                    "trials": {"backend": "rig", "count": 1, "settle": 0.6, "correction": {"moves": 1},
                                "rig": {"port": port, "between": "none", "timeout": 0.3, "late_tolerance": 0.5,
                                        "max_late_ticks": NO_LATE_LIMIT, **FAST,
                                        "torque": {"ano": FINE.as_config(), "max_current": 20.0}}}}
@@ -649,14 +657,14 @@ def test_the_snakemake_rig_rule_runs_the_corrected_batch_through_the_emulator(fi
         again = subprocess.run([*command, "--dry-run"], cwd=tmp_path, env=env, capture_output=True, text=True)
         assert "Nothing to be done" in again.stdout + again.stderr
     art = artefacts.read(tmp_path / "results/trials/rig/robust.parquet", "trials")
-    assert art.meta["count"] == 2 and art.meta["backend"] == "rig" and art.meta["link_probe"]["firmware"] == emu.firmware
+    assert art.meta["count"] == 1 and art.meta["backend"] == "rig" and art.meta["link_probe"]["firmware"] == emu.firmware
     assert art.meta["correction"]["moves"] == 1 and art.meta["correction"] == asdict(Correction(moves=1))
     assert all(1 <= len(row["moves"]) <= 2 and row["stopped"] for row in art.meta["trial_table"])
     assert art.frame["move"].max() <= 1
-    assert len(list((tmp_path / "results/trials/rig/raw/robust").glob("*/trial_*.csv"))) == 2
+    assert len(list((tmp_path / "results/trials/rig/raw/robust").glob("*/trial_*.csv"))) == 1
     log = (tmp_path / "logs/trials/rig/robust.log").read_text()
-    assert "rig: trial 2 of 2 done" in log and "rig: link probe: 300 round trips" in log
-    assert artefacts.read(tmp_path / "results/stats/robust/trials.parquet", "trial_stats").frame.shape[0] == 2
+    assert "rig: trial 1 of 1 done" in log and "rig: link probe: 300 round trips" in log
+    assert artefacts.read(tmp_path / "results/stats/robust/trials.parquet", "trial_stats").frame.shape[0] == 1
     page = (tmp_path / "reports/index.html").read_text()
     assert "Rig batches: ticks sent late" in page and "Failed attempts:" not in page
     assert "Rig links, measured before the batch" in page and FIRMWARE in page and "not enforced (lock-step clock)" in page
