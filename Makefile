@@ -28,12 +28,17 @@ chromium:
 	@command -v chromium >/dev/null || { apt-get update -qq && apt-get install -y -qq chromium; } \
 	  || { echo "make: install Chromium (Debian: apt-get install chromium) for the report test" >&2; exit 1; }
 
+# pytest-xdist: WORKERS processes (one a core); --dist loadfile runs each module whole on one worker,
+# so a module's fixtures (a Snakemake run, a rig batch) are built once.
+WORKERS ?= 2
+PYTEST := $(BIN)/pytest -q -n $(WORKERS) --dist loadfile
+
 test: $(STAMP) chromium
-	$(BIN)/pytest -q
+	$(PYTEST)
 
 # The suite with two CPU hogs beside it (tests/loaded.sh): no test may depend on an idle machine.
 test-loaded: $(STAMP) chromium
-	tests/loaded.sh $(BIN)/pytest -q
+	tests/loaded.sh $(PYTEST)
 
 # The SLURM executor plugin (requirements-slurm.lock) and the example sweep through SLURM on a
 # one-node cluster of Debian's slurmctld, slurmd and munge, installed when missing (as root), started
