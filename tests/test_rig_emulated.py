@@ -336,6 +336,8 @@ def test_the_probe_measures_a_modelled_19200_baud_line_and_its_reply_delay(files
     c = probe["controller"]
     assert c["round_trips"] == 60 and probe["firmware"] == f"{FIRMWARE} {LOCKSTEP_MARK}" and probe["sample_period_us"] == 500
     wire = (6 + 17) * byte  # POS out, its reply back
+    # the load of this probe's own moment, not only the gate's before it (a neighbour's burst between)
+    _needs(c["per_query"]["POS"]["p99_ms"] - (wire + delay) * 1e3, "beyond the modelled line in this probe")
     assert wire + delay - 1e-4 <= c["per_query"]["POS"]["median_ms"] / 1e3 <= wire + delay + 0.005
     assert delay - 1e-4 <= c["latency_p99_ms"] / 1e3 <= delay + 0.02
     with pytest.raises(Rest2restError, match=r"a tick needs .* at 19200 baud \(measured reply latency [\d.]+ ms\)"):
