@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 import subprocess
 import sys
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import replace
 
 import highspy
@@ -22,6 +23,7 @@ from scipy.linalg import expm
 from rest2rest.design.condensed import condensed_feasible, plain_bisection
 from rest2rest.design.lp import (
     Phase1,
+    Phase1Models,
     _solve,
     bracket_search,
     design,
@@ -350,6 +352,18 @@ def test_one_phase1_model_across_horizons_solves_each_lp_afresh(variant):
         assert h.modelStatusToString(h.getModelStatus()) == "Optimal"
         assert phase1.violation(n) == pytest.approx(h.getInfo().objective_function_value, rel=1e-9, abs=1e-12), n
     assert phase1.capacity >= 180
+
+
+def test_the_slots_of_a_round_share_one_phase1_model():
+    """Two Phase1 on one Phase1Models, asked N of one capacity block at once from two threads, use
+    one model between them and give exactly the optima of a Phase1 of their own at each N."""
+    s = spec("robust")
+    models = Phase1Models()
+    slots = [Phase1(TABLE1, s, models=models) for _ in range(2)]
+    with ThreadPoolExecutor(2) as pool:
+        shared = list(pool.map(lambda p, n: p.violation(n), slots, (117, 119)))
+    assert slots[0].lower is slots[1].lower and slots[0].capacity == slots[1].capacity
+    assert shared == [Phase1(TABLE1, s).violation(n) for n in (117, 119)]
 
 
 # ------------------------------------------------ 4. sparse and condensed agree on feasibility

@@ -22,6 +22,7 @@ paper's condensed form (states eliminated, scipy's linprog, plain bisection) is 
 from __future__ import annotations
 
 import math
+import threading
 from collections.abc import Callable, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field, replace
@@ -59,6 +60,9 @@ FEASIBILITY_TOL = 1e-9
 # `Phase1`); above: banded, by interior point, whose work grows linearly in N where the dense simplex's
 # grows as N^2 to N^3.
 SIMPLEX_SAMPLES = 400
+# A phase-1 model's capacity, N + N/4 samples, rounds up to a multiple of this: the N of one round
+# (some per cent apart) then share one model (`Phase1Models`).
+CAPACITY_STEP = 8
 # Rounds of a search that may test the secant's estimate of the minimal N (`bracket_search`).
 PREDICTED_ROUNDS = 2
 
@@ -619,6 +623,23 @@ def eliminated_lp(plant: Plant, spec: DesignSpec, N: int, model: LPModel | None 
     return DenseLP(A, cost, lower, upper, row_lower, row_upper, sense)
 
 
+class Phase1Models:
+    """The dense phase-1 models of one design by capacity C (`Phase1`), each built once for all the
+    Phase1 that share this store: the two slots of a search round ask at once, and the build is numpy
+    work under the GIL, twice as long side by side.  C is a function of N alone (CAPACITY_STEP), so
+    which slot builds and which waits changes nothing in the solves."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._built: dict[int, tuple[DenseLP, np.ndarray]] = {}
+
+    def get(self, C: int, build: Callable[[int], tuple[DenseLP, np.ndarray]]) -> tuple[DenseLP, np.ndarray]:
+        with self._lock:
+            if C not in self._built:
+                self._built[C] = build(C)
+            return self._built[C]
+
+
 class Phase1:
     """The phase-1 LPs of one design (plant, spec) at any horizon N <= cap (spec.max_samples).
 
@@ -636,9 +657,11 @@ class Phase1:
     one thread at a time.
     """
 
-    def __init__(self, plant: Plant, spec: DesignSpec, model: LPModel | None = None) -> None:
+    def __init__(self, plant: Plant, spec: DesignSpec, model: LPModel | None = None,
+                 models: Phase1Models | None = None) -> None:
         self.plant, self.spec = plant, spec
         self.model = model or lp_model(plant, spec)
+        self.models = models or Phase1Models()
         self.cap = spec.max_samples
         self.capacity = 0  # samples of the shared model (0: none built yet)
 
@@ -649,7 +672,8 @@ class Phase1:
             status, h = _solve(sparse_lp(self.plant, self.spec, N, objective=False, model=self.model))
         else:
             if N > self.capacity:
-                self._build(min(max(N + N // 4, 2 * self.capacity), max(self.cap, N)))
+                C = -(-max(N + N // 4, 2 * self.capacity) // CAPACITY_STEP) * CAPACITY_STEP
+                self._build(min(C, max(self.cap, N)))
             self._horizon(N)
             self.highs.run()
             status, h = self.highs.modelStatusToString(self.highs.getModelStatus()), self.highs
@@ -658,6 +682,14 @@ class Phase1:
         return h.getInfo().objective_function_value
 
     def _build(self, C: int) -> None:
+        dense, self.reversal_lower = self.models.get(C, self._dense)
+        self.lower, self.upper = dense.lower, dense.upper
+        self.highs = _dense_highs("dual")
+        dense.pass_to(self.highs)
+        self.capacity, self.N, self.P = C, C, np.eye(self.model.n)
+
+    def _dense(self, C: int) -> tuple[DenseLP, np.ndarray]:
+        """The model of C samples at horizon C (P = I) and the lower bounds of its no-reversal rows."""
         model, spec, plant = self.model, self.spec, self.plant
         n, inf = model.n, highspy.kHighsInf
         markov, free = markov_form(model, C)
@@ -671,13 +703,10 @@ class Phase1:
         lower[0] = breakaway_bound(plant, spec, model.x0)
         cost = np.zeros(C + 2 * n)
         cost[C:] = 1.0
-        self.reversal_lower = spec.epsilon * spec.dt - h0[:C - 1]
+        reversal_lower = spec.epsilon * spec.dt - h0[:C - 1]
         terminal = model.target - free[C]
-        self.lower, self.upper = lower, upper
-        self.highs = _dense_highs("dual")
-        DenseLP(A, cost, lower, upper, np.concatenate([self.reversal_lower, terminal]),
-                np.concatenate([np.full(C - 1, inf), terminal]), highspy.ObjSense.kMinimize).pass_to(self.highs)
-        self.capacity, self.N, self.P = C, C, np.eye(n)
+        return DenseLP(A, cost, lower, upper, np.concatenate([reversal_lower, terminal]),
+                       np.concatenate([np.full(C - 1, inf), terminal]), highspy.ObjSense.kMinimize), reversal_lower
 
     def _horizon(self, N: int) -> None:
         """Set horizon N: the bounds of v and of the no-reversal rows between it and the last
@@ -908,7 +937,8 @@ def _guided_search(
                 proven[guess] = candidate(guess)
     violation: dict[int, float] = {}
     model = lp_model(plant, spec)
-    slots = [Phase1(plant, spec, model) for _ in range(2)]
+    models = Phase1Models()
+    slots = [Phase1(plant, spec, model, models) for _ in range(2)]
 
     def feasible(n: int, slot: int) -> bool:
         if n in proven and proven[n]():
