@@ -78,7 +78,8 @@ def write_design_benchmark(table: pd.DataFrame, out: str | Path) -> None:
     write_benchmark(table, out, "Minimum-time LP design benchmark",
                     "Plant: Table 1, Umax 0.6 N m, xf 1 rad, eps 1e-3.\n\n"
                     "ours: highspy; up to 400 samples the LPs with the states eliminated (the search's phase-1 LPs "
-                    "one dense model per slot, the horizon set by bounds, hot-started dual simplex; the objective LP "
+                    "one dense model per capacity shared by the two slots, each slot its own solver, the horizon set by "
+                    "bounds, hot-started dual simplex; the objective LP "
                     "by primal simplex), above that banded (states as variables) by interior point.  The search two "
                     "phase-1 LPs at a time, opened at the minimal tf extrapolated from the phase-1 violations at "
                     "5 x dt (2 x dt at 5 ms), with the secondary-objective LP at that guess solved beside the first "
