@@ -471,16 +471,19 @@ JOINED = {11: (600, 40, 1500, 40), 12: (1500, 600, 40, 600), 13: (40, 1500, 600,
 def rested_truths():
     """(truth, identification) by variant ('rest': every log with stretches at rest, 'joined': the pulse logs
     as one log) and seed: the truths and imperfections of `random_truths`."""
-    out = {}
+    sessions = {}
     for seed in SEEDS:
         rng = np.random.default_rng(seed)
-        truth = study.random_truth(rng)
-        imp = excitation.Imperfections(offset=float(rng.uniform(-0.01, 0.01)))
-        rested = excitation.synthetic_logs(truth, imp, seed, rest=RESTS[seed])
-        logs = [log_io.frame_log(n, f, imp.counts_per_rev) for n, f in rested.items()]
+        sessions[seed] = study.random_truth(rng), excitation.Imperfections(offset=float(rng.uniform(-0.01, 0.01)))
+    # every seed's logs in one batch of the simulator (bit for bit each seed's own)
+    rested = excitation.synthetic_log_sets([(*sessions[seed], seed, RESTS[seed]) for seed in SEEDS])
+    joined = excitation.joined_pulse_logs([(*sessions[seed], seed, JOINED[seed]) for seed in SEEDS])
+    out = {}
+    for seed, frames, session in zip(SEEDS, rested, joined):
+        truth, imp = sessions[seed]
+        logs = [log_io.frame_log(n, f, imp.counts_per_rev) for n, f in frames.items()]
         out["rest", seed] = truth, estimator.identify(logs, imp.counts_per_rev)
-        joined = excitation.joined_pulse_log(truth, imp, seed, JOINED[seed])
-        logs = [log for log in logs if log.breakaway] + [log_io.frame_log("session", joined, imp.counts_per_rev)]
+        logs = [log for log in logs if log.breakaway] + [log_io.frame_log("session", session, imp.counts_per_rev)]
         out["joined", seed] = truth, estimator.identify(logs, imp.counts_per_rev)
     return out
 

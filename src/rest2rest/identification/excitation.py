@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 import pandas as pd
@@ -102,30 +103,56 @@ def _rested(name: str, u: np.ndarray, rest: tuple[int, int, int]) -> np.ndarray:
     return np.concatenate([np.zeros(before), u, np.zeros(after)])
 
 
+class Run(NamedTuple):
+    """One log to simulate: its plant (PARAMETERS, SI), motor torque u (N m, the offset included) and the
+    ripple factors of its sectors."""
+
+    plant: dict
+    u: np.ndarray
+    ripple: np.ndarray
+
+
+def simulate_runs(runs: list[Run], dt: float = DT) -> list[tuple[np.ndarray, np.ndarray]]:
+    """th1, th2 (rad) of every run at its own u.size samples, all in one batch of the simulator: each run's
+    angles are bit for bit those of the run alone (a shorter run's input is 0 past its end), and the batch
+    pays the simulator's per-sample work once for all."""
+    u = np.zeros((len(runs), max(r.u.size for r in runs)))
+    for row, r in zip(u, runs):
+        row[: r.u.size] = r.u
+    out = simulate_batch({p: np.array([r.plant[p] for r in runs]) for p in PARAMETERS}, u, dt, 0.0,
+                         ripples=np.stack([r.ripple for r in runs]))
+    return [(out["th1"][i, : r.u.size], out["th2"][i, : r.u.size]) for i, r in enumerate(runs)]
+
+
 def synthetic_logs(truth: Plant, imp: Imperfections, seed: int, dt: float = DT,
                    rest: tuple[int, int, int] = (0, 0, 0)) -> dict[str, pd.DataFrame]:
     """Encoder logs (time_s, torque_Nm, encoder1_counts, encoder2_counts) of every excitation profile,
     simulated exactly on `truth` with the imperfections, seeded; rest: samples of zero torque before
     each profile, between the halves of a pulse log and after each, simulated too (disk 2 rings on
     through a rest after a stop, as on the rig)."""
+    return synthetic_log_sets([(truth, imp, seed, rest)], dt)[0]
+
+
+def synthetic_log_sets(sessions, dt: float = DT) -> list[dict[str, pd.DataFrame]]:
+    """synthetic_logs of each session (truth, imp, seed, rest), every log of every session in one batch
+    (simulate_runs): the same logs, bit for bit, as one session at a time."""
     profiles = excitation_profiles(dt)
-    rng = np.random.default_rng(seed)
     n = len(profiles)
-    us = [_rested(name, u, rest) for name, u in profiles.items()]
-    # the draws in the order of one log after the other: its ripple phase, then its counters' start
-    draws = [(_ripple(imp, [rng.uniform(0.0, 2.0 * np.pi)])[0], rng.integers(0, COUNTER_MODULI[i % 2], size=2))
-             for i in range(n)]
-    factors = np.array([_drift(imp, i, n) for i in range(n)])
-    plants = {p: np.full(n, getattr(truth, p)) for p in PARAMETERS}
-    plants["fc"], plants["fs"] = truth.fc * factors, truth.fs * factors
-    u = np.zeros((n, max(v.size for v in us)))
-    for row, v in zip(u, us):
-        row[: v.size] = v + imp.offset
-    # all logs in one batch of the simulator: each trial's angles are bit for bit those of its log alone
-    out = simulate_batch(plants, u, dt, 0.0, ripples=np.stack([r for r, _ in draws]))
-    return {name: _log_frame(v, out["th1"][i, : v.size], out["th2"][i, : v.size], dt, imp.counts_per_rev,
-                             COUNTER_MODULI[i % 2], start)
-            for i, (name, v, (_, start)) in enumerate(zip(profiles, us, draws))}
+    runs, made = [], []
+    for truth, imp, seed, rest in sessions:
+        rng = np.random.default_rng(seed)
+        us = [_rested(name, u, rest) for name, u in profiles.items()]
+        # the draws in the order of one log after the other: its ripple phase, then its counters' start
+        draws = [(_ripple(imp, [rng.uniform(0.0, 2.0 * np.pi)])[0], rng.integers(0, COUNTER_MODULI[i % 2], size=2))
+                 for i in range(n)]
+        for i, (u, (ripple, _)) in enumerate(zip(us, draws)):
+            factor = _drift(imp, i, n)
+            runs.append(Run({**truth.as_dict(), "fc": truth.fc * factor, "fs": truth.fs * factor}, u + imp.offset, ripple))
+        made.append((imp, us, [start for _, start in draws]))
+    angles = iter(simulate_runs(runs, dt))
+    return [{name: _log_frame(u, *next(angles), dt, imp.counts_per_rev, COUNTER_MODULI[i % 2], start)
+             for i, (name, u, start) in enumerate(zip(profiles, us, starts))}
+            for imp, us, starts in made]
 
 
 def long_pulse_log(truth: Plant, imp: Imperfections, seed: int, lines: int, stretch: int | None = None,
@@ -155,24 +182,26 @@ def long_pulse_log(truth: Plant, imp: Imperfections, seed: int, lines: int, stre
                       rng.integers(0, COUNTER_MODULI[0], size=2))
 
 
-def joined_pulse_log(truth: Plant, imp: Imperfections, seed: int, rests: tuple[int, int, int, int],
-                     dt: float = DT) -> pd.DataFrame:
-    """One pulse log of the profiles pulses_1, pulses_2, pulses_3 in turn, rests = samples of zero torque
-    before, between and after them, simulated exactly as one run on `truth` with the imperfections (one
-    ripple phase; the friction of the pulse logs' mean place in the session), a 16-bit counter."""
+def joined_pulse_logs(sessions, dt: float = DT) -> list[pd.DataFrame]:
+    """For each session (truth, imp, seed, rests): one pulse log of the profiles pulses_1, pulses_2, pulses_3
+    in turn, rests = samples of zero torque before, between and after them, simulated exactly as one run on
+    `truth` with the imperfections (one ripple phase; the friction of the pulse logs' mean place in the
+    session), a 16-bit counter; all sessions' logs in one batch (simulate_runs)."""
     profiles = excitation_profiles(dt)
-    parts = [np.zeros(rests[0])]
-    for i, r in zip((1, 2, 3), rests[1:]):
-        parts += [profiles[f"pulses_{i}"], np.zeros(r)]
-    u = np.concatenate(parts)
-    rng = np.random.default_rng(seed)
     names = list(profiles)
-    factor = float(np.mean([_drift(imp, names.index(f"pulses_{i}"), len(names)) for i in (1, 2, 3)]))
-    plant = {**truth.as_dict(), "fc": truth.fc * factor, "fs": truth.fs * factor}
-    out = simulate_batch({p: [plant[p]] for p in PARAMETERS}, u + imp.offset, dt, 0.0,
-                         ripples=_ripple(imp, [rng.uniform(0.0, 2.0 * np.pi)])[0])
-    return _log_frame(u, out["th1"][0, :-1], out["th2"][0, :-1], dt, imp.counts_per_rev, COUNTER_MODULI[0],
-                      rng.integers(0, COUNTER_MODULI[0], size=2))
+    runs, made = [], []
+    for truth, imp, seed, rests in sessions:
+        parts = [np.zeros(rests[0])]
+        for i, r in zip((1, 2, 3), rests[1:]):
+            parts += [profiles[f"pulses_{i}"], np.zeros(r)]
+        u = np.concatenate(parts)
+        rng = np.random.default_rng(seed)
+        factor = float(np.mean([_drift(imp, names.index(f"pulses_{i}"), len(names)) for i in (1, 2, 3)]))
+        plant = {**truth.as_dict(), "fc": truth.fc * factor, "fs": truth.fs * factor}
+        runs.append(Run(plant, u + imp.offset, _ripple(imp, [rng.uniform(0.0, 2.0 * np.pi)])[0]))
+        made.append((u, imp, rng.integers(0, COUNTER_MODULI[0], size=2)))
+    return [_log_frame(u, th1, th2, dt, imp.counts_per_rev, COUNTER_MODULI[0], start)
+            for (u, imp, start), (th1, th2) in zip(made, simulate_runs(runs, dt))]
 
 
 def with_rest(frame: pd.DataFrame, at: list[int], samples: list[int]) -> pd.DataFrame:

@@ -19,13 +19,16 @@ import time
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 
 from .. import artefacts
 from ..encoder import rad_per_count
 from ..errors import Rest2restError
+
+if TYPE_CHECKING:  # only frame_log's synthetic frames are pandas: reading a log file needs no pandas
+    import pandas as pd
 
 LOG_COLUMNS = ("time_s", "torque_Nm", "encoder1_counts", "encoder2_counts")
 PROFILE_COLUMNS = ("time_s", "torque_Nm")
