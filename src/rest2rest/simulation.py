@@ -515,7 +515,9 @@ def _piece_step(tr: _Trials, ix, x, mode, sector, acc, rem, u: np.ndarray):
     t_infl = _next_inflection(p)
     end = t_infl >= r
     b = np.where(end, r, t_infl)
-    e = _eval(p, np.stack([np.zeros_like(b), b]))  # at 0 and at b in one evaluation
+    t2 = np.zeros((2, b.size))  # at 0 and at b in one evaluation
+    t2[1] = b
+    e = _eval(p, t2)
     e0, eb = tuple(v[0] for v in e), tuple(v[1] for v in e)
     t_ev, kind, direction = _events(tr, p, xs, b, e0, eb)
     event = kind != _NONE
@@ -538,7 +540,8 @@ def _piece_step(tr: _Trials, ix, x, mode, sector, acc, rem, u: np.ndarray):
         acc[ix, 0] += u * dth1
         acc[ix, 1] += p.s * p.fc * dth1
         acc[ix, 2] += p.beta * _damping_integral(p, tau)
-    x[ix] = np.stack([th1, th2, w1, w2], axis=1)
+    for col, v in enumerate((th1, th2, w1, w2)):  # column by column: cheaper than np.stack
+        x[ix, col] = v
     rem[ix] = r - tau
     return done
 
