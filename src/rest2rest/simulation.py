@@ -210,11 +210,6 @@ def _take(p: _Piece, i) -> _Piece:
     return _Piece(*(f[i] for f in p))
 
 
-def _rows(e, i):
-    """The states e (a tuple of arrays, _eval's) of the trials i."""
-    return tuple(v[i] for v in e)
-
-
 def _eval(p: _Piece, t):
     """State at local time t (s): th1, th2, w1, w2, and y'' (1/s^2), y''' (1/s^3) of the oscillator."""
     C, S = _cs(p.D, p.w, t)
@@ -376,8 +371,8 @@ def _piece(tr: _Trials, i, x, mode, sector, u: np.ndarray) -> _Piece:
         c0, c1, a, yeq, y, v0 = _stuck(th1, th2, w1, w2)
     else:
         sig, om2, D, w, al1, al2, nsig, nom2, n2sig = tr.modal[:, slide.astype(np.intp), i]
-        c0, c1, a, yeq, y, v0 = (np.where(slide, q, r) for q, r in zip(_sliding(th1, th2, w1, w2, J1, J2, k, Jt, u, s, fc),
-                                                                        _stuck(th1, th2, w1, w2)))
+        c0, c1, a, yeq, y, v0 = (np.where(slide, on, off) for on, off in zip(
+            _sliding(th1, th2, w1, w2, J1, J2, k, Jt, u, s, fc), _stuck(th1, th2, w1, w2)))
     if tr.ripple is None:
         bound = np.full(s.shape, np.inf)
     else:
