@@ -131,15 +131,24 @@ def test_shipped_logs_are_what_synth_logs_writes(tmp_path):
 SEEDS = (11, 12, 13, 14)
 
 
-@pytest.fixture(scope="module")
-def random_truths():
-    """(truth, identification) of synthetic logs of a random truth, by seed (each identified once)."""
-    out = {}
+def _sessions() -> dict:
+    """(truth, imperfections) by seed: a random truth and torque offset drawn from the seed."""
+    sessions = {}
     for seed in SEEDS:
         rng = np.random.default_rng(seed)
-        truth = study.random_truth(rng)
-        imp = excitation.Imperfections(offset=float(rng.uniform(-0.01, 0.01)))
-        logs = [log_io.frame_log(n, f, imp.counts_per_rev) for n, f in excitation.synthetic_logs(truth, imp, seed).items()]
+        sessions[seed] = study.random_truth(rng), excitation.Imperfections(offset=float(rng.uniform(-0.01, 0.01)))
+    return sessions
+
+
+@pytest.fixture(scope="module")
+def random_truths():
+    """(truth, identification) of synthetic logs of a random truth, by seed (each identified once; every
+    seed's logs simulated in one batch, bit for bit each seed's own)."""
+    sessions = _sessions()
+    out = {}
+    for seed, frames in zip(SEEDS, excitation.synthetic_log_sets([(*sessions[s], s, (0, 0, 0)) for s in SEEDS])):
+        truth, imp = sessions[seed]
+        logs = [log_io.frame_log(n, f, imp.counts_per_rev) for n, f in frames.items()]
         out[seed] = (truth, estimator.identify(logs, imp.counts_per_rev))
     return out
 
@@ -471,10 +480,7 @@ JOINED = {11: (600, 40, 1500, 40), 12: (1500, 600, 40, 600), 13: (40, 1500, 600,
 def rested_truths():
     """(truth, identification) by variant ('rest': every log with stretches at rest, 'joined': the pulse logs
     as one log) and seed: the truths and imperfections of `random_truths`."""
-    sessions = {}
-    for seed in SEEDS:
-        rng = np.random.default_rng(seed)
-        sessions[seed] = study.random_truth(rng), excitation.Imperfections(offset=float(rng.uniform(-0.01, 0.01)))
+    sessions = _sessions()
     # every seed's logs in one batch of the simulator (bit for bit each seed's own)
     rested = excitation.synthetic_log_sets([(*sessions[seed], seed, RESTS[seed]) for seed in SEEDS])
     joined = excitation.joined_pulse_logs([(*sessions[seed], seed, JOINED[seed]) for seed in SEEDS])
