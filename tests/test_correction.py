@@ -349,3 +349,19 @@ def test_auto_corrections_are_robust_only_where_the_ringing_could_not_tell_k():
     assert correction_variant(auto, k_told(large, "fc_k", 8192)) == "nonrobust"
     assert correction_variant(auto, k_told(large, "fc", 8192)) == "robust"  # fc alone never updates k
     assert correction_variant(Correction(moves=1, variant="nonrobust"), False) == "nonrobust"
+
+
+def test_a_batch_whose_trials_stop_two_moves_apart_runs_its_tail_on_the_drawn_clock(tmp_path, plant_yaml):
+    """Seed 5, 6 trials, moves 2, the default spread (its sample clock drawn): one trial stops after
+    its first move, another makes both corrections, so the motor-off tails start two segments apart
+    and the later ones run past the drawn clock (once a ValueError in np.stack)."""
+    from rest2rest.design.lp import design as make
+    profile, out = tmp_path / "design.parquet", tmp_path / "trials.parquet"
+    frame, meta = design_table(make(TABLE1, DesignSpec(variant="nonrobust", dt=DT, umax=UMAX, xf=1.0)))
+    artefacts.write(profile, "design", frame, meta, artefacts.provenance({}, {}))
+    run_trials(plant_yaml, profile, 1.0, Spread(), 6, 5, out, Correction(moves=2))
+    art = artefacts.read(out, "trials")
+    used = [len(row["moves"]) for row in art.meta["trial_table"]]
+    assert min(used) == 1 and max(used) == 3
+    for _, trial in art.frame.groupby("trial"):
+        assert np.all(np.diff(trial["t_true"].to_numpy()) > 0)  # the drawn clock, then nominal dt: no gap

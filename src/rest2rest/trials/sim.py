@@ -139,11 +139,18 @@ _RECORD = ("th1", "th2", "w1", "w2", "mode", "f", "spring", "E")
 
 def _segment(d: Draw, trials: np.ndarray, starts: np.ndarray, x0: np.ndarray, u: np.ndarray, dt: float) -> dict:
     """Trials `trials` simulated from their own sample `starts` and states x0 (T, 4) under their own
-    profiles u (T, n), on their own true plants, ripples and clocks; outputs (T, n + 1)."""
+    profiles u (T, n), on their own true plants, ripples and clocks; outputs (T, n + 1).  Samples
+    past the drawn clock run at the nominal dt: only the tail of a trial that stopped early reaches
+    them, past the end of its record, where they are discarded."""
     n = u.shape[1]
     plants = {p: d.plants[p][trials] for p in PARAMETERS}
     ripples = None if d.ripples is None else d.ripples[trials]
-    intervals = None if d.intervals is None else np.stack([d.intervals[i, s:s + n] for i, s in zip(trials, starts)])
+    intervals = None
+    if d.intervals is not None:
+        intervals = np.full((len(trials), n), dt)
+        for row, (i, s) in enumerate(zip(trials, starts)):
+            drawn = d.intervals[i, s:s + n]
+            intervals[row, :drawn.size] = drawn
     return simulate_batch(plants, u, dt, 0.0, ripples=ripples, x0=x0, intervals=intervals)
 
 
