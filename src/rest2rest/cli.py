@@ -966,12 +966,14 @@ def _bench_workflow_args(p: argparse.ArgumentParser) -> None:
 
     defaults = {name: _parameter_default(workflow_benchmark, name) for name in ("root", "baseline", "runs", "cores")}
     p.description = ("Time the default `snakemake --cores` run from a fresh copy of the workflow files, against a "
-                     "git revision's workflow files and package (the package before the whole run's cuts) and the "
-                     "workflow files of a baseline git revision (one job per figure), run the same way in the same "
-                     "run; every side's outputs must be byte-identical.")
+                     "git revision's workflow files and package (the package before the whole run's cuts) and, "
+                     "with --baseline, the workflow files of another revision, run the same way in the same run; "
+                     "every side's outputs must be byte-identical.")
     p.add_argument("--root", default=defaults["root"], help="the checkout whose workflow is timed; default %(default)s")
     p.add_argument("--baseline", default=defaults["baseline"],
-                   help="git revision of root whose workflow files are the baseline ('' for none); default %(default)s")
+                   help="git revision of root whose workflow files are a side on the installed package, e.g. "
+                   "60e595c (one job per figure; its config predates trials.correction.wait, so its outputs differ "
+                   "and the comparison is refused); default none")
     p.add_argument("--package", default=PACKAGE_REVISION,
                    help="git revision of root whose workflow files and src/ package are a side ('' for none); "
                    "default %(default)s")

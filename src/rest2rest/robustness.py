@@ -3,8 +3,9 @@
 For a design made on the model plant P, the true plant is P with one parameter p scaled by
 (1 + e), e on a uniform grid over [-span, +span] (a curve), or two parameters on the same grid
 (a map).  Scaling fc scales fs with it (fs/fc kept); scaling fs alone below fc is refused.  Every
-grid point is one trial of the exact stick-slip simulator, all points of a design in one batch,
-from rest, the design's profile then u = 0 through the settle window.  From the true states:
+grid point is one trial of the exact stick-slip simulator, all points of the designs of one dt in
+one batch, from rest, the design's profile then u = 0 through the settle window.  From the true
+states:
 
 - th1_final_err_pct: 100 (th1(end) - xf) / xf, disk 1 at the end of the record;
 - th2_final_err_pct: the same for disk 2's mean over the record's last ringing period

@@ -27,7 +27,8 @@ from . import timed, write_benchmark
 
 WORKFLOW_FILES = ("Snakefile", "workflow", "config", "profiles", "data")  # what a fresh clone runs from
 # The last revision with one job per figure (38 jobs): issue 24's whole-run figure, 41.9 s on an idle
-# 2-core machine, was measured on it.
+# 2-core machine, was measured on it.  No longer a default side: its config/ lacks trials.correction.wait
+# (added since), so its corrections grids differ and the comparison is refused.
 BASELINE_REVISION = "60e595c"
 # The revision before the whole run's package cuts (batched sensitivity designs, the position figures'
 # outliers, the corrections grid without the record's tail): its workflow run on its own src/.
@@ -88,7 +89,7 @@ def _run(work: Path, cores: int) -> dict:
             "figures_s": sum(s for name, s in jobs.items() if name.startswith("figures/")), "outputs": _outputs(work)}
 
 
-def workflow_benchmark(root: str | Path = ".", baseline: str | None = BASELINE_REVISION, runs: int = 1,
+def workflow_benchmark(root: str | Path = ".", baseline: str | None = None, runs: int = 1,
                        cores: int = 2, package: str | None = None) -> pd.DataFrame:
     """Median over `runs` of each side's run (ours: the workflow files at root; package: git revision
     `package` of root with its own src/; the baseline: the workflow files of git revision `baseline`
@@ -143,6 +144,6 @@ def write_workflow_benchmark(table: pd.DataFrame, out: str | Path) -> None:
                     "time of Snakemake and every job; jobs: those with a benchmark file (every job but rule "
                     "all's); identify_s and figures_s: the identification job's and "
                     "the figure jobs' wall times from Snakemake's benchmark files.  speedup = the last row's "
-                    "wall_s / this row's.  The baseline, the last row, is the workflow of the revision with one "
-                    "job per figure; on it the issue measured 41.9 s and 38 jobs on an idle 2-core machine "
-                    "(identification 11.7 s, each figure job 2.2-2.7 s).  Target of issue 24: <= 25 s.")
+                    "wall_s / this row's.  The issue measured 41.9 s and 38 jobs on an idle 2-core machine on revision "
+                    f"{BASELINE_REVISION}'s workflow (one job per figure; identification 11.7 s, each figure job "
+                    "2.2-2.7 s), before the corrections grids were added.  Target of issue 24: <= 25 s.")
