@@ -144,12 +144,6 @@ wildcard_constraints:
     variant="|".join(spec.VARIANTS),
 
 
-# The trial chain (design, trials, statistics, then the trial figures: the position figures are the
-# run's longest job) goes first among the jobs ready at once, so that the long robustness jobs run
-# beside it and the run does not end on one figure job with the other core idle.
-CHAIN_PRIORITY = 1
-
-
 # The files of the config's choices, from the rules that make them: call these in a rule file
 # included after those rules (Snakemake knows rules.X once rule X is defined).
 def plant_file():

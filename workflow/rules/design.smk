@@ -10,7 +10,6 @@ rule design:
         epsilon=config["design"]["epsilon"],
         max_tf=config["design"]["max_tf"],
         variant=variant_options,
-    priority: CHAIN_PRIORITY
     log:
         "logs/design/{variant}.log",
     benchmark:

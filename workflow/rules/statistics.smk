@@ -8,7 +8,6 @@ rule statistics:
     params:
         rest_band=config["statistics"]["rest_band"],
         out_dir=lambda wildcards, output: os.path.dirname(output[0]),
-    priority: CHAIN_PRIORITY
     log:
         "logs/stats/{variant}.log",
     benchmark:
@@ -54,7 +53,6 @@ rule extreme_trials_figure:
             caption="../report/extreme_trials.rst",
             category="Trials",
         ),
-    priority: CHAIN_PRIORITY
     log:
         "logs/figures/extreme_trials.log",
     benchmark:
@@ -83,7 +81,6 @@ rule positions_figure:
             )
             for variant in VARIANTS
         },
-    priority: CHAIN_PRIORITY
     log:
         "logs/figures/positions.log",
     benchmark:

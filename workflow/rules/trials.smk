@@ -17,7 +17,6 @@ rule trials_sim:
         clock_scale=config["trials"]["spread"]["clock"]["scale"],
         clock_jitter=config["trials"]["spread"]["clock"]["jitter"],
         correction=correction_pairs,
-    priority: CHAIN_PRIORITY
     log:
         "logs/trials/sim/{variant}.log",
     benchmark:
