@@ -1,9 +1,6 @@
 """Shared fixtures and helpers: the paper's Table 1 plant and a nominal plant file; the CLI run in
-process with its stderr; a copy of the workflow files and Snakemake run in it; the default config's
-full run, made once for the whole session."""
+process with its stderr; a copy of the workflow files and Snakemake run in it."""
 
-import fcntl
-import os
 import shutil
 import subprocess
 import sys
@@ -52,26 +49,3 @@ def snakemake(workdir: Path, *args: str, env: dict | None = None) -> subprocess.
     """The venv's Snakemake in workdir, its output captured as text."""
     return subprocess.run([str(Path(sys.executable).parent / "snakemake"), *args], cwd=workdir, env=env,
                           capture_output=True, text=True)
-
-
-@pytest.fixture(scope="session")
-def default_run(tmp_path_factory) -> Path:
-    """The default config's full run (`snakemake --cores 2` in a fresh copy of the workflow files,
-    PATH without the venv: the rules must not need it), made once for the whole session, whichever
-    pytest-xdist workers ask for it (a lock file beside their temp dirs). Read it only: a test that
-    changes a run copies this one first (copy_workflow(target, default_run))."""
-    base = tmp_path_factory.getbasetemp()
-    shared = base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base
-    root, done = shared / "default-run", shared / "default-run.done"
-    with (shared / "default-run.lock").open("w") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)  # released when the file closes: the other workers wait here
-        if not done.exists():
-            shutil.rmtree(root, ignore_errors=True)  # a run another worker failed
-            root.mkdir()
-            copy_workflow(root)
-            venv = Path(sys.executable).parent.resolve()
-            path = [d for d in os.environ["PATH"].split(os.pathsep) if d and Path(d).resolve() != venv]
-            proc = snakemake(root, "--cores", "2", env={**os.environ, "PATH": os.pathsep.join(path)})
-            assert proc.returncode == 0, proc.stderr[-3000:]
-            done.touch()
-    return root

@@ -964,9 +964,7 @@ def _bench_startup(args) -> None:
 
 
 def _bench_workflow_args(p: argparse.ArgumentParser) -> None:
-    from .bench.workflow import workflow_benchmark
-
-    from .bench.workflow import PACKAGE_REVISION
+    from .bench.workflow import PACKAGE_REVISION, workflow_benchmark
 
     defaults = {name: _parameter_default(workflow_benchmark, name) for name in ("root", "baseline", "runs", "cores")}
     p.description = ("Time the default `snakemake --cores` run from a fresh copy of the workflow files, against a "
