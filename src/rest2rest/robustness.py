@@ -46,7 +46,7 @@ from .design import lp
 from .design.minimax import Minimax
 from .encoder import COUNTS_PER_REV
 from .errors import Rest2restError
-from .plant import Plant, scaled_plants
+from .plant import PARAMETERS, Plant, scaled_plants
 from .plant_io import load_plant
 from .simulation import simulate_batch
 from .statistics import ringing_period
