@@ -58,14 +58,16 @@ def test_plant_artefact_feeds_design_like_its_yaml(plant_yaml, tmp_path):
 
 def test_a_design_job_on_a_plant_artefact_loads_neither_pandas_scipy_nor_yaml(plant_yaml, tmp_path):
     """The workflow's design jobs read their plant from a .parquet artefact: in a fresh interpreter
-    that run imports no pandas (arrow's to_numpy would), scipy, matplotlib nor the YAML reader."""
+    that run imports no pandas (arrow's to_numpy would), scipy, matplotlib, the YAML reader nor
+    importlib.metadata (the versions in the artefact are the packages' own attributes)."""
     values = yaml.safe_load(plant_yaml.read_text())
     plant = tmp_path / "plant.parquet"
     assert run_cli("plant", *[x for p, v in values.items() for x in (f"--{p}", v)], "--out", plant) == 0
     argv = ["design", "--plant", str(plant), *DESIGN, "--out", str(tmp_path / "d.parquet")]
     code = (f"import sys\nfrom rest2rest.cli import main\ntry:\n    main({argv!r})\nexcept SystemExit as e:\n"
             "    assert not e.code, e.code\n"
-            "print(sorted({m.split('.')[0] for m in sys.modules} & {'pandas', 'scipy', 'matplotlib', 'yaml'}))\n")
+            "heavy = {'pandas', 'scipy', 'matplotlib', 'yaml', 'importlib.metadata'}\n"
+            "print(sorted(({m.split('.')[0] for m in sys.modules} | set(sys.modules)) & heavy))\n")
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.splitlines()[-1] == "[]"

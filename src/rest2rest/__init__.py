@@ -6,3 +6,7 @@ robustness (each design under model error), trials (simulated and rig batches), 
 figures and report; with plant, encoder, artefacts, config (and the light checks it reads), bench and
 cli beside them.
 """
+
+# The package version, in this one place (pyproject.toml reads it): every artefact records it, and
+# importlib.metadata would cost each job some 40 ms of imports (email among them) to look it up.
+__version__ = "0.1.0"

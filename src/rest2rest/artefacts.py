@@ -23,6 +23,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from . import __version__
 from .errors import Rest2restError
 
 if TYPE_CHECKING:  # pyarrow is imported where a file is read or written: the config check imports this module
@@ -78,10 +79,8 @@ def provenance(config: dict, inputs: dict[str, str | Path]) -> dict:
     inputs maps a role (e.g. "plant") to the input file; roles keep the record independent
     of where the files live.
     """
-    from importlib.metadata import version
-
     return {
-        "package_version": version("rest2rest"),
+        "package_version": __version__,
         "config": _plain(config),
         "config_hash": hashlib.sha256(_canonical(config).encode()).hexdigest(),
         "inputs": {role: file_hash(path) for role, path in sorted(inputs.items())},

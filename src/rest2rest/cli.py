@@ -1233,15 +1233,15 @@ def _add_commands(parser: argparse.ArgumentParser, table, dest: str, metavar: st
 
 
 class _Version(argparse.Action):
-    """--version: print the installed package's version and exit (importlib.metadata read only then)."""
+    """--version: print the package's version (rest2rest.__version__) and exit."""
 
     def __init__(self, option_strings, dest=argparse.SUPPRESS, default=argparse.SUPPRESS, help=None) -> None:
         super().__init__(option_strings, dest=dest, default=default, nargs=0, help=help)
 
     def __call__(self, parser, namespace, values, option_string=None) -> None:
-        from importlib.metadata import version
+        from . import __version__
 
-        print(f"{parser.prog} {version('rest2rest')}")
+        print(f"{parser.prog} {__version__}")
         parser.exit()
 
 

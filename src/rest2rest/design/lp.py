@@ -27,7 +27,6 @@ from collections.abc import Callable, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field, replace
 from functools import lru_cache
-from importlib.metadata import version
 
 import highspy
 import numpy as np
@@ -60,6 +59,9 @@ FEASIBILITY_TOL = 1e-9
 # `Phase1`); above: banded, by interior point, whose work grows linearly in N where the dense simplex's
 # grows as N^2 to N^3.
 SIMPLEX_SAMPLES = 400
+# The solver's version in a design's solver note: highspy is versioned with the HiGHS it wraps, and this
+# needs no importlib.metadata (some 40 ms of a design job's imports).
+_HIGHS_VERSION = f"{highspy.HIGHS_VERSION_MAJOR}.{highspy.HIGHS_VERSION_MINOR}.{highspy.HIGHS_VERSION_PATCH}"
 # A phase-1 model's capacity, N + N/4 samples, rounds up to a multiple of this: the N of one round
 # (some per cent apart) then share one model (`Phase1Models`).
 CAPACITY_STEP = 8
@@ -998,8 +1000,8 @@ def _solver_note(d: Design) -> str:
     if d.spec.variant in BASELINES:
         return "closed form, no LP"
     if d.spec.variant == MINIMAX or d.N > SIMPLEX_SAMPLES:
-        return f"highspy {version('highspy')}: interior point (ipx), no crossover"
-    return f"highspy {version('highspy')}: states eliminated, primal simplex"
+        return f"highspy {_HIGHS_VERSION}: interior point (ipx), no crossover"
+    return f"highspy {_HIGHS_VERSION}: states eliminated, primal simplex"
 
 
 def design_table(d: Design) -> tuple[dict[str, np.ndarray], dict]:
