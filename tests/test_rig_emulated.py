@@ -161,17 +161,13 @@ def _needs(p99_ms: float, where: str) -> None:
                     f"this machine gave {p99_ms:.2f} ms under its current load")
 
 
-def loop_p99(files, tmp: Path) -> float:
-    """p99 (ms) of the real-time loop's own probe (SCHED_FIFO child, where permitted) in a one-trial batch."""
-    tmp.mkdir(parents=True, exist_ok=True)
+@pytest.fixture(scope="module")
+def loop_timing(files, tmp_path_factory):
+    """The real-time loop's own probe (SCHED_FIFO child, where permitted) in a one-trial batch."""
+    tmp = tmp_path_factory.mktemp("timing")
     with served(emulator(files[0], count=1)) as port:
         batch(files, tmp, port, count=1)
     return artefacts.read(tmp / "rig.parquet", "trials").meta["link_probe"]["controller"]["p99_ms"]
-
-
-@pytest.fixture(scope="module")
-def loop_timing(files, tmp_path_factory):
-    return loop_p99(files, tmp_path_factory.mktemp("timing"))
 
 
 @pytest.fixture
@@ -512,8 +508,6 @@ def test_sigkill_mid_trial_of_the_loop_or_of_the_top_process_turns_the_motor_off
     # The emulator's receipt, not the watchdog's write: the pty hands the bytes over in a kernel
     # worker, which at load 9 to 13 took 40 to 270 ms in about half the runs (main and this branch
     # alike), while the watchdog's ANO and DI left 7 to 20 ms after the kill (CLOCK_MONOTONIC).
-    if latency > 0.1:  # the load may have come after the module's probe (a neighbour worker): probe again
-        _needs(loop_p99(files, tmp_path / "probe"), "in the trial loop, probed again after a slow motor-off")
     assert latency <= 0.1, f"the motor went off {latency * 1e3:.1f} ms after the kill"
     journal = next((tmp_path / "raw" / "robust").iterdir())
     record = artefacts.read(journal / "trial_000.failed-1.parquet", "rig_trial").meta["failure"]
