@@ -29,16 +29,22 @@ chromium:
 	  || { echo "make: install Chromium (Debian: apt-get install chromium) for the report test" >&2; exit 1; }
 
 # pytest-xdist: WORKERS processes (one a core); --dist loadfile runs each module whole on one worker,
-# so a module's fixtures (a Snakemake run, a rig batch) are built once.
+# so a module's fixtures (a Snakemake run, a rig batch) are built once.  The emulated rig's real-time
+# tests (ALONE) then run on their own: a neighbour worker's bursts of processes come and go inside
+# a trial, after the probe that skips a timing test on a loaded machine (two clean-clone runs gave a
+# motor-off 149 and 198 ms after a SIGKILL beside the other worker; CPU hogs alone never did).
 WORKERS ?= 2
-PYTEST := $(BIN)/pytest -q -n $(WORKERS) --dist loadfile
+PYTEST := $(BIN)/pytest -q
+ALONE := tests/test_rig_emulated.py
 
 test: $(STAMP) chromium
-	$(PYTEST)
+	$(PYTEST) -n $(WORKERS) --dist loadfile --ignore=$(ALONE)
+	$(PYTEST) $(ALONE)
 
 # The suite with two CPU hogs beside it (tests/loaded.sh): no test may depend on an idle machine.
 test-loaded: $(STAMP) chromium
-	tests/loaded.sh $(PYTEST)
+	tests/loaded.sh $(PYTEST) -n $(WORKERS) --dist loadfile --ignore=$(ALONE)
+	tests/loaded.sh $(PYTEST) $(ALONE)
 
 # The SLURM executor plugin (requirements-slurm.lock) and the example sweep through SLURM on a
 # one-node cluster of Debian's slurmctld, slurmd and munge, installed when missing (as root), started
